@@ -1,0 +1,184 @@
+//! Zenoh plumbing shared by every agent and tool: the common command-line arguments, opening a
+//! session with deliberate defaults, typed queries with timeouts, and typed replies.
+//!
+//! Defaults chosen against Zenoh's traps: peers listen on loopback only (not every interface)
+//! unless `-l` says otherwise; multicast scouting stays on the loopback interface; a query with no
+//! queryable yet (declarations still propagating after start) is retried until its deadline.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use thiserror::Error;
+use zenoh::query::{ConsolidationMode, Query, QueryTarget};
+use zenoh::Session;
+
+use crate::codec::{decode, encode, DecodeError};
+use crate::keys::Key;
+use crate::messages::Message;
+
+/// Listening endpoint when none is given: loopback, a port the OS picks.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
+/// Pause between attempts of a query that found no queryable.
+const RETRY_PAUSE: Duration = Duration::from_millis(100);
+
+/// The Zenoh arguments every `acr` subcommand takes.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct ZenohArgs {
+    /// A Zenoh JSON5 configuration file; the flags below override it.
+    #[arg(short = 'c', long = "config", global = true)]
+    pub config: Option<std::path::PathBuf>,
+    /// Zenoh mode: peer, client or router.
+    #[arg(short = 'm', long = "mode", global = true, value_parser = ["peer", "client", "router"])]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(short = 'e', long = "connect", global = true)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on (repeatable); default tcp/127.0.0.1:0 for peers.
+    #[arg(short = 'l', long = "listen", global = true)]
+    pub listen: Vec<String>,
+    /// Disable multicast scouting (peers then meet only through -e or a router).
+    #[arg(long = "no-multicast-scouting", global = true)]
+    pub no_multicast_scouting: bool,
+}
+
+impl ZenohArgs {
+    /// Arguments for a process-local session used by tests and `acr demo`: loopback only, no
+    /// scouting, so nothing leaves the machine and nothing from outside joins.
+    pub fn isolated() -> Self {
+        ZenohArgs { no_multicast_scouting: true, ..Default::default() }
+    }
+
+    /// The Zenoh configuration these arguments describe.
+    pub fn to_config(&self) -> anyhow::Result<zenoh::Config> {
+        let mut config = match &self.config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("{e}"))
+                .with_context(|| format!("reading Zenoh config {}", path.display()))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |config: &mut zenoh::Config, key: &str, value: String| {
+            config.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("Zenoh config {key}: {e}"))
+        };
+        if let Some(mode) = &self.mode {
+            set(&mut config, "mode", serde_json::to_string(mode)?)?;
+        }
+        let mode = self.mode.clone().unwrap_or_else(|| "peer".into());
+        if !self.listen.is_empty() {
+            set(&mut config, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
+        } else if self.config.is_none() && mode != "client" {
+            set(&mut config, "listen/endpoints", serde_json::to_string(&[DEFAULT_LISTEN])?)?;
+        }
+        if !self.connect.is_empty() {
+            set(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?)?;
+        }
+        if self.no_multicast_scouting {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        } else if self.config.is_none() {
+            set(&mut config, "scouting/multicast/interface", "\"lo\"".into())?;
+        }
+        Ok(config)
+    }
+
+    pub async fn open(&self) -> anyhow::Result<Session> {
+        let config = self.to_config()?;
+        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening Zenoh session: {e}"))
+    }
+}
+
+/// A query that got no usable answer.
+#[derive(Debug, Error)]
+pub enum QueryError {
+    #[error("no agent answered on {key} within {timeout:?}")]
+    NoReply { key: String, timeout: Duration },
+    #[error("reply on {key} could not be decoded: {source}")]
+    Decode { key: String, source: DecodeError },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Send `request` on `key` and wait for the first reply, retrying while nobody answers, until
+/// `timeout`. `Ok(Ok(r))` is a reply, `Ok(Err(e))` a typed error reply.
+pub async fn query<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+) -> Result<Result<R, E>, QueryError> {
+    let expr = key.expr();
+    let payload = encode(request);
+    let deadline = Instant::now() + timeout;
+    loop {
+        let remaining = deadline.saturating_duration_since(Instant::now());
+        if remaining.is_zero() {
+            return Err(QueryError::NoReply { key: expr, timeout });
+        }
+        let replies = session
+            .get(&expr)
+            .payload(payload.clone())
+            .target(QueryTarget::BestMatching)
+            .consolidation(ConsolidationMode::None)
+            .timeout(remaining)
+            .await
+            .map_err(|e| QueryError::Zenoh(e.to_string()))?;
+        if let Ok(reply) = replies.recv_async().await {
+            let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
+            return match reply.result() {
+                Ok(sample) => Ok(Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?)),
+                Err(err) => Ok(Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?)),
+            };
+        }
+        tokio::time::sleep(RETRY_PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
+    }
+}
+
+/// Decode a query's payload as `Q`.
+pub fn request<Q: Message>(query: &Query) -> Result<Q, DecodeError> {
+    match query.payload() {
+        Some(p) => decode::<Q>(&p.to_bytes()),
+        None => Err(DecodeError::Empty),
+    }
+}
+
+/// Reply to `query` with a message on the query's own key.
+pub async fn reply<R: Message>(query: &Query, msg: &R) -> anyhow::Result<()> {
+    query
+        .reply(query.key_expr().clone(), encode(msg))
+        .await
+        .map_err(|e| anyhow::anyhow!("reply on {}: {e}", query.key_expr()))
+}
+
+/// Reply to `query` with a typed error message.
+pub async fn reply_err<E: Message>(query: &Query, msg: &E) -> anyhow::Result<()> {
+    query.reply_err(encode(msg)).await.map_err(|e| anyhow::anyhow!("error reply on {}: {e}", query.key_expr()))
+}
+
+/// Publish `msg` on `key` (best effort: monitors want the latest, not a backlog).
+pub async fn publish<M: Message>(session: &Session, key: &Key, msg: &M) -> anyhow::Result<()> {
+    session
+        .put(key.expr(), encode(msg))
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .await
+        .map_err(|e| anyhow::anyhow!("publish on {}: {e}", key.expr()))
+}
+
+/// Declare this agent's liveliness token; keep the returned token alive for as long as the agent.
+pub async fn declare_alive(session: &Session, role: &str, id: &str) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    let key = crate::keys::alive(role, id)?;
+    session
+        .liveliness()
+        .declare_token(key.expr())
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness token {}: {e}", key.expr()))
+}
+
+/// Whether at least one agent of `role` is alive.
+pub async fn any_alive(session: &Session, role: &str, timeout: Duration) -> anyhow::Result<bool> {
+    let pattern = crate::keys::alive_role_pattern(role)?;
+    let replies = session
+        .liveliness()
+        .get(&pattern)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;
+    Ok(replies.recv_async().await.is_ok())
+}

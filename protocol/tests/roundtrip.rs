@@ -1,0 +1,187 @@
+//! Round trips of every message through the codec (proptest), and the codec's rejections.
+
+use acr_protocol::*;
+use proptest::prelude::*;
+
+fn rig() -> impl Strategy<Value = String> {
+    "[a-z0-9_-]{1,16}"
+}
+
+fn pose() -> impl Strategy<Value = Pose> {
+    (prop::array::uniform3(-5.0f64..5.0), prop::array::uniform3(-3.0f64..3.0)).prop_map(|(t, r)| {
+        Pose::from_axis_angle(nalgebra::Vector3::from(r), nalgebra::Vector3::from(t))
+    })
+}
+
+fn intrinsics(w: u32, h: u32) -> impl Strategy<Value = Intrinsics> {
+    (1.0f64..2000.0, 1.0f64..2000.0, -10.0f64..700.0, -10.0f64..700.0, prop::sample::select(vec![0usize, 4, 5, 8]))
+        .prop_flat_map(move |(fx, fy, cx, cy, n)| {
+            prop::collection::vec(-2.0f64..2.0, n).prop_map(move |distortion| Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: w,
+                height: h,
+                distortion,
+            })
+        })
+}
+
+fn frame() -> impl Strategy<Value = Frame> {
+    (1u32..12, 1u32..12, any::<bool>()).prop_flat_map(|(w, h, with_depth)| {
+        let n = (w * h) as usize;
+        (
+            rig(),
+            any::<u64>(),
+            any::<u64>(),
+            any::<u64>(),
+            intrinsics(w, h),
+            prop::collection::vec(any::<u8>(), n * 3),
+            prop::collection::vec(any::<u16>(), if with_depth { n } else { 0 }),
+            1.0f64..10000.0,
+        )
+            .prop_map(move |(rig, seq, stamp_ns, after_motion, intrinsics, rgb, depth, scale)| Frame {
+                v: PROTOCOL_VERSION,
+                rig,
+                seq,
+                stamp_ns,
+                after_motion,
+                intrinsics,
+                rgb: RgbImage { width: w, height: h, data: rgb },
+                depth: with_depth.then(|| DepthImage::from_values(w, h, scale, &depth)),
+            })
+    })
+}
+
+fn state() -> impl Strategy<Value = PlatformState> {
+    (rig(), any::<u64>(), any::<u64>(), any::<u64>(), pose()).prop_map(|(rig, stamp_ns, last_motion, n, hand_pose)| {
+        PlatformState { v: PROTOCOL_VERSION, rig, stamp_ns, last_motion, motions_executed: n, hand_pose }
+    })
+}
+
+fn method() -> impl Strategy<Value = Method> {
+    prop::sample::select(vec![Method::Epnp, Method::FivePoint, Method::Homography])
+}
+
+fn finite() -> impl Strategy<Value = f64> {
+    -1e6f64..1e6
+}
+
+fn round_trip<T: Message + PartialEq + std::fmt::Debug>(msg: &T) {
+    let bytes = encode(msg);
+    let back: T = decode(&bytes).expect("a valid message decodes");
+    assert_eq!(&back, msg);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn frame_round_trips(f in frame()) { round_trip(&f); }
+
+    #[test]
+    fn capture_request_round_trips(rig in rig(), after in any::<u64>(), d in any::<bool>()) {
+        round_trip(&CaptureRequest { v: PROTOCOL_VERSION, rig, after_motion: after, with_depth: d });
+    }
+
+    #[test]
+    fn motion_command_round_trips(rig in rig(), id in 1u64.., p in pose()) {
+        round_trip(&MotionCommand { v: PROTOCOL_VERSION, rig, id, hand_motion: p });
+    }
+
+    #[test]
+    fn motion_result_round_trips(
+        s in state(),
+        id in any::<u64>(),
+        outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused]),
+        reason in ".{0,40}",
+    ) {
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, reason, state: s });
+    }
+
+    #[test]
+    fn platform_state_round_trips(s in state()) { round_trip(&s); }
+
+    #[test]
+    fn reference_registration_round_trips(f in frame()) {
+        let hash = reference_hash(&f.intrinsics, &f.rgb);
+        round_trip(&ReferenceRegistration { v: PROTOCOL_VERSION, hash, intrinsics: f.intrinsics, image: f.rgb });
+    }
+
+    #[test]
+    fn reference_registered_round_trips(hash in "[0-9a-f]{64}", n in any::<u32>()) {
+        round_trip(&ReferenceRegistered { v: PROTOCOL_VERSION, hash, features: n });
+    }
+
+    #[test]
+    fn estimate_request_round_trips(f in frame(), hash in "[0-9a-f]{64}", m in method()) {
+        round_trip(&EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: m, frame: f });
+    }
+
+    #[test]
+    fn estimate_round_trips(
+        p in pose(), m in method(), seq in any::<u64>(), after in any::<u64>(), metric in any::<bool>(),
+        counts in (any::<u32>(), any::<u32>()), nums in prop::array::uniform4(finite()),
+        t in prop::array::uniform5(finite()),
+    ) {
+        round_trip(&Estimate {
+            v: PROTOCOL_VERSION, reference: "ab".repeat(32), method: m, frame_seq: seq, after_motion: after,
+            ref_from_cur: p, metric, matches: counts.0, inliers: counts.1, inlier_ratio: nums[0],
+            reprojection_rms_px: nums[1], afd_px: nums[2],
+            timings: StageTimings { detect_ms: t[0], match_ms: t[1], solve_ms: t[2], refine_ms: t[3], total_ms: t[4] },
+        });
+    }
+
+    #[test]
+    fn estimate_error_round_trips(
+        code in prop::sample::select(vec![
+            EstimateErrorCode::TooFewFeatures, EstimateErrorCode::TooFewMatches, EstimateErrorCode::TooFewInliers,
+            EstimateErrorCode::NoDepth, EstimateErrorCode::Degenerate, EstimateErrorCode::UnknownReference,
+            EstimateErrorCode::InvalidFrame, EstimateErrorCode::MissingIntrinsics, EstimateErrorCode::Busy,
+            EstimateErrorCode::Internal,
+        ]),
+        message in ".{0,60}", required in any::<Option<u32>>(), found in any::<Option<u32>>(),
+    ) {
+        round_trip(&EstimateError { v: PROTOCOL_VERSION, code, message, required, found });
+    }
+
+    #[test]
+    fn controller_status_round_trips(
+        rig in rig(), stamp in any::<u64>(), it in any::<u32>(), afd in prop::option::of(finite()),
+        est in prop::option::of(pose()), motion in prop::option::of(pose()),
+        bounds in (prop::option::of(finite()), prop::option::of(finite())),
+        state in prop::sample::select(vec![
+            JobState::Starting, JobState::WaitingForEstimator, JobState::Capturing, JobState::Estimating,
+            JobState::Moving, JobState::Converged, JobState::Failed,
+        ]),
+        message in ".{0,60}",
+    ) {
+        round_trip(&ControllerStatus {
+            v: PROTOCOL_VERSION, rig, stamp_ns: stamp, strategy: "acr-d".into(), state, iteration: it,
+            afd_px: afd, estimate: est, rotation_bound_rad: bounds.0, translation_bound_m: bounds.1, motion, message,
+        });
+    }
+
+    #[test]
+    fn truth_round_trips(rig in rig(), a in pose(), b in pose(), hash in "[0-9a-f]{64}") {
+        round_trip(&TruthRequest { v: PROTOCOL_VERSION, rig: rig.clone(), reference: hash });
+        round_trip(&Truth { v: PROTOCOL_VERSION, rig, ref_from_cur: a, hand_from_camera: b });
+    }
+
+    /// Arbitrary bytes never panic the decoder; they decode or give a typed error.
+    #[test]
+    fn garbage_never_panics(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+        let _ = decode::<Frame>(&bytes);
+        let _ = decode::<MotionCommand>(&bytes);
+        let _ = decode::<EstimateRequest>(&bytes);
+    }
+
+    /// Every strict prefix of a valid message is refused (truncation is never silently accepted).
+    #[test]
+    fn prefixes_are_refused(f in frame(), cut in any::<prop::sample::Index>()) {
+        let bytes = encode(&f);
+        let n = cut.index(bytes.len());
+        prop_assert!(decode::<Frame>(&bytes[..n]).is_err());
+    }
+}

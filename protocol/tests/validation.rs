@@ -1,0 +1,196 @@
+//! Golden bytes and every validation error of the decoder, one test each.
+
+use acr_protocol::*;
+
+fn small_frame() -> Frame {
+    Frame {
+        v: PROTOCOL_VERSION,
+        rig: "r1".into(),
+        seq: 7,
+        stamp_ns: 1_000_000_000,
+        after_motion: 3,
+        intrinsics: Intrinsics { fx: 500.0, fy: 500.0, cx: 1.0, cy: 0.5, width: 2, height: 1, distortion: vec![] },
+        rgb: RgbImage { width: 2, height: 1, data: vec![1, 2, 3, 4, 5, 6] },
+        depth: Some(DepthImage::from_values(2, 1, 5000.0, &[5000, 0])),
+    }
+}
+
+fn motion() -> MotionCommand {
+    MotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: "r1".into(),
+        id: 42,
+        hand_motion: Pose { translation: [0.1, -0.05, 0.25], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A change of these bytes is a wire-format change: bump PROTOCOL_VERSION and update
+/// docs/protocol.md (whose worked example is the MotionCommand below) together with this test.
+#[test]
+fn golden_frame_bytes() {
+    assert_eq!(
+        hex(&encode(&small_frame())),
+        "a8617601637269676272316373657107687374616d705f6e731a3b9aca006c61667465725f6d6f74696f6e036a69\
+         6e7472696e73696373a7626678f95fd0626679f95fd0626378f93c00626379f93800657769647468026668656967\
+         6874016a646973746f7274696f6e8063726762a36577696474680266686569676874016464617461460102030405\
+         06656465707468a4657769647468026668656967687401657363616c65f96ce264646174614488130000"
+            .replace(char::is_whitespace, "")
+    );
+}
+
+#[test]
+fn golden_motion_command_bytes() {
+    assert_eq!(
+        hex(&encode(&motion())),
+        "a461760163726967627231626964182a6b68616e645f6d6f74696f6ea26b7472616e736c6174696f6e83fb3fb999\
+         999999999afbbfa999999999999af934006d726f746174696f6e5f78797a7784f90000f90000f90000f93c00"
+            .replace(char::is_whitespace, "")
+    );
+}
+
+fn invalid<T: Message + std::fmt::Debug>(msg: &T) -> ValidationError {
+    match decode::<T>(&encode(msg)) {
+        Err(DecodeError::Invalid { source, .. }) => source,
+        other => panic!("expected a validation error, got {other:?}"),
+    }
+}
+
+#[test]
+fn unknown_version_is_refused() {
+    let mut f = small_frame();
+    f.v = 2;
+    assert_eq!(decode::<Frame>(&encode(&f)), Err(DecodeError::UnknownVersion { found: 2, supported: 1 }));
+}
+
+#[test]
+fn empty_and_truncated_are_refused() {
+    assert_eq!(decode::<Frame>(&[]), Err(DecodeError::Empty));
+    let bytes = encode(&small_frame());
+    assert_eq!(decode::<Frame>(&bytes[..bytes.len() - 1]), Err(DecodeError::Truncated));
+    assert_eq!(decode::<Frame>(&bytes[..2]), Err(DecodeError::Truncated));
+}
+
+#[test]
+fn trailing_bytes_are_refused() {
+    let mut bytes = encode(&motion());
+    bytes.extend_from_slice(&[0, 0]);
+    assert_eq!(decode::<MotionCommand>(&bytes), Err(DecodeError::TrailingBytes { count: 2 }));
+}
+
+#[test]
+fn non_map_and_missing_version_are_malformed() {
+    assert!(matches!(decode::<Frame>(&[0x82, 0x01, 0x02]), Err(DecodeError::Malformed { .. })));
+    // {"x": 1}: a map whose first key is not "v".
+    assert!(matches!(decode::<Frame>(&[0xa1, 0x61, b'x', 0x01]), Err(DecodeError::Malformed { .. })));
+    // The right version but the wrong message type.
+    assert!(matches!(decode::<Frame>(&encode(&motion())), Err(DecodeError::Malformed { .. })));
+}
+
+#[test]
+fn image_length_must_match_size() {
+    let mut f = small_frame();
+    f.rgb.data.push(0);
+    assert_eq!(invalid(&f), ValidationError::BadImageLength { field: "rgb", expected: 6, actual: 7 });
+    let mut f = small_frame();
+    f.depth.as_mut().unwrap().data.pop();
+    assert_eq!(invalid(&f), ValidationError::BadImageLength { field: "depth", expected: 4, actual: 3 });
+}
+
+#[test]
+fn zero_and_absurd_sizes_are_refused() {
+    let mut f = small_frame();
+    f.intrinsics.width = 0;
+    assert_eq!(invalid(&f), ValidationError::BadSize { width: 0, height: 1 });
+    let mut f = small_frame();
+    f.intrinsics.height = 100_000;
+    assert_eq!(invalid(&f), ValidationError::BadSize { width: 2, height: 100_000 });
+    let mut f = small_frame();
+    f.rgb.width = 3;
+    f.rgb.height = 1;
+    f.rgb.data = vec![0; 9];
+    assert_eq!(invalid(&f), ValidationError::SizeMismatch { what: "rgb vs intrinsics" });
+}
+
+#[test]
+fn bad_intrinsics_are_refused() {
+    for (fx, cx) in [(0.0, 1.0), (-1.0, 1.0), (f64::NAN, 1.0), (f64::INFINITY, 1.0), (500.0, f64::NAN)] {
+        let mut f = small_frame();
+        f.intrinsics.fx = fx;
+        f.intrinsics.cx = cx;
+        assert!(matches!(invalid(&f), ValidationError::BadIntrinsics { .. }), "fx {fx} cx {cx}");
+    }
+    let mut f = small_frame();
+    f.intrinsics.distortion = vec![0.1, 0.2, 0.3];
+    assert_eq!(invalid(&f), ValidationError::BadDistortion { len: 3 });
+    let mut f = small_frame();
+    f.depth.as_mut().unwrap().scale = 0.0;
+    assert_eq!(invalid(&f), ValidationError::BadDepthScale { scale: 0.0 });
+}
+
+#[test]
+fn non_unit_quaternion_is_refused() {
+    let mut m = motion();
+    m.hand_motion.rotation_xyzw = [0.0, 0.0, 0.0, 2.0];
+    assert_eq!(invalid(&m), ValidationError::NonUnitQuaternion { norm: 2.0 });
+    let mut m = motion();
+    m.hand_motion.translation[1] = f64::NAN;
+    assert_eq!(invalid(&m), ValidationError::NonFinite { field: "pose" });
+}
+
+#[test]
+fn rig_ids_that_would_break_a_key_are_refused() {
+    for bad in ["", "R1", "a/b", "a*", "$*", "a b", "ü", &"x".repeat(65)] {
+        let mut m = motion();
+        m.rig = bad.to_string();
+        assert_eq!(invalid(&m), ValidationError::BadRigId { rig: bad.to_string() }, "{bad:?}");
+        assert!(keys::platform_move(bad).is_err());
+    }
+}
+
+#[test]
+fn motion_id_zero_is_refused() {
+    let mut m = motion();
+    m.id = 0;
+    assert_eq!(invalid(&m), ValidationError::ZeroMotionId);
+}
+
+#[test]
+fn reference_hash_must_match_content() {
+    let f = small_frame();
+    let mut reg = ReferenceRegistration {
+        v: PROTOCOL_VERSION,
+        hash: reference_hash(&f.intrinsics, &f.rgb),
+        intrinsics: f.intrinsics,
+        image: f.rgb,
+    };
+    assert!(decode::<ReferenceRegistration>(&encode(&reg)).is_ok());
+    reg.image.data[0] ^= 1;
+    assert!(matches!(invalid(&reg), ValidationError::HashMismatch { .. }));
+}
+
+#[test]
+fn keys_build_and_parse_back() {
+    let hash = "0f".repeat(32);
+    let all = [
+        keys::camera_capture("r1").unwrap(),
+        keys::camera_frame("r1").unwrap(),
+        keys::platform_move("r-2").unwrap(),
+        keys::platform_state("r_3").unwrap(),
+        keys::controller_status("r1").unwrap(),
+        keys::sim_truth("r1").unwrap(),
+        keys::estimator_reference(&hash).unwrap(),
+        keys::estimator_estimate(),
+        keys::alive("estimator", "e1").unwrap(),
+    ];
+    for key in all {
+        assert_eq!(keys::Key::parse(&key.expr()).unwrap(), key);
+    }
+    assert_eq!(keys::camera_capture("r1").unwrap().expr(), "acr/v1/rig/r1/camera/capture");
+    assert!(keys::Key::parse("acr/v1/rig/R1/camera/capture").is_err());
+    assert!(keys::Key::parse("acr/v2/estimator/estimate").is_err());
+    assert!(keys::estimator_reference("abc").is_err());
+}
