@@ -97,8 +97,8 @@ impl Key {
 }
 
 macro_rules! rig_key {
-    ($(#[$doc:meta] $fn:ident => $variant:ident),* $(,)?) => {$(
-        #[$doc]
+    ($($(#[$doc:meta])+ $fn:ident => $variant:ident),* $(,)?) => {$(
+        $(#[$doc])+
         pub fn $fn(rig: &str) -> Result<Key, KeyError> {
             validate_rig_id(rig)?;
             Ok(Key::$variant { rig: rig.to_string() })
@@ -113,7 +113,8 @@ rig_key! {
     camera_frame => CameraFrame,
     /// Queryable, platform agent or sim: [`crate::MotionCommand`] -> [`crate::MotionResult`].
     platform_move => PlatformMove,
-    /// Publisher, platform agent or sim: [`crate::PlatformState`] after every motion.
+    /// Publisher, platform agent or sim: [`crate::PlatformState`] after every motion; also a
+    /// queryable answering [`crate::StateRequest`] with the current state.
     platform_state => PlatformState,
     /// Publisher, controller: [`crate::ControllerStatus`] per step.
     controller_status => ControllerStatus,

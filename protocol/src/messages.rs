@@ -278,7 +278,12 @@ message!(Estimate, "Estimate", |self| {
     self.ref_from_cur.validate()?;
     check_finite("inlier_ratio", self.inlier_ratio)?;
     check_finite("reprojection_rms_px", self.reprojection_rms_px)?;
-    check_finite("afd_px", self.afd_px)
+    check_finite("afd_px", self.afd_px)?;
+    let t = &self.timings;
+    for v in [t.detect_ms, t.match_ms, t.solve_ms, t.refine_ms, t.total_ms] {
+        check_finite("timings", v)?;
+    }
+    Ok(())
 });
 
 /// Why an estimate could not be made. Never accompanied by a pose.
@@ -391,6 +396,9 @@ message!(ControllerStatus, "ControllerStatus", |self| {
     for p in self.estimate.iter().chain(&self.motion) {
         p.validate()?;
     }
+    for v in [self.afd_px, self.rotation_bound_rad, self.translation_bound_m].into_iter().flatten() {
+        check_finite("controller status", v)?;
+    }
     Ok(())
 });
 
@@ -423,3 +431,36 @@ message!(Truth, "Truth", |self| {
     self.ref_from_cur.validate()?;
     self.hand_from_camera.validate()
 });
+
+/// A camera, platform or sim request that could not be served (bad request, stale motion id,
+/// unknown reference pose, driver failure). Sent as the query's error reply.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentError {
+    pub v: u16,
+    pub message: String,
+}
+
+message!(AgentError, "AgentError", |self| { Ok(()) });
+
+impl AgentError {
+    pub fn new(message: impl Into<String>) -> Self {
+        AgentError { v: PROTOCOL_VERSION, message: message.into() }
+    }
+}
+
+impl std::fmt::Display for AgentError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for AgentError {}
+
+/// Ask a platform for its current [`PlatformState`] (answered on `platform/state`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateRequest {
+    pub v: u16,
+    pub rig: String,
+}
+
+message!(StateRequest, "StateRequest", |self| { check_rig(&self.rig) });

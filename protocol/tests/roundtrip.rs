@@ -169,6 +169,16 @@ proptest! {
         round_trip(&Truth { v: PROTOCOL_VERSION, rig, ref_from_cur: a, hand_from_camera: b });
     }
 
+    #[test]
+    fn agent_error_round_trips(message in ".{0,80}") {
+        round_trip(&AgentError::new(message));
+    }
+
+    #[test]
+    fn state_request_round_trips(rig in rig()) {
+        round_trip(&StateRequest { v: PROTOCOL_VERSION, rig });
+    }
+
     /// Arbitrary bytes never panic the decoder; they decode or give a typed error.
     #[test]
     fn garbage_never_panics(bytes in prop::collection::vec(any::<u8>(), 0..256)) {

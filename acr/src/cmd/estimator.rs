@@ -1,0 +1,44 @@
+//! `acr estimator`: the estimator agent, serving every rig until Ctrl-C.
+
+use std::process::ExitCode;
+
+use acr_estimator::agent::{serve, AgentConfig};
+use acr_estimator::EstimatorConfig;
+use acr_protocol::net::ZenohArgs;
+use clap::Args;
+
+#[derive(Args, Debug)]
+pub struct EstimatorArgs {
+    /// Liveliness id of this estimator (several may serve the same keys).
+    #[arg(long, default_value = "e1")]
+    pub id: String,
+    /// Worker threads (0 = one per core).
+    #[arg(long, default_value_t = 0)]
+    pub workers: usize,
+    /// Requests allowed to wait; one more is answered Busy.
+    #[arg(long, default_value_t = AgentConfig::default().queue)]
+    pub queue: usize,
+    /// References kept in the feature cache.
+    #[arg(long, default_value_t = AgentConfig::default().cache_capacity)]
+    pub cache: usize,
+    /// ORB instead of SIFT: the documented fast setting.
+    #[arg(long)]
+    pub fast: bool,
+}
+
+pub async fn run(zenoh: &ZenohArgs, args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
+    let config = AgentConfig {
+        id: args.id.clone(),
+        workers: args.workers,
+        queue: args.queue,
+        cache_capacity: args.cache,
+        estimator: if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() },
+    };
+    let session = zenoh.open().await?;
+    tokio::select! {
+        _ = super::shutdown_signal() => {}
+        r = serve(&session, config) => r?,
+    }
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(ExitCode::SUCCESS)
+}

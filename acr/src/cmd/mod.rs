@@ -1,0 +1,78 @@
+//! The subcommands. Each module holds one subcommand's `Args` and its `run`.
+
+mod capture;
+#[cfg(feature = "estimator")]
+mod demo;
+#[cfg(feature = "estimator")]
+mod estimator;
+mod motion;
+mod relocalize;
+mod sim;
+
+use acr_protocol::net::ZenohArgs;
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Active camera relocalization: move an RGB-D camera on a 6-DoF platform back to the pose of
+/// one reference image, without hand-eye calibration (ACR-D).
+#[derive(Parser, Debug)]
+#[command(name = "acr", version, about)]
+pub struct Cli {
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Simulated rigs (camera + platform with a hidden hand-eye transform), or `sim render`.
+    Sim(sim::SimArgs),
+    /// The estimator agent: reference registration and relative-pose estimates for every rig.
+    #[cfg(feature = "estimator")]
+    Estimator(estimator::EstimatorArgs),
+    /// Take a reference image (RGB) where the rig's camera is now.
+    Capture(capture::CaptureArgs),
+    /// Jog the rig's platform by a hand motion.
+    Move(motion::MoveArgs),
+    /// Move the rig back to the pose of a reference image.
+    Relocalize(relocalize::RelocalizeArgs),
+    /// The whole job in one process: a sim rig, an estimator and a controller on loopback.
+    #[cfg(feature = "estimator")]
+    Demo(demo::DemoArgs),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(async move {
+        match cli.command {
+            Command::Sim(args) => sim::run(&cli.zenoh, &args).await,
+            #[cfg(feature = "estimator")]
+            Command::Estimator(args) => estimator::run(&cli.zenoh, &args).await,
+            Command::Capture(args) => capture::run(&cli.zenoh, &args).await,
+            Command::Move(args) => motion::run(&cli.zenoh, &args).await,
+            Command::Relocalize(args) => relocalize::run(&cli.zenoh, &args).await,
+            #[cfg(feature = "estimator")]
+            Command::Demo(args) => demo::run(&args).await,
+        }
+    })
+}
+
+/// Parse "a,b,c" into numbers.
+pub fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    v.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))
+}
+
+/// Wait for Ctrl-C (or SIGTERM).
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term.recv() => {},
+    }
+}

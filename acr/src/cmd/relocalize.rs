@@ -1,0 +1,149 @@
+//! `acr relocalize`: run the relocalization loop for a rig against a reference image, with a
+//! progress line per iteration and a summary (true error too when the rig is simulated).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use acr_controller::{run_job, strategy_by_name, JobConfig, JobReport, StrategyConfig};
+use acr_protocol::net::ZenohArgs;
+use acr_protocol::{reference_hash, ControllerStatus, Intrinsics, JobState, ReferenceRegistration, RgbImage, PROTOCOL_VERSION};
+use clap::Args;
+use zenoh::Session;
+
+use crate::rig_io::{capture_frame, platform_state, Timeouts, ZenohRig};
+use acr_controller::RigIo;
+
+#[derive(Args, Debug)]
+pub struct RelocalizeArgs {
+    #[arg(long)]
+    pub rig: String,
+    /// The reference image (PNG); intrinsics from REF.json beside it, else the current camera's.
+    #[arg(long)]
+    pub reference: PathBuf,
+    #[command(flatten)]
+    pub job: JobArgs,
+    /// Write the summary (with the per-iteration history) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Strategy settings shared by `relocalize` and `demo`.
+#[derive(Args, Debug, Clone)]
+pub struct JobArgs {
+    /// acr-d (the paper's method), acr-b (5-point + bisection) or acr-h (homography).
+    #[arg(long, default_value = "acr-d")]
+    pub strategy: String,
+    /// Stop once the average feature displacement is below this, pixels.
+    #[arg(long, default_value_t = StrategyConfig::default().afd_threshold_px)]
+    pub afd_threshold: f64,
+    #[arg(long, default_value_t = StrategyConfig::default().max_iterations)]
+    pub max_iterations: u32,
+    /// How long to wait for an estimator to come up, seconds.
+    #[arg(long, default_value_t = 60)]
+    pub estimator_wait: u64,
+}
+
+impl JobArgs {
+    pub fn strategy_config(&self) -> StrategyConfig {
+        StrategyConfig { afd_threshold_px: self.afd_threshold, max_iterations: self.max_iterations, ..StrategyConfig::default() }
+    }
+}
+
+/// Run one job on `rig` toward `reference` and return its report (with truth for sim rigs).
+pub async fn relocalize(
+    session: &Session,
+    rig: &str,
+    reference: RgbImage,
+    intrinsics: Intrinsics,
+    job: &JobArgs,
+    progress: bool,
+) -> anyhow::Result<JobReport> {
+    let mut strategy = strategy_by_name(&job.strategy, &job.strategy_config())?;
+    let timeouts = Timeouts::default();
+    let registration = ReferenceRegistration {
+        v: PROTOCOL_VERSION,
+        hash: reference_hash(&intrinsics, &reference),
+        intrinsics,
+        image: reference,
+    };
+    let mut io = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await?;
+    io.progress = progress;
+    wait_for_estimator(session, &mut io, rig, &job.strategy, Duration::from_secs(job.estimator_wait)).await?;
+    let features = io.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
+    if progress {
+        println!("reference registered: {features} features");
+    }
+    let state = platform_state(session, rig, timeouts.motion).await?;
+    let mut report = run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
+    io.annotate(&mut report).await;
+    Ok(report)
+}
+
+async fn wait_for_estimator(session: &Session, io: &mut ZenohRig, rig: &str, strategy: &str, wait: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + wait;
+    let mut said = false;
+    while !acr_protocol::net::any_alive(session, "estimator", Duration::from_millis(500)).await? {
+        if Instant::now() > deadline {
+            anyhow::bail!("no estimator alive after {wait:?}");
+        }
+        if !said {
+            said = true;
+            io.report(&ControllerStatus {
+                v: PROTOCOL_VERSION,
+                rig: rig.to_string(),
+                stamp_ns: acr_protocol::now_ns(),
+                strategy: strategy.to_string(),
+                state: JobState::WaitingForEstimator,
+                iteration: 0,
+                afd_px: None,
+                estimate: None,
+                rotation_bound_rad: None,
+                translation_bound_m: None,
+                motion: None,
+                message: "no estimator is alive; waiting".into(),
+            })
+            .await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    Ok(())
+}
+
+/// Print the summary people read at the end of a job.
+pub fn print_summary(r: &JobReport) {
+    let verdict = if r.converged { "converged" } else { "did not converge" };
+    println!("{}: {verdict} ({:?}) after {} iterations", r.strategy, r.stop_reason, r.iterations);
+    if let Some(afd) = r.final_afd_px {
+        println!("final AFD {afd:.3} px");
+    }
+    if let (Some(mm), Some(deg)) = (r.final_error_mm, r.final_error_deg) {
+        println!("true final error {mm:.3} mm, {deg:.4} deg (from sim/truth)");
+    }
+}
+
+pub fn write_json(path: &Path, report: &JobReport) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(report)?)?;
+    Ok(())
+}
+
+pub async fn run(zenoh: &ZenohArgs, args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
+    let session = zenoh.open().await?;
+    let reference = acr_sim::read_png_rgb(&args.reference)?;
+    let sidecar = super::capture::intrinsics_path(&args.reference);
+    let intrinsics: Intrinsics = if sidecar.exists() {
+        serde_json::from_str(&std::fs::read_to_string(&sidecar)?)?
+    } else {
+        capture_frame(&session, &args.rig, false, &Timeouts::default()).await?.intrinsics
+    };
+    let report = relocalize(&session, &args.rig, reference, intrinsics, &args.job, true).await?;
+    print_summary(&report);
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(if report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}

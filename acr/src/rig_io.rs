@@ -1,0 +1,236 @@
+//! The controller's view of a rig over Zenoh: camera, platform and estimator queries with
+//! timeouts, reference (re-)registration, status publishing, and ground truth where the rig is
+//! simulated (recorded per frame for reports; never used to steer).
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
+use acr_protocol::net::{publish, query, QueryError};
+use acr_protocol::{
+    keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
+    Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, Truth,
+    TruthRequest, PROTOCOL_VERSION,
+};
+use zenoh::Session;
+
+/// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
+/// estimate includes feature extraction on the workstation; a motion includes settling.
+#[derive(Clone, Debug)]
+pub struct Timeouts {
+    pub capture: Duration,
+    pub estimate: Duration,
+    pub motion: Duration,
+    pub truth: Duration,
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Timeouts {
+            capture: Duration::from_secs(10),
+            estimate: Duration::from_secs(20),
+            motion: Duration::from_secs(30),
+            truth: Duration::from_secs(2),
+        }
+    }
+}
+
+pub struct ZenohRig {
+    session: Session,
+    rig: String,
+    reference: ReferenceRegistration,
+    timeouts: Timeouts,
+    /// Whether the rig answers `sim/truth` (checked once, at the start).
+    simulated: bool,
+    /// Truth at each captured frame, by frame seq.
+    truth: HashMap<u64, Truth>,
+    /// Print a progress line per iteration.
+    pub progress: bool,
+}
+
+fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {
+    move |e| match e {
+        QueryError::NoReply { timeout, .. } => IoError::Timeout { operation, after_ms: timeout.as_millis() as u64 },
+        other => IoError::Transport { operation, detail: other.to_string() },
+    }
+}
+
+fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
+    move |e| IoError::Transport { operation, detail: e.message }
+}
+
+impl ZenohRig {
+    pub async fn new(session: Session, rig: &str, reference: ReferenceRegistration, timeouts: Timeouts) -> anyhow::Result<Self> {
+        keys::validate_rig_id(rig)?;
+        let simulated = acr_protocol::net::any_alive(&session, "sim", Duration::from_millis(500))
+            .await
+            .unwrap_or(false);
+        Ok(ZenohRig { session, rig: rig.to_string(), reference, timeouts, simulated, truth: HashMap::new(), progress: false })
+    }
+
+    /// Register the job's reference with the estimator(s); returns the feature count.
+    pub async fn register(&self) -> Result<u32, EstimateFailure> {
+        let key = keys::estimator_reference(&self.reference.hash).map_err(|e| {
+            EstimateFailure::Estimator(EstimateError::new(EstimateErrorCode::InvalidFrame, e.to_string()))
+        })?;
+        match query::<_, ReferenceRegistered, EstimateError>(&self.session, &key, &self.reference, self.timeouts.estimate)
+            .await
+            .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?
+        {
+            Ok(r) => Ok(r.features),
+            Err(e) => Err(EstimateFailure::Estimator(e)),
+        }
+    }
+
+    /// Ground truth relative to the reference, if the rig is simulated.
+    pub async fn truth(&self) -> Option<Truth> {
+        if !self.simulated {
+            return None;
+        }
+        let key = keys::sim_truth(&self.rig).ok()?;
+        let req = TruthRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), reference: self.reference.hash.clone() };
+        match query::<_, Truth, AgentError>(&self.session, &key, &req, self.timeouts.truth).await {
+            Ok(Ok(t)) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// Fill the report's true errors from the truth recorded at each frame and now.
+    pub async fn annotate(&self, report: &mut JobReport) {
+        for record in &mut report.history {
+            if let Some(t) = self.truth.get(&record.frame_seq) {
+                let (mm, deg) = error_of(&t.ref_from_cur);
+                record.true_error_mm = Some(mm);
+                record.true_error_deg = Some(deg);
+            }
+        }
+        if let Some(t) = self.truth().await {
+            let (mm, deg) = error_of(&t.ref_from_cur);
+            report.final_error_mm = Some(mm);
+            report.final_error_deg = Some(deg);
+        }
+    }
+}
+
+/// Translation (mm) and rotation (deg) of a pose that should be the identity.
+pub fn error_of(p: &acr_protocol::Pose) -> (f64, f64) {
+    (p.distance() * 1e3, p.angle().to_degrees())
+}
+
+/// The platform's latest state (its `platform/state` queryable), for the last motion id.
+pub async fn platform_state(session: &Session, rig: &str, timeout: Duration) -> anyhow::Result<PlatformState> {
+    let key = keys::platform_state(rig)?;
+    let req = acr_protocol::StateRequest { v: PROTOCOL_VERSION, rig: rig.to_string() };
+    match query::<_, PlatformState, AgentError>(session, &key, &req, timeout).await? {
+        Ok(s) => Ok(s),
+        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
+    }
+}
+
+impl RigIo for ZenohRig {
+    async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
+        let key = keys::camera_capture(&self.rig).map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })?;
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), after_motion, with_depth: true };
+        let frame = query::<_, Frame, AgentError>(&self.session, &key, &req, self.timeouts.capture)
+            .await
+            .map_err(transport("capture"))?
+            .map_err(refused("capture"))?;
+        if let Some(t) = self.truth().await {
+            self.truth.insert(frame.seq, t);
+        }
+        Ok(frame)
+    }
+
+    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+        let key = keys::estimator_estimate();
+        let req = EstimateRequest { v: PROTOCOL_VERSION, reference: self.reference.hash.clone(), method, frame: frame.clone() };
+        let mut registered_again = false;
+        loop {
+            let answer = query::<_, Estimate, EstimateError>(&self.session, &key, &req, self.timeouts.estimate)
+                .await
+                .map_err(|e| EstimateFailure::Io(transport("estimate")(e)))?;
+            match answer {
+                Ok(e) => return Ok(e),
+                // The estimator restarted or a standby took over: register again, once.
+                Err(e) if e.code == EstimateErrorCode::UnknownReference && !registered_again => {
+                    tracing::info!(rig = %self.rig, "estimator lost the reference; registering again");
+                    registered_again = true;
+                    self.register().await?;
+                }
+                Err(e) => return Err(EstimateFailure::Estimator(e)),
+            }
+        }
+    }
+
+    async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
+        let key = keys::platform_move(&self.rig).map_err(|e| IoError::Transport { operation: "motion", detail: e.to_string() })?;
+        query::<_, MotionResult, AgentError>(&self.session, &key, &command, self.timeouts.motion)
+            .await
+            .map_err(transport("motion"))?
+            .map_err(refused("motion"))
+    }
+
+    async fn report(&mut self, status: &ControllerStatus) {
+        if self.progress {
+            print_progress(status);
+        }
+        if let Ok(key) = keys::controller_status(&self.rig) {
+            if let Err(e) = publish(&self.session, &key, status).await {
+                tracing::warn!(rig = %self.rig, error = %e, "status not published");
+            }
+        }
+    }
+}
+
+/// One frame from the rig's camera, taken after the platform's last acknowledged motion.
+pub async fn capture_frame(session: &Session, rig: &str, with_depth: bool, timeouts: &Timeouts) -> anyhow::Result<Frame> {
+    let after_motion = platform_state(session, rig, timeouts.motion).await?.last_motion;
+    let key = keys::camera_capture(rig)?;
+    let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig.to_string(), after_motion, with_depth };
+    match query::<_, Frame, AgentError>(session, &key, &req, timeouts.capture).await? {
+        Ok(f) => Ok(f),
+        Err(e) => anyhow::bail!("camera of rig {rig}: {e}"),
+    }
+}
+
+/// Send one hand motion (`before_from_after`) with the next free motion id.
+pub async fn send_motion(
+    session: &Session,
+    rig: &str,
+    hand_motion: &nalgebra::Isometry3<f64>,
+    timeouts: &Timeouts,
+) -> anyhow::Result<MotionResult> {
+    let id = platform_state(session, rig, timeouts.motion).await?.last_motion + 1;
+    let cmd = MotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: rig.to_string(),
+        id,
+        hand_motion: acr_protocol::Pose::from_isometry(hand_motion),
+    };
+    match query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig)?, &cmd, timeouts.motion).await? {
+        Ok(r) => Ok(r),
+        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
+    }
+}
+
+/// One line per iteration for people: AFD, the estimate, the bounds and the motion sent.
+fn print_progress(s: &ControllerStatus) {
+    use acr_protocol::JobState;
+    let pose = |p: &Option<acr_protocol::Pose>| match p {
+        Some(p) => format!("{:6.3} deg {:7.2} mm", p.angle().to_degrees(), p.distance() * 1e3),
+        None => "-".into(),
+    };
+    match s.state {
+        JobState::Moving => println!(
+            "iter {:2}  AFD {:8.3} px  estimate {}  bounds {:.3} deg {:.2} mm  motion {}",
+            s.iteration,
+            s.afd_px.unwrap_or(f64::NAN),
+            pose(&s.estimate),
+            s.rotation_bound_rad.unwrap_or(f64::NAN).to_degrees(),
+            s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
+            pose(&s.motion),
+        ),
+        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => println!("{:?}: {}", s.state, s.message),
+        _ => {}
+    }
+}

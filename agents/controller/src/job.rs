@@ -1,0 +1,392 @@
+//! The relocalization job loop: capture, estimate, decide, move, over any rig I/O ([`RigIo`]),
+//! whether Zenoh agents or the in-process [`crate::model`]. It enforces the safety rules: no motion
+//! without a fresh estimate, failures mean recapture (bounded), never a guess.
+
+use std::future::Future;
+use std::time::Duration;
+
+use acr_protocol::{
+    now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Message, Method,
+    MotionCommand, MotionOutcome, MotionResult, Pose, StageTimings, PROTOCOL_VERSION,
+};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+use tracing::{info, warn};
+
+use crate::strategy::{Decision, Observation, StopReason, Strategy};
+
+/// A transport-level failure talking to a camera, platform or estimator.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum IoError {
+    #[error("{operation} timed out after {after_ms} ms")]
+    Timeout { operation: &'static str, after_ms: u64 },
+    #[error("{operation} failed: {detail}")]
+    Transport { operation: &'static str, detail: String },
+}
+
+/// Why [`RigIo::estimate`] produced no estimate.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum EstimateFailure {
+    /// The estimator answered with a typed error (too few inliers, busy, unknown reference...).
+    #[error("estimator: {0}")]
+    Estimator(EstimateError),
+    /// The estimator could not be reached or its answer not decoded.
+    #[error(transparent)]
+    Io(IoError),
+}
+
+/// The rig as the job loop sees it: a camera, an estimator that knows the job's reference, a
+/// platform and a status sink.
+///
+/// Implementations keep the reference registered: when the estimator answers `UnknownReference`
+/// (it restarted, or a standby took over), `estimate` should register the reference again and
+/// retry itself. An `UnknownReference` that still reaches [`run_job`] ends the job with
+/// [`StopReason::UnknownReference`] instead of looping. Timeouts and pacing are the
+/// implementation's; each call either answers or fails.
+pub trait RigIo {
+    /// A frame taken after motion `after_motion` was acknowledged (0 = before any motion).
+    fn capture(&mut self, after_motion: u64) -> impl Future<Output = Result<Frame, IoError>> + Send;
+    /// The pose of `frame` relative to the job's reference, by `method`.
+    fn estimate(&mut self, frame: &Frame, method: Method) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
+    /// Send a hand motion and wait for the platform's answer (after it settled).
+    fn execute(&mut self, command: MotionCommand) -> impl Future<Output = Result<MotionResult, IoError>> + Send;
+    /// Publish progress; best effort.
+    fn report(&mut self, status: &ControllerStatus) -> impl Future<Output = ()> + Send;
+}
+
+/// Per-job settings of the loop (the strategy has its own, [`crate::StrategyConfig`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct JobConfig {
+    /// The last motion the platform acknowledged before the job (`PlatformState::last_motion`);
+    /// the first frame must be taken after it.
+    pub after_motion: u64,
+    /// Id of the job's first motion; later ones count up from it. Must exceed `after_motion`.
+    pub first_motion_id: u64,
+    /// Consecutive failed attempts (capture/estimate, or sending one motion) tolerated before
+    /// giving up; the attempts are `max_retries + 1`.
+    pub max_retries: u32,
+    /// Pause before a retry, so a `Busy` estimator is not hammered.
+    pub retry_delay_ms: u64,
+}
+
+impl Default for JobConfig {
+    fn default() -> Self {
+        JobConfig { after_motion: 0, first_motion_id: 1, max_retries: 4, retry_delay_ms: 200 }
+    }
+}
+
+impl JobConfig {
+    /// A job starting on a platform whose last acknowledged motion is `after_motion`.
+    pub fn after(after_motion: u64) -> Self {
+        JobConfig { after_motion, first_motion_id: after_motion + 1, ..JobConfig::default() }
+    }
+}
+
+/// One estimate the strategy acted on. People-facing units: millimetres and degrees.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationRecord {
+    /// 1-based.
+    pub iteration: u32,
+    pub frame_seq: u64,
+    pub after_motion: u64,
+    pub afd_px: f64,
+    pub inliers: u32,
+    pub estimated_rotation_deg: f64,
+    /// `None` when the estimate is a direction only (five-point).
+    pub estimated_translation_mm: Option<f64>,
+    pub rotation_bound_deg: Option<f64>,
+    pub translation_bound_mm: Option<f64>,
+    /// The motion sent after this estimate, if any.
+    pub motion_id: Option<u64>,
+    pub motion_angle_deg: Option<f64>,
+    pub motion_length_mm: Option<f64>,
+    pub timings: StageTimings,
+    /// Ground truth at this frame, filled by callers that know it (simulated rigs).
+    pub true_error_mm: Option<f64>,
+    pub true_error_deg: Option<f64>,
+}
+
+/// The outcome of [`run_job`], for people and benchmarks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobReport {
+    pub rig: String,
+    pub strategy: String,
+    pub converged: bool,
+    pub stop_reason: StopReason,
+    /// Motions acknowledged by the platform.
+    pub iterations: u32,
+    /// AFD of the last estimate.
+    pub final_afd_px: Option<f64>,
+    /// Captures or estimates that failed and were retried, over the whole job.
+    pub failed_attempts: u32,
+    pub history: Vec<IterationRecord>,
+    /// Ground truth at the end, filled by callers that know it (simulated rigs).
+    pub final_error_mm: Option<f64>,
+    pub final_error_deg: Option<f64>,
+}
+
+/// Runs one relocalization job to its end; never panics on rig input and never sends a motion
+/// except in answer to an estimate of a frame taken after the previous motion's acknowledgement.
+pub async fn run_job<I: RigIo>(io: &mut I, rig: &str, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
+    let mut job = Job::new(io, rig, strategy.name(), cfg);
+    job.status(JobState::Starting, "job started".into()).await;
+    let reason = job.drive(strategy).await;
+    job.finish(reason).await
+}
+
+struct Job<'a, I> {
+    io: &'a mut I,
+    cfg: &'a JobConfig,
+    rig: String,
+    strategy: &'static str,
+    history: Vec<IterationRecord>,
+    /// Motions acknowledged.
+    iterations: u32,
+    failed_attempts: u32,
+    last_ack: u64,
+    next_id: u64,
+    last_frame_seq: Option<u64>,
+    last_estimate: Option<Pose>,
+    bounds: Option<(f64, f64)>,
+    last_motion: Option<Pose>,
+}
+
+impl<'a, I: RigIo> Job<'a, I> {
+    fn new(io: &'a mut I, rig: &str, strategy: &'static str, cfg: &'a JobConfig) -> Self {
+        Job {
+            io,
+            cfg,
+            rig: rig.to_string(),
+            strategy,
+            history: Vec::new(),
+            iterations: 0,
+            failed_attempts: 0,
+            last_ack: cfg.after_motion,
+            next_id: cfg.first_motion_id,
+            last_frame_seq: None,
+            last_estimate: None,
+            bounds: None,
+            last_motion: None,
+        }
+    }
+
+    /// Runs iterations until a stop; the bool says whether it is a convergence.
+    async fn drive(&mut self, strategy: &mut dyn Strategy) -> (bool, StopReason) {
+        if self.cfg.first_motion_id <= self.cfg.after_motion {
+            let detail = format!(
+                "first motion id {} must exceed the last acknowledged motion {}",
+                self.cfg.first_motion_id, self.cfg.after_motion
+            );
+            return (false, StopReason::InvalidJob { detail });
+        }
+        loop {
+            let estimate = match self.fresh_estimate(strategy.method()).await {
+                Ok(e) => e,
+                Err(reason) => return (false, reason),
+            };
+            let decision = strategy.step(&Observation::from(&estimate));
+            self.record(&estimate, &decision);
+            match decision {
+                Decision::Converged { reason } => return (true, reason),
+                Decision::GiveUp { reason } => return (false, reason),
+                Decision::Move { hand_motion, rotation_bound_rad, translation_bound_m } => {
+                    self.bounds = Some((rotation_bound_rad, translation_bound_m));
+                    let command = MotionCommand {
+                        v: PROTOCOL_VERSION,
+                        rig: self.rig.clone(),
+                        id: self.next_id,
+                        hand_motion: Pose::from_isometry(&hand_motion),
+                    };
+                    self.last_motion = Some(command.hand_motion);
+                    if let Err(reason) = self.execute(command).await {
+                        return (false, reason);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Captures and estimates until an estimate passes every freshness check, or the retries run out.
+    async fn fresh_estimate(&mut self, method: Method) -> Result<Estimate, StopReason> {
+        let attempts = self.cfg.max_retries + 1;
+        let mut last_error = String::new();
+        for attempt in 1..=attempts {
+            if attempt > 1 {
+                self.failed_attempts += 1;
+                let message = format!("retrying ({attempt}/{attempts}) after: {last_error}");
+                warn!(rig = %self.rig, attempt, error = %last_error, "estimate attempt failed");
+                self.status(JobState::Capturing, message).await;
+                if self.cfg.retry_delay_ms > 0 {
+                    tokio::time::sleep(Duration::from_millis(self.cfg.retry_delay_ms)).await;
+                }
+            } else {
+                self.status(JobState::Capturing, format!("capturing after motion {}", self.last_ack)).await;
+            }
+            let frame = match self.io.capture(self.last_ack).await {
+                Ok(frame) => frame,
+                Err(e) => {
+                    last_error = e.to_string();
+                    continue;
+                }
+            };
+            if let Err(e) = self.check_frame(&frame) {
+                last_error = e;
+                continue;
+            }
+            self.last_frame_seq = Some(frame.seq);
+            self.status(JobState::Estimating, format!("estimating frame {} ({})", frame.seq, method.as_str())).await;
+            match self.io.estimate(&frame, method).await {
+                Ok(estimate) => match check_estimate(&frame, method, &estimate) {
+                    Ok(()) => return Ok(estimate),
+                    Err(e) => last_error = e,
+                },
+                Err(EstimateFailure::Estimator(e)) if e.code == EstimateErrorCode::UnknownReference => {
+                    return Err(StopReason::UnknownReference { message: e.message });
+                }
+                Err(e) => last_error = e.to_string(),
+            }
+        }
+        Err(StopReason::EstimatesFailed { attempts, last_error })
+    }
+
+    /// A frame is fresh when it is this rig's, taken after the last acknowledged motion, and new.
+    fn check_frame(&self, frame: &Frame) -> Result<(), String> {
+        if frame.rig != self.rig {
+            return Err(format!("frame from rig {:?}, expected {:?}", frame.rig, self.rig));
+        }
+        if frame.after_motion != self.last_ack {
+            return Err(format!("stale frame {}: taken after motion {}, expected {}", frame.seq, frame.after_motion, self.last_ack));
+        }
+        match self.last_frame_seq {
+            Some(seq) if frame.seq <= seq => Err(format!("frame {} is not newer than frame {seq}", frame.seq)),
+            _ => Ok(()),
+        }
+    }
+
+    /// Sends `command` until the platform answers for its id; a retry reuses the id, so a motion
+    /// whose acknowledgement was lost is not executed twice.
+    async fn execute(&mut self, command: MotionCommand) -> Result<(), StopReason> {
+        let id = command.id;
+        let attempts = self.cfg.max_retries + 1;
+        let mut last_error = String::new();
+        for attempt in 1..=attempts {
+            let message = format!("motion {id}, attempt {attempt}/{attempts}");
+            self.status(JobState::Moving, message).await;
+            match self.io.execute(command.clone()).await {
+                Ok(result) if result.id != id => last_error = format!("answer for motion {}, expected {id}", result.id),
+                Ok(result) => match result.outcome {
+                    MotionOutcome::Executed | MotionOutcome::AlreadyExecuted => {
+                        self.last_ack = id;
+                        self.next_id = id + 1;
+                        self.iterations += 1;
+                        if let Some(record) = self.history.last_mut() {
+                            record.motion_id = Some(id);
+                        }
+                        info!(rig = %self.rig, motion = id, outcome = ?result.outcome, "motion acknowledged");
+                        return Ok(());
+                    }
+                    MotionOutcome::Refused => return Err(StopReason::MotionRefused { id, reason: result.reason }),
+                },
+                Err(e) => last_error = e.to_string(),
+            }
+            warn!(rig = %self.rig, motion = id, attempt, error = %last_error, "motion not acknowledged");
+            if attempt < attempts && self.cfg.retry_delay_ms > 0 {
+                tokio::time::sleep(Duration::from_millis(self.cfg.retry_delay_ms)).await;
+            }
+        }
+        Err(StopReason::MotionUnacknowledged { id, attempts, last_error })
+    }
+
+    fn record(&mut self, e: &Estimate, decision: &Decision) {
+        let pose = e.ref_from_cur.to_isometry();
+        let (bounds, motion) = match decision {
+            Decision::Move { hand_motion, rotation_bound_rad, translation_bound_m } => {
+                (Some((*rotation_bound_rad, *translation_bound_m)), Some(hand_motion))
+            }
+            _ => (None, None),
+        };
+        let record = IterationRecord {
+            iteration: self.history.len() as u32 + 1,
+            frame_seq: e.frame_seq,
+            after_motion: e.after_motion,
+            afd_px: e.afd_px,
+            inliers: e.inliers,
+            estimated_rotation_deg: pose.rotation.angle().to_degrees(),
+            estimated_translation_mm: e.metric.then(|| pose.translation.vector.norm() * 1e3),
+            rotation_bound_deg: bounds.map(|(phi, _)| phi.to_degrees()),
+            translation_bound_mm: bounds.map(|(_, tau)| tau * 1e3),
+            motion_id: None,
+            motion_angle_deg: motion.map(|m| m.rotation.angle().to_degrees()),
+            motion_length_mm: motion.map(|m| m.translation.vector.norm() * 1e3),
+            timings: e.timings,
+            true_error_mm: None,
+            true_error_deg: None,
+        };
+        info!(
+            rig = %self.rig,
+            iter = record.iteration,
+            afd_px = e.afd_px,
+            rot_deg = record.estimated_rotation_deg,
+            motion_mm = ?record.motion_length_mm,
+            "iteration"
+        );
+        self.last_estimate = Some(e.ref_from_cur);
+        self.history.push(record);
+    }
+
+    async fn status(&mut self, state: JobState, message: String) {
+        let status = ControllerStatus {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            stamp_ns: now_ns(),
+            strategy: self.strategy.to_string(),
+            state,
+            iteration: self.history.len() as u32,
+            afd_px: self.final_afd(),
+            estimate: self.last_estimate,
+            rotation_bound_rad: self.bounds.map(|(phi, _)| phi),
+            translation_bound_m: self.bounds.map(|(_, tau)| tau),
+            motion: self.last_motion,
+            message,
+        };
+        self.io.report(&status).await;
+    }
+
+    fn final_afd(&self) -> Option<f64> {
+        self.history.last().map(|r| r.afd_px)
+    }
+
+    async fn finish(mut self, (converged, stop_reason): (bool, StopReason)) -> JobReport {
+        let state = if converged { JobState::Converged } else { JobState::Failed };
+        info!(rig = %self.rig, converged, iterations = self.iterations, reason = %stop_reason, "job ended");
+        self.status(state, stop_reason.to_string()).await;
+        JobReport {
+            final_afd_px: self.final_afd(),
+            rig: self.rig,
+            strategy: self.strategy.to_string(),
+            converged,
+            stop_reason,
+            iterations: self.iterations,
+            failed_attempts: self.failed_attempts,
+            history: self.history,
+            final_error_mm: None,
+            final_error_deg: None,
+        }
+    }
+}
+
+/// An estimate is usable when it is valid, by the method asked for, and of exactly this frame.
+fn check_estimate(frame: &Frame, method: Method, estimate: &Estimate) -> Result<(), String> {
+    estimate.validate().map_err(|e| format!("invalid estimate: {e}"))?;
+    if estimate.method != method {
+        return Err(format!("estimate by {}, expected {}", estimate.method.as_str(), method.as_str()));
+    }
+    if estimate.frame_seq != frame.seq || estimate.after_motion != frame.after_motion {
+        return Err(format!(
+            "stale estimate of frame {} after motion {}, expected frame {} after motion {}",
+            estimate.frame_seq, estimate.after_motion, frame.seq, frame.after_motion
+        ));
+    }
+    Ok(())
+}

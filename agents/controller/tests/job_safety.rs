@@ -1,0 +1,275 @@
+//! The job loop's safety rules, checked against the geometry model behind a fault-injecting
+//! rig: stale or failed estimates never lead to a motion, retries are bounded, refusals end the
+//! job, and a lost acknowledgement is resent under the same id.
+
+use std::collections::VecDeque;
+
+use acr_controller::model::{hand_eye, random_start, GeometryModel, ModelConfig, ModelRig};
+use acr_controller::{run_job, AcrD, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StopReason, StrategyConfig};
+use acr_protocol::{
+    ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Method, MotionCommand,
+    MotionOutcome, MotionResult,
+};
+
+const RIG: &str = "model";
+
+/// Faults to inject, consumed in order.
+#[derive(Default)]
+struct Faults {
+    /// The next captures report a motion id other than the platform's.
+    stale_frames: u32,
+    /// The next estimates claim to be after another motion than their frame.
+    stale_estimates: u32,
+    /// The next estimates fail with these.
+    estimate_errors: VecDeque<EstimateFailure>,
+    /// Every estimate fails with this.
+    always_fail: Option<EstimateFailure>,
+    /// Every motion is refused with this reason.
+    refuse: Option<String>,
+    /// The next motions execute but their acknowledgement is lost.
+    lost_acks: u32,
+}
+
+/// The model rig behind injected faults, checking on every motion that the estimate handed out
+/// last was genuine and fresh and had not been used for a motion yet.
+struct FaultyRig {
+    inner: ModelRig,
+    faults: Faults,
+    captures: u32,
+    /// Whether the last estimate returned was untampered and not yet followed by a motion.
+    fresh_estimate_pending: bool,
+    last_command: Option<u64>,
+    /// Motions received without a fresh estimate before them (resends of one id excepted).
+    violations: u32,
+}
+
+impl FaultyRig {
+    fn new(faults: Faults) -> Self {
+        let model = GeometryModel::new(ModelConfig::new(hand_eye(15.0, 11), 11), random_start(12));
+        FaultyRig {
+            inner: ModelRig::new(RIG, model),
+            faults,
+            captures: 0,
+            fresh_estimate_pending: false,
+            last_command: None,
+            violations: 0,
+        }
+    }
+}
+
+impl RigIo for FaultyRig {
+    async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
+        self.captures += 1;
+        let mut frame = self.inner.capture(after_motion).await?;
+        if self.faults.stale_frames > 0 {
+            self.faults.stale_frames -= 1;
+            frame.after_motion = frame.after_motion.wrapping_sub(1);
+        }
+        Ok(frame)
+    }
+
+    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+        self.fresh_estimate_pending = false;
+        if let Some(e) = self.faults.always_fail.clone().or_else(|| self.faults.estimate_errors.pop_front()) {
+            return Err(e);
+        }
+        let mut estimate = self.inner.estimate(frame, method).await?;
+        if self.faults.stale_estimates > 0 {
+            self.faults.stale_estimates -= 1;
+            estimate.after_motion += 1;
+        } else {
+            self.fresh_estimate_pending = true;
+        }
+        Ok(estimate)
+    }
+
+    async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
+        let resend = self.last_command == Some(command.id);
+        if !resend && !self.fresh_estimate_pending {
+            self.violations += 1;
+        }
+        self.fresh_estimate_pending = false;
+        self.last_command = Some(command.id);
+        if let Some(reason) = &self.faults.refuse {
+            let state = self.inner.platform_state();
+            let reason = reason.clone();
+            return Ok(MotionResult { v: state.v, rig: state.rig.clone(), id: command.id, outcome: MotionOutcome::Refused, reason, state });
+        }
+        let result = self.inner.execute(command).await?;
+        if self.faults.lost_acks > 0 {
+            self.faults.lost_acks -= 1;
+            return Err(IoError::Timeout { operation: "execute", after_ms: 1000 });
+        }
+        Ok(result)
+    }
+
+    async fn report(&mut self, status: &ControllerStatus) {
+        self.inner.report(status).await;
+    }
+}
+
+fn job_config() -> JobConfig {
+    JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) }
+}
+
+fn run(rig: &mut FaultyRig, cfg: &JobConfig) -> JobReport {
+    let mut strategy = AcrD::new(StrategyConfig::default());
+    let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
+    runtime.block_on(run_job(rig, RIG, &mut strategy, cfg))
+}
+
+fn estimator_error(code: EstimateErrorCode) -> EstimateFailure {
+    EstimateFailure::Estimator(EstimateError::new(code, "injected"))
+}
+
+/// Every recorded estimate was taken after the motion acknowledged just before it.
+fn assert_chain(report: &JobReport, after_motion: u64) {
+    let mut expected = after_motion;
+    for r in &report.history {
+        assert_eq!(r.after_motion, expected, "iteration {}", r.iteration);
+        if let Some(id) = r.motion_id {
+            expected = id;
+        }
+    }
+}
+
+#[test]
+fn a_clean_job_converges_with_a_fresh_estimate_before_every_motion() {
+    let mut rig = FaultyRig::new(Faults::default());
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    assert_eq!(rig.violations, 0);
+    assert_eq!(report.failed_attempts, 0);
+    assert_eq!(rig.inner.commands.len() as u32, report.iterations);
+    assert_chain(&report, 0);
+    let states: Vec<JobState> = rig.inner.statuses.iter().map(|s| s.state).collect();
+    assert_eq!(states.first(), Some(&JobState::Starting));
+    assert_eq!(states.last(), Some(&JobState::Converged));
+    let moving: Vec<&ControllerStatus> = rig.inner.statuses.iter().filter(|s| s.state == JobState::Moving).collect();
+    assert_eq!(moving.len() as u32, report.iterations);
+    assert!(moving.iter().all(|s| s.motion.is_some() && s.estimate.is_some() && s.rotation_bound_rad.is_some()));
+    let json = serde_json::to_value(&report).expect("report serializes");
+    assert_eq!(json["stop_reason"]["kind"], "afd_below_threshold");
+}
+
+#[test]
+fn stale_estimates_never_lead_to_a_motion() {
+    let mut rig = FaultyRig::new(Faults { stale_estimates: 3, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    assert_eq!((rig.violations, report.failed_attempts), (0, 3));
+    // Every one of them cost a recapture: one capture per recorded estimate plus the three.
+    assert_eq!(rig.captures, report.history.len() as u32 + 3);
+    assert_chain(&report, 0);
+}
+
+#[test]
+fn stale_frames_are_recaptured() {
+    let mut rig = FaultyRig::new(Faults { stale_frames: 2, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged);
+    assert_eq!((rig.violations, report.failed_attempts), (0, 2));
+    assert_chain(&report, 0);
+}
+
+#[test]
+fn estimate_failures_lead_to_recapture_never_to_a_motion() {
+    let errors = [
+        estimator_error(EstimateErrorCode::TooFewInliers),
+        EstimateFailure::Io(IoError::Timeout { operation: "estimate", after_ms: 500 }),
+        estimator_error(EstimateErrorCode::Busy),
+    ];
+    let mut rig = FaultyRig::new(Faults { estimate_errors: errors.into(), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged);
+    assert_eq!((rig.violations, report.failed_attempts), (0, 3));
+    assert_eq!(rig.captures, report.history.len() as u32 + 3);
+}
+
+#[test]
+fn consecutive_failures_are_bounded_and_end_the_job_without_moving() {
+    let cfg = JobConfig { max_retries: 2, ..job_config() };
+    let mut rig = FaultyRig::new(Faults { always_fail: Some(estimator_error(EstimateErrorCode::TooFewInliers)), ..Faults::default() });
+    let report = run(&mut rig, &cfg);
+    assert!(!report.converged);
+    assert!(matches!(&report.stop_reason, StopReason::EstimatesFailed { attempts: 3, last_error } if last_error.contains("too_few_inliers")), "{:?}", report.stop_reason);
+    assert_eq!(rig.captures, 3, "max_retries + 1 attempts");
+    assert!(rig.inner.commands.is_empty());
+    assert_eq!(rig.inner.statuses.last().map(|s| s.state), Some(JobState::Failed));
+}
+
+#[test]
+fn unknown_reference_is_surfaced_distinctly() {
+    let mut rig = FaultyRig::new(Faults { always_fail: Some(estimator_error(EstimateErrorCode::UnknownReference)), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(matches!(report.stop_reason, StopReason::UnknownReference { .. }), "{:?}", report.stop_reason);
+    assert_eq!(rig.captures, 1, "no blind retries against an estimator that lost the reference");
+    assert!(rig.inner.commands.is_empty());
+}
+
+#[test]
+fn a_refused_motion_ends_the_job_with_the_reason() {
+    let mut rig = FaultyRig::new(Faults { refuse: Some("outside the workspace".into()), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert_eq!(report.stop_reason, StopReason::MotionRefused { id: 1, reason: "outside the workspace".into() });
+    assert_eq!(rig.last_command, Some(1), "one command was sent");
+    assert_eq!((rig.inner.platform_state().motions_executed, report.iterations), (0, 0));
+    assert_eq!(rig.inner.statuses.last().map(|s| s.state), Some(JobState::Failed));
+}
+
+#[test]
+fn a_lost_acknowledgement_is_resent_under_the_same_id_and_counts_once() {
+    let mut rig = FaultyRig::new(Faults { lost_acks: 1, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    let ids: Vec<u64> = rig.inner.commands.iter().map(|c| c.id).collect();
+    // The first motion executed, its answer was lost, the resend was acknowledged as AlreadyExecuted.
+    assert_eq!(&ids[..2], &[1, 1]);
+    assert_eq!(rig.inner.platform_state().motions_executed as u32, report.iterations);
+    assert_eq!(rig.violations, 0);
+    assert_chain(&report, 0);
+}
+
+#[test]
+fn motion_ids_count_up_from_the_configured_start_across_jobs() {
+    let mut rig = FaultyRig::new(Faults::default());
+    let first = run(&mut rig, &job_config());
+    let last = rig.inner.platform_state().last_motion;
+    assert_eq!(last, first.iterations as u64);
+    // Nudge the camera off the reference so a second job has work to do.
+    rig.inner.model.apply_hand_motion(&random_start(99));
+    let second = run(&mut rig, &JobConfig { first_motion_id: last + 10, retry_delay_ms: 0, ..JobConfig::after(last) });
+    assert!(second.converged, "{:?}", second.stop_reason);
+    let ids: Vec<u64> = rig.inner.commands.iter().skip(first.iterations as usize).map(|c| c.id).collect();
+    let expected: Vec<u64> = (last + 10..).take(ids.len()).collect();
+    assert_eq!(ids, expected);
+    assert_chain(&second, last);
+}
+
+#[test]
+fn a_first_motion_id_not_above_the_last_acknowledged_is_rejected() {
+    let mut rig = FaultyRig::new(Faults::default());
+    let report = run(&mut rig, &JobConfig { first_motion_id: 3, ..JobConfig::after(3) });
+    assert!(matches!(report.stop_reason, StopReason::InvalidJob { .. }));
+    assert_eq!((rig.captures, rig.inner.commands.len()), (0, 0));
+}
+
+#[test]
+fn the_job_future_is_send_for_a_send_rig() {
+    fn assert_send<T: Send>(_: &T) {}
+    let mut rig = FaultyRig::new(Faults::default());
+    let mut strategy = AcrD::new(StrategyConfig::default());
+    let cfg = job_config();
+    let job = run_job(&mut rig, RIG, &mut strategy, &cfg);
+    assert_send(&job);
+}
+
+#[tokio::test]
+async fn runs_under_a_tokio_current_thread_runtime() {
+    let mut rig = FaultyRig::new(Faults { estimate_errors: [estimator_error(EstimateErrorCode::Busy)].into(), ..Faults::default() });
+    let mut strategy = AcrD::new(StrategyConfig::default());
+    // A real (short) retry delay goes through tokio's timer.
+    let cfg = JobConfig { retry_delay_ms: 5, ..JobConfig::after(0) };
+    let report = run_job(&mut rig, RIG, &mut strategy, &cfg).await;
+    assert!(report.converged && report.failed_attempts == 1);
+}

@@ -1,0 +1,185 @@
+//! The estimator agent: serves reference registration (`estimator/reference/{hash}`) and
+//! estimates (`estimator/estimate`) for every rig, on a pool of worker threads sized to the cores
+//! behind a bounded queue. A full queue answers `Busy` at once; an unknown reference answers
+//! `UnknownReference` (after a restart) so the controller registers again.
+
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+
+use acr_protocol::net::request;
+use acr_protocol::{
+    encode, keys, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered, ReferenceRegistration,
+    PROTOCOL_VERSION,
+};
+use serde::{Deserialize, Serialize};
+use tracing::{info, warn};
+use zenoh::query::Query;
+use zenoh::Wait;
+
+use crate::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
+
+/// Agent settings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct AgentConfig {
+    /// Liveliness id (`acr/v1/alive/estimator/{id}`).
+    pub id: String,
+    /// Worker threads; 0 means one per core.
+    pub workers: usize,
+    /// Requests waiting beyond those being worked on; one more is answered `Busy`.
+    pub queue: usize,
+    /// References kept (LRU).
+    pub cache_capacity: usize,
+    pub estimator: EstimatorConfig,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig { id: "e1".into(), workers: 0, queue: 8, cache_capacity: 64, estimator: EstimatorConfig::default() }
+    }
+}
+
+enum Job {
+    Register(Query, ReferenceRegistration),
+    Estimate(Query, EstimateRequest),
+}
+
+/// Serve until the session closes.
+pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Result<()> {
+    config.estimator.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
+    let workers = match config.workers {
+        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        n => n,
+    };
+    let cache = Arc::new(ReferenceCache::new(config.cache_capacity));
+    let estimator = Arc::new(config.estimator.clone());
+    let (tx, rx) = sync_channel::<Job>(config.queue);
+    let rx = Arc::new(Mutex::new(rx));
+    let handles: Vec<_> = (0..workers)
+        .map(|i| {
+            let (rx, cache, estimator) = (rx.clone(), cache.clone(), estimator.clone());
+            std::thread::Builder::new()
+                .name(format!("estimator-{i}"))
+                .spawn(move || worker(&rx, &cache, &estimator))
+        })
+        .collect::<Result<_, _>>()?;
+
+    let reference_keys = format!("{}/estimator/reference/*", keys::ROOT);
+    let estimate_key = keys::estimator_estimate().expr();
+    let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _token = acr_protocol::net::declare_alive(session, "estimator", &config.id).await?;
+    info!(id = %config.id, workers, queue = config.queue, "estimator serving");
+    loop {
+        let job = tokio::select! {
+            q = references.recv_async() => match q {
+                Ok(q) => registration_job(q),
+                Err(_) => break,
+            },
+            q = estimates.recv_async() => match q {
+                Ok(q) => estimate_job(q),
+                Err(_) => break,
+            },
+        };
+        if let Some(job) = job {
+            submit(&tx, job);
+        }
+    }
+    drop(tx);
+    for h in handles {
+        let _ = h.join();
+    }
+    Ok(())
+}
+
+fn registration_job(query: Query) -> Option<Job> {
+    let reg = match request::<ReferenceRegistration>(&query) {
+        Ok(r) => r,
+        Err(e) => return refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed ReferenceRegistration: {e}")),
+    };
+    match keys::Key::parse(query.key_expr().as_str()) {
+        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => Some(Job::Register(query, reg)),
+        _ => {
+            let msg = format!("registration key {} does not carry the image's hash {}", query.key_expr(), reg.hash);
+            refuse(query, EstimateErrorCode::InvalidFrame, msg)
+        }
+    }
+}
+
+fn estimate_job(query: Query) -> Option<Job> {
+    match request::<EstimateRequest>(&query) {
+        Ok(r) => Some(Job::Estimate(query, r)),
+        Err(e) => refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed EstimateRequest: {e}")),
+    }
+}
+
+fn refuse(query: Query, code: EstimateErrorCode, message: String) -> Option<Job> {
+    warn!(key = %query.key_expr(), %message, "refused");
+    reply_err(&query, &EstimateError::new(code, message));
+    None
+}
+
+fn submit(tx: &SyncSender<Job>, job: Job) {
+    match tx.try_send(job) {
+        Ok(()) => {}
+        Err(TrySendError::Full(job) | TrySendError::Disconnected(job)) => {
+            let query = match &job {
+                Job::Register(q, _) | Job::Estimate(q, _) => q,
+            };
+            reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, "estimator queue is full; retry later"));
+        }
+    }
+}
+
+fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorConfig) {
+    loop {
+        let job = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
+            Ok(job) => job,
+            Err(_) => return,
+        };
+        match job {
+            Job::Register(query, reg) => {
+                let answer = match cache.get(&reg.hash) {
+                    Some(f) => Ok(f),
+                    None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
+                        let f = Arc::new(f);
+                        cache.insert(f.clone());
+                        f
+                    }),
+                };
+                match answer {
+                    Ok(f) => {
+                        info!(hash = %reg.hash, features = f.features.len(), "reference registered");
+                        let msg = ReferenceRegistered { v: PROTOCOL_VERSION, hash: reg.hash, features: f.features.len() as u32 };
+                        reply_ok(&query, &msg);
+                    }
+                    Err(e) => reply_err(&query, &e),
+                }
+            }
+            Job::Estimate(query, req) => {
+                let answer = match cache.get(&req.reference) {
+                    Some(reference) => estimate(config, &reference, &req.frame, req.method),
+                    None => Err(EstimateError::new(
+                        EstimateErrorCode::UnknownReference,
+                        format!("reference {} is not registered here; register it again", req.reference),
+                    )),
+                };
+                match answer {
+                    Ok(e) => reply_ok(&query, &e),
+                    Err(e) => reply_err(&query, &e),
+                }
+            }
+        }
+    }
+}
+
+fn reply_ok<M: Message>(query: &Query, msg: &M) {
+    if let Err(e) = query.reply(query.key_expr().clone(), encode(msg)).wait() {
+        warn!(key = %query.key_expr(), error = %e, "reply failed");
+    }
+}
+
+fn reply_err(query: &Query, err: &EstimateError) {
+    if let Err(e) = query.reply_err(encode(err)).wait() {
+        warn!(key = %query.key_expr(), error = %e, "error reply failed");
+    }
+}

@@ -1,0 +1,80 @@
+//! A bounded, thread-safe cache of reference features keyed by the reference hash, evicting the
+//! least recently used entry when full. Estimator workers share it behind one `Arc`.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use crate::features::ReferenceFeatures;
+
+#[derive(Debug)]
+struct Entry {
+    last_used: u64,
+    features: Arc<ReferenceFeatures>,
+}
+
+#[derive(Debug, Default)]
+struct Inner {
+    clock: u64,
+    entries: HashMap<String, Entry>,
+}
+
+/// LRU cache of `Arc<ReferenceFeatures>` holding at most `capacity` references.
+#[derive(Debug)]
+pub struct ReferenceCache {
+    capacity: usize,
+    inner: Mutex<Inner>,
+}
+
+impl ReferenceCache {
+    /// A cache for `capacity` references (at least one).
+    pub fn new(capacity: usize) -> Self {
+        ReferenceCache { capacity: capacity.max(1), inner: Mutex::new(Inner::default()) }
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    // A panic while holding the lock cannot leave the map inconsistent (every update is a single
+    // insert or remove), so a poisoned lock is still safe to use.
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The features for `hash`, marking them most recently used.
+    pub fn get(&self, hash: &str) -> Option<Arc<ReferenceFeatures>> {
+        let mut inner = self.lock();
+        inner.clock += 1;
+        let now = inner.clock;
+        inner.entries.get_mut(hash).map(|e| {
+            e.last_used = now;
+            Arc::clone(&e.features)
+        })
+    }
+
+    /// Inserts (or replaces) features under their own hash, evicting the least recently used
+    /// entry if the cache is full. Returns the hash evicted, if any.
+    pub fn insert(&self, features: Arc<ReferenceFeatures>) -> Option<String> {
+        let mut inner = self.lock();
+        inner.clock += 1;
+        let now = inner.clock;
+        let mut evicted = None;
+        if !inner.entries.contains_key(&features.hash) && inner.entries.len() >= self.capacity {
+            let oldest = inner.entries.iter().min_by_key(|(_, e)| e.last_used).map(|(k, _)| k.clone());
+            if let Some(key) = oldest {
+                inner.entries.remove(&key);
+                evicted = Some(key);
+            }
+        }
+        inner.entries.insert(features.hash.clone(), Entry { last_used: now, features });
+        evicted
+    }
+
+    pub fn len(&self) -> usize {
+        self.lock().entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}

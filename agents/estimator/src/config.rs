@@ -1,0 +1,132 @@
+//! Estimator settings: detector, matching and RANSAC knobs, with measured defaults
+//! ([`EstimatorConfig::default`], SIFT) and a documented fast setting ([`EstimatorConfig::fast`], ORB).
+
+use serde::{Deserialize, Serialize};
+
+/// Feature detector and descriptor.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Detector {
+    /// SIFT (float descriptors, L2 matching). `features` = 0 keeps every keypoint found.
+    Sift { features: usize },
+    /// ORB (binary descriptors, Hamming matching): the fast option.
+    Orb { features: usize },
+}
+
+impl Default for Detector {
+    fn default() -> Self {
+        Detector::Sift { features: DEFAULT_SIFT_FEATURES }
+    }
+}
+
+/// Keypoints kept by the default SIFT detector.
+pub const DEFAULT_SIFT_FEATURES: usize = 4000;
+/// Keypoints kept by the fast ORB setting.
+pub const FAST_ORB_FEATURES: usize = 3000;
+
+/// All the estimator's knobs. Every field has a default, so a partial JSON/TOML object works.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EstimatorConfig {
+    pub detector: Detector,
+    /// SIFT contrast threshold (OpenCV's default is 0.04; lower finds more keypoints in flat or
+    /// compressed images).
+    pub sift_contrast_threshold: f64,
+    /// SIFT layers per octave.
+    pub sift_octave_layers: u32,
+    /// ORB FAST threshold.
+    pub orb_fast_threshold: u32,
+    /// ORB pyramid levels.
+    pub orb_levels: u32,
+    /// Lowe's ratio test: keep a match when best / second-best distance is below this.
+    pub ratio: f64,
+    /// Keep only matches that are also the best reference-to-current match.
+    pub mutual_check: bool,
+    /// Fewest keypoints per image before an estimate is attempted.
+    pub min_features: usize,
+    /// Fewest matches after the ratio test (and depth lookup for metric methods).
+    pub min_matches: usize,
+    /// Fewest RANSAC inliers accepted as a pose.
+    pub min_inliers: usize,
+    /// RANSAC inlier threshold, pixels in the reference image.
+    pub ransac_threshold_px: f64,
+    /// RANSAC confidence in (0, 1).
+    pub ransac_confidence: f64,
+    /// RANSAC iteration cap.
+    pub ransac_iterations: u32,
+    /// Inlier threshold after refinement, pixels (inliers are re-selected with the refined pose).
+    pub refine_threshold_px: f64,
+    /// Refine-and-reselect rounds after RANSAC (at least one LM refinement always runs).
+    pub refine_rounds: u32,
+    /// Bilinear depth samples whose valid neighbours differ by more than this fraction of their
+    /// depth straddle a depth edge and are dropped.
+    pub depth_edge_ratio: f64,
+    /// Depth readings outside [min, max] metres are treated as missing.
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+    /// Multiplier applied to every depth reading (a sensor's scale correction; 1 = none).
+    pub depth_correction: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            detector: Detector::default(),
+            sift_contrast_threshold: 0.02,
+            sift_octave_layers: 3,
+            orb_fast_threshold: 20,
+            orb_levels: 8,
+            ratio: 0.75,
+            mutual_check: true,
+            min_features: 20,
+            min_matches: 20,
+            min_inliers: 20,
+            ransac_threshold_px: 3.0,
+            ransac_confidence: 0.999,
+            ransac_iterations: 2000,
+            refine_threshold_px: 2.0,
+            refine_rounds: 2,
+            depth_edge_ratio: 0.03,
+            min_depth_m: 0.1,
+            max_depth_m: 10.0,
+            depth_correction: 1.0,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The fast setting: ORB instead of SIFT, everything else as the default. On fr1_desk it
+    /// stays within 1 deg / 15 mm at about a quarter of the default's time (see the crate docs).
+    pub fn fast() -> Self {
+        EstimatorConfig { detector: Detector::Orb { features: FAST_ORB_FEATURES }, ..Self::default() }
+    }
+
+    /// Checks the numbers make sense; the message names the bad field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("ratio", self.ratio),
+            ("ransac_threshold_px", self.ransac_threshold_px),
+            ("refine_threshold_px", self.refine_threshold_px),
+            ("sift_contrast_threshold", self.sift_contrast_threshold),
+            ("depth_edge_ratio", self.depth_edge_ratio),
+            ("max_depth_m", self.max_depth_m),
+            ("depth_correction", self.depth_correction),
+        ];
+        if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!("{name} = {v} must be finite and positive"));
+        }
+        if !(self.ratio <= 1.0) {
+            return Err(format!("ratio = {} must be at most 1", self.ratio));
+        }
+        if !(self.ransac_confidence > 0.0 && self.ransac_confidence < 1.0) {
+            return Err(format!("ransac_confidence = {} must be in (0, 1)", self.ransac_confidence));
+        }
+        if !(self.min_depth_m >= 0.0 && self.min_depth_m < self.max_depth_m) {
+            return Err(format!("depth range [{}, {}] is empty", self.min_depth_m, self.max_depth_m));
+        }
+        if self.ransac_iterations == 0 || self.sift_octave_layers == 0 || self.orb_levels == 0 {
+            return Err("ransac_iterations, sift_octave_layers and orb_levels must be non-zero".into());
+        }
+        Ok(())
+    }
+}

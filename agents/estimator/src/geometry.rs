@@ -1,0 +1,368 @@
+//! Relative-pose solvers over matched points: PnP (AP3P RANSAC + LM refinement with inlier
+//! re-selection), the five-point essential matrix, and homography decomposition with the
+//! physically valid solution chosen. Every result is `ref_from_cur` (current -> reference camera).
+
+use std::time::Instant;
+
+use acr_protocol::Intrinsics;
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use opencv::calib3d;
+use opencv::core::{no_array, Mat, Point2d, Point3d, Rect, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS, Vector, CV_64F};
+use opencv::prelude::*;
+use thiserror::Error;
+
+/// Iterations of OpenCV's iterative undistortion (its default of 5 leaves ~0.1 px at the corners
+/// with strong radial distortion such as TUM fr1's).
+const UNDISTORT_ITERATIONS: i32 = 30;
+const UNDISTORT_EPSILON: f64 = 1e-12;
+/// Fraction of inliers that must lie in front of both cameras for a homography decomposition to
+/// count as physically valid.
+const VISIBLE_FRACTION: f64 = 0.9;
+
+/// Why a solver produced no pose.
+#[derive(Debug, Error)]
+pub enum GeometryError {
+    #[error("solver failed: {0}")]
+    Solver(#[from] opencv::Error),
+    #[error("solver found no model")]
+    NoModel,
+    #[error("{found} inliers, need at least {required}")]
+    TooFewInliers { required: usize, found: usize },
+    #[error("non-finite pose")]
+    NonFinite,
+    #[error("no homography decomposition has the points in front of both cameras")]
+    NoValidDecomposition,
+}
+
+fn mat_f64(rows: i32, cols: i32, data: &[f64]) -> opencv::Result<Mat> {
+    Mat::new_rows_cols_with_data(rows, cols, data)?.try_clone()
+}
+
+/// The 3x3 camera matrix K.
+pub fn camera_matrix(k: &Intrinsics) -> opencv::Result<Mat> {
+    mat_f64(3, 3, &[k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0])
+}
+
+/// Distortion coefficients as OpenCV wants them (an empty Mat for an ideal pinhole).
+pub fn distortion(k: &Intrinsics) -> opencv::Result<Mat> {
+    if k.has_distortion() {
+        mat_f64(1, k.distortion.len() as i32, &k.distortion)
+    } else {
+        Ok(Mat::default())
+    }
+}
+
+fn identity() -> opencv::Result<Mat> {
+    mat_f64(3, 3, &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+}
+
+fn points2(p: &[[f64; 2]]) -> Vector<Point2d> {
+    p.iter().map(|q| Point2d::new(q[0], q[1])).collect()
+}
+
+fn points3(p: &[[f64; 3]]) -> Vector<Point3d> {
+    p.iter().map(|q| Point3d::new(q[0], q[1], q[2])).collect()
+}
+
+/// Pixel positions to undistorted normalised image coordinates (x/z, y/z).
+pub fn normalise(pixels: &[[f64; 2]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 2]>> {
+    if !k.has_distortion() {
+        return Ok(pixels.iter().map(|p| [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy]).collect());
+    }
+    if pixels.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut out = Vector::<Point2d>::new();
+    let criteria = TermCriteria::new(TermCriteria_COUNT + TermCriteria_EPS, UNDISTORT_ITERATIONS, UNDISTORT_EPSILON)?;
+    calib3d::undistort_points_iter(
+        &points2(pixels),
+        &mut out,
+        &camera_matrix(k)?,
+        &distortion(k)?,
+        &no_array(),
+        &no_array(),
+        criteria,
+    )?;
+    Ok(out.iter().map(|p| [p.x, p.y]).collect())
+}
+
+/// Projects camera-frame points (already in the target camera) into pixels with distortion.
+pub fn project(points: &[[f64; 3]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 2]>> {
+    if points.is_empty() {
+        return Ok(Vec::new());
+    }
+    let zero = mat_f64(3, 1, &[0.0; 3])?;
+    let mut out = Vector::<Point2d>::new();
+    calib3d::project_points_def(&points3(points), &zero, &zero, &camera_matrix(k)?, &distortion(k)?, &mut out)?;
+    Ok(out.iter().map(|p| [p.x, p.y]).collect())
+}
+
+fn vec3(m: &Mat) -> opencv::Result<Vector3<f64>> {
+    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+}
+
+fn mat3(m: &Mat) -> opencv::Result<Matrix3<f64>> {
+    let mut r = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            r[(i, j)] = *m.at_2d::<f64>(i as i32, j as i32)?;
+        }
+    }
+    Ok(r)
+}
+
+fn isometry(rotation: &Matrix3<f64>, translation: Vector3<f64>) -> Result<Isometry3<f64>, GeometryError> {
+    if !rotation.iter().chain(translation.iter()).all(|v| v.is_finite()) {
+        return Err(GeometryError::NonFinite);
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(rotation));
+    Ok(Isometry3::from_parts(Translation3::from(translation), rotation))
+}
+
+/// RANSAC and refinement settings for [`solve_pnp`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PnpSettings {
+    pub threshold_px: f64,
+    pub confidence: f64,
+    pub iterations: u32,
+    pub refine_threshold_px: f64,
+    pub refine_rounds: u32,
+    pub min_inliers: usize,
+}
+
+/// A PnP pose with its inliers (indices into the input) and how long each half took.
+#[derive(Clone, Debug)]
+pub struct PnpSolution {
+    pub ref_from_cur: Isometry3<f64>,
+    pub inliers: Vec<usize>,
+    pub solve_ms: f64,
+    pub refine_ms: f64,
+}
+
+/// `ref_from_cur` from 3D points in the current camera and their pixels in the reference image
+/// (distorted, with the reference's intrinsics). AP3P inside RANSAC, then Levenberg-Marquardt on
+/// the inliers, re-selecting inliers at `refine_threshold_px` between rounds.
+pub fn solve_pnp(
+    cur_points: &[[f64; 3]],
+    ref_pixels: &[[f64; 2]],
+    reference: &Intrinsics,
+    s: &PnpSettings,
+) -> Result<PnpSolution, GeometryError> {
+    let start = Instant::now();
+    let k = camera_matrix(reference)?;
+    let dist = distortion(reference)?;
+    let object = points3(cur_points);
+    let image = points2(ref_pixels);
+    let mut rvec = Mat::default();
+    let mut tvec = Mat::default();
+    let mut ransac_inliers = Vector::<i32>::new();
+    let found = calib3d::solve_pnp_ransac(
+        &object,
+        &image,
+        &k,
+        &dist,
+        &mut rvec,
+        &mut tvec,
+        false,
+        s.iterations.min(i32::MAX as u32) as i32,
+        s.threshold_px as f32,
+        s.confidence,
+        &mut ransac_inliers,
+        calib3d::SOLVEPNP_AP3P,
+    )?;
+    let mut inliers: Vec<usize> = ransac_inliers.iter().filter_map(|i| usize::try_from(i).ok()).collect();
+    if !found || inliers.len() < s.min_inliers.max(4) {
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers.max(4), found: inliers.len() });
+    }
+    let solve_ms = ms(start);
+    let start = Instant::now();
+    for round in 0..s.refine_rounds.max(1) {
+        let obj: Vector<Point3d> = inliers.iter().map(|&i| object.get(i)).collect::<opencv::Result<_>>()?;
+        let img: Vector<Point2d> = inliers.iter().map(|&i| image.get(i)).collect::<opencv::Result<_>>()?;
+        calib3d::solve_pnp_refine_lm_def(&obj, &img, &k, &dist, &mut rvec, &mut tvec)?;
+        if round + 1 == s.refine_rounds.max(1) {
+            break;
+        }
+        let mut projected = Vector::<Point2d>::new();
+        calib3d::project_points_def(&object, &rvec, &tvec, &k, &dist, &mut projected)?;
+        let reselected: Vec<usize> = projected
+            .iter()
+            .zip(image.iter())
+            .enumerate()
+            .filter(|(_, (p, q))| (p.x - q.x).hypot(p.y - q.y) < s.refine_threshold_px)
+            .map(|(i, _)| i)
+            .collect();
+        if reselected.len() < s.min_inliers.max(4) || reselected == inliers {
+            break;
+        }
+        inliers = reselected;
+    }
+    let rotation = Rotation3::from_scaled_axis(vec3(&rvec)?);
+    let ref_from_cur = isometry(rotation.matrix(), vec3(&tvec)?)?;
+    Ok(PnpSolution { ref_from_cur, inliers, solve_ms, refine_ms: ms(start) })
+}
+
+/// RANSAC settings for the two-view solvers, thresholds in normalised image units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TwoViewSettings {
+    pub threshold: f64,
+    pub confidence: f64,
+    pub iterations: u32,
+}
+
+/// A two-view pose: `ref_from_cur` (unit translation for the essential matrix) and inliers.
+#[derive(Clone, Debug)]
+pub struct TwoViewSolution {
+    pub ref_from_cur: Isometry3<f64>,
+    pub inliers: Vec<usize>,
+}
+
+fn mask_indices(mask: &Mat, n: usize) -> opencv::Result<Vec<usize>> {
+    if mask.empty() {
+        return Ok(Vec::new());
+    }
+    let bytes = mask.data_bytes()?;
+    Ok(bytes.iter().take(n).enumerate().filter(|(_, &b)| b != 0).map(|(i, _)| i).collect())
+}
+
+/// Five-point essential matrix (RANSAC) and cheirality check on normalised points.
+/// `recoverPose(E, p1, p2)` returns `x2 = R x1 + t`; with p1 = current and p2 = reference that is
+/// exactly `ref_from_cur`. The translation is a unit direction.
+pub fn five_point(cur: &[[f64; 2]], reference: &[[f64; 2]], s: &TwoViewSettings) -> Result<TwoViewSolution, GeometryError> {
+    let (p1, p2) = (points2(cur), points2(reference));
+    let eye = identity()?;
+    let mut mask = Mat::default();
+    let e = calib3d::find_essential_mat(
+        &p1,
+        &p2,
+        &eye,
+        calib3d::RANSAC,
+        s.confidence,
+        s.threshold,
+        s.iterations.min(i32::MAX as u32) as i32,
+        &mut mask,
+    )?;
+    // Several stacked 3x3 solutions may come back; RANSAC ranks the first best.
+    if e.rows() < 3 || e.cols() != 3 {
+        return Err(GeometryError::NoModel);
+    }
+    let e = Mat::roi(&e, Rect::new(0, 0, 3, 3))?.try_clone()?;
+    let mut r = Mat::default();
+    let mut t = Mat::default();
+    calib3d::recover_pose_estimated(&e, &p1, &p2, &eye, &mut r, &mut t, &mut mask)?;
+    let inliers = mask_indices(&mask, cur.len())?;
+    let t = vec3(&t)?;
+    let norm = t.norm();
+    if !(norm.is_finite() && norm > 0.0) {
+        return Err(GeometryError::NonFinite);
+    }
+    Ok(TwoViewSolution { ref_from_cur: isometry(&mat3(&r)?, t / norm)?, inliers })
+}
+
+/// One decomposition of `H = R + t n^T / d` (plane `n . X = d` in the current camera).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HomographyCandidate {
+    pub rotation: Matrix3<f64>,
+    /// Translation divided by the plane distance.
+    pub t_over_d: Vector3<f64>,
+    pub normal: Vector3<f64>,
+}
+
+/// Picks the physically valid decomposition: at least [`VISIBLE_FRACTION`] of the inliers in
+/// front of both cameras, then the candidate whose plane best fits the measured 3D points (the
+/// smallest relative spread of `n . X`). Returns its index and the plane distance, the median of
+/// `n . X` (the median depth for a fronto-parallel plane).
+pub fn choose_homography(
+    candidates: &[HomographyCandidate],
+    cur: &[[f64; 2]],
+    reference: &[[f64; 2]],
+    cur_points: &[[f64; 3]],
+) -> Option<(usize, f64)> {
+    let visible = |c: &HomographyCandidate| {
+        let n2 = c.rotation * c.normal;
+        // Distance of the plane from the reference camera relative to d: 1 + n . (R^T t / d).
+        let d2 = 1.0 + c.normal.dot(&(c.rotation.transpose() * c.t_over_d));
+        let ok = cur
+            .iter()
+            .zip(reference)
+            .filter(|(a, b)| {
+                let (x1, x2) = (Vector3::new(a[0], a[1], 1.0), Vector3::new(b[0], b[1], 1.0));
+                c.normal.dot(&x1) > 0.0 && d2 / n2.dot(&x2) > 0.0
+            })
+            .count();
+        ok as f64 >= VISIBLE_FRACTION * cur.len() as f64
+    };
+    candidates
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| visible(c))
+        .filter_map(|(i, c)| {
+            let mut d: Vec<f64> = cur_points.iter().map(|p| c.normal.dot(&Point3::from(*p).coords)).collect();
+            let med = median(&mut d)?;
+            if !(med > 0.0) {
+                return None;
+            }
+            let mut dev: Vec<f64> = d.iter().map(|v| (v - med).abs()).collect();
+            Some((i, med, median(&mut dev)? / med))
+        })
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|(i, med, _)| (i, med))
+}
+
+/// Homography (RANSAC) on normalised points, decomposed, the valid solution chosen with
+/// [`choose_homography`] and its translation scaled to metres. `cur_points` are the 3D current
+/// points of the same matches where depth had a reading. Also returns H (normalised coordinates).
+pub fn homography(
+    cur: &[[f64; 2]],
+    reference: &[[f64; 2]],
+    cur_points: &[Option<[f64; 3]>],
+    s: &TwoViewSettings,
+) -> Result<(TwoViewSolution, Matrix3<f64>), GeometryError> {
+    let mut mask = Mat::default();
+    let h = calib3d::find_homography_ext(
+        &points2(cur),
+        &points2(reference),
+        calib3d::RANSAC,
+        s.threshold,
+        &mut mask,
+        s.iterations.min(i32::MAX as u32) as i32,
+        s.confidence,
+    )?;
+    if h.rows() != 3 || h.cols() != 3 || h.typ() != CV_64F {
+        return Err(GeometryError::NoModel);
+    }
+    let inliers = mask_indices(&mask, cur.len())?;
+    let mut rotations = Vector::<Mat>::new();
+    let mut translations = Vector::<Mat>::new();
+    let mut normals = Vector::<Mat>::new();
+    calib3d::decompose_homography_mat(&h, &identity()?, &mut rotations, &mut translations, &mut normals)?;
+    let mut candidates = Vec::with_capacity(rotations.len());
+    for i in 0..rotations.len() {
+        candidates.push(HomographyCandidate {
+            rotation: mat3(&rotations.get(i)?)?,
+            t_over_d: vec3(&translations.get(i)?)?,
+            normal: vec3(&normals.get(i)?)?,
+        });
+    }
+    let pick = |v: &[[f64; 2]]| inliers.iter().filter_map(|&i| v.get(i).copied()).collect::<Vec<_>>();
+    let inlier_points: Vec<[f64; 3]> = inliers.iter().filter_map(|&i| cur_points.get(i).copied().flatten()).collect();
+    let (best, d) = choose_homography(&candidates, &pick(cur), &pick(reference), &inlier_points)
+        .ok_or(GeometryError::NoValidDecomposition)?;
+    let c = candidates[best];
+    let pose = isometry(&c.rotation, c.t_over_d * d)?;
+    Ok((TwoViewSolution { ref_from_cur: pose, inliers }, mat3(&h)?))
+}
+
+/// Median (the upper one for an even count), `None` for no values. Reorders `values`.
+pub fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mid = values.len() / 2;
+    let (_, m, _) = values.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(*m)
+}
+
+fn ms(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}

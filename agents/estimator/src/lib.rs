@@ -1,0 +1,37 @@
+//! The acr estimator: relative camera pose of a current RGB-D frame against a reference image,
+//! by ACR-D ([`Method::Epnp`](acr_protocol::Method)), ACR-B (five-point) or ACR-H (homography).
+//!
+//! Pipeline: the reference's keypoints are computed once ([`ReferenceFeatures::compute`], shared
+//! through [`ReferenceCache`]); each [`estimate`] detects on the current image with the same
+//! detector, matches (ratio test + mutual check), then solves:
+//! - `epnp`: matched current keypoints are back-projected with the current depth (sub-pixel
+//!   bilinear lookup that refuses depth edges, undistorted with the current intrinsics) and posed
+//!   against the reference pixels (reference intrinsics and distortion). The RANSAC minimal solver
+//!   is **AP3P** rather than EPnP: EPnP on 5-6 point samples is unstable on near-planar, noisy
+//!   samples, so at low inlier ratios its hypotheses are often wrong while AP3P's four-point
+//!   samples are exact and cheap. The inliers are then refined with Levenberg-Marquardt
+//!   (`solvePnPRefineLM`), re-selected at a tighter threshold and refined again.
+//! - `five-point`: essential matrix (RANSAC) on undistorted normalised points and `recoverPose`;
+//!   rotation and unit translation direction.
+//! - `homography`: homography (RANSAC) on normalised points, decomposed; the solution with the
+//!   points in front of both cameras whose plane best fits the measured depth wins, and its
+//!   translation is scaled by the plane distance (median of `n . X`).
+//!
+//! Failures are typed [`EstimateError`](acr_protocol::EstimateError)s, never a pose.
+//! [`EstimatorConfig::fast`] (ORB) is the documented fast setting.
+
+pub mod agent;
+pub mod cache;
+pub mod config;
+pub mod depth;
+pub mod estimate;
+pub mod features;
+pub mod geometry;
+pub mod io;
+pub mod matching;
+mod validation;
+
+pub use cache::ReferenceCache;
+pub use config::{Detector, EstimatorConfig};
+pub use estimate::{estimate, estimate_with_inliers, Inliers};
+pub use features::{Descriptors, DetectorSettings, Features, ReferenceFeatures};

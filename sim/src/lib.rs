@@ -1,0 +1,45 @@
+//! Simulated eye-in-hand RGB-D rig for acr: procedural scenes, a software renderer (RGB + depth in
+//! the OpenCV pinhole convention), sensor and motion noise, and the hidden hand-eye transform.
+//! No networking here: the sim agent serves this crate's frames and motions over Zenoh.
+
+#[cfg(feature = "agent")]
+pub mod agent;
+pub mod camera;
+pub mod io;
+pub mod noise;
+pub mod render;
+pub mod rig;
+pub mod scene;
+mod texture;
+
+pub use camera::{back_project, default_intrinsics, project};
+pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
+pub use noise::{
+    quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise,
+    NoiseConfig,
+};
+pub use render::{RenderedFrame, Renderer};
+pub use rig::{Rig, RigConfig};
+pub use scene::Scene;
+
+use std::path::PathBuf;
+use thiserror::Error;
+
+/// Errors of scene construction, rendering, rig configuration and image IO.
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error("unknown scene {name:?}; built-in scenes are {known:?}")]
+    UnknownScene { name: String, known: &'static [&'static str] },
+    #[error("invalid intrinsics: {0}")]
+    BadIntrinsics(#[from] acr_protocol::ValidationError),
+    #[error("the renderer models an ideal pinhole; intrinsics carry distortion {coefficients:?}")]
+    Distortion { coefficients: Vec<f64> },
+    #[error("supersampling factor {factor} must be between 1 and {max}")]
+    BadSupersampling { factor: u32, max: u32 },
+    #[error("depth scale {scale} must be finite and positive (units per metre)")]
+    BadDepthScale { scale: f64 },
+    #[error("image {path}: {source}")]
+    Image { path: PathBuf, source: image::ImageError },
+    #[error("image {path}: {what}")]
+    ImageContent { path: PathBuf, what: String },
+}

@@ -1,0 +1,218 @@
+//! The simulated rig: a 6-DoF platform carrying an RGB-D camera at a hidden hand-eye transform.
+//! Public to a controller: the commanded odometry, intrinsics and frames. Secret (only through the
+//! sim's `sim/truth` key): the hand-eye transform X, the true platform pose and the camera pose.
+//!
+//! Frames: `world` (the scene), `home` (the platform's base pose), `hand` (the moving platform
+//! flange), `camera` (OpenCV). `world_from_camera = world_from_home * home_from_hand * hand_from_camera`.
+
+use acr_protocol::{DepthImage, Intrinsics, RgbImage};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::camera::default_intrinsics;
+use crate::noise::{self, NoiseConfig};
+use crate::render::{Renderer, MAX_SUPERSAMPLING};
+use crate::scene::Scene;
+use crate::SimError;
+
+/// Default hand-eye rotation: this angle about the unit axis along [`DEFAULT_HAND_EYE_AXIS`]
+/// (well under the 60 degrees of ACR-D's convergence proof, and not aligned with any frame axis).
+pub const DEFAULT_HAND_EYE_ANGLE_DEG: f64 = 15.0;
+/// Direction of the default hand-eye rotation axis (normalised before use).
+pub const DEFAULT_HAND_EYE_AXIS: [f64; 3] = [1.0, -2.0, 3.0];
+/// Default hand-eye translation, metres: the camera's origin in the hand frame.
+pub const DEFAULT_HAND_EYE_TRANSLATION: [f64; 3] = [0.05, 0.05, 0.05];
+/// Default depth units per metre (TUM's 5000: 0.2 mm steps, 13.1 m range).
+pub const DEFAULT_DEPTH_SCALE: f64 = 5000.0;
+/// Default supersampling factor per axis.
+pub const DEFAULT_SUPERSAMPLING: u32 = 2;
+
+/// RNG stream kinds: each capture and each motion draws from its own stream of the seed, so a run
+/// is reproducible whatever else happens between them. (Stream 0 makes the scene's textures.)
+const STREAM_CAPTURE: u64 = 1 << 48;
+const STREAM_MOTION: u64 = 2 << 48;
+
+/// The default hidden hand-eye transform X (see the constants above).
+pub fn default_hand_from_camera() -> Isometry3<f64> {
+    let axis = Unit::new_normalize(Vector3::from(DEFAULT_HAND_EYE_AXIS));
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(DEFAULT_HAND_EYE_TRANSLATION)),
+        UnitQuaternion::from_axis_angle(&axis, DEFAULT_HAND_EYE_ANGLE_DEG.to_radians()),
+    )
+}
+
+/// Everything that defines a simulated rig.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigConfig {
+    /// One of [`Scene::NAMES`].
+    pub scene: String,
+    /// Seeds the textures and every noise draw.
+    pub seed: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Sub-samples per pixel and axis (1 to [`MAX_SUPERSAMPLING`]).
+    pub supersampling: u32,
+    /// The hidden hand-eye transform X: the camera's pose in the hand frame. Secret.
+    pub hand_from_camera: Isometry3<f64>,
+    /// Depth units per metre of the depth images.
+    pub depth_scale: f64,
+    pub noise: NoiseConfig,
+}
+
+impl Default for RigConfig {
+    fn default() -> Self {
+        RigConfig {
+            scene: "desk".to_owned(),
+            seed: 1,
+            width: 640,
+            height: 480,
+            supersampling: DEFAULT_SUPERSAMPLING,
+            hand_from_camera: default_hand_from_camera(),
+            depth_scale: DEFAULT_DEPTH_SCALE,
+            noise: NoiseConfig::default(),
+        }
+    }
+}
+
+/// A simulated platform and camera. At home (`home_from_hand` = identity) the camera sits at the
+/// scene's default viewpoint.
+pub struct Rig {
+    config: RigConfig,
+    scene: Scene,
+    renderer: Renderer,
+    intrinsics: Intrinsics,
+    world_from_home: Isometry3<f64>,
+    home_from_hand: Isometry3<f64>,
+    home_from_hand_commanded: Isometry3<f64>,
+    captures: u64,
+    motions: u64,
+}
+
+impl Rig {
+    pub fn new(config: RigConfig) -> Result<Rig, SimError> {
+        let intrinsics = default_intrinsics(config.width, config.height);
+        intrinsics.validate()?;
+        if !(1..=MAX_SUPERSAMPLING).contains(&config.supersampling) {
+            return Err(SimError::BadSupersampling { factor: config.supersampling, max: MAX_SUPERSAMPLING });
+        }
+        if !config.depth_scale.is_finite() || config.depth_scale <= 0.0 {
+            return Err(SimError::BadDepthScale { scale: config.depth_scale });
+        }
+        let scene = Scene::builtin(&config.scene, config.seed)?;
+        let world_from_home = scene.default_world_from_camera() * config.hand_from_camera.inverse();
+        Ok(Rig {
+            config,
+            scene,
+            renderer: Renderer::new(),
+            intrinsics,
+            world_from_home,
+            home_from_hand: Isometry3::identity(),
+            home_from_hand_commanded: Isometry3::identity(),
+            captures: 0,
+            motions: 0,
+        })
+    }
+
+    /// Moves the platform by `hand_motion` = `before_from_after` in the hand frame. The odometry
+    /// follows the command exactly; the true pose also takes the execution error (if enabled).
+    pub fn execute(&mut self, hand_motion: &Isometry3<f64>) {
+        let error = match &self.config.noise.motion {
+            Some(m) => noise::execution_error(hand_motion, m, &mut self.stream(STREAM_MOTION, self.motions)),
+            None => Isometry3::identity(),
+        };
+        self.motions += 1;
+        self.home_from_hand = self.home_from_hand * hand_motion * error;
+        self.home_from_hand_commanded *= hand_motion;
+    }
+
+    /// A frame at the true camera pose with the configured image noise; depth (raw u16 at
+    /// [`Rig::depth_scale`]) only when asked for.
+    pub fn capture(&mut self, with_depth: bool) -> (RgbImage, Option<DepthImage>) {
+        let world_from_camera = self.world_from_camera();
+        let frame = self.renderer.draw(&self.scene, &self.intrinsics, &world_from_camera, self.config.supersampling);
+        let mut rng = self.stream(STREAM_CAPTURE, self.captures);
+        let first = self.captures == 0;
+        self.captures += 1;
+        let noise = self.config.noise;
+        let mut rgb = frame.rgb;
+        let width = rgb.width as usize;
+        if let (Some(light), false) = (&noise.illumination, first) {
+            noise::apply_illumination(&mut rgb.data, width, light);
+        }
+        let depth = with_depth.then(|| {
+            let values = noise::sense_depth(&frame.depth, &rgb.data, width, self.config.depth_scale, &noise, &mut rng);
+            DepthImage::from_values(rgb.width, rgb.height, self.config.depth_scale, &values)
+        });
+        if let Some(image_noise) = &noise.image {
+            noise::apply_image_noise(&mut rgb.data, image_noise, &mut rng);
+        }
+        (rgb, depth)
+    }
+
+    fn stream(&self, kind: u64, counter: u64) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
+        rng.set_stream(kind | counter);
+        rng
+    }
+
+    /// Secret: the true camera pose in the world.
+    pub fn world_from_camera(&self) -> Isometry3<f64> {
+        self.world_from_home * self.home_from_hand * self.config.hand_from_camera
+    }
+
+    /// Secret: the hand-eye transform X.
+    pub fn hand_from_camera(&self) -> Isometry3<f64> {
+        self.config.hand_from_camera
+    }
+
+    /// Secret: the true platform pose, commanded motions with their execution errors.
+    pub fn home_from_hand(&self) -> Isometry3<f64> {
+        self.home_from_hand
+    }
+
+    /// Secret: where the platform's home is in the world.
+    pub fn world_from_home(&self) -> Isometry3<f64> {
+        self.world_from_home
+    }
+
+    /// Public: the platform's odometry, the product of the commanded motions.
+    pub fn home_from_hand_commanded(&self) -> Isometry3<f64> {
+        self.home_from_hand_commanded
+    }
+
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
+    /// Depth units per metre of captured depth images.
+    pub fn depth_scale(&self) -> f64 {
+        self.config.depth_scale
+    }
+
+    pub fn noise(&self) -> &NoiseConfig {
+        &self.config.noise
+    }
+
+    pub fn set_noise(&mut self, noise: NoiseConfig) {
+        self.config.noise = noise;
+    }
+
+    pub fn config(&self) -> &RigConfig {
+        &self.config
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Frames captured so far (the first one is never relit by the illumination change).
+    pub fn captures(&self) -> u64 {
+        self.captures
+    }
+
+    /// Motions executed so far.
+    pub fn motions(&self) -> u64 {
+        self.motions
+    }
+}

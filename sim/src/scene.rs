@@ -1,0 +1,542 @@
+//! Built-in scenes (`desk`, `shelf`, `wall`): closed rooms of textured boxes and prisms, with
+//! textures generated from a seed. Geometry is fixed per scene name; the seed changes the textures.
+//! World frame: x east, y north (away from the default viewpoint), z up; metres.
+
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::texture::{Style, Texture};
+use crate::SimError;
+
+/// Largest side of a triangle-pair cell when a big face is subdivided, metres. Keeps clipped
+/// triangles small so that texture lookups stay well conditioned.
+const MAX_CELL: f64 = 0.5;
+/// Smallest and largest texture side, texels.
+const MIN_TEXTURE_SIDE: usize = 8;
+const MAX_TEXTURE_SIDE: usize = 2048;
+/// Texel size of surfaces seen up close at the default viewpoint, and of far or unseen ones, metres.
+const FINE_TEXEL: f64 = 0.0015;
+const COARSE_TEXEL: f64 = 0.004;
+/// How far room faces reach past the room's edges, metres: overlapping faces leave no crack at
+/// the corners.
+const ROOM_OVERLAP: f64 = 0.05;
+/// Lambertian lighting: a fixed world direction, so shading does not change with the viewpoint.
+const AMBIENT: f32 = 0.6;
+const DIFFUSE: f32 = 0.4;
+const LIGHT_DIRECTION: [f64; 3] = [0.3, -0.5, 0.8];
+
+/// A world-space triangle with its texture mapping, precomputed for the renderer.
+pub(crate) struct Triangle {
+    pub vertices: [Point3<f64>; 3],
+    /// Unit normal `n` and offset `d` of the supporting plane: `n . p = d`.
+    pub normal: Vector3<f64>,
+    pub offset: f64,
+    /// Texel coordinates are affine on the plane: `tx = grad_x . p + base_x` (texel units, texel
+    /// centres at integers once 0.5 is subtracted), likewise `ty`.
+    pub grad_x: Vector3<f64>,
+    pub base_x: f64,
+    pub grad_y: Vector3<f64>,
+    pub base_y: f64,
+    pub texture: u32,
+    /// Lighting factor applied to the texture colour.
+    pub shade: f32,
+}
+
+/// A renderable scene: triangles, their textures and a default viewpoint.
+pub struct Scene {
+    name: String,
+    triangles: Vec<Triangle>,
+    textures: Vec<Texture>,
+    default_world_from_camera: Isometry3<f64>,
+}
+
+impl Scene {
+    /// Names accepted by [`Scene::builtin`].
+    pub const NAMES: &'static [&'static str] = &["desk", "shelf", "wall"];
+
+    /// Builds a built-in scene; textures are determined by `seed`.
+    pub fn builtin(name: &str, seed: u64) -> Result<Scene, SimError> {
+        let mut b = Builder::new(seed);
+        let eye_target = match name {
+            "desk" => build_desk(&mut b),
+            "shelf" => build_shelf(&mut b),
+            "wall" => build_wall(&mut b),
+            _ => return Err(SimError::UnknownScene { name: name.to_owned(), known: Self::NAMES }),
+        };
+        Ok(Scene {
+            name: name.to_owned(),
+            triangles: b.triangles,
+            textures: b.textures,
+            default_world_from_camera: look_at(eye_target.0, eye_target.1),
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The camera pose (OpenCV camera frame in the world) looking at the scene's interesting part.
+    pub fn default_world_from_camera(&self) -> Isometry3<f64> {
+        self.default_world_from_camera
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// Distance along `direction` (world frame, need not be unit: the result is in its units) to
+    /// the nearest surface hit from `origin`. A brute-force reference for tests, not for rendering.
+    pub fn ray_cast(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<f64> {
+        self.triangles
+            .iter()
+            .filter_map(|t| ray_triangle(origin, direction, &t.vertices))
+            .min_by(f64::total_cmp)
+    }
+
+    pub(crate) fn triangles(&self) -> &[Triangle] {
+        &self.triangles
+    }
+
+    pub(crate) fn textures(&self) -> &[Texture] {
+        &self.textures
+    }
+}
+
+/// Möller–Trumbore; hits at parameter t > 0 only.
+fn ray_triangle(o: &Point3<f64>, d: &Vector3<f64>, v: &[Point3<f64>; 3]) -> Option<f64> {
+    let e1 = v[1] - v[0];
+    let e2 = v[2] - v[0];
+    let p = d.cross(&e2);
+    let det = e1.dot(&p);
+    if det.abs() < 1e-15 {
+        return None;
+    }
+    let s = o - v[0];
+    let a = s.dot(&p) / det;
+    let q = s.cross(&e1);
+    let b = d.dot(&q) / det;
+    if a < 0.0 || b < 0.0 || a + b > 1.0 {
+        return None;
+    }
+    let t = e2.dot(&q) / det;
+    (t > 0.0).then_some(t)
+}
+
+/// World-from-camera for a camera at `eye` looking at `target`, image rows parallel to the floor.
+fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Isometry3<f64> {
+    let forward = (target - eye).normalize();
+    let right = forward.cross(&Vector3::z()).normalize();
+    let down = forward.cross(&right);
+    let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
+    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rotation))
+}
+
+/// Point `i` of `n` steps from `a` to `b`, computed identically whichever end it starts from, so
+/// faces sharing an edge share its vertices bit for bit (no cracks between them).
+fn edge_point(a: &Point3<f64>, b: &Point3<f64>, i: usize, n: usize) -> Point3<f64> {
+    match (2 * i).cmp(&n) {
+        std::cmp::Ordering::Less => a + (b - a) * (i as f64 / n as f64),
+        std::cmp::Ordering::Equal => Point3::from((a.coords + b.coords) * 0.5),
+        std::cmp::Ordering::Greater => b + (a - b) * ((n - i) as f64 / n as f64),
+    }
+}
+
+fn cells(length: f64) -> usize {
+    ((length / MAX_CELL).ceil() as usize).max(1)
+}
+
+fn texture_side(length: f64, texel: f64) -> usize {
+    ((length / texel).round() as usize).clamp(MIN_TEXTURE_SIDE, MAX_TEXTURE_SIDE)
+}
+
+/// A solid box, rotated about the vertical through its centre.
+struct Block {
+    centre: Point3<f64>,
+    half: Vector3<f64>,
+    yaw: f64,
+}
+
+impl Block {
+    fn new(min: [f64; 3], max: [f64; 3]) -> Self {
+        let (min, max) = (Vector3::from(min), Vector3::from(max));
+        Block { centre: Point3::from((min + max) * 0.5), half: (max - min) * 0.5, yaw: 0.0 }
+    }
+
+    fn yawed(mut self, yaw_deg: f64) -> Self {
+        self.yaw = yaw_deg.to_radians();
+        self
+    }
+
+    fn corner(&self, sx: f64, sy: f64, sz: f64) -> Point3<f64> {
+        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw);
+        self.centre + r * Vector3::new(sx * self.half.x, sy * self.half.y, sz * self.half.z)
+    }
+}
+
+/// Which faces of a block to emit (a box on a surface needs no bottom, a brick no back).
+#[derive(Clone, Copy)]
+struct Faces {
+    bottom: bool,
+    back: bool,
+}
+
+const ALL_FACES: Faces = Faces { bottom: true, back: true };
+const NO_BOTTOM: Faces = Faces { bottom: false, back: true };
+const NO_BACK: Faces = Faces { bottom: true, back: false };
+
+struct Builder {
+    rng: ChaCha8Rng,
+    triangles: Vec<Triangle>,
+    textures: Vec<Texture>,
+}
+
+impl Builder {
+    fn new(seed: u64) -> Self {
+        Builder { rng: ChaCha8Rng::seed_from_u64(seed), triangles: Vec::new(), textures: Vec::new() }
+    }
+
+    /// A style around `base` with random variation: every surface looks different.
+    fn style(&mut self, base: [f32; 3], contrast: f32, shapes: f32, print: f32) -> Style {
+        let jitter = 25.0;
+        let base = base.map(|c| (c + self.rng.random_range(-jitter..jitter)).clamp(40.0, 225.0));
+        Style { base, contrast, shapes, print }
+    }
+
+    fn texture(&mut self, width: usize, height: usize, style: &Style) -> u32 {
+        let seed = self.rng.random();
+        self.textures.push(Texture::generate(width, height, seed, style));
+        (self.textures.len() - 1) as u32
+    }
+
+    /// A parallelogram face with corners `c00`, `c10 = c00 + u`, `c01 = c00 + v`, `c11`, one texture
+    /// of texel size `texel` stretched over it, subdivided into cells of at most [`MAX_CELL`].
+    fn quad(&mut self, c: [Point3<f64>; 4], texel: f64, style: &Style) {
+        let [c00, c10, c01, c11] = c;
+        let (len_u, len_v) = ((c10 - c00).norm(), (c01 - c00).norm());
+        let (nu, nv) = (cells(len_u), cells(len_v));
+        let texture = self.texture(texture_side(len_u, texel), texture_side(len_v, texel), style);
+        let (tw, th) = {
+            let t = &self.textures[texture as usize];
+            (t.width() as f64, t.height() as f64)
+        };
+        let point = |i: usize, j: usize| -> Point3<f64> {
+            if j == 0 {
+                edge_point(&c00, &c10, i, nu)
+            } else if j == nv {
+                edge_point(&c01, &c11, i, nu)
+            } else if i == 0 {
+                edge_point(&c00, &c01, j, nv)
+            } else if i == nu {
+                edge_point(&c10, &c11, j, nv)
+            } else {
+                c00 + (c10 - c00) * (i as f64 / nu as f64) + (c01 - c00) * (j as f64 / nv as f64)
+            }
+        };
+        let eu = c10 - c00;
+        let ev = c01 - c00;
+        let normal = eu.cross(&ev).normalize();
+        // Texel coordinates from the dual basis of (eu, ev) in the face plane.
+        let gram = nalgebra::Matrix2::new(eu.dot(&eu), eu.dot(&ev), eu.dot(&ev), ev.dot(&ev));
+        let Some(inv) = gram.try_inverse() else { return };
+        let dual_u = eu * inv[(0, 0)] + ev * inv[(0, 1)];
+        let dual_v = eu * inv[(1, 0)] + ev * inv[(1, 1)];
+        let grad_x = dual_u * tw;
+        let grad_y = dual_v * th;
+        let base_x = -grad_x.dot(&c00.coords);
+        let base_y = -grad_y.dot(&c00.coords);
+        let light = Vector3::from(LIGHT_DIRECTION).normalize();
+        let shade = AMBIENT + DIFFUSE * normal.dot(&light).abs() as f32;
+        for j in 0..nv {
+            for i in 0..nu {
+                let (p00, p10, p01, p11) = (point(i, j), point(i + 1, j), point(i, j + 1), point(i + 1, j + 1));
+                for vertices in [[p00, p10, p11], [p00, p11, p01]] {
+                    self.triangles.push(Triangle {
+                        vertices,
+                        normal,
+                        offset: normal.dot(&c00.coords),
+                        grad_x,
+                        base_x,
+                        grad_y,
+                        base_y,
+                        texture,
+                        shade,
+                    });
+                }
+            }
+        }
+    }
+
+    fn block(&mut self, block: &Block, faces: Faces, texel: f64, style: &Style) {
+        let k = |sx, sy, sz| block.corner(sx, sy, sz);
+        let s = style;
+        // Each face as (c00, c10, c01, c11); the back face is +y (away from the default views).
+        self.quad([k(-1., -1., 1.), k(1., -1., 1.), k(-1., 1., 1.), k(1., 1., 1.)], texel, s);
+        self.quad([k(-1., -1., 1.), k(1., -1., 1.), k(-1., -1., -1.), k(1., -1., -1.)], texel, s);
+        self.quad([k(-1., -1., 1.), k(-1., 1., 1.), k(-1., -1., -1.), k(-1., 1., -1.)], texel, s);
+        self.quad([k(1., -1., 1.), k(1., 1., 1.), k(1., -1., -1.), k(1., 1., -1.)], texel, s);
+        if faces.back {
+            self.quad([k(-1., 1., 1.), k(1., 1., 1.), k(-1., 1., -1.), k(1., 1., -1.)], texel, s);
+        }
+        if faces.bottom {
+            self.quad([k(-1., -1., -1.), k(1., -1., -1.), k(-1., 1., -1.), k(1., 1., -1.)], texel, s);
+        }
+    }
+
+    /// A vertical prism with `segments` sides (a cylinder, near enough): one texture round the side.
+    fn prism(&mut self, base: Point3<f64>, radius: f64, height: f64, segments: usize, texel: f64, style: &Style) {
+        let ring = |z: f64| -> Vec<Point3<f64>> {
+            (0..segments)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / segments as f64;
+                    base + Vector3::new(radius * a.cos(), radius * a.sin(), z)
+                })
+                .collect()
+        };
+        let (bottom, top) = (ring(0.0), ring(height));
+        let circumference = std::f64::consts::TAU * radius;
+        let side_texture = self.texture(texture_side(circumference, texel), texture_side(height, texel), style);
+        let tw = self.textures[side_texture as usize].width() as f64 / segments as f64;
+        let th = self.textures[side_texture as usize].height() as f64;
+        let light = Vector3::from(LIGHT_DIRECTION).normalize();
+        for i in 0..segments {
+            let j = (i + 1) % segments;
+            let (b0, b1, t0, t1) = (bottom[i], bottom[j], top[i], top[j]);
+            let eu = b1 - b0;
+            let ev = t0 - b0;
+            let normal = eu.cross(&ev).normalize();
+            // Sides are rectangles: the texel gradients are the scaled, orthogonal edge directions.
+            let grad_x = eu / eu.norm_squared() * tw;
+            let grad_y = -ev / ev.norm_squared() * th;
+            let base_x = i as f64 * tw - grad_x.dot(&b0.coords);
+            let base_y = th - grad_y.dot(&b0.coords);
+            let shade = AMBIENT + DIFFUSE * normal.dot(&light).abs() as f32;
+            for vertices in [[b0, b1, t1], [b0, t1, t0]] {
+                self.triangles.push(Triangle {
+                    vertices,
+                    normal,
+                    offset: normal.dot(&b0.coords),
+                    grad_x,
+                    base_x,
+                    grad_y,
+                    base_y,
+                    texture: side_texture,
+                    shade,
+                });
+            }
+        }
+        let cap_texture = self.texture(texture_side(2.0 * radius, texel), texture_side(2.0 * radius, texel), style);
+        let side = self.textures[cap_texture as usize].width() as f64;
+        let centre = base + Vector3::new(0.0, 0.0, height);
+        let grad_x = Vector3::x() * side / (2.0 * radius);
+        let grad_y = -Vector3::y() * side / (2.0 * radius);
+        let base_x = 0.5 * side - grad_x.dot(&centre.coords);
+        let base_y = 0.5 * side - grad_y.dot(&centre.coords);
+        let shade = AMBIENT + DIFFUSE * light.z.abs() as f32;
+        for i in 0..segments {
+            self.triangles.push(Triangle {
+                vertices: [centre, top[i], top[(i + 1) % segments]],
+                normal: Vector3::z(),
+                offset: centre.z,
+                grad_x,
+                base_x,
+                grad_y,
+                base_y,
+                texture: cap_texture,
+                shade,
+            });
+        }
+    }
+
+    /// A closed room `[min, max]` seen from inside. Faces overlap past the edges by
+    /// [`ROOM_OVERLAP`]; `texels` gives (floor, ceiling, north, south, west, east).
+    fn room(&mut self, min: [f64; 3], max: [f64; 3], texels: [f64; 6], styles: [&Style; 6]) {
+        let o = ROOM_OVERLAP;
+        let (x0, y0, z0) = (min[0] - o, min[1] - o, min[2] - o);
+        let (x1, y1, z1) = (max[0] + o, max[1] + o, max[2] + o);
+        let p = |x, y, z| Point3::new(x, y, z);
+        let (fx0, fy0, fz0, fx1, fy1, fz1) = (min[0], min[1], min[2], max[0], max[1], max[2]);
+        self.quad([p(x0, y0, fz0), p(x1, y0, fz0), p(x0, y1, fz0), p(x1, y1, fz0)], texels[0], styles[0]);
+        self.quad([p(x0, y1, fz1), p(x1, y1, fz1), p(x0, y0, fz1), p(x1, y0, fz1)], texels[1], styles[1]);
+        self.quad([p(x0, fy1, z1), p(x1, fy1, z1), p(x0, fy1, z0), p(x1, fy1, z0)], texels[2], styles[2]);
+        self.quad([p(x1, fy0, z1), p(x0, fy0, z1), p(x1, fy0, z0), p(x0, fy0, z0)], texels[3], styles[3]);
+        self.quad([p(fx0, y0, z1), p(fx0, y1, z1), p(fx0, y0, z0), p(fx0, y1, z0)], texels[4], styles[4]);
+        self.quad([p(fx1, y1, z1), p(fx1, y0, z1), p(fx1, y1, z0), p(fx1, y0, z0)], texels[5], styles[5]);
+    }
+}
+
+/// Geometry (object placement) is the same for every seed: only textures follow the seed.
+const LAYOUT_SEED: u64 = 0x5ce0e;
+/// Texel size of mid-distance surfaces (about 2 m away at the default viewpoint), metres.
+const MID_TEXEL: f64 = 0.0025;
+
+/// Surface looks as (base colour, contrast, shape density, print density).
+type Look = ([f32; 3], f32, f32, f32);
+const PAINT: Look = ([200.0, 192.0, 180.0], 45.0, 0.6, 0.05);
+const FLOOR: Look = ([130.0, 110.0, 90.0], 55.0, 0.8, 0.02);
+const WOOD: Look = ([165.0, 125.0, 85.0], 50.0, 1.0, 0.05);
+const PRINTED: Look = ([190.0, 180.0, 170.0], 45.0, 1.5, 0.6);
+const PLASTIC: Look = ([90.0, 120.0, 160.0], 40.0, 1.2, 0.2);
+const CARDBOARD: Look = ([175.0, 140.0, 100.0], 45.0, 0.8, 0.4);
+const METAL: Look = ([140.0, 145.0, 150.0], 40.0, 0.8, 0.1);
+const BRICK: Look = ([160.0, 85.0, 60.0], 55.0, 0.8, 0.02);
+const GLASS: Look = ([70.0, 85.0, 100.0], 35.0, 0.8, 0.05);
+
+impl Builder {
+    fn look(&mut self, look: Look) -> Style {
+        self.style(look.0, look.1, look.2, look.3)
+    }
+
+    fn room_with(&mut self, min: [f64; 3], max: [f64; 3], north_texel: f64) {
+        let styles = [FLOOR, PAINT, PAINT, PAINT, PAINT, PAINT].map(|l| self.look(l));
+        let texels = [COARSE_TEXEL, COARSE_TEXEL, north_texel, COARSE_TEXEL, COARSE_TEXEL, COARSE_TEXEL];
+        self.room(min, max, texels, [&styles[0], &styles[1], &styles[2], &styles[3], &styles[4], &styles[5]]);
+    }
+
+    fn block_with(&mut self, block: Block, faces: Faces, texel: f64, look: Look) {
+        let style = self.look(look);
+        self.block(&block, faces, texel, &style);
+    }
+
+    fn prism_with(&mut self, base: [f64; 3], radius: f64, height: f64, texel: f64, look: Look) {
+        /// Sides of a prism standing in for a cylinder.
+        const SEGMENTS: usize = 20;
+        let style = self.look(look);
+        self.prism(Point3::from(base), radius, height, SEGMENTS, texel, &style);
+    }
+}
+
+/// A room with a desk: monitor, keyboard, books, mug, can, papers, a box, a poster. Returns the
+/// default eye and target.
+fn build_desk(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
+    b.room_with([-2.0, -1.5, 0.0], [2.0, 1.6, 2.5], COARSE_TEXEL);
+    let (top, fine) = (0.76, FINE_TEXEL);
+    b.block_with(Block::new([-0.75, 0.55, 0.72], [0.75, 1.35, top]), ALL_FACES, fine, WOOD);
+    for (x, y) in [(-0.72, 0.58), (0.67, 0.58), (-0.72, 1.27), (0.67, 1.27)] {
+        b.block_with(Block::new([x, y, 0.0], [x + 0.05, y + 0.05, 0.72]), NO_BOTTOM, COARSE_TEXEL, METAL);
+    }
+    b.block_with(Block::new([-0.7, 1.28, 0.3], [0.7, 1.3, 0.72]), ALL_FACES, COARSE_TEXEL, WOOD);
+    // Monitor: foot, neck, screen.
+    b.block_with(Block::new([-0.1, 1.1, top], [0.1, 1.25, top + 0.015]), NO_BOTTOM, fine, METAL);
+    b.block_with(Block::new([-0.025, 1.18, top + 0.015], [0.025, 1.21, 0.98]), ALL_FACES, fine, METAL);
+    b.block_with(Block::new([-0.3, 1.12, 0.95], [0.3, 1.16, 1.28]).yawed(-4.0), ALL_FACES, fine, PRINTED);
+    // Keyboard with keys in relief.
+    b.block_with(Block::new([-0.22, 0.62, top], [0.22, 0.78, top + 0.02]), NO_BOTTOM, fine, PLASTIC);
+    const KEY: f64 = 0.024;
+    const KEY_PITCH: f64 = 0.03;
+    for row in 0..4 {
+        for col in 0..14 {
+            let (x, y) = (-0.21 + col as f64 * KEY_PITCH, 0.635 + row as f64 * KEY_PITCH);
+            b.block_with(Block::new([x, y, top + 0.02], [x + KEY, y + KEY, top + 0.028]), NO_BOTTOM, fine, PLASTIC);
+        }
+    }
+    // A stack of books, each turned a little.
+    for (i, yaw) in [8.0, -5.0, 14.0].iter().enumerate() {
+        let z = top + 0.035 * i as f64;
+        b.block_with(Block::new([-0.62, 0.68, z], [-0.36, 0.88, z + 0.035]).yawed(*yaw), NO_BOTTOM, fine, PRINTED);
+    }
+    b.prism_with([0.36, 0.78, top], 0.04, 0.1, fine, PRINTED);
+    b.prism_with([0.55, 1.02, top], 0.033, 0.12, fine, METAL);
+    b.block_with(Block::new([0.03, 0.84, top], [0.24, 1.14, top + 0.0015]).yawed(12.0), NO_BOTTOM, fine, PRINTED);
+    b.block_with(Block::new([-0.55, 1.0, top], [-0.3, 1.2, top + 0.12]).yawed(-20.0), NO_BOTTOM, fine, CARDBOARD);
+    b.block_with(Block::new([0.25, 1.1, top], [0.45, 1.25, top + 0.08]).yawed(25.0), NO_BOTTOM, fine, PRINTED);
+    b.block_with(Block::new([-0.6, 1.585, 1.3], [0.05, 1.6, 1.95]), NO_BACK, MID_TEXEL, PRINTED);
+    (Point3::new(0.1, -0.1, 1.35), Point3::new(0.0, 1.0, 0.8))
+}
+
+/// A shelving unit with open bins holding boxes and cans, as in picking and stowing.
+fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
+    b.room_with([-2.0, -1.0, 0.0], [2.0, 2.0, 2.6], MID_TEXEL);
+    let (x0, x1, y0, y1) = (-0.7, 0.7, 1.55, 1.95);
+    const PANEL: f64 = 0.02;
+    const HEIGHT: f64 = 1.9;
+    b.block_with(Block::new([x0, y0, 0.0], [x0 + PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
+    b.block_with(Block::new([x1 - PANEL, y0, 0.0], [x1, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
+    b.block_with(Block::new([x0 + PANEL, y1 - PANEL, 0.0], [x1 - PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
+    let mut layout = ChaCha8Rng::seed_from_u64(LAYOUT_SEED);
+    for level in [0.1, 0.55, 1.0, 1.45, 1.86] {
+        b.block_with(Block::new([x0 + PANEL, y0, level], [x1 - PANEL, y1 - PANEL, level + PANEL]), ALL_FACES, MID_TEXEL, WOOD);
+        if level > 1.8 {
+            continue;
+        }
+        // Three open bins per plank: floor, low front lip, high back and sides.
+        const WALL: f64 = 0.008;
+        const BIN_WIDTH: f64 = 0.42;
+        let z = level + PANEL;
+        for i in 0..3 {
+            let bx = x0 + PANEL + 0.02 + i as f64 * (BIN_WIDTH + 0.02);
+            let (bx1, by0, by1) = (bx + BIN_WIDTH, y0 + 0.02, y1 - PANEL - 0.01);
+            let depth = 0.2;
+            b.block_with(Block::new([bx, by0, z], [bx1, by1, z + WALL]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            b.block_with(Block::new([bx, by0, z], [bx1, by0 + WALL, z + 0.1]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            b.block_with(Block::new([bx, by1 - WALL, z], [bx1, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            b.block_with(Block::new([bx, by0, z], [bx + WALL, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            b.block_with(Block::new([bx1 - WALL, by0, z], [bx1, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            for _ in 0..layout.random_range(2..5) {
+                let (w, d, h): (f64, f64, f64) = (layout.random_range(0.05..0.14), layout.random_range(0.05..0.14), layout.random_range(0.04..0.3));
+                let cx = layout.random_range(bx + WALL + 0.08..bx1 - WALL - 0.08);
+                let cy = layout.random_range(by0 + 0.08..by1 - 0.08);
+                let zb = z + WALL;
+                if layout.random_bool(0.3) {
+                    b.prism_with([cx, cy, zb], 0.5 * w.min(d), h, FINE_TEXEL, PRINTED);
+                } else {
+                    let yaw = layout.random_range(-30.0..30.0);
+                    let block = Block::new([cx - 0.5 * w, cy - 0.5 * d, zb], [cx + 0.5 * w, cy + 0.5 * d, zb + h]).yawed(yaw);
+                    b.block_with(block, NO_BOTTOM, FINE_TEXEL, if layout.random_bool(0.5) { CARDBOARD } else { PRINTED });
+                }
+            }
+        }
+    }
+    (Point3::new(0.15, 0.45, 1.25), Point3::new(0.0, 1.75, 0.85))
+}
+
+/// A brick facade with protruding bricks, framed windows with sills and a drain pipe.
+fn build_wall(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
+    const FACADE_Y: f64 = 2.3;
+    b.room_with([-3.0, -1.0, 0.0], [3.0, FACADE_Y, 3.0], MID_TEXEL);
+    let windows = [(-1.2, -0.5, 1.0, 2.0), (0.3, 1.0, 1.0, 2.0)];
+    const FRAME: f64 = 0.05;
+    const FRAME_DEPTH: f64 = 0.04;
+    let fy = FACADE_Y;
+    for &(wx0, wx1, wz0, wz1) in &windows {
+        b.block_with(Block::new([wx0, fy - 0.003, wz0], [wx1, fy, wz1]), NO_BACK, MID_TEXEL, GLASS);
+        let frame = |x0: f64, x1: f64, z0: f64, z1: f64| Block::new([x0, fy - FRAME_DEPTH, z0], [x1, fy, z1]);
+        let mid = 0.5 * (wx0 + wx1);
+        for block in [
+            frame(wx0 - FRAME, wx0, wz0, wz1),
+            frame(wx1, wx1 + FRAME, wz0, wz1),
+            frame(wx0 - FRAME, wx1 + FRAME, wz1, wz1 + FRAME),
+            frame(mid - 0.5 * FRAME, mid + 0.5 * FRAME, wz0, wz1),
+            frame(wx0, wx1, 0.5 * (wz0 + wz1), 0.5 * (wz0 + wz1) + 0.5 * FRAME),
+        ] {
+            b.block_with(block, NO_BACK, MID_TEXEL, PAINT);
+        }
+        b.block_with(Block::new([wx0 - 0.1, fy - 0.09, wz0 - 0.05], [wx1 + 0.1, fy, wz0]), NO_BACK, MID_TEXEL, METAL);
+    }
+    const BRICK_W: f64 = 0.215;
+    const BRICK_H: f64 = 0.065;
+    const MORTAR: f64 = 0.01;
+    let mut layout = ChaCha8Rng::seed_from_u64(LAYOUT_SEED);
+    let in_window = |x: f64, z: f64| {
+        windows.iter().any(|&(x0, x1, z0, z1)| {
+            x + BRICK_W > x0 - FRAME - 0.1 && x < x1 + FRAME + 0.1 && z + BRICK_H > z0 - 0.05 && z < z1 + FRAME
+        })
+    };
+    let mut z = 0.25;
+    let mut row = 0;
+    while z < 2.6 {
+        let mut x = -1.7 + if row % 2 == 0 { 0.0 } else { 0.5 * (BRICK_W + MORTAR) };
+        while x < 1.5 {
+            if !in_window(x, z) {
+                let out = layout.random_range(0.006..0.03);
+                let block = Block::new([x, fy - out, z], [x + BRICK_W, fy, z + BRICK_H]);
+                b.block_with(block, NO_BACK, MID_TEXEL, BRICK);
+            }
+            x += BRICK_W + MORTAR;
+        }
+        z += BRICK_H + MORTAR;
+        row += 1;
+    }
+    b.prism_with([0.0, fy - 0.06, 0.0], 0.04, 3.0, MID_TEXEL, METAL);
+    (Point3::new(0.4, 0.3, 1.5), Point3::new(-0.1, FACADE_Y, 1.4))
+}
