@@ -6,10 +6,14 @@ mod rig_io;
 
 use clap::Parser;
 
+const AGENT_LOG: &str = "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info";
+
 fn main() -> std::process::ExitCode {
     let cli = cmd::Cli::parse();
+    // Agents log their work; tools print their results and log only warnings unless ACR_LOG says.
+    let default = if cli.command.is_agent() { AGENT_LOG } else { "warn" };
     let filter = tracing_subscriber::EnvFilter::try_from_env("ACR_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,acr=info,acr_sim=info,acr_estimator=info,acr_controller=info,acr_platform=info,acr_camera=info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     match cmd::run(cli) {
         Ok(code) => code,

@@ -95,6 +95,19 @@ impl ZenohRig {
         }
     }
 
+    /// Length of the camera's true path over the job: millimetres and degrees, summed over the
+    /// steps between the frames captured (and the final pose).
+    pub async fn true_path(&self) -> Option<(f64, f64)> {
+        let mut seqs: Vec<_> = self.truth.keys().copied().collect();
+        seqs.sort_unstable();
+        let mut poses: Vec<_> = seqs.iter().map(|s| self.truth[s].ref_from_cur.to_isometry()).collect();
+        poses.push(self.truth().await?.ref_from_cur.to_isometry());
+        let steps = poses.windows(2).map(|w| w[0].inverse() * w[1]);
+        Some(steps.fold((0.0, 0.0), |(mm, deg), s| {
+            (mm + s.translation.vector.norm() * 1e3, deg + s.rotation.angle().to_degrees())
+        }))
+    }
+
     /// Fill the report's true errors from the truth recorded at each frame and now.
     pub async fn annotate(&self, report: &mut JobReport) {
         for record in &mut report.history {

@@ -120,8 +120,12 @@ impl Renderer {
         self.ids.clear();
         self.ids.resize(sw * sh, NO_HIT);
         self.faces.clear();
+        let t0 = std::time::Instant::now();
         self.rasterise(scene, world_from_camera, &pin, sw, sh);
-        self.resolve(scene, w, h, s)
+        let t1 = std::time::Instant::now();
+        let r = self.resolve(scene, w, h, s);
+        eprintln!("raster {:?} resolve {:?}", t1 - t0, t1.elapsed());
+        r
     }
 
     /// Pass 1: clip, project and z-buffer every triangle; keeps the nearest face per sub-sample.
@@ -355,11 +359,16 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
         let (lo, hi) = (lo as usize, hi as usize);
         let depths = &mut t.inv_z[row + lo..=row + hi];
         let ids = &mut t.ids[row + lo..=row + hi];
-        for ((x, depth), face) in (lo..=hi).zip(depths).zip(ids) {
-            let iz = inv_z[0] * x as f32 + z_row;
-            let nearer = iz > *depth;
-            *depth = if nearer { iz } else { *depth };
-            *face = if nearer { id } else { *face };
+        let mut xf = lo as f32;
+        for (depth, face) in depths.iter_mut().zip(ids.iter_mut()) {
+            let iz = inv_z[0] * xf + z_row;
+            if iz > *depth {
+                *depth = iz;
+                *face = id;
+            }
+            xf += 1.0;
         }
+        COUNT.fetch_add(hi - lo + 1, std::sync::atomic::Ordering::Relaxed);
     }
 }
+pub static COUNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);

@@ -1,16 +1,18 @@
 //! `acr demo`: the whole job in one process over an embedded Zenoh peer on loopback: a sim rig,
 //! an estimator and a controller; reference capture, a perturbation, relocalization, summary.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use acr_estimator::agent::AgentConfig;
 use acr_platform::PlatformLimits;
 use acr_protocol::net::ZenohArgs;
 use acr_protocol::MotionOutcome;
+use acr_sim::RigConfig;
 use clap::Args;
+use zenoh::Session;
 
-use super::relocalize::{print_summary, relocalize, write_json, JobArgs};
+use super::relocalize::{print_summary, relocalize, write_json, JobArgs, Outcome};
 use super::sim::RigArgs;
 use crate::rig_io::{capture_frame, send_motion, Timeouts};
 
@@ -25,6 +27,13 @@ pub struct DemoArgs {
     pub rig: RigArgs,
     #[command(flatten)]
     pub job: JobArgs,
+    #[command(flatten)]
+    pub perturbation: Perturbation,
+}
+
+/// The hand motion that takes the rig away from the reference pose.
+#[derive(Args, Debug, Clone, serde::Deserialize)]
+pub struct Perturbation {
     /// Perturbation: rotation angle (degrees) about --axis ...
     #[arg(long, default_value_t = 12.0)]
     pub rotate_deg: f64,
@@ -35,46 +44,79 @@ pub struct DemoArgs {
     pub translate_mm: [f64; 3],
 }
 
-pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
-    let session = ZenohArgs::isolated().open().await?;
-    let cfg = args.rig.config(0)?;
-    let sim = {
-        let session = session.clone();
-        tokio::spawn(async move { acr_sim::agent::serve_rig(&session, DEMO_RIG, cfg, PlatformLimits::default()).await })
-    };
-    let estimator = {
-        let session = session.clone();
-        tokio::spawn(async move { acr_estimator::agent::serve(&session, AgentConfig::default()).await })
-    };
-    let outcome = job(&session, args).await;
-    sim.abort();
-    estimator.abort();
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    outcome
+/// A session with an estimator agent running in it; agents stop when it is dropped.
+pub struct Lab {
+    pub session: Session,
+    estimator: tokio::task::JoinHandle<anyhow::Result<()>>,
 }
 
-async fn job(session: &zenoh::Session, args: &DemoArgs) -> anyhow::Result<ExitCode> {
-    let timeouts = Timeouts::default();
-    let reference = capture_frame(session, DEMO_RIG, false, &timeouts).await?;
-    let ref_path = args.out.join("reference.png");
-    super::capture::write_reference(&ref_path, &reference.rgb, &reference.intrinsics)?;
-    println!("1. reference captured: {}", ref_path.display());
+impl Lab {
+    pub async fn start() -> anyhow::Result<Lab> {
+        let session = ZenohArgs::isolated().open().await?;
+        let s = session.clone();
+        let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, AgentConfig::default()).await });
+        Ok(Lab { session, estimator })
+    }
 
-    let perturbation = super::motion::hand_motion(args.rotate_deg, args.axis, args.translate_mm)?;
-    let moved = send_motion(session, DEMO_RIG, &perturbation, &timeouts).await?;
+    /// One episode on a fresh sim rig: reference, perturbation, relocalization.
+    pub async fn episode(
+        &self,
+        rig: &str,
+        config: RigConfig,
+        perturbation: &Perturbation,
+        job: &JobArgs,
+        reference_out: Option<&Path>,
+        progress: bool,
+    ) -> anyhow::Result<Outcome> {
+        let session = self.session.clone();
+        let id = rig.to_string();
+        let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
+        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, progress).await;
+        sim.abort();
+        outcome
+    }
+
+    pub async fn close(self) -> anyhow::Result<()> {
+        self.estimator.abort();
+        self.session.close().await.map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+async fn run_episode(
+    session: &Session,
+    rig: &str,
+    perturbation: &Perturbation,
+    job: &JobArgs,
+    reference_out: Option<&Path>,
+    progress: bool,
+) -> anyhow::Result<Outcome> {
+    let timeouts = Timeouts::default();
+    let reference = capture_frame(session, rig, false, &timeouts).await?;
+    if let Some(path) = reference_out {
+        super::capture::write_reference(path, &reference.rgb, &reference.intrinsics)?;
+    }
+    let p = perturbation;
+    let motion = super::motion::hand_motion(p.rotate_deg, p.axis, p.translate_mm)?;
+    let moved = send_motion(session, rig, &motion, &timeouts).await?;
     if moved.outcome == MotionOutcome::Refused {
         anyhow::bail!("the perturbation was refused: {}", moved.reason);
     }
-    println!(
-        "2. rig moved away: {:.1} deg about {:?}, {:?} mm",
-        args.rotate_deg, args.axis, args.translate_mm
-    );
+    if progress {
+        println!("rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}", p.rotate_deg, p.axis, p.translate_mm, job.strategy);
+    }
+    relocalize(session, rig, reference.rgb, reference.intrinsics, job, progress).await
+}
 
-    println!("3. relocalizing with {}", args.job.strategy);
-    let report = relocalize(session, DEMO_RIG, reference.rgb, reference.intrinsics, &args.job, true).await?;
+pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
+    let lab = Lab::start().await?;
+    let reference = args.out.join("reference.png");
+    let outcome =
+        lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), true).await;
+    lab.close().await?;
+    let report = outcome?.report;
     print_summary(&report);
     let summary = args.out.join("summary.json");
     write_json(&summary, &report)?;
-    println!("summary written to {}", summary.display());
+    println!("reference image {}, summary {}", reference.display(), summary.display());
     Ok(if report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

@@ -1,5 +1,7 @@
 //! The subcommands. Each module holds one subcommand's `Args` and its `run`.
 
+#[cfg(feature = "estimator")]
+mod bench;
 mod capture;
 #[cfg(feature = "estimator")]
 mod demo;
@@ -37,9 +39,24 @@ pub enum Command {
     Move(motion::MoveArgs),
     /// Move the rig back to the pose of a reference image.
     Relocalize(relocalize::RelocalizeArgs),
+    /// Relocalization episodes in the sim per strategy, with a comparison table.
+    #[cfg(feature = "estimator")]
+    Bench(bench::BenchArgs),
     /// The whole job in one process: a sim rig, an estimator and a controller on loopback.
     #[cfg(feature = "estimator")]
     Demo(demo::DemoArgs),
+}
+
+impl Command {
+    /// A long-running agent (as opposed to a tool that prints a result and exits).
+    pub fn is_agent(&self) -> bool {
+        match self {
+            Command::Sim(args) => args.render.is_none(),
+            #[cfg(feature = "estimator")]
+            Command::Estimator(_) => true,
+            _ => false,
+        }
+    }
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -54,6 +71,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Relocalize(args) => relocalize::run(&cli.zenoh, &args).await,
             #[cfg(feature = "estimator")]
             Command::Demo(args) => demo::run(&args).await,
+            #[cfg(feature = "estimator")]
+            Command::Bench(args) => bench::run(&args).await,
         }
     })
 }

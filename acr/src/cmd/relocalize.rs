@@ -50,7 +50,14 @@ impl JobArgs {
     }
 }
 
-/// Run one job on `rig` toward `reference` and return its report (with truth for sim rigs).
+/// A finished job: the controller's report (with truth for sim rigs) and, for sim rigs, the
+/// camera's true path length (mm, degrees).
+pub struct Outcome {
+    pub report: JobReport,
+    pub path: Option<(f64, f64)>,
+}
+
+/// Run one job on `rig` toward `reference`.
 pub async fn relocalize(
     session: &Session,
     rig: &str,
@@ -58,7 +65,7 @@ pub async fn relocalize(
     intrinsics: Intrinsics,
     job: &JobArgs,
     progress: bool,
-) -> anyhow::Result<JobReport> {
+) -> anyhow::Result<Outcome> {
     let mut strategy = strategy_by_name(&job.strategy, &job.strategy_config())?;
     let timeouts = Timeouts::default();
     let registration = ReferenceRegistration {
@@ -77,7 +84,7 @@ pub async fn relocalize(
     let state = platform_state(session, rig, timeouts.motion).await?;
     let mut report = run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
     io.annotate(&mut report).await;
-    Ok(report)
+    Ok(Outcome { report, path: io.true_path().await })
 }
 
 async fn wait_for_estimator(session: &Session, io: &mut ZenohRig, rig: &str, strategy: &str, wait: Duration) -> anyhow::Result<()> {
@@ -123,10 +130,18 @@ pub fn print_summary(r: &JobReport) {
 }
 
 pub fn write_json(path: &Path, report: &JobReport) -> anyhow::Result<()> {
+    write_json_value(path, report)
+}
+
+/// Write `value` as pretty JSON, creating the folder; written to a temporary file and renamed so a
+/// crash never leaves half a summary.
+pub fn write_json_value(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
-    std::fs::write(path, serde_json::to_string_pretty(report)?)?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)?)?;
+    std::fs::rename(&tmp, path)?;
     Ok(())
 }
 
@@ -139,7 +154,7 @@ pub async fn run(zenoh: &ZenohArgs, args: &RelocalizeArgs) -> anyhow::Result<Exi
     } else {
         capture_frame(&session, &args.rig, false, &Timeouts::default()).await?.intrinsics
     };
-    let report = relocalize(&session, &args.rig, reference, intrinsics, &args.job, true).await?;
+    let report = relocalize(&session, &args.rig, reference, intrinsics, &args.job, true).await?.report;
     print_summary(&report);
     if let Some(path) = &args.json {
         write_json(path, &report)?;

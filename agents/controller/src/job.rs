@@ -47,7 +47,11 @@ pub trait RigIo {
     /// A frame taken after motion `after_motion` was acknowledged (0 = before any motion).
     fn capture(&mut self, after_motion: u64) -> impl Future<Output = Result<Frame, IoError>> + Send;
     /// The pose of `frame` relative to the job's reference, by `method`.
-    fn estimate(&mut self, frame: &Frame, method: Method) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
+    fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+    ) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
     /// Send a hand motion and wait for the platform's answer (after it settled).
     fn execute(&mut self, command: MotionCommand) -> impl Future<Output = Result<MotionResult, IoError>> + Send;
     /// Publish progress; best effort.
@@ -256,7 +260,10 @@ impl<'a, I: RigIo> Job<'a, I> {
             return Err(format!("frame from rig {:?}, expected {:?}", frame.rig, self.rig));
         }
         if frame.after_motion != self.last_ack {
-            return Err(format!("stale frame {}: taken after motion {}, expected {}", frame.seq, frame.after_motion, self.last_ack));
+            return Err(format!(
+                "stale frame {}: taken after motion {}, expected {}",
+                frame.seq, frame.after_motion, self.last_ack
+            ));
         }
         match self.last_frame_seq {
             Some(seq) if frame.seq <= seq => Err(format!("frame {} is not newer than frame {seq}", frame.seq)),

@@ -6,7 +6,7 @@ use acr_protocol::{
     now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Method,
     MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, StageTimings, PROTOCOL_VERSION,
 };
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, UnitSphere};
@@ -48,7 +48,7 @@ impl Noise {
 pub struct ModelConfig {
     /// The camera's pose in the hand frame (`X`), unknown to the controller.
     pub hand_from_camera: Isometry3<f64>,
-    /// EPnP + refinement: 0.02 deg / 0.3 mm, the order seen on rendered 640x480 scenes at 1-2.5 m.
+    /// EPnP + refinement: 0.02 deg / 0.3 mm, an assumed order for 640x480 scenes at 1-2.5 m.
     pub epnp_noise: Noise,
     /// Five-point: noise added to the true translation before it is normalised to a direction.
     pub five_point_noise: Noise,
@@ -157,9 +157,9 @@ impl GeometryModel {
     /// What the estimator would say by `method`: the true pose plus the method's noise (the
     /// translation a unit direction for five-point), with the true AFD.
     pub fn observe(&mut self, method: Method) -> Result<Observation, EstimateError> {
-        let (afd_px, visible) = self.afd_px().ok_or_else(|| {
-            EstimateError::new(EstimateErrorCode::TooFewInliers, "too few scene points in view")
-        })?;
+        let (afd_px, visible) = self
+            .afd_px()
+            .ok_or_else(|| EstimateError::new(EstimateErrorCode::TooFewInliers, "too few scene points in view"))?;
         let noise = match method {
             Method::Epnp => self.cfg.epnp_noise,
             Method::FivePoint => self.cfg.five_point_noise,
@@ -170,9 +170,9 @@ impl GeometryModel {
         let mut translation = self.ref_from_cur.translation.vector + gaussian(&mut self.rng, noise.translation_m);
         let metric = method != Method::FivePoint;
         if !metric {
-            translation = translation
-                .try_normalize(0.0)
-                .ok_or_else(|| EstimateError::new(EstimateErrorCode::Degenerate, "no translation to take a direction of"))?;
+            translation = translation.try_normalize(0.0).ok_or_else(|| {
+                EstimateError::new(EstimateErrorCode::Degenerate, "no translation to take a direction of")
+            })?;
         }
         Ok(Observation { ref_from_cur: Isometry3::new(translation, rotation), metric, afd_px, inliers: visible as u32 })
     }
@@ -187,13 +187,13 @@ fn cy() -> f64 {
 }
 
 /// Pixel of a camera-frame point, if in front of the camera and inside the image.
-fn project(p: &Point3<f64>) -> Option<nalgebra::Vector2<f64>> {
+fn project(p: &Point3<f64>) -> Option<Vector2<f64>> {
     if p.z <= 0.0 {
         return None;
     }
     let u = FOCAL_PX * p.x / p.z + cx();
     let v = FOCAL_PX * p.y / p.z + cy();
-    ((0.0..WIDTH as f64).contains(&u) && (0.0..HEIGHT as f64).contains(&v)).then(|| nalgebra::Vector2::new(u, v))
+    ((0.0..WIDTH as f64).contains(&u) && (0.0..HEIGHT as f64).contains(&v)).then(|| Vector2::new(u, v))
 }
 
 /// The model as a rig: an instant camera, an estimator that answers from the geometry, a
@@ -243,7 +243,15 @@ impl ModelRig {
     }
 
     fn intrinsics() -> Intrinsics {
-        Intrinsics { fx: FOCAL_PX, fy: FOCAL_PX, cx: cx(), cy: cy(), width: WIDTH, height: HEIGHT, distortion: Vec::new() }
+        Intrinsics {
+            fx: FOCAL_PX,
+            fy: FOCAL_PX,
+            cx: cx(),
+            cy: cy(),
+            width: WIDTH,
+            height: HEIGHT,
+            distortion: Vec::new(),
+        }
     }
 
     /// The platform's own view: last motion id, motions executed, commanded hand pose.
@@ -260,7 +268,8 @@ impl ModelRig {
 }
 
 impl RigIo for ModelRig {
-    /// Motions settle instantly, so a frame after an unexecuted motion can never come: timeout.
+    /// Frames carry blank images (the model estimates from geometry, not pixels). Motions settle
+    /// instantly, so a frame after an unexecuted motion can never come: timeout.
     async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
         if after_motion > self.last_motion {
             return Err(IoError::Timeout { operation: "capture", after_ms: 0 });

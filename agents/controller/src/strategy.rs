@@ -114,8 +114,12 @@ pub enum Decision {
         rotation_bound_rad: f64,
         translation_bound_m: f64,
     },
-    Converged { reason: StopReason },
-    GiveUp { reason: StopReason },
+    Converged {
+        reason: StopReason,
+    },
+    GiveUp {
+        reason: StopReason,
+    },
 }
 
 fn serialize_isometry<S: Serializer>(iso: &Isometry3<f64>, s: S) -> Result<S::Ok, S::Error> {
@@ -356,7 +360,8 @@ impl Strategy for AcrD {
                 (2.0 * correction.translation.vector.norm()).max(self.cfg.tau_min_m),
             )
         });
-        self.bounds = Some(((phi * self.cfg.lambda).max(self.cfg.phi_min_rad), (tau * self.cfg.lambda).max(self.cfg.tau_min_m)));
+        self.bounds =
+            Some(((phi * self.cfg.lambda).max(self.cfg.phi_min_rad), (tau * self.cfg.lambda).max(self.cfg.tau_min_m)));
         self.rules.moved(clip_motion(&correction, phi, tau), phi, tau)
     }
 }
@@ -467,8 +472,9 @@ impl Strategy for AcrH {
         }
         let gain = self.cfg.homography_gain;
         let motion = Isometry3::new(correction.translation.vector * gain, correction.rotation.scaled_axis() * gain);
-        let (phi, tau) = (motion.rotation.angle(), motion.translation.vector.norm());
-        self.rules.moved(motion, phi, tau)
+        // ACR-H has no bounds; the applied motion's own size is reported in their place.
+        let (angle, length) = (motion.rotation.angle(), motion.translation.vector.norm());
+        self.rules.moved(motion, angle, length)
     }
 }
 
@@ -495,7 +501,9 @@ mod tests {
 
     fn bounds(d: &Decision) -> (f64, f64) {
         match d {
-            Decision::Move { rotation_bound_rad, translation_bound_m, .. } => (*rotation_bound_rad, *translation_bound_m),
+            Decision::Move { rotation_bound_rad, translation_bound_m, .. } => {
+                (*rotation_bound_rad, *translation_bound_m)
+            }
             other => panic!("expected a move, got {other:?}"),
         }
     }
@@ -567,7 +575,11 @@ mod tests {
     fn estimate_below_resolution_converges() {
         let cfg = StrategyConfig::default();
         let mut d = AcrD::new(cfg.clone());
-        let tiny = obs(Vector3::new(0.0, 0.0, cfg.resolution_rotation_rad * 0.9), Vector3::new(cfg.resolution_translation_m * 0.9, 0.0, 0.0), 2.0);
+        let tiny = obs(
+            Vector3::new(0.0, 0.0, cfg.resolution_rotation_rad * 0.9),
+            Vector3::new(cfg.resolution_translation_m * 0.9, 0.0, 0.0),
+            2.0,
+        );
         let got = d.step(&tiny);
         assert!(matches!(got, Decision::Converged { reason: StopReason::BelowResolution { .. } }), "{got:?}");
         // Only the rotation under the resolution is not enough.
@@ -623,7 +635,10 @@ mod tests {
         assert!((m.translation.vector - x * cfg.initial_step_m).norm() < EXACT);
         assert!((m.rotation.angle() - cfg.initial_angle_bound_rad).abs() < EXACT);
         // Same direction and axis: nothing halves.
-        assert_eq!(bounds(&b.step(&obs_correction(z * big, x, 9.0))), (cfg.initial_angle_bound_rad, cfg.initial_step_m));
+        assert_eq!(
+            bounds(&b.step(&obs_correction(z * big, x, 9.0))),
+            (cfg.initial_angle_bound_rad, cfg.initial_step_m)
+        );
         // Translation flips, axis does not: only S halves.
         let (phi, s) = bounds(&b.step(&obs_correction(z * big, -x, 8.0)));
         assert_eq!((phi, s), (cfg.initial_angle_bound_rad, cfg.initial_step_m / 2.0));
@@ -683,8 +698,12 @@ mod tests {
     fn decisions_serialize_with_tagged_reasons() {
         let d = Decision::GiveUp { reason: StopReason::MaxIterations { iterations: 30 } };
         let json = serde_json::to_value(&d).expect("serializable");
-        assert_eq!(json, serde_json::json!({"decision": "give_up", "reason": {"kind": "max_iterations", "iterations": 30}}));
-        let m = Decision::Move { hand_motion: Isometry3::identity(), rotation_bound_rad: 0.1, translation_bound_m: 0.2 };
+        assert_eq!(
+            json,
+            serde_json::json!({"decision": "give_up", "reason": {"kind": "max_iterations", "iterations": 30}})
+        );
+        let m =
+            Decision::Move { hand_motion: Isometry3::identity(), rotation_bound_rad: 0.1, translation_bound_m: 0.2 };
         let json = serde_json::to_value(&m).expect("serializable");
         assert_eq!(json["hand_motion"]["rotation_xyzw"], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
         let cfg: StrategyConfig = serde_json::from_str(r#"{"lambda": 0.7}"#).expect("partial config");

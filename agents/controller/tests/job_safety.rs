@@ -5,7 +5,9 @@
 use std::collections::VecDeque;
 
 use acr_controller::model::{hand_eye, random_start, GeometryModel, ModelConfig, ModelRig};
-use acr_controller::{run_job, AcrD, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StopReason, StrategyConfig};
+use acr_controller::{
+    run_job, AcrD, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StopReason, StrategyConfig,
+};
 use acr_protocol::{
     ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Method, MotionCommand,
     MotionOutcome, MotionResult,
@@ -93,7 +95,14 @@ impl RigIo for FaultyRig {
         if let Some(reason) = &self.faults.refuse {
             let state = self.inner.platform_state();
             let reason = reason.clone();
-            return Ok(MotionResult { v: state.v, rig: state.rig.clone(), id: command.id, outcome: MotionOutcome::Refused, reason, state });
+            return Ok(MotionResult {
+                v: state.v,
+                rig: state.rig.clone(),
+                id: command.id,
+                outcome: MotionOutcome::Refused,
+                reason,
+                state,
+            });
         }
         let result = self.inner.execute(command).await?;
         if self.faults.lost_acks > 0 {
@@ -189,10 +198,17 @@ fn estimate_failures_lead_to_recapture_never_to_a_motion() {
 #[test]
 fn consecutive_failures_are_bounded_and_end_the_job_without_moving() {
     let cfg = JobConfig { max_retries: 2, ..job_config() };
-    let mut rig = FaultyRig::new(Faults { always_fail: Some(estimator_error(EstimateErrorCode::TooFewInliers)), ..Faults::default() });
+    let mut rig = FaultyRig::new(Faults {
+        always_fail: Some(estimator_error(EstimateErrorCode::TooFewInliers)),
+        ..Faults::default()
+    });
     let report = run(&mut rig, &cfg);
     assert!(!report.converged);
-    assert!(matches!(&report.stop_reason, StopReason::EstimatesFailed { attempts: 3, last_error } if last_error.contains("too_few_inliers")), "{:?}", report.stop_reason);
+    assert!(
+        matches!(&report.stop_reason, StopReason::EstimatesFailed { attempts: 3, last_error } if last_error.contains("too_few_inliers")),
+        "{:?}",
+        report.stop_reason
+    );
     assert_eq!(rig.captures, 3, "max_retries + 1 attempts");
     assert!(rig.inner.commands.is_empty());
     assert_eq!(rig.inner.statuses.last().map(|s| s.state), Some(JobState::Failed));
@@ -200,7 +216,10 @@ fn consecutive_failures_are_bounded_and_end_the_job_without_moving() {
 
 #[test]
 fn unknown_reference_is_surfaced_distinctly() {
-    let mut rig = FaultyRig::new(Faults { always_fail: Some(estimator_error(EstimateErrorCode::UnknownReference)), ..Faults::default() });
+    let mut rig = FaultyRig::new(Faults {
+        always_fail: Some(estimator_error(EstimateErrorCode::UnknownReference)),
+        ..Faults::default()
+    });
     let report = run(&mut rig, &job_config());
     assert!(matches!(report.stop_reason, StopReason::UnknownReference { .. }), "{:?}", report.stop_reason);
     assert_eq!(rig.captures, 1, "no blind retries against an estimator that lost the reference");
@@ -266,7 +285,10 @@ fn the_job_future_is_send_for_a_send_rig() {
 
 #[tokio::test]
 async fn runs_under_a_tokio_current_thread_runtime() {
-    let mut rig = FaultyRig::new(Faults { estimate_errors: [estimator_error(EstimateErrorCode::Busy)].into(), ..Faults::default() });
+    let mut rig = FaultyRig::new(Faults {
+        estimate_errors: [estimator_error(EstimateErrorCode::Busy)].into(),
+        ..Faults::default()
+    });
     let mut strategy = AcrD::new(StrategyConfig::default());
     // A real (short) retry delay goes through tokio's timer.
     let cfg = JobConfig { retry_delay_ms: 5, ..JobConfig::after(0) };

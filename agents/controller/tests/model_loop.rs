@@ -82,7 +82,8 @@ fn ideal_full_steps_contract_the_rotation_by_eq_3s_factor_below_60_degrees_only(
 
 #[test]
 fn model_afd_is_zero_at_the_reference_and_grows_with_the_offset() {
-    let model = |t: f64| GeometryModel::new(ModelConfig::new(Isometry3::identity(), 3), Isometry3::translation(t, 0.0, 0.0));
+    let model =
+        |t: f64| GeometryModel::new(ModelConfig::new(Isometry3::identity(), 3), Isometry3::translation(t, 0.0, 0.0));
     let (afd0, visible) = model(0.0).afd_px().expect("scene in view");
     assert_eq!((afd0, visible), (0.0, acr_controller::model::SCENE_POINTS));
     // 1 mm sideways at 1-2.5 m with f = 554 px moves points 0.22-0.55 px.
@@ -93,11 +94,12 @@ fn model_afd_is_zero_at_the_reference_and_grows_with_the_offset() {
 }
 
 #[test]
-fn acr_d_converges_at_hand_eye_rotations_0_15_45() {
+fn acr_d_converges_at_hand_eye_rotations_0_15_30_45() {
     // The issue measured with such a model: median 4, max 6 iterations at 15 degrees, ~18 at
     // 45 (contraction 0.77 per iteration against a bound shrinking by 0.8). 30 iterations are
-    // plenty up to 15 degrees; at 45 the slowest seeded start needs 26, so allow 40.
-    for (angle, max_iterations, max_median) in [(0.0, 30, 3), (15.0, 30, 5), (45.0, 40, 22)] {
+    // plenty up to 30 degrees (median 8, max 12); at 45 the slowest seeded start needs 26, so
+    // allow 40.
+    for (angle, max_iterations, max_median) in [(0.0, 30, 3), (15.0, 30, 5), (30.0, 30, 10), (45.0, 40, 22)] {
         let cfg = StrategyConfig { max_iterations, ..StrategyConfig::default() };
         let eps = episodes("acr-d", angle, &cfg);
         for (seed, e) in eps.iter().enumerate() {
@@ -128,12 +130,16 @@ fn acr_d_does_not_converge_at_59_degrees_within_30_iterations() {
 fn acr_d_gives_up_cleanly_at_75_degrees_without_driving_the_camera_away() {
     // Full steps grow the error by 1.22 per iteration; the divergence window (3 rises) stops it
     // within a few iterations and the shrinking bounds cap every step, so the camera ends no
-    // farther than 3 times its start distance (measured: at most 2.4).
+    // farther than 3 times its start distance (measured over 40 starts: at most 2.0).
     const MAX_GROWTH: f64 = 3.0;
     let eps = episodes("acr-d", 75.0, &StrategyConfig::default());
     for (seed, e) in eps.iter().enumerate() {
         assert!(!e.report.converged, "seed {seed}");
-        assert!(matches!(e.report.stop_reason, StopReason::MaxIterations { .. } | StopReason::Diverging { .. }), "{:?}", e.report.stop_reason);
+        assert!(
+            matches!(e.report.stop_reason, StopReason::MaxIterations { .. } | StopReason::Diverging { .. }),
+            "{:?}",
+            e.report.stop_reason
+        );
         let end = e.report.final_error_mm.expect("filled");
         assert!(end < MAX_GROWTH * e.initial_error_mm, "seed {seed}: {end} mm from {} mm", e.initial_error_mm);
     }

@@ -12,7 +12,7 @@ fn run_fr1(name: &str, cfg: &EstimatorConfig, k: &acr_protocol::Intrinsics, fram
     for f in &frames[1..] {
         match estimate(cfg, &r, &f.frame, Method::Epnp) {
             Ok(e) => { let (d, m) = common::pose_error(&e.ref_from_cur.to_isometry(), &common::truth(&frames[0], f));
-                degs.push(d); mms.push(m); ms += e.timings.total_ms; s += &format!(" {:.2}/{:.1}({})", d, m, e.inliers); }
+                degs.push(d); mms.push(m); ms += e.timings.total_ms; s += &format!(" {:.2}/{:.1}({} {:.0}/{:.0}/{:.0}/{:.0})", d, m, e.inliers, e.timings.detect_ms, e.timings.match_ms, e.timings.solve_ms, e.timings.refine_ms); }
             Err(e) => { s += &format!(" ERR {}", e); degs.push(99.0); mms.push(999.0);}
         }
     }
@@ -27,11 +27,12 @@ fn run_fr3(name: &str, cfg: &EstimatorConfig, frames: &[common::TumFrame]) {
         match estimate_with_inliers(cfg, &r, &frames[i+1].frame, Method::Epnp) {
             Ok((e, inl)) => { let sp = spread2(&inl.reference_px); let fp = estimate(cfg, &r, &frames[i+1].frame, Method::FivePoint).map(|f| (f.ref_from_cur.to_isometry().rotation.inverse() * e.ref_from_cur.to_isometry().rotation).angle().to_degrees()).unwrap_or(-1.0);
               s += &format!(" [{:.0},{:.0} 5p{:.1}]", sp.0, sp.1, fp); let (d, m) = common::pose_error(&e.ref_from_cur.to_isometry(), &common::truth(&frames[i], &frames[i+1]));
-                if d <= 5.0 && m <= 100.0 { ok += 1 }; ms += e.timings.total_ms; s += &format!(" {:.1}/{:.0}({}/{} {:.2})", d, m, e.inliers, e.matches, e.reprojection_rms_px); }
+                if d <= 5.0 && m <= 100.0 { ok += 1 } else { s += "W!" }; ms += e.timings.total_ms; s += &format!(" {:.1}/{:.0}({}/{} {:.2})", d, m, e.inliers, e.matches, e.reprojection_rms_px); }
             Err(e) => { s += &format!(" E:{:?}", e.code); }
         }
     }
-    println!("fr3 {name:20} ok {ok}/21 {:.0}ms |{}", ms/21.0, s);
+    let wrong = s.matches("W!").count();
+    println!("fr3 {name:28} ok {ok}/21 wrong {wrong} {:.0}ms", ms/21.0);
 }
 
 fn spread2(p: &[[f64;2]]) -> (f64, f64) {
@@ -49,19 +50,17 @@ fn main() {
     let d = EstimatorConfig::default();
     let which = std::env::args().nth(1).unwrap_or_default();
     if which.contains('1') {
-    let kr = acr_protocol::Intrinsics{fx:525.0, fy:525.0, cx:319.5, cy:239.5, width:640, height:480, distortion: vec![]};
-    let fr1r = common::fr1_desk(&root, &kr);
-    for (r, rr) in [(8.0, 4.0), (8.0, 6.0), (6.0, 3.0), (12.0, 6.0)] {
-      let c = EstimatorConfig{ransac_threshold_px:r, refine_threshold_px: rr, ..d.clone()};
-      run_fr1(&format!("dist r{r}/{rr}"), &c, &k, &fr1);
-      run_fr1(&format!("nodist r{r}/{rr}"), &c, &k0, &fr1nd);
-      run_fr1(&format!("ros r{r}/{rr}"), &c, &kr, &fr1r);
+    run_fr1("default", &d, &k, &fr1);
+    for (n, mu) in [(1000usize, false), (1500, false), (2000, false), (1500, true)] {
+    run_fr1(&format!("orb{n} m{mu}"), &EstimatorConfig{detector: Detector::Orb{features:n}, mutual_check: mu, ..d.clone()}, &k, &fr1);
     }
-    run_fr1("dist r8/4 rounds1", &EstimatorConfig{ransac_threshold_px:8.0, refine_threshold_px: 4.0, refine_rounds:1, ..d.clone()}, &k, &fr1);
-    run_fr1("dist r8/4 rounds4", &EstimatorConfig{ransac_threshold_px:8.0, refine_threshold_px: 4.0, refine_rounds:4, ..d.clone()}, &k, &fr1);
+    run_fr1("sift1000", &EstimatorConfig{detector: Detector::Sift{features:1000}, sift_contrast_threshold: 0.04, mutual_check: false, ..d.clone()}, &k, &fr1);
     }
     if which.contains('3') {
     let fr3 = common::fr3_cabinet(&root, 22);
-    run_fr3("orb f5 r0.85", &EstimatorConfig{orb_fast_threshold:5, ratio:0.85, min_inliers:12, min_matches:12, ..EstimatorConfig::fast()}, &fr3);
+    for mu in [true, false] { for f in [3u32, 5] { for r in [0.8, 0.85, 0.9] { for mi in [13usize, 15, 20] {
+      let c = EstimatorConfig{orb_fast_threshold: f, ratio: r, mutual_check: mu, min_inliers: mi, min_matches: mi, ..EstimatorConfig::low_texture()};
+      run_fr3(&format!("mu{mu} f{f} r{r} mi{mi}"), &c, &fr3);
+    }}}}
     }
 }

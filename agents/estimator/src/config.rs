@@ -22,7 +22,9 @@ impl Default for Detector {
 /// Keypoints kept by the default SIFT detector.
 pub const DEFAULT_SIFT_FEATURES: usize = 4000;
 /// Keypoints kept by the fast ORB setting.
-pub const FAST_ORB_FEATURES: usize = 3000;
+pub const FAST_ORB_FEATURES: usize = 1000;
+/// Keypoints kept by the low-texture ORB setting.
+pub const LOW_TEXTURE_ORB_FEATURES: usize = 5000;
 
 /// All the estimator's knobs. Every field has a default, so a partial JSON/TOML object works.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -48,12 +50,21 @@ pub struct EstimatorConfig {
     pub min_matches: usize,
     /// Fewest RANSAC inliers accepted as a pose.
     pub min_inliers: usize,
-    /// RANSAC inlier threshold, pixels in the reference image.
+    /// RANSAC inlier threshold, pixels in the reference image. The loose 12 px (with 6 px after
+    /// refinement) measured best on fr1_desk (median 0.53 deg / 5.5 mm against 0.85 deg / 11.9 mm
+    /// at 3 / 2 px): depth noise and the RGB/depth capture offset put good points several pixels
+    /// off, and more of them average out better after LM.
     pub ransac_threshold_px: f64,
+    /// RANSAC threshold of the two-view solvers (five-point, homography), pixels: the epipolar or
+    /// transfer distance has no depth noise in it, so it can be far tighter than PnP's.
+    pub two_view_threshold_px: f64,
     /// RANSAC confidence in (0, 1).
     pub ransac_confidence: f64,
     /// RANSAC iteration cap.
     pub ransac_iterations: u32,
+    /// Inliers whose reference positions spread less than this (pixels, standard deviation
+    /// across their narrowest direction) lie on a line or in a blob: reported as `Degenerate`.
+    pub min_inlier_spread_px: f64,
     /// Inlier threshold after refinement, pixels (inliers are re-selected with the refined pose).
     pub refine_threshold_px: f64,
     /// Refine-and-reselect rounds after RANSAC (at least one LM refinement always runs).
@@ -81,10 +92,12 @@ impl Default for EstimatorConfig {
             min_features: 20,
             min_matches: 20,
             min_inliers: 20,
-            ransac_threshold_px: 3.0,
+            ransac_threshold_px: 12.0,
+            two_view_threshold_px: 1.5,
             ransac_confidence: 0.999,
             ransac_iterations: 2000,
-            refine_threshold_px: 2.0,
+            min_inlier_spread_px: 10.0,
+            refine_threshold_px: 6.0,
             refine_rounds: 2,
             depth_edge_ratio: 0.03,
             min_depth_m: 0.1,
@@ -95,10 +108,32 @@ impl Default for EstimatorConfig {
 }
 
 impl EstimatorConfig {
-    /// The fast setting: ORB instead of SIFT, everything else as the default. On fr1_desk it
-    /// stays within 1 deg / 15 mm at about a quarter of the default's time (see the crate docs).
+    /// The fast setting: 1000 ORB keypoints, no mutual check. On fr1_desk 0->1..8 its median
+    /// error stays within 1 deg / 15 mm (0.80 deg / 11.7 mm) at well under a quarter of the
+    /// default's time (see the crate docs for the benchmark).
     pub fn fast() -> Self {
-        EstimatorConfig { detector: Detector::Orb { features: FAST_ORB_FEATURES }, ..Self::default() }
+        EstimatorConfig {
+            detector: Detector::Orb { features: FAST_ORB_FEATURES },
+            mutual_check: false,
+            ..Self::default()
+        }
+    }
+
+    /// For strongly compressed, weakly textured images (measured on TUM fr3_cabinet keyframes,
+    /// where SIFT finds too few keypoints): many ORB keypoints with a low FAST threshold, a looser
+    /// ratio test without mutual check, and tight RANSAC thresholds so that the weaker matches
+    /// yield typed failures rather than wrong poses (21 of 21 consecutive pairs within 5 deg /
+    /// 100 mm, none wrong; neighbouring settings of ratio and inlier minimum give 18-21).
+    pub fn low_texture() -> Self {
+        EstimatorConfig {
+            detector: Detector::Orb { features: LOW_TEXTURE_ORB_FEATURES },
+            orb_fast_threshold: 3,
+            ratio: 0.85,
+            mutual_check: false,
+            ransac_threshold_px: 3.0,
+            refine_threshold_px: 2.0,
+            ..Self::default()
+        }
     }
 
     /// Checks the numbers make sense; the message names the bad field.
@@ -107,8 +142,10 @@ impl EstimatorConfig {
             ("ratio", self.ratio),
             ("ransac_threshold_px", self.ransac_threshold_px),
             ("refine_threshold_px", self.refine_threshold_px),
+            ("two_view_threshold_px", self.two_view_threshold_px),
             ("sift_contrast_threshold", self.sift_contrast_threshold),
             ("depth_edge_ratio", self.depth_edge_ratio),
+            ("min_inlier_spread_px", self.min_inlier_spread_px),
             ("max_depth_m", self.max_depth_m),
             ("depth_correction", self.depth_correction),
         ];

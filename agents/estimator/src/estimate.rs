@@ -15,9 +15,6 @@ use crate::geometry::{self, GeometryError, PnpSettings, TwoViewSettings};
 use crate::matching::{match_descriptors, Match};
 use crate::validation::{check_frame, check_intrinsics, degenerate, internal};
 
-/// Inliers whose reference positions spread less than this (pixels, standard deviation along
-/// their narrowest direction) lie on a line or a blob: no pose is trustworthy from them.
-const MIN_INLIER_SPREAD_PX: f64 = 2.0;
 /// PnP's minimal sample plus one point to pick among its solutions.
 const PNP_MIN_POINTS: usize = 4;
 
@@ -90,7 +87,7 @@ pub fn estimate_with_inliers(
         return Err(EstimateError::counted(EstimateErrorCode::TooFewInliers, config.min_inliers, inliers, "inliers"));
     }
     let ref_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.reference[i]).collect();
-    if spread(&ref_inliers) < MIN_INLIER_SPREAD_PX {
+    if spread(&ref_inliers) < config.min_inlier_spread_px {
         return Err(EstimateError::new(EstimateErrorCode::Degenerate, "inliers are collinear or clustered"));
     }
     let cur_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.current[i]).collect();
@@ -253,7 +250,8 @@ fn normalised_pairs(
     let cur = geometry::normalise(&pairs.current, &frame.intrinsics).map_err(degenerate("undistortion"))?;
     let refn = geometry::normalise(&pairs.reference, &reference.intrinsics).map_err(degenerate("undistortion"))?;
     let settings = TwoViewSettings {
-        threshold: config.ransac_threshold_px / mean_focal(&reference.intrinsics),
+        threshold: config.two_view_threshold_px / mean_focal(&reference.intrinsics),
+        min_inliers: config.min_inliers,
         confidence: config.ransac_confidence,
         iterations: config.ransac_iterations,
     };

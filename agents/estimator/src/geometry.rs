@@ -206,6 +206,8 @@ pub fn solve_pnp(
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TwoViewSettings {
     pub threshold: f64,
+    /// Fewer RANSAC inliers than this is a failure before any decomposition.
+    pub min_inliers: usize,
     pub confidence: f64,
     pub iterations: u32,
 }
@@ -245,6 +247,10 @@ pub fn five_point(cur: &[[f64; 2]], reference: &[[f64; 2]], s: &TwoViewSettings)
     // Several stacked 3x3 solutions may come back; RANSAC ranks the first best.
     if e.rows() < 3 || e.cols() != 3 {
         return Err(GeometryError::NoModel);
+    }
+    let found = mask_indices(&mask, cur.len())?.len();
+    if found < s.min_inliers {
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found });
     }
     let e = Mat::roi(&e, Rect::new(0, 0, 3, 3))?.try_clone()?;
     let mut r = Mat::default();
@@ -332,6 +338,9 @@ pub fn homography(
         return Err(GeometryError::NoModel);
     }
     let inliers = mask_indices(&mask, cur.len())?;
+    if inliers.len() < s.min_inliers {
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
+    }
     let mut rotations = Vector::<Mat>::new();
     let mut translations = Vector::<Mat>::new();
     let mut normals = Vector::<Mat>::new();
