@@ -6,6 +6,7 @@ use acr_protocol::{Intrinsics, RgbImage};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::scene::Scene;
+use crate::texture::{self, ONE};
 use crate::SimError;
 
 /// Largest supersampling factor per axis accepted by [`Renderer::render`].
@@ -15,10 +16,12 @@ const NEAR: f64 = 0.02;
 /// Triangles are clipped this many sub-samples outside the image, so every covered sample is
 /// decided by the edge functions of unclipped edges and no clipped edge can show as a crack.
 const GUARD: f64 = 1.0;
-/// A plane through the camera centre (|offset| below this, metres) is seen edge-on: skipped.
+/// A face whose plane passes within this distance of the camera centre (metres) is seen edge-on.
 const EDGE_ON: f64 = 1e-9;
 /// Doubled screen area (sub-samples squared) under which a triangle covers nothing.
 const MIN_AREA: f64 = 1e-12;
+/// Largest relative change of depth from a central sub-sample to the pixel centre on one face.
+const EXTRAPOLATION: f64 = 0.05;
 /// Marks a sub-sample that no triangle covers.
 const NO_HIT: u32 = u32::MAX;
 
@@ -39,14 +42,8 @@ struct ScreenFace {
     tx_over_z: [f32; 3],
     ty_over_z: [f32; 3],
     texture: u32,
-    shade: f32,
-}
-
-impl ScreenFace {
-    #[inline]
-    fn eval(plane: &[f32; 3], x: f32, y: f32) -> f32 {
-        plane[0] * x + plane[1] * y + plane[2]
-    }
+    /// Lighting factor in 1/256ths.
+    shade: u32,
 }
 
 /// Reusable buffers of the rasteriser; keep one per thread to render without allocating.
@@ -120,12 +117,8 @@ impl Renderer {
         self.ids.clear();
         self.ids.resize(sw * sh, NO_HIT);
         self.faces.clear();
-        let t0 = std::time::Instant::now();
         self.rasterise(scene, world_from_camera, &pin, sw, sh);
-        let t1 = std::time::Instant::now();
-        let r = self.resolve(scene, w, h, s);
-        eprintln!("raster {:?} resolve {:?}", t1 - t0, t1.elapsed());
-        r
+        self.resolve(scene, w, h, s)
     }
 
     /// Pass 1: clip, project and z-buffer every triangle; keeps the nearest face per sub-sample.
@@ -148,6 +141,11 @@ impl Renderer {
         let mut scratch = Vec::with_capacity(16);
         let mut screen = Vec::with_capacity(16);
         for tri in scene.triangles() {
+            // Faces turned away from the camera (or edge-on) are hidden behind others: cull them.
+            let offset = tri.offset - tri.normal.dot(&eye);
+            if offset > -EDGE_ON {
+                continue;
+            }
             let v = tri.vertices.map(|p| camera_from_world * p);
             let mut needs_clip = false;
             let mut culled = false;
@@ -177,10 +175,6 @@ impl Renderer {
                 }
             }
             let normal = rot * tri.normal;
-            let offset = tri.offset - tri.normal.dot(&eye);
-            if offset.abs() < EDGE_ON {
-                continue;
-            }
             let n_over_d = normal / offset;
             let inv_z = pin.affine(&n_over_d);
             let tex_plane = |grad: &Vector3<f64>, base: f64| -> [f32; 3] {
@@ -194,7 +188,7 @@ impl Renderer {
                 tx_over_z: tex_plane(&tri.grad_x, tri.base_x),
                 ty_over_z: tex_plane(&tri.grad_y, tri.base_y),
                 texture: tri.texture,
-                shade: tri.shade,
+                shade: (tri.shade * ONE as f32).round().min(ONE as f32) as u32,
             });
             screen.clear();
             screen.extend(poly.iter().map(|p| (pin.fx * p.x / p.z + pin.cx, pin.fy * p.y / p.z + pin.cy)));
@@ -207,44 +201,59 @@ impl Renderer {
 
     /// Pass 2: shade each sub-sample once, box-filter to pixels, and take each pixel's depth on
     /// the plane of the nearest face among its central sub-samples, evaluated at the pixel centre.
+
     fn resolve(&self, scene: &Scene, w: usize, h: usize, s: usize) -> RenderedFrame {
         let sw = w * s;
         let textures = scene.textures();
-        let norm = 1.0 / (s * s) as f32;
-        let central: Vec<usize> = if s % 2 == 1 { vec![s / 2] } else { vec![s / 2 - 1, s / 2] };
+        let samples = (s * s) as u32;
+        // The sub-samples nearest the pixel centre: one for odd factors, two per axis for even ones.
+        let central: &[usize] = if s % 2 == 1 { &[s / 2] } else { &[s / 2 - 1, s / 2] };
         let mut rgb = vec![0u8; w * h * 3];
         let mut depth = vec![0f32; w * h];
+        let (Some(first_face), Some(first_texture)) = (self.faces.first(), textures.first()) else {
+            return RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth };
+        };
+        let mut sums = vec![[0u32; 2]; w];
         for v in 0..h {
-            for u in 0..w {
-                let mut sum = [0f32; 3];
-                for j in 0..s {
-                    let y = v * s + j;
-                    let yf = y as f32;
-                    for i in 0..s {
-                        let x = u * s + i;
-                        let id = self.ids[y * sw + x];
+            sums.fill([0; 2]);
+            for j in 0..s {
+                let y = v * s + j;
+                let yf = y as f32;
+                let row = &self.ids[y * sw..(y + 1) * sw];
+                // Runs of sub-samples share a face: look it up once per run.
+                let mut current = NO_HIT;
+                let mut face = first_face;
+                let mut texture = first_texture;
+                let mut row_terms = [0f32; 3];
+                for (u, (sum, ids)) in sums.iter_mut().zip(row.chunks_exact(s)).enumerate() {
+                    for (i, &id) in ids.iter().enumerate() {
                         if id == NO_HIT {
                             continue;
                         }
-                        let f = &self.faces[id as usize];
-                        let xf = x as f32;
-                        let z = 1.0 / ScreenFace::eval(&f.inv_z32, xf, yf);
-                        let tx = ScreenFace::eval(&f.tx_over_z, xf, yf) * z - 0.5;
-                        let ty = ScreenFace::eval(&f.ty_over_z, xf, yf) * z - 0.5;
-                        let c = textures[f.texture as usize].sample(tx, ty);
-                        for ch in 0..3 {
-                            sum[ch] += c[ch] * f.shade;
+                        if id != current {
+                            current = id;
+                            face = &self.faces[id as usize];
+                            texture = &textures[face.texture as usize];
+                            row_terms = [&face.inv_z32, &face.tx_over_z, &face.ty_over_z].map(|p| p[1] * yf + p[2]);
                         }
+                        let xf = (u * s + i) as f32;
+                        let z = 1.0 / (face.inv_z32[0] * xf + row_terms[0]);
+                        let tx = (face.tx_over_z[0] * xf + row_terms[1]) * z - 0.5;
+                        let ty = (face.ty_over_z[0] * xf + row_terms[2]) * z - 0.5;
+                        texture::accumulate(sum, texture::scale(texture.sample(tx, ty), face.shade));
                     }
                 }
+            }
+            for (u, &sum) in sums.iter().enumerate() {
                 let o = (v * w + u) * 3;
-                for ch in 0..3 {
-                    // Round half up; the cast saturates at 0 and 255 (and avoids a libm call per channel).
-                    rgb[o + ch] = (sum[ch] * norm + 0.5) as u8;
+                for (out, total) in rgb[o..o + 3].iter_mut().zip(texture::unpack_sum(sum)) {
+                    *out = ((total + samples / 2) / samples).min(255) as u8;
                 }
+            }
+            for u in 0..w {
                 let mut nearest: Option<(f32, u32)> = None;
-                for &j in &central {
-                    for &i in &central {
+                for &j in central {
+                    for &i in central {
                         let idx = (v * s + j) * sw + u * s + i;
                         let id = self.ids[idx];
                         if id != NO_HIT && nearest.is_none_or(|(iz, _)| self.inv_z[idx] > iz) {
@@ -252,13 +261,19 @@ impl Renderer {
                         }
                     }
                 }
-                if let Some((_, id)) = nearest {
+                if let Some((iz_sample, id)) = nearest {
                     let p = &self.faces[id as usize].inv_z;
-                    let (xc, yc) = ((u * s) as f64 + 0.5 * (s as f64 - 1.0), (v * s) as f64 + 0.5 * (s as f64 - 1.0));
-                    let iz = p[0] * xc + p[1] * yc + p[2];
-                    if iz > 0.0 {
-                        depth[v * w + u] = (1.0 / iz) as f32;
-                    }
+                    let centre = |i: usize| (i * s) as f64 + 0.5 * (s as f64 - 1.0);
+                    let iz = p[0] * centre(u) + p[1] * centre(v) + p[2];
+                    // A face seen nearly edge-on can extrapolate badly over half a sub-sample:
+                    // then the sub-sample's own depth is the better answer.
+                    let z_sample = 1.0 / iz_sample as f64;
+                    let z = if iz > 0.0 && (1.0 / iz - z_sample).abs() <= EXTRAPOLATION * z_sample {
+                        1.0 / iz
+                    } else {
+                        z_sample
+                    };
+                    depth[v * w + u] = z as f32;
                 }
             }
         }
@@ -359,16 +374,13 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
         let (lo, hi) = (lo as usize, hi as usize);
         let depths = &mut t.inv_z[row + lo..=row + hi];
         let ids = &mut t.ids[row + lo..=row + hi];
-        let mut xf = lo as f32;
-        for (depth, face) in depths.iter_mut().zip(ids.iter_mut()) {
-            let iz = inv_z[0] * xf + z_row;
-            if iz > *depth {
-                *depth = iz;
-                *face = id;
-            }
-            xf += 1.0;
+        let base = lo as i32;
+        // Branch-free so that the compiler can vectorise the depth test.
+        for (k, (depth, face)) in depths.iter_mut().zip(ids.iter_mut()).enumerate() {
+            let iz = inv_z[0] * (base + k as i32) as f32 + z_row;
+            let nearer = iz > *depth;
+            *depth = if nearer { iz } else { *depth };
+            *face = if nearer { id } else { *face };
         }
-        COUNT.fetch_add(hi - lo + 1, std::sync::atomic::Ordering::Relaxed);
     }
 }
-pub static COUNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);

@@ -29,7 +29,7 @@ const LIGHT_DIRECTION: [f64; 3] = [0.3, -0.5, 0.8];
 /// A world-space triangle with its texture mapping, precomputed for the renderer.
 pub(crate) struct Triangle {
     pub vertices: [Point3<f64>; 3],
-    /// Unit normal `n` and offset `d` of the supporting plane: `n . p = d`.
+    /// Unit normal `n`, towards the side the face is seen from, and offset `d` of its plane: `n . p = d`.
     pub normal: Vector3<f64>,
     pub offset: f64,
     /// Texel coordinates are affine on the plane: `tx = grad_x . p + base_x` (texel units, texel
@@ -199,7 +199,7 @@ impl Builder {
     /// A style around `base` with random variation: every surface looks different.
     fn style(&mut self, base: [f32; 3], contrast: f32, shapes: f32, print: f32) -> Style {
         let jitter = 25.0;
-        let base = base.map(|c| (c + self.rng.random_range(-jitter..jitter)).clamp(40.0, 225.0));
+        let base = base.map(|c| (c + self.rng.random_range(-jitter..jitter)).clamp(BASE_RANGE.0, BASE_RANGE.1));
         Style { base, contrast, shapes, print }
     }
 
@@ -210,8 +210,9 @@ impl Builder {
     }
 
     /// A parallelogram face with corners `c00`, `c10 = c00 + u`, `c01 = c00 + v`, `c11`, one texture
-    /// of texel size `texel` stretched over it, subdivided into cells of at most [`MAX_CELL`].
-    fn quad(&mut self, c: [Point3<f64>; 4], texel: f64, style: &Style) {
+    /// of texel size `texel` stretched over it, subdivided into cells of at most [`MAX_CELL`]. The
+    /// face is seen only from the side `visible_side` points to (the renderer culls back faces).
+    fn quad(&mut self, c: [Point3<f64>; 4], visible_side: Vector3<f64>, texel: f64, style: &Style) {
         let [c00, c10, c01, c11] = c;
         let (len_u, len_v) = ((c10 - c00).norm(), (c01 - c00).norm());
         let (nu, nv) = (cells(len_u), cells(len_v));
@@ -236,6 +237,7 @@ impl Builder {
         let eu = c10 - c00;
         let ev = c01 - c00;
         let normal = eu.cross(&ev).normalize();
+        let normal = if normal.dot(&visible_side) < 0.0 { -normal } else { normal };
         // Texel coordinates from the dual basis of (eu, ev) in the face plane.
         let gram = nalgebra::Matrix2::new(eu.dot(&eu), eu.dot(&ev), eu.dot(&ev), ev.dot(&ev));
         let Some(inv) = gram.try_inverse() else { return };
@@ -270,16 +272,20 @@ impl Builder {
     fn block(&mut self, block: &Block, faces: Faces, texel: f64, style: &Style) {
         let k = |sx, sy, sz| block.corner(sx, sy, sz);
         let s = style;
+        let face = |b: &mut Self, c: [Point3<f64>; 4]| {
+            let centre = Point3::from((c[0].coords + c[3].coords) * 0.5);
+            b.quad(c, centre - block.centre, texel, s);
+        };
         // Each face as (c00, c10, c01, c11); the back face is +y (away from the default views).
-        self.quad([k(-1., -1., 1.), k(1., -1., 1.), k(-1., 1., 1.), k(1., 1., 1.)], texel, s);
-        self.quad([k(-1., -1., 1.), k(1., -1., 1.), k(-1., -1., -1.), k(1., -1., -1.)], texel, s);
-        self.quad([k(-1., -1., 1.), k(-1., 1., 1.), k(-1., -1., -1.), k(-1., 1., -1.)], texel, s);
-        self.quad([k(1., -1., 1.), k(1., 1., 1.), k(1., -1., -1.), k(1., 1., -1.)], texel, s);
+        face(self, [k(-1., -1., 1.), k(1., -1., 1.), k(-1., 1., 1.), k(1., 1., 1.)]);
+        face(self, [k(-1., -1., 1.), k(1., -1., 1.), k(-1., -1., -1.), k(1., -1., -1.)]);
+        face(self, [k(-1., -1., 1.), k(-1., 1., 1.), k(-1., -1., -1.), k(-1., 1., -1.)]);
+        face(self, [k(1., -1., 1.), k(1., 1., 1.), k(1., -1., -1.), k(1., 1., -1.)]);
         if faces.back {
-            self.quad([k(-1., 1., 1.), k(1., 1., 1.), k(-1., 1., -1.), k(1., 1., -1.)], texel, s);
+            face(self, [k(-1., 1., 1.), k(1., 1., 1.), k(-1., 1., -1.), k(1., 1., -1.)]);
         }
         if faces.bottom {
-            self.quad([k(-1., -1., -1.), k(1., -1., -1.), k(-1., 1., -1.), k(1., 1., -1.)], texel, s);
+            face(self, [k(-1., -1., -1.), k(1., -1., -1.), k(-1., 1., -1.), k(1., 1., -1.)]);
         }
     }
 
@@ -356,12 +362,19 @@ impl Builder {
         let (x1, y1, z1) = (max[0] + o, max[1] + o, max[2] + o);
         let p = |x, y, z| Point3::new(x, y, z);
         let (fx0, fy0, fz0, fx1, fy1, fz1) = (min[0], min[1], min[2], max[0], max[1], max[2]);
-        self.quad([p(x0, y0, fz0), p(x1, y0, fz0), p(x0, y1, fz0), p(x1, y1, fz0)], texels[0], styles[0]);
-        self.quad([p(x0, y1, fz1), p(x1, y1, fz1), p(x0, y0, fz1), p(x1, y0, fz1)], texels[1], styles[1]);
-        self.quad([p(x0, fy1, z1), p(x1, fy1, z1), p(x0, fy1, z0), p(x1, fy1, z0)], texels[2], styles[2]);
-        self.quad([p(x1, fy0, z1), p(x0, fy0, z1), p(x1, fy0, z0), p(x0, fy0, z0)], texels[3], styles[3]);
-        self.quad([p(fx0, y0, z1), p(fx0, y1, z1), p(fx0, y0, z0), p(fx0, y1, z0)], texels[4], styles[4]);
-        self.quad([p(fx1, y1, z1), p(fx1, y0, z1), p(fx1, y1, z0), p(fx1, y0, z0)], texels[5], styles[5]);
+        let faces = [
+            [p(x0, y0, fz0), p(x1, y0, fz0), p(x0, y1, fz0), p(x1, y1, fz0)],
+            [p(x0, y1, fz1), p(x1, y1, fz1), p(x0, y0, fz1), p(x1, y0, fz1)],
+            [p(x0, fy1, z1), p(x1, fy1, z1), p(x0, fy1, z0), p(x1, fy1, z0)],
+            [p(x1, fy0, z1), p(x0, fy0, z1), p(x1, fy0, z0), p(x0, fy0, z0)],
+            [p(fx0, y0, z1), p(fx0, y1, z1), p(fx0, y0, z0), p(fx0, y1, z0)],
+            [p(fx1, y1, z1), p(fx1, y0, z1), p(fx1, y1, z0), p(fx1, y0, z0)],
+        ];
+        // Seen from inside: each face's visible side points to the room's centre.
+        let inward = [Vector3::z(), -Vector3::z(), -Vector3::y(), Vector3::y(), Vector3::x(), -Vector3::x()];
+        for ((corners, side), (texel, style)) in faces.into_iter().zip(inward).zip(texels.into_iter().zip(styles)) {
+            self.quad(corners, side, texel, style);
+        }
     }
 }
 
@@ -370,9 +383,11 @@ const LAYOUT_SEED: u64 = 0x5ce0e;
 /// Texel size of mid-distance surfaces (about 2 m away at the default viewpoint), metres.
 const MID_TEXEL: f64 = 0.0025;
 
+/// Base colours stay in this range so that noise and shapes do not clip at black or white.
+const BASE_RANGE: (f32, f32) = (60.0, 190.0);
 /// Surface looks as (base colour, contrast, shape density, print density).
 type Look = ([f32; 3], f32, f32, f32);
-const PAINT: Look = ([200.0, 192.0, 180.0], 45.0, 0.6, 0.05);
+const PAINT: Look = ([175.0, 168.0, 158.0], 40.0, 0.6, 0.05);
 const FLOOR: Look = ([130.0, 110.0, 90.0], 55.0, 0.8, 0.02);
 const WOOD: Look = ([165.0, 125.0, 85.0], 50.0, 1.0, 0.05);
 const PRINTED: Look = ([190.0, 180.0, 170.0], 45.0, 1.5, 0.6);

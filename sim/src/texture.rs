@@ -11,6 +11,14 @@ const MIN_WAVELENGTH: f32 = 3.0;
 const PERSISTENCE: f32 = 0.75;
 /// Shape, text and checker counts are given per this many texels.
 const DENSITY_AREA: f32 = 10_000.0;
+/// Amplitude of the fine noise laid over everything, relative to the style's contrast.
+const FINE_OVERLAY: f32 = 0.3;
+/// Opacity range of shapes: never fully opaque, so the noise beneath shows through.
+const SHAPE_ALPHA: std::ops::Range<f32> = 0.4..0.85;
+/// Largest text line height relative to the larger texture side.
+const MAX_LINE_HEIGHT: f32 = 0.02;
+/// Smallest texture side, texels (bilinear sampling needs two texels per axis).
+pub(crate) const MIN_SIDE: usize = 2;
 /// Darkest ink of print, grey levels: above the default dark-dropout threshold after shading.
 const MIN_INK: f32 = 30.0;
 
@@ -19,7 +27,7 @@ const MIN_INK: f32 = 30.0;
 pub(crate) struct Style {
     /// Mean colour, RGB grey levels.
     pub base: [f32; 3],
-    /// Amplitude of the coarsest noise octave, grey levels.
+    /// Overall amplitude of the noise, grey levels.
     pub contrast: f32,
     /// Discs, rings, rectangles and lines per [`DENSITY_AREA`] texels.
     pub shapes: f32,
@@ -27,11 +35,37 @@ pub(crate) struct Style {
     pub print: f32,
 }
 
-/// An RGB8 texture (stored with a padding byte for aligned fetches), texel centres at integers.
+/// Red and blue of a packed `0x00BBGGRR` texel, and green: each lane has 8 spare bits above it,
+/// so a lane can be scaled by up to 256 without spilling into the next.
+const RB: u32 = 0x00FF_00FF;
+const G: u32 = 0x0000_FF00;
+/// Fixed-point unit of bilinear weights and shading factors.
+pub(crate) const ONE: u32 = 256;
+
+/// An RGB8 texture, texels packed as `0x00BBGGRR`, texel centres at integer coordinates.
 pub(crate) struct Texture {
     width: usize,
     height: usize,
-    texels: Vec<[u8; 4]>,
+    texels: Vec<u32>,
+}
+
+/// `c * weight / ONE` lane by lane for a packed colour and a weight in `0..=ONE`.
+#[inline]
+pub(crate) fn scale(c: u32, weight: u32) -> u32 {
+    (((c & RB) * weight >> 8) & RB) | (((c & G) * weight >> 8) & G)
+}
+
+/// Adds a packed colour to a running sum: red and blue in the 16-bit lanes of `sum[0]`, green in
+/// `sum[1]`. Up to 257 colours fit.
+#[inline]
+pub(crate) fn accumulate(sum: &mut [u32; 2], c: u32) {
+    sum[0] += c & RB;
+    sum[1] += (c >> 8) & 0xFF;
+}
+
+/// `[r, g, b]` totals of an [`accumulate`]d sum.
+pub(crate) fn unpack_sum(sum: [u32; 2]) -> [u32; 3] {
+    [sum[0] & 0xFFFF, sum[1], sum[0] >> 16]
 }
 
 impl Texture {
@@ -44,38 +78,31 @@ impl Texture {
     }
 
     /// Bilinear sample at texel coordinates (texel `(i, j)` is centred on `(i, j)`), clamped at the
-    /// borders. Returns RGB grey levels.
+    /// borders; weights in 1/256ths. Returns a packed colour.
     #[inline]
-    pub fn sample(&self, x: f32, y: f32) -> [f32; 3] {
-        let max_x = (self.width - 1) as f32;
-        let max_y = (self.height - 1) as f32;
-        let x = x.clamp(0.0, max_x);
-        let y = y.clamp(0.0, max_y);
-        let x0 = (x as usize).min(self.width.saturating_sub(2));
-        let y0 = (y as usize).min(self.height.saturating_sub(2));
-        let x1 = (x0 + 1).min(self.width - 1);
-        let y1 = (y0 + 1).min(self.height - 1);
-        let fx = x - x0 as f32;
-        let fy = y - y0 as f32;
-        let row0 = y0 * self.width;
-        let row1 = y1 * self.width;
-        let t00 = self.texels[row0 + x0];
-        let t10 = self.texels[row0 + x1];
-        let t01 = self.texels[row1 + x0];
-        let t11 = self.texels[row1 + x1];
-        let w00 = (1.0 - fx) * (1.0 - fy);
-        let w10 = fx * (1.0 - fy);
-        let w01 = (1.0 - fx) * fy;
-        let w11 = fx * fy;
-        let mut out = [0.0; 3];
-        for (c, o) in out.iter_mut().enumerate() {
-            *o = w00 * t00[c] as f32 + w10 * t10[c] as f32 + w01 * t01[c] as f32 + w11 * t11[c] as f32;
-        }
-        out
+    pub fn sample(&self, x: f32, y: f32) -> u32 {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        // Sides are at least MIN_SIDE >= 2, so x0 + 1 and y0 + 1 stay inside.
+        let x0 = (x as usize).min(self.width - 2);
+        let y0 = (y as usize).min(self.height - 2);
+        let fx = ((x - x0 as f32) * ONE as f32) as u32;
+        let fy = ((y - y0 as f32) * ONE as f32) as u32;
+        let w11 = fx * fy >> 8;
+        let (w10, w01) = (fx - w11, fy - w11);
+        let w00 = ONE + w11 - fx - fy;
+        let i = y0 * self.width + x0;
+        let (t00, t10) = (self.texels[i], self.texels[i + 1]);
+        let (t01, t11) = (self.texels[i + self.width], self.texels[i + self.width + 1]);
+        // Weights sum to ONE, so each lane's weighted sum stays below 255 * 256.
+        let rb = (t00 & RB) * w00 + (t10 & RB) * w10 + (t01 & RB) * w01 + (t11 & RB) * w11;
+        let g = (t00 & G) * w00 + (t10 & G) * w10 + (t01 & G) * w01 + (t11 & G) * w11;
+        ((rb >> 8) & RB) | ((g >> 8) & G)
     }
 
     /// A `width` x `height` texture in `style`, fully determined by `seed`.
     pub fn generate(width: usize, height: usize, seed: u64, style: &Style) -> Texture {
+        let (width, height) = (width.max(MIN_SIDE), height.max(MIN_SIDE));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut canvas = Canvas { width, height, rgb: vec![style.base; width * height] };
         canvas.add_noise(&mut rng, style.contrast);
@@ -92,12 +119,13 @@ impl Texture {
                 canvas.add_checker(&mut rng);
             }
         }
-        // A last fine octave over the shapes so that no drawn region is perfectly flat.
-        canvas.add_octave(&mut rng, MIN_WAVELENGTH * 2.0, 0.15 * style.contrast);
+        // Fine octaves over the shapes and print so that no drawn region is flat.
+        canvas.add_octave(&mut rng, MIN_WAVELENGTH * 2.0, FINE_OVERLAY * style.contrast);
+        canvas.add_octave(&mut rng, MIN_WAVELENGTH, FINE_OVERLAY * style.contrast);
         let texels = canvas
             .rgb
             .iter()
-            .map(|c| [to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0])
+            .map(|c| u32::from_le_bytes([to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0]))
             .collect();
         Texture { width, height, texels }
     }
@@ -145,7 +173,9 @@ impl Canvas {
     /// Octaves from half the larger side down to [`MIN_WAVELENGTH`], each with its own tint.
     fn add_noise(&mut self, rng: &mut ChaCha8Rng, contrast: f32) {
         let mut wavelength = 0.5 * self.width.max(self.height) as f32;
-        let mut amplitude = contrast;
+        // sqrt(1 - PERSISTENCE²) of the contrast at the coarsest octave: the octaves' summed
+        // deviation is then about `contrast`, leaving headroom before values clip at 0 or 255.
+        let mut amplitude = contrast * (1.0 - PERSISTENCE * PERSISTENCE).sqrt();
         while wavelength >= MIN_WAVELENGTH {
             self.add_octave(rng, wavelength, amplitude);
             wavelength *= 0.5;
@@ -229,7 +259,7 @@ impl Canvas {
         let (cx, cy) = self.random_point(rng);
         let size = self.random_size(rng);
         let colour = random_colour(rng, 25.0, 235.0);
-        let alpha = rng.random_range(0.5..1.0);
+        let alpha = rng.random_range(SHAPE_ALPHA);
         let bbox = (cx - size - 1.0, cy - size - 1.0, cx + size + 1.0, cy + size + 1.0);
         match rng.random_range(0..4) {
             0 => self.stamp(bbox, alpha, |x, y| {
@@ -284,7 +314,7 @@ impl Canvas {
 
     /// Lines of "words" whose glyphs are one to three random strokes: print-like blobs and corners.
     fn add_text(&mut self, rng: &mut ChaCha8Rng) {
-        let line_height = rng.random_range(4.0..(0.04 * self.width.max(self.height) as f32).max(5.0));
+        let line_height = rng.random_range(4.0..(MAX_LINE_HEIGHT * self.width.max(self.height) as f32).max(5.0));
         let (x_start, mut y) = self.random_point(rng);
         let ink = random_colour(rng, MIN_INK, 110.0);
         let lines = rng.random_range(1..8);

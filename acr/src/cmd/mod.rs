@@ -6,6 +6,8 @@ mod capture;
 #[cfg(feature = "estimator")]
 mod demo;
 #[cfg(feature = "estimator")]
+mod estimate;
+#[cfg(feature = "estimator")]
 mod estimator;
 mod motion;
 mod relocalize;
@@ -33,6 +35,9 @@ pub enum Command {
     /// The estimator agent: reference registration and relative-pose estimates for every rig.
     #[cfg(feature = "estimator")]
     Estimator(estimator::EstimatorArgs),
+    /// Estimate relative poses offline from image files, one JSON object per frame.
+    #[cfg(feature = "estimator")]
+    Estimate(estimate::EstimateArgs),
     /// Take a reference image (RGB) where the rig's camera is now.
     Capture(capture::CaptureArgs),
     /// Jog the rig's platform by a hand motion.
@@ -66,6 +71,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Sim(args) => sim::run(&cli.zenoh, &args).await,
             #[cfg(feature = "estimator")]
             Command::Estimator(args) => estimator::run(&cli.zenoh, &args).await,
+            // Offline and CPU-bound: no session.
+            #[cfg(feature = "estimator")]
+            Command::Estimate(args) => estimate::run(&args),
             Command::Capture(args) => capture::run(&cli.zenoh, &args).await,
             Command::Move(args) => motion::run(&cli.zenoh, &args).await,
             Command::Relocalize(args) => relocalize::run(&cli.zenoh, &args).await,

@@ -9,8 +9,11 @@ use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize, Serializer};
 use thiserror::Error;
 
+use crate::acr_dx::AcrDx;
+use crate::hand_eye::HandEyeEstimate;
+
 /// Names accepted by [`strategy_by_name`].
-pub const STRATEGY_NAMES: [&str; 3] = [AcrD::NAME, AcrB::NAME, AcrH::NAME];
+pub const STRATEGY_NAMES: [&str; 4] = [AcrD::NAME, AcrDx::NAME, AcrB::NAME, AcrH::NAME];
 
 /// Axes or directions shorter than this carry no direction (a zero rotation or translation).
 const DIRECTION_EPSILON: f64 = 1e-12;
@@ -128,12 +131,17 @@ fn serialize_isometry<S: Serializer>(iso: &Isometry3<f64>, s: S) -> Result<S::Ok
 
 /// A relocalization strategy: a state machine over observations.
 pub trait Strategy: Send {
-    /// "acr-d", "acr-b" or "acr-h".
+    /// One of [`STRATEGY_NAMES`].
     fn name(&self) -> &'static str;
     /// The estimator method whose estimates this strategy expects.
     fn method(&self) -> Method;
     /// Feed the estimate taken after the previous motion was acknowledged; decide.
     fn step(&mut self, observation: &Observation) -> Decision;
+    /// The hand-eye transform the strategy learned, if it learns one (ACR-DX), to save in the
+    /// rig's profile after the job.
+    fn hand_eye(&self) -> Option<HandEyeEstimate> {
+        None
+    }
 }
 
 /// Tuning shared by the strategies. Lengths in metres, angles in radians.
@@ -230,6 +238,7 @@ pub fn strategy_by_name(name: &str, cfg: &StrategyConfig) -> Result<Box<dyn Stra
     cfg.validate()?;
     match name {
         AcrD::NAME => Ok(Box::new(AcrD::new(cfg.clone()))),
+        AcrDx::NAME => Ok(Box::new(AcrDx::new(cfg.clone()))),
         AcrB::NAME => Ok(Box::new(AcrB::new(cfg.clone()))),
         AcrH::NAME => Ok(Box::new(AcrH::new(cfg.clone()))),
         _ => Err(StrategyError::Unknown { name: name.to_string() }),
@@ -260,7 +269,7 @@ fn unit_or_none(v: Vector3<f64>) -> Option<Vector3<f64>> {
 
 /// The stop rules every strategy shares: AFD threshold, divergence window, iteration budget.
 #[derive(Clone, Debug)]
-struct StopRules {
+pub(crate) struct StopRules {
     afd_threshold_px: f64,
     max_iterations: u32,
     divergence_window: u32,
@@ -270,7 +279,7 @@ struct StopRules {
 }
 
 impl StopRules {
-    fn new(cfg: &StrategyConfig) -> Self {
+    pub(crate) fn new(cfg: &StrategyConfig) -> Self {
         StopRules {
             afd_threshold_px: cfg.afd_threshold_px,
             max_iterations: cfg.max_iterations,
@@ -282,7 +291,7 @@ impl StopRules {
     }
 
     /// A stop decision for this AFD, if any rule fires.
-    fn check(&mut self, afd_px: f64) -> Option<Decision> {
+    pub(crate) fn check(&mut self, afd_px: f64) -> Option<Decision> {
         if afd_px < self.afd_threshold_px {
             let reason = StopReason::AfdBelowThreshold { afd_px, threshold_px: self.afd_threshold_px };
             return Some(Decision::Converged { reason });
@@ -301,14 +310,19 @@ impl StopRules {
         None
     }
 
-    fn moved(&mut self, hand_motion: Isometry3<f64>, rotation_bound_rad: f64, translation_bound_m: f64) -> Decision {
+    /// Motions sent so far.
+    pub(crate) fn moves(&self) -> u32 {
+        self.moves
+    }
+
+    pub(crate) fn moved(&mut self, hand_motion: Isometry3<f64>, rotation_bound_rad: f64, translation_bound_m: f64) -> Decision {
         self.moves += 1;
         Decision::Move { hand_motion, rotation_bound_rad, translation_bound_m }
     }
 }
 
 /// Converged when the whole estimated correction is below what the platform can execute.
-fn below_resolution(cfg: &StrategyConfig, correction: &Isometry3<f64>) -> Option<Decision> {
+pub(crate) fn below_resolution(cfg: &StrategyConfig, correction: &Isometry3<f64>) -> Option<Decision> {
     let rotation_rad = correction.rotation.angle();
     let translation_m = correction.translation.vector.norm();
     (rotation_rad < cfg.resolution_rotation_rad && translation_m < cfg.resolution_translation_m)
@@ -354,16 +368,26 @@ impl Strategy for AcrD {
         if let Some(stop) = below_resolution(&self.cfg, &correction) {
             return stop;
         }
-        let (phi, tau) = *self.bounds.get_or_insert_with(|| {
-            (
-                (2.0 * correction.rotation.angle()).max(self.cfg.phi_min_rad),
-                (2.0 * correction.translation.vector.norm()).max(self.cfg.tau_min_m),
-            )
-        });
-        self.bounds =
-            Some(((phi * self.cfg.lambda).max(self.cfg.phi_min_rad), (tau * self.cfg.lambda).max(self.cfg.tau_min_m)));
+        let (phi, tau) = next_bounds(&self.cfg, &mut self.bounds, &correction);
         self.rules.moved(clip_motion(&correction, phi, tau), phi, tau)
     }
+}
+
+/// ACR-D's bounds `(phi, tau)` for this motion: twice the first `correction`, then shrunk by
+/// `lambda` per call down to the floors. `bounds` holds the next ones between calls.
+pub(crate) fn next_bounds(
+    cfg: &StrategyConfig,
+    bounds: &mut Option<(f64, f64)>,
+    correction: &Isometry3<f64>,
+) -> (f64, f64) {
+    let (phi, tau) = *bounds.get_or_insert_with(|| {
+        (
+            (2.0 * correction.rotation.angle()).max(cfg.phi_min_rad),
+            (2.0 * correction.translation.vector.norm()).max(cfg.tau_min_m),
+        )
+    });
+    *bounds = Some(((phi * cfg.lambda).max(cfg.phi_min_rad), (tau * cfg.lambda).max(cfg.tau_min_m)));
+    (phi, tau)
 }
 
 /// ACR-B (the baseline of Tian et al.): five-point estimates give a translation direction only.
@@ -685,7 +709,7 @@ mod tests {
     #[test]
     fn strategies_by_name_need_their_methods() {
         let cfg = StrategyConfig::default();
-        for (name, method) in [("acr-d", Method::Epnp), ("acr-b", Method::FivePoint), ("acr-h", Method::Homography)] {
+        for (name, method) in [("acr-d", Method::Epnp), ("acr-dx", Method::Epnp), ("acr-b", Method::FivePoint), ("acr-h", Method::Homography)] {
             let s = strategy_by_name(name, &cfg).expect("known strategy");
             assert_eq!((s.name(), s.method()), (name, method));
         }

@@ -1,1 +1,100 @@
-fn main() {}
+//! Per-stage and end-to-end timings on TUM fr1_desk 0->4 (TUM RGB-D benchmark, Sturm et al.,
+//! IROS 2012, CC BY) at 640x480 and upscaled to 1280x720, for SIFT (default) and ORB (fast).
+
+use std::path::Path;
+
+use acr_estimator::features::detect;
+use acr_estimator::geometry::{solve_pnp, PnpSettings};
+use acr_estimator::io::{load_depth, load_rgb, resize_depth, resize_rgb};
+use acr_estimator::matching::match_descriptors;
+use acr_estimator::{estimate, estimate_with_inliers, EstimatorConfig, ReferenceFeatures};
+use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
+use criterion::{criterion_group, criterion_main, Criterion};
+
+const DATA: &str = "../../../shared/data/tum/fr1_desk";
+const REFERENCE: &str = "rgb/1305031453.359684.png";
+const CURRENT: (&str, &str) = ("rgb/1305031453.491698.png", "depth/1305031453.505218.png");
+
+fn intrinsics(width: u32, height: u32) -> Intrinsics {
+    let (sx, sy) = (width as f64 / 640.0, height as f64 / 480.0);
+    Intrinsics {
+        fx: 517.3 * sx,
+        fy: 516.5 * sy,
+        cx: 318.6 * sx,
+        cy: 255.3 * sy,
+        width,
+        height,
+        distortion: vec![0.2624, -0.9531, -0.0054, 0.0026, 1.1633],
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(DATA);
+    let reference_rgb = load_rgb(&dir.join(REFERENCE)).expect("reference image");
+    let rgb = load_rgb(&dir.join(CURRENT.0)).expect("current image");
+    let depth = load_depth(&dir.join(CURRENT.1), 5000.0).expect("current depth");
+    for (width, height) in [(640, 480), (1280, 720)] {
+        let k = intrinsics(width, height);
+        let reference_rgb = resize_rgb(&reference_rgb, width, height).expect("resize");
+        let frame = Frame {
+            v: PROTOCOL_VERSION,
+            rig: "bench".into(),
+            seq: 1,
+            stamp_ns: 0,
+            after_motion: 0,
+            intrinsics: k.clone(),
+            rgb: resize_rgb(&rgb, width, height).expect("resize"),
+            depth: Some(resize_depth(&depth, width, height).expect("resize")),
+        };
+        for (name, config) in [
+            ("sift", EstimatorConfig::default()),
+            ("orb", EstimatorConfig::fast()),
+        ] {
+            let id = |stage: &str| format!("{name}/{width}x{height}/{stage}");
+            let reference =
+                ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
+            let current = detect(&reference.settings, &frame.rgb).expect("detect");
+            let (_, inliers) =
+                estimate_with_inliers(&config, &reference, &frame, Method::Epnp).expect("estimate");
+            let points: Vec<[f64; 3]> = inliers.current_points.iter().flatten().copied().collect();
+            let pnp = PnpSettings {
+                threshold_px: config.ransac_threshold_px,
+                confidence: config.ransac_confidence,
+                iterations: config.ransac_iterations,
+                refine_threshold_px: config.refine_threshold_px,
+                refine_rounds: config.refine_rounds,
+                min_inliers: config.min_inliers,
+            };
+            c.bench_function(&id("detect"), |b| {
+                b.iter(|| detect(&reference.settings, &frame.rgb).expect("detect"))
+            });
+            c.bench_function(&id("match"), |b| {
+                b.iter(|| {
+                    match_descriptors(
+                        &current.descriptors,
+                        &reference.features.descriptors,
+                        config.ratio,
+                        config.mutual_check,
+                    )
+                    .expect("match")
+                })
+            });
+            c.bench_function(&id("solve+refine (inliers)"), |b| {
+                b.iter(|| solve_pnp(&points, &inliers.reference_px, &k, &pnp).expect("pnp"))
+            });
+            c.bench_function(&id("estimate cached"), |b| {
+                b.iter(|| estimate(&config, &reference, &frame, Method::Epnp).expect("estimate"))
+            });
+            c.bench_function(&id("estimate recomputing reference"), |b| {
+                b.iter(|| {
+                    let r =
+                        ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
+                    estimate(&config, &r, &frame, Method::Epnp).expect("estimate")
+                })
+            });
+        }
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

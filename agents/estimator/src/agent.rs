@@ -8,8 +8,8 @@ use std::sync::{Arc, Mutex};
 
 use acr_protocol::net::request;
 use acr_protocol::{
-    encode, keys, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered, ReferenceRegistration,
-    PROTOCOL_VERSION,
+    encode, keys, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered,
+    ReferenceRegistration, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
@@ -34,7 +34,13 @@ pub struct AgentConfig {
 
 impl Default for AgentConfig {
     fn default() -> Self {
-        AgentConfig { id: "e1".into(), workers: 0, queue: 8, cache_capacity: 64, estimator: EstimatorConfig::default() }
+        AgentConfig {
+            id: "e1".into(),
+            workers: 0,
+            queue: 8,
+            cache_capacity: 64,
+            estimator: EstimatorConfig::default(),
+        }
     }
 }
 
@@ -45,9 +51,14 @@ enum Job {
 
 /// Serve until the session closes.
 pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Result<()> {
-    config.estimator.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
+    config
+        .estimator
+        .validate()
+        .map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
     let workers = match config.workers {
-        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        0 => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
         n => n,
     };
     let cache = Arc::new(ReferenceCache::new(config.cache_capacity));
@@ -65,8 +76,14 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
 
     let reference_keys = format!("{}/estimator/reference/*", keys::ROOT);
     let estimate_key = keys::estimator_estimate().expr();
-    let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let references = session
+        .declare_queryable(&reference_keys)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let estimates = session
+        .declare_queryable(&estimate_key)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_protocol::net::declare_alive(session, "estimator", &config.id).await?;
     info!(id = %config.id, workers, queue = config.queue, "estimator serving");
     loop {
@@ -94,12 +111,24 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
 fn registration_job(query: Query) -> Option<Job> {
     let reg = match request::<ReferenceRegistration>(&query) {
         Ok(r) => r,
-        Err(e) => return refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed ReferenceRegistration: {e}")),
+        Err(e) => {
+            return refuse(
+                query,
+                EstimateErrorCode::InvalidFrame,
+                format!("malformed ReferenceRegistration: {e}"),
+            )
+        }
     };
     match keys::Key::parse(query.key_expr().as_str()) {
-        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => Some(Job::Register(query, reg)),
+        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => {
+            Some(Job::Register(query, reg))
+        }
         _ => {
-            let msg = format!("registration key {} does not carry the image's hash {}", query.key_expr(), reg.hash);
+            let msg = format!(
+                "registration key {} does not carry the image's hash {}",
+                query.key_expr(),
+                reg.hash
+            );
             refuse(query, EstimateErrorCode::InvalidFrame, msg)
         }
     }
@@ -108,7 +137,11 @@ fn registration_job(query: Query) -> Option<Job> {
 fn estimate_job(query: Query) -> Option<Job> {
     match request::<EstimateRequest>(&query) {
         Ok(r) => Some(Job::Estimate(query, r)),
-        Err(e) => refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed EstimateRequest: {e}")),
+        Err(e) => refuse(
+            query,
+            EstimateErrorCode::InvalidFrame,
+            format!("malformed EstimateRequest: {e}"),
+        ),
     }
 }
 
@@ -125,7 +158,13 @@ fn submit(tx: &SyncSender<Job>, job: Job) {
             let query = match &job {
                 Job::Register(q, _) | Job::Estimate(q, _) => q,
             };
-            reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, "estimator queue is full; retry later"));
+            reply_err(
+                query,
+                &EstimateError::new(
+                    EstimateErrorCode::Busy,
+                    "estimator queue is full; retry later",
+                ),
+            );
         }
     }
 }
@@ -140,16 +179,22 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
             Job::Register(query, reg) => {
                 let answer = match cache.get(&reg.hash) {
                     Some(f) => Ok(f),
-                    None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
-                        let f = Arc::new(f);
-                        cache.insert(f.clone());
-                        f
-                    }),
+                    None => {
+                        ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
+                            let f = Arc::new(f);
+                            cache.insert(f.clone());
+                            f
+                        })
+                    }
                 };
                 match answer {
                     Ok(f) => {
                         info!(hash = %reg.hash, features = f.features.len(), "reference registered");
-                        let msg = ReferenceRegistered { v: PROTOCOL_VERSION, hash: reg.hash, features: f.features.len() as u32 };
+                        let msg = ReferenceRegistered {
+                            v: PROTOCOL_VERSION,
+                            hash: reg.hash,
+                            features: f.features.len() as u32,
+                        };
                         reply_ok(&query, &msg);
                     }
                     Err(e) => reply_err(&query, &e),
@@ -160,7 +205,10 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
                     Some(reference) => estimate(config, &reference, &req.frame, req.method),
                     None => Err(EstimateError::new(
                         EstimateErrorCode::UnknownReference,
-                        format!("reference {} is not registered here; register it again", req.reference),
+                        format!(
+                            "reference {} is not registered here; register it again",
+                            req.reference
+                        ),
                     )),
                 };
                 match answer {

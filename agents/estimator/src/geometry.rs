@@ -7,7 +7,10 @@ use std::time::Instant;
 use acr_protocol::Intrinsics;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use opencv::calib3d;
-use opencv::core::{no_array, Mat, Point2d, Point3d, Rect, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS, Vector, CV_64F};
+use opencv::core::{
+    no_array, Mat, Point2d, Point3d, Rect, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS,
+    Vector, CV_64F,
+};
 use opencv::prelude::*;
 use thiserror::Error;
 
@@ -67,13 +70,20 @@ fn points3(p: &[[f64; 3]]) -> Vector<Point3d> {
 /// Pixel positions to undistorted normalised image coordinates (x/z, y/z).
 pub fn normalise(pixels: &[[f64; 2]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 2]>> {
     if !k.has_distortion() {
-        return Ok(pixels.iter().map(|p| [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy]).collect());
+        return Ok(pixels
+            .iter()
+            .map(|p| [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy])
+            .collect());
     }
     if pixels.is_empty() {
         return Ok(Vec::new());
     }
     let mut out = Vector::<Point2d>::new();
-    let criteria = TermCriteria::new(TermCriteria_COUNT + TermCriteria_EPS, UNDISTORT_ITERATIONS, UNDISTORT_EPSILON)?;
+    let criteria = TermCriteria::new(
+        TermCriteria_COUNT + TermCriteria_EPS,
+        UNDISTORT_ITERATIONS,
+        UNDISTORT_EPSILON,
+    )?;
     calib3d::undistort_points_iter(
         &points2(pixels),
         &mut out,
@@ -93,12 +103,23 @@ pub fn project(points: &[[f64; 3]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 
     }
     let zero = mat_f64(3, 1, &[0.0; 3])?;
     let mut out = Vector::<Point2d>::new();
-    calib3d::project_points_def(&points3(points), &zero, &zero, &camera_matrix(k)?, &distortion(k)?, &mut out)?;
+    calib3d::project_points_def(
+        &points3(points),
+        &zero,
+        &zero,
+        &camera_matrix(k)?,
+        &distortion(k)?,
+        &mut out,
+    )?;
     Ok(out.iter().map(|p| [p.x, p.y]).collect())
 }
 
 fn vec3(m: &Mat) -> opencv::Result<Vector3<f64>> {
-    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+    Ok(Vector3::new(
+        *m.at::<f64>(0)?,
+        *m.at::<f64>(1)?,
+        *m.at::<f64>(2)?,
+    ))
 }
 
 fn mat3(m: &Mat) -> opencv::Result<Matrix3<f64>> {
@@ -111,12 +132,22 @@ fn mat3(m: &Mat) -> opencv::Result<Matrix3<f64>> {
     Ok(r)
 }
 
-fn isometry(rotation: &Matrix3<f64>, translation: Vector3<f64>) -> Result<Isometry3<f64>, GeometryError> {
-    if !rotation.iter().chain(translation.iter()).all(|v| v.is_finite()) {
+fn isometry(
+    rotation: &Matrix3<f64>,
+    translation: Vector3<f64>,
+) -> Result<Isometry3<f64>, GeometryError> {
+    if !rotation
+        .iter()
+        .chain(translation.iter())
+        .all(|v| v.is_finite())
+    {
         return Err(GeometryError::NonFinite);
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(rotation));
-    Ok(Isometry3::from_parts(Translation3::from(translation), rotation))
+    Ok(Isometry3::from_parts(
+        Translation3::from(translation),
+        rotation,
+    ))
 }
 
 /// RANSAC and refinement settings for [`solve_pnp`].
@@ -170,15 +201,28 @@ pub fn solve_pnp(
         &mut ransac_inliers,
         calib3d::SOLVEPNP_AP3P,
     )?;
-    let mut inliers: Vec<usize> = ransac_inliers.iter().filter_map(|i| usize::try_from(i).ok()).collect();
+    let mut inliers: Vec<usize> = ransac_inliers
+        .iter()
+        .filter_map(|i| usize::try_from(i).ok())
+        .filter(|&i| i < cur_points.len())
+        .collect();
     if !found || inliers.len() < s.min_inliers.max(4) {
-        return Err(GeometryError::TooFewInliers { required: s.min_inliers.max(4), found: inliers.len() });
+        return Err(GeometryError::TooFewInliers {
+            required: s.min_inliers.max(4),
+            found: inliers.len(),
+        });
     }
     let solve_ms = ms(start);
     let start = Instant::now();
     for round in 0..s.refine_rounds.max(1) {
-        let obj: Vector<Point3d> = inliers.iter().map(|&i| object.get(i)).collect::<opencv::Result<_>>()?;
-        let img: Vector<Point2d> = inliers.iter().map(|&i| image.get(i)).collect::<opencv::Result<_>>()?;
+        let obj: Vector<Point3d> = inliers
+            .iter()
+            .map(|&i| object.get(i))
+            .collect::<opencv::Result<_>>()?;
+        let img: Vector<Point2d> = inliers
+            .iter()
+            .map(|&i| image.get(i))
+            .collect::<opencv::Result<_>>()?;
         calib3d::solve_pnp_refine_lm_def(&obj, &img, &k, &dist, &mut rvec, &mut tvec)?;
         if round + 1 == s.refine_rounds.max(1) {
             break;
@@ -199,7 +243,12 @@ pub fn solve_pnp(
     }
     let rotation = Rotation3::from_scaled_axis(vec3(&rvec)?);
     let ref_from_cur = isometry(rotation.matrix(), vec3(&tvec)?)?;
-    Ok(PnpSolution { ref_from_cur, inliers, solve_ms, refine_ms: ms(start) })
+    Ok(PnpSolution {
+        ref_from_cur,
+        inliers,
+        solve_ms,
+        refine_ms: ms(start),
+    })
 }
 
 /// RANSAC settings for the two-view solvers, thresholds in normalised image units.
@@ -224,13 +273,23 @@ fn mask_indices(mask: &Mat, n: usize) -> opencv::Result<Vec<usize>> {
         return Ok(Vec::new());
     }
     let bytes = mask.data_bytes()?;
-    Ok(bytes.iter().take(n).enumerate().filter(|(_, &b)| b != 0).map(|(i, _)| i).collect())
+    Ok(bytes
+        .iter()
+        .take(n)
+        .enumerate()
+        .filter(|(_, &b)| b != 0)
+        .map(|(i, _)| i)
+        .collect())
 }
 
 /// Five-point essential matrix (RANSAC) and cheirality check on normalised points.
 /// `recoverPose(E, p1, p2)` returns `x2 = R x1 + t`; with p1 = current and p2 = reference that is
 /// exactly `ref_from_cur`. The translation is a unit direction.
-pub fn five_point(cur: &[[f64; 2]], reference: &[[f64; 2]], s: &TwoViewSettings) -> Result<TwoViewSolution, GeometryError> {
+pub fn five_point(
+    cur: &[[f64; 2]],
+    reference: &[[f64; 2]],
+    s: &TwoViewSettings,
+) -> Result<TwoViewSolution, GeometryError> {
     let (p1, p2) = (points2(cur), points2(reference));
     let eye = identity()?;
     let mut mask = Mat::default();
@@ -250,7 +309,10 @@ pub fn five_point(cur: &[[f64; 2]], reference: &[[f64; 2]], s: &TwoViewSettings)
     }
     let found = mask_indices(&mask, cur.len())?.len();
     if found < s.min_inliers {
-        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found });
+        return Err(GeometryError::TooFewInliers {
+            required: s.min_inliers,
+            found,
+        });
     }
     let e = Mat::roi(&e, Rect::new(0, 0, 3, 3))?.try_clone()?;
     let mut r = Mat::default();
@@ -262,7 +324,10 @@ pub fn five_point(cur: &[[f64; 2]], reference: &[[f64; 2]], s: &TwoViewSettings)
     if !(norm.is_finite() && norm > 0.0) {
         return Err(GeometryError::NonFinite);
     }
-    Ok(TwoViewSolution { ref_from_cur: isometry(&mat3(&r)?, t / norm)?, inliers })
+    Ok(TwoViewSolution {
+        ref_from_cur: isometry(&mat3(&r)?, t / norm)?,
+        inliers,
+    })
 }
 
 /// One decomposition of `H = R + t n^T / d` (plane `n . X = d` in the current camera).
@@ -303,9 +368,12 @@ pub fn choose_homography(
         .enumerate()
         .filter(|(_, c)| visible(c))
         .filter_map(|(i, c)| {
-            let mut d: Vec<f64> = cur_points.iter().map(|p| c.normal.dot(&Point3::from(*p).coords)).collect();
+            let mut d: Vec<f64> = cur_points
+                .iter()
+                .map(|p| c.normal.dot(&Point3::from(*p).coords))
+                .collect();
             let med = median(&mut d)?;
-            if !(med > 0.0) {
+            if med.is_nan() || med <= 0.0 {
                 return None;
             }
             let mut dev: Vec<f64> = d.iter().map(|v| (v - med).abs()).collect();
@@ -339,12 +407,21 @@ pub fn homography(
     }
     let inliers = mask_indices(&mask, cur.len())?;
     if inliers.len() < s.min_inliers {
-        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
+        return Err(GeometryError::TooFewInliers {
+            required: s.min_inliers,
+            found: inliers.len(),
+        });
     }
     let mut rotations = Vector::<Mat>::new();
     let mut translations = Vector::<Mat>::new();
     let mut normals = Vector::<Mat>::new();
-    calib3d::decompose_homography_mat(&h, &identity()?, &mut rotations, &mut translations, &mut normals)?;
+    calib3d::decompose_homography_mat(
+        &h,
+        &identity()?,
+        &mut rotations,
+        &mut translations,
+        &mut normals,
+    )?;
     let mut candidates = Vec::with_capacity(rotations.len());
     for i in 0..rotations.len() {
         candidates.push(HomographyCandidate {
@@ -353,13 +430,27 @@ pub fn homography(
             normal: vec3(&normals.get(i)?)?,
         });
     }
-    let pick = |v: &[[f64; 2]]| inliers.iter().filter_map(|&i| v.get(i).copied()).collect::<Vec<_>>();
-    let inlier_points: Vec<[f64; 3]> = inliers.iter().filter_map(|&i| cur_points.get(i).copied().flatten()).collect();
+    let pick = |v: &[[f64; 2]]| {
+        inliers
+            .iter()
+            .filter_map(|&i| v.get(i).copied())
+            .collect::<Vec<_>>()
+    };
+    let inlier_points: Vec<[f64; 3]> = inliers
+        .iter()
+        .filter_map(|&i| cur_points.get(i).copied().flatten())
+        .collect();
     let (best, d) = choose_homography(&candidates, &pick(cur), &pick(reference), &inlier_points)
         .ok_or(GeometryError::NoValidDecomposition)?;
     let c = candidates[best];
     let pose = isometry(&c.rotation, c.t_over_d * d)?;
-    Ok((TwoViewSolution { ref_from_cur: pose, inliers }, mat3(&h)?))
+    Ok((
+        TwoViewSolution {
+            ref_from_cur: pose,
+            inliers,
+        },
+        mat3(&h)?,
+    ))
 }
 
 /// Median (the upper one for an even count), `None` for no values. Reorders `values`.

@@ -18,7 +18,11 @@
 //!   translation is scaled by the plane distance (median of `n . X`).
 //!
 //! Failures are typed [`EstimateError`](acr_protocol::EstimateError)s, never a pose.
-//! [`EstimatorConfig::fast`] (ORB) is the documented fast setting.
+//!
+//! Measured on TUM fr1_desk 0->1..8 (tests/tum.rs): default SIFT median 0.53 deg / 5.5 mm, worst
+//! 1.04 deg / 17.2 mm; [`EstimatorConfig::fast`] (1000 ORB keypoints) median 0.80 deg / 11.7 mm
+//! at about a tenth of the time (release, cached reference: ~20 ms against ~180 ms).
+//! [`EstimatorConfig::low_texture`] serves strongly compressed, weakly textured images.
 
 pub mod agent;
 pub mod cache;
