@@ -21,6 +21,9 @@ const UNDISTORT_EPSILON: f64 = 1e-12;
 /// Fraction of inliers that must lie in front of both cameras for a homography decomposition to
 /// count as physically valid.
 const VISIBLE_FRACTION: f64 = 0.9;
+/// Below this |t/d| OpenCV reports a homography as a pure rotation (zero normal, zero
+/// translation): near convergence, where no plane and no scale can be recovered or are needed.
+const PURE_ROTATION_T_OVER_D: f64 = 1e-9;
 
 /// Why a solver produced no pose.
 #[derive(Debug, Error)]
@@ -363,6 +366,10 @@ pub fn choose_homography(
             .count();
         ok as f64 >= VISIBLE_FRACTION * cur.len() as f64
     };
+    if let Some(i) = candidates.iter().position(|c| c.t_over_d.norm() < PURE_ROTATION_T_OVER_D) {
+        // Any plane distance gives the same zero translation.
+        return Some((i, 1.0));
+    }
     candidates
         .iter()
         .enumerate()
@@ -465,4 +472,20 @@ pub fn median(values: &mut [f64]) -> Option<f64> {
 
 fn ms(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// OpenCV decomposes a homography of a pure rotation (the last iterations of ACR-H) into one
+    /// candidate with zero normal and zero translation; it has no plane to test visibility
+    /// against, and must still be chosen rather than reported as degenerate.
+    #[test]
+    fn a_pure_rotation_decomposition_is_chosen() {
+        let pure = HomographyCandidate { rotation: Matrix3::identity(), t_over_d: Vector3::zeros(), normal: Vector3::zeros() };
+        let px = [[0.1, 0.2], [-0.1, 0.05], [0.0, -0.2]];
+        let pts = [[0.2, 0.4, 2.0], [-0.2, 0.1, 2.0], [0.0, -0.4, 2.0]];
+        assert_eq!(choose_homography(&[pure], &px, &px, &pts), Some((0, 1.0)));
+    }
 }
