@@ -1,17 +1,32 @@
 #!/usr/bin/env bash
-# Installs the system packages acr builds against (OpenCV 4.6 with clang for the bindings).
-# Idempotent and quick when they are already there: it checks dpkg before touching apt.
+# Installs what acr builds against (OpenCV 4.6 with clang for the bindings) and, with --tests,
+# what its tests run against too (the Zenoh router zenohd at the zenoh crate's version).
+# Idempotent and quick when everything is there: it checks before touching apt or cargo.
 set -euo pipefail
+ZENOHD_VERSION=1.10.2
+with_tests=0
+for arg in "$@"; do
+  case "$arg" in
+    --tests) with_tests=1 ;;
+    *) echo "usage: ops/setup.sh [--tests]" >&2; exit 2 ;;
+  esac
+done
 packages=(libopencv-dev clang libclang-dev pkg-config)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-if [ ${#missing[@]} -eq 0 ]; then
-  exit 0
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "ops/setup.sh: installing ${missing[*]}" >&2
+  SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
-echo "ops/setup.sh: installing ${missing[*]}" >&2
-SUDO=""
-[ "$(id -u)" -eq 0 ] || SUDO="sudo"
-$SUDO apt-get update -qq
-DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+if [ $with_tests -eq 1 ]; then
+  zenohd="${CARGO_HOME:-$HOME/.cargo}/bin/zenohd"
+  if ! "$zenohd" --version 2>/dev/null | grep -q "v$ZENOHD_VERSION"; then
+    echo "ops/setup.sh: installing zenohd $ZENOHD_VERSION (about 7 minutes on two cores)" >&2
+    cargo install zenohd --version "$ZENOHD_VERSION" --locked --quiet
+  fi
+fi

@@ -1,3 +1,4 @@
+#![allow(dead_code)] // each test binary uses a different part of the support code
 //! Test support: `acr` child processes that are killed when dropped, free loopback ports, and
 //! commands run with a deadline.
 
@@ -102,4 +103,55 @@ pub fn describe(out: &Output) -> String {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     )
+}
+
+/// The Zenoh router binary: `$CARGO_HOME/bin/zenohd` as `ops/setup.sh --tests` installs it, else
+/// `zenohd` on PATH. Its absence fails the test that needs it.
+pub fn zenohd() -> PathBuf {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cargo")))
+        .expect("CARGO_HOME or HOME");
+    let installed = home.join("bin/zenohd");
+    if installed.exists() {
+        return installed;
+    }
+    let on_path = std::env::var_os("PATH")
+        .and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
+    on_path.expect("zenohd not found: run `ops/setup.sh --tests` (installs zenohd 1.10.2)")
+}
+
+/// A `zenohd` on 127.0.0.1:`port`, multicast scouting off, killed on drop; returns once it accepts
+/// connections.
+pub struct Router(Child);
+
+impl Router {
+    pub fn start(port: u16) -> Router {
+        let child = Command::new(zenohd())
+            .args(["-l", &format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting"])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn zenohd");
+        let router = Router(child);
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(Instant::now() < deadline, "zenohd did not listen on {port} within 20 s");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        router
+    }
+}
+
+impl Drop for Router {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The Zenoh arguments of a client of the router on `port`.
+pub fn client_of(port: u16) -> Vec<String> {
+    vec!["-m".into(), "client".into(), "-e".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
 }

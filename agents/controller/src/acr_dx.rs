@@ -189,3 +189,96 @@ impl Strategy for AcrDx {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::strategy::AcrD;
+    use acr_protocol::Pose;
+
+    /// Products of a few unit-scale isometries agree to ~1e-15.
+    const EXACT: f64 = 1e-12;
+
+    fn obs(ref_from_cur: Isometry3<f64>, afd_px: f64) -> Observation {
+        Observation { ref_from_cur, metric: true, afd_px, inliers: 100 }
+    }
+
+    fn motion(d: &Decision) -> Isometry3<f64> {
+        match d {
+            Decision::Move { hand_motion, .. } => *hand_motion,
+            other => panic!("expected a move, got {other:?}"),
+        }
+    }
+
+    fn start() -> Isometry3<f64> {
+        Isometry3::new(Vector3::new(0.08, -0.03, 0.05), Vector3::new(0.05, 0.08, -0.02))
+    }
+
+    #[test]
+    fn the_first_motion_corrects_the_translation_and_turns_half_way_off_axis() {
+        let p = start();
+        let correction = p.inverse();
+        let c = correction.rotation.scaled_axis();
+        let m = motion(&AcrDx::new(StrategyConfig::default()).step(&obs(p, 20.0)));
+        let r = m.rotation.scaled_axis();
+        assert!((r.norm() - c.norm() / 2_f64.sqrt()).abs() < EXACT);
+        assert!((r.normalize().dot(&c.normalize()) - 0.5_f64.sqrt()).abs() < EXACT, "45 degrees off the correction");
+        assert!((m.translation.vector - correction.translation.vector).norm() < EXACT);
+        // With an identity hand-eye the camera lands on the reference position, and what rotation
+        // is left turns about an axis perpendicular to the one just turned.
+        let after = p * m;
+        assert!(after.translation.vector.norm() < EXACT);
+        assert!(after.rotation.scaled_axis().dot(&r).abs() < 1e-3 * r.norm_squared());
+    }
+
+    #[test]
+    fn inconsistent_pairs_leave_it_acr_d_and_say_why() {
+        // Camera poses unrelated to the motions sent: no rigid X explains them.
+        let poses = [
+            start(),
+            Isometry3::new(Vector3::new(0.01, 0.04, -0.02), Vector3::new(-0.06, 0.01, 0.03)),
+            Isometry3::new(Vector3::new(-0.03, 0.0, 0.02), Vector3::new(0.0, -0.05, 0.04)),
+        ];
+        let cfg = StrategyConfig::default();
+        let (mut dx, mut d) = (AcrDx::new(cfg.clone()), AcrD::new(cfg));
+        for (i, p) in poses.iter().enumerate() {
+            let (got, plain) = (dx.step(&obs(*p, 20.0 - i as f64)), d.step(&obs(*p, 20.0 - i as f64)));
+            if i == 2 {
+                let diff = motion(&plain).inverse() * motion(&got);
+                assert!(diff.translation.vector.norm() < EXACT && diff.rotation.angle() < EXACT, "moves as ACR-D");
+            }
+        }
+        let status = dx.hand_eye_status();
+        assert!(
+            matches!(status, HandEyeStatus::Uncalibrated { reason: HandEyeError::Inconsistent { .. } }),
+            "{status:?}"
+        );
+        assert!(status.to_string().contains("disagree"), "{status}");
+        assert_eq!(dx.hand_eye(), None);
+    }
+
+    #[test]
+    fn a_warm_start_moves_the_camera_by_the_correction_and_still_stops_on_divergence() {
+        let x = Isometry3::new(Vector3::new(0.05, 0.05, 0.05), Vector3::new(0.9, -0.6, 0.4));
+        let prior = HandEyeEstimate { hand_from_camera: Pose::from_isometry(&x), samples: 3, residual_rad: 0.0, residual_m: 0.0 };
+        let mut dx = AcrDx::with_hand_eye(StrategyConfig::default(), prior.clone());
+        assert_eq!(dx.hand_eye(), Some(prior));
+        let p = start();
+        let m = motion(&dx.step(&obs(p, 4.0)));
+        let camera = x.inverse() * m * x;
+        let error = camera * p;
+        assert!(error.translation.vector.norm() < EXACT && error.rotation.angle() < EXACT, "camera moved by P^-1");
+        // The same estimate again with a rising AFD: the pair (camera did not move) contradicts
+        // the prior, and three rises stop the job whatever the calibration.
+        for afd in [5.0, 6.0] {
+            assert!(matches!(dx.step(&obs(p, afd)), Decision::Move { .. }));
+        }
+        assert_eq!(dx.step(&obs(p, 7.0)), Decision::GiveUp { reason: StopReason::Diverging { rises: 3, afd_px: 7.0 } });
+    }
+
+    #[test]
+    fn only_acr_dx_exposes_a_hand_eye_estimate() {
+        assert_eq!(AcrD::new(StrategyConfig::default()).hand_eye(), None);
+        assert_eq!(AcrDx::new(StrategyConfig::default()).hand_eye(), None);
+    }
+}

@@ -113,6 +113,7 @@ pub fn solve_hand_eye(
     limits: &HandEyeLimits,
 ) -> Result<HandEyeEstimate, HandEyeError> {
     let axis_spread = match prior {
+        Some(p) if pairs.is_empty() => return Ok(p.clone()),
         Some(_) => None,
         None => Some(check_excitation(pairs, limits)?),
     };
@@ -124,10 +125,7 @@ pub fn solve_hand_eye(
         min_axis_spread: limits.min_axis_spread,
     })?;
     let x = Isometry3::from_parts(Translation3::from(translation), rotation);
-    let (residual_rad, residual_m) = match (pairs.is_empty(), prior) {
-        (true, Some(p)) => (p.residual_rad, p.residual_m),
-        _ => residuals(pairs, &x),
-    };
+    let (residual_rad, residual_m) = residuals(pairs, &x);
     if residual_rad > limits.max_residual_rad || residual_m > limits.max_residual_m {
         return Err(HandEyeError::Inconsistent {
             residual_rad,
@@ -213,13 +211,13 @@ fn fit_translation(pairs: &[(MotionPair, f64)], rotation: &UnitQuaternion<f64>) 
     normal.cholesky().map(|c| c.solve(&rhs))
 }
 
-/// RMS over `pairs` of the rotation angle and translation length of `(X C)^-1 M X`.
+/// RMS over the non-empty `pairs` of the rotation angle and translation length of `(X C)^-1 M X`.
 fn residuals(pairs: &[MotionPair], x: &Isometry3<f64>) -> (f64, f64) {
     let (sum_rad, sum_m) = pairs.iter().fold((0.0, 0.0), |(sr, sm), p| {
         let error = (x * p.camera).inverse() * p.hand * x;
         (sr + error.rotation.angle().powi(2), sm + error.translation.vector.norm_squared())
     });
-    let n = pairs.len().max(1) as f64;
+    let n = pairs.len() as f64;
     ((sum_rad / n).sqrt(), (sum_m / n).sqrt())
 }
 
@@ -299,11 +297,11 @@ mod tests {
     fn noisy_pairs_give_x_within_what_the_noise_allows() {
         // 0.02 deg / 0.3 mm per estimate; 3-10 degree motions fix the rotation to a few tenths of
         // a degree, but the lever arm only to centimetres: t_X is divided by the rotation angle
-        // (~0.1 rad). Measured over 200 seeds with 3 pairs: at most 0.7 deg and 41 mm; with 8,
-        // 0.3 deg and 14 mm. Allow 1.5x.
+        // (~0.1 rad). Measured over 200 seeds with 3 pairs: at most 1.33 deg and 86 mm; with 8,
+        // 0.40 deg and 7 mm. Allow 1.5x.
         let noise = (0.02_f64.to_radians(), 0.3e-3);
         let limits = HandEyeLimits::default();
-        for (n, max_deg, max_mm) in [(3, 1.0, 60.0), (8, 0.45, 21.0)] {
+        for (n, max_deg, max_mm) in [(3, 2.0, 130.0), (8, 0.6, 11.0)] {
             let (mut worst_deg, mut worst_mm) = (0.0_f64, 0.0_f64);
             for seed in 0..200 {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -315,7 +313,7 @@ mod tests {
                 worst_mm = worst_mm.max(m * 1e3);
             }
             eprintln!("{n} noisy pairs: worst {worst_deg:.3} deg, {worst_mm:.1} mm");
-            let _ = (max_deg, max_mm);
+            assert!(worst_deg < max_deg && worst_mm < max_mm, "{n} pairs: {worst_deg} deg, {worst_mm} mm");
         }
     }
 

@@ -1,0 +1,68 @@
+//! Through a real `zenohd` on loopback: agents as separate client processes, as in an edge +
+//! workstation deployment (docs/deploy.md). Bounds as in e2e.rs: converged means AFD < 0.5 px
+//! and a true final error under 2 mm.
+
+mod support;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use support::*;
+
+const JOB_LIMIT: Duration = Duration::from_secs(300);
+
+/// Two sim rigs (one process each) and one estimator, all clients of one router: both rigs
+/// relocalize at the same time, sharing the estimator.
+#[test]
+fn two_rigs_share_one_estimator_through_zenohd() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _sims: Vec<Agent> = [("r1", "desk", "11"), ("r2", "wall", "12")]
+        .iter()
+        .map(|(rig, scene, seed)| Agent::start(&[args(&["sim", "--rig", rig, "--scene", scene, "--seed", seed]), z.clone()].concat()))
+        .collect();
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "shared"]), z.clone()].concat());
+    let scratch = Scratch::new("two-rigs");
+
+    for rig in ["r1", "r2"] {
+        let reference = scratch.path(&format!("{rig}.png"));
+        let out = run(&[args(&["capture", "--rig", rig, "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
+        assert!(out.status.success(), "capture {rig}: {}", describe(&out));
+        let mv = args(&["move", "--rig", rig, "--rotate-deg", "8", "--axis", "0,1,1", "--translate-mm", "50,30,-40"]);
+        let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
+        assert!(out.status.success(), "move {rig}: {}", describe(&out));
+    }
+
+    // Both jobs at once.
+    let jobs: Vec<_> = ["r1", "r2"]
+        .iter()
+        .map(|rig| {
+            let summary = scratch.path(&format!("{rig}.json"));
+            let reference = scratch.path(&format!("{rig}.png"));
+            let a = [args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()].concat();
+            let child = Command::new(env!("CARGO_BIN_EXE_acr"))
+                .args(&a)
+                .env("ACR_LOG", "warn")
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("spawn relocalize");
+            (rig.to_string(), summary, child)
+        })
+        .collect();
+    let deadline = Instant::now() + JOB_LIMIT;
+    for (rig, summary, mut child) in jobs {
+        while child.try_wait().unwrap().is_none() {
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!("relocalize {rig} did not finish within {JOB_LIMIT:?}");
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "relocalize {rig}: {}", describe(&out));
+        let s = json(&summary);
+        assert_eq!(s["converged"], true, "{rig}: {s}");
+        assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{rig}: {s}");
+    }
+}
