@@ -201,7 +201,6 @@ impl Renderer {
 
     /// Pass 2: shade each sub-sample once, box-filter to pixels, and take each pixel's depth on
     /// the plane of the nearest face among its central sub-samples, evaluated at the pixel centre.
-
     fn resolve(&self, scene: &Scene, w: usize, h: usize, s: usize) -> RenderedFrame {
         let sw = w * s;
         let textures = scene.textures();

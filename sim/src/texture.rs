@@ -52,7 +52,7 @@ pub(crate) struct Texture {
 /// `c * weight / ONE` lane by lane for a packed colour and a weight in `0..=ONE`.
 #[inline]
 pub(crate) fn scale(c: u32, weight: u32) -> u32 {
-    (((c & RB) * weight >> 8) & RB) | (((c & G) * weight >> 8) & G)
+    ((((c & RB) * weight) >> 8) & RB) | ((((c & G) * weight) >> 8) & G)
 }
 
 /// Adds a packed colour to a running sum: red and blue in the 16-bit lanes of `sum[0]`, green in
@@ -88,7 +88,7 @@ impl Texture {
         let y0 = (y as usize).min(self.height - 2);
         let fx = ((x - x0 as f32) * ONE as f32) as u32;
         let fy = ((y - y0 as f32) * ONE as f32) as u32;
-        let w11 = fx * fy >> 8;
+        let w11 = (fx * fy) >> 8;
         let (w10, w01) = (fx - w11, fy - w11);
         let w00 = ONE + w11 - fx - fy;
         let i = y0 * self.width + x0;

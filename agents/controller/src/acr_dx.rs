@@ -43,7 +43,9 @@ impl fmt::Display for HandEyeStatus {
 
 /// ACR-D plus hand-eye calibration from its own motions (see the module docs).
 ///
-/// Bounds, shrink ratio and stop rules are ACR-D's. Uncalibrated, the first correction's
+/// Bounds, shrink ratio and stop rules are ACR-D's; when a fit is first trusted the bounds
+/// restart at twice the present estimate, as uncalibrated motions may have moved the camera
+/// away (at 90 degrees they do). Uncalibrated, the first correction's
 /// rotation `c` is sent as `c/2 + q`, `q` perpendicular to `c` with `|q| = |c|/2`: with an identity
 /// hand-eye it leaves a rotation error of `|c|/sqrt 2` about an axis perpendicular to the one just
 /// turned, so the next (plain ACR-D) motion excites a second axis. A later uncalibrated motion
@@ -260,7 +262,12 @@ mod tests {
     #[test]
     fn a_warm_start_moves_the_camera_by_the_correction_and_still_stops_on_divergence() {
         let x = Isometry3::new(Vector3::new(0.05, 0.05, 0.05), Vector3::new(0.9, -0.6, 0.4));
-        let prior = HandEyeEstimate { hand_from_camera: Pose::from_isometry(&x), samples: 3, residual_rad: 0.0, residual_m: 0.0 };
+        let prior = HandEyeEstimate {
+            hand_from_camera: Pose::from_isometry(&x),
+            samples: 3,
+            residual_rad: 0.0,
+            residual_m: 0.0,
+        };
         let mut dx = AcrDx::with_hand_eye(StrategyConfig::default(), prior.clone());
         assert_eq!(dx.hand_eye(), Some(prior));
         let p = start();

@@ -162,11 +162,8 @@ fn check_excitation(pairs: &[MotionPair], limits: &HandEyeLimits) -> Result<f64,
 /// Second singular value of the stacked unit axes of `rotation_vectors` (sign-blind): 0 when
 /// they are all parallel, `sqrt(1 - |cos gamma|)` for two axes `gamma` apart.
 pub fn axis_spread(rotation_vectors: impl IntoIterator<Item = Vector3<f64>>) -> f64 {
-    let scatter: Matrix3<f64> = rotation_vectors
-        .into_iter()
-        .filter_map(|r| r.try_normalize(0.0))
-        .map(|a| a * a.transpose())
-        .sum();
+    let scatter: Matrix3<f64> =
+        rotation_vectors.into_iter().filter_map(|r| r.try_normalize(0.0)).map(|a| a * a.transpose()).sum();
     let mut eigenvalues: Vec<f64> = scatter.symmetric_eigenvalues().iter().copied().collect();
     eigenvalues.sort_by(|a, b| b.total_cmp(a));
     eigenvalues[1].max(0.0).sqrt()
@@ -192,11 +189,10 @@ fn fit_rotation(pairs: &[(MotionPair, f64)]) -> UnitQuaternion<f64> {
         .map(|(p, w)| p.camera.rotation.scaled_axis() * p.hand.rotation.scaled_axis().transpose() * *w)
         .sum();
     let svd = h.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
-        unreachable!("svd(true, true) computes both factors")
-    };
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { unreachable!("svd(true, true) computes both factors") };
     // Singular values are sorted descending: flip the least significant direction if needed.
-    let flip = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, (v_t.transpose() * u.transpose()).determinant().signum()));
+    let flip =
+        Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, (v_t.transpose() * u.transpose()).determinant().signum()));
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(v_t.transpose() * flip * u.transpose()))
 }
 
@@ -328,12 +324,12 @@ mod tests {
             solve_hand_eye(&one, None, &limits),
             Err(HandEyeError::TooFewSamples { samples: 1, required: MIN_SAMPLES })
         );
-        let translations = [Vector3::x(), Vector3::y(), Vector3::z()].map(|t| pair(Isometry3::translation(t.x, t.y, t.z)));
+        let translations =
+            [Vector3::x(), Vector3::y(), Vector3::z()].map(|t| pair(Isometry3::translation(t.x, t.y, t.z)));
         assert!(matches!(solve_hand_eye(&translations, None, &limits), Err(HandEyeError::NoRotation { .. })));
         // Same axis, both senses, different angles and translations: X is free about that axis.
         let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
-        let parallel = [0.1, -0.05, 0.2]
-            .map(|a| pair(Isometry3::new(Vector3::new(a, 0.02, -a), axis * a)));
+        let parallel = [0.1, -0.05, 0.2].map(|a| pair(Isometry3::new(Vector3::new(a, 0.02, -a), axis * a)));
         let err = solve_hand_eye(&parallel, None, &limits).expect_err("parallel");
         assert!(matches!(err, HandEyeError::ParallelAxes { axis_spread, .. } if axis_spread < 1e-6), "{err:?}");
         // A rotating pair besides pure translations is still one axis.

@@ -77,16 +77,26 @@ mod tests {
         HandEyeEstimate { hand_from_camera: Pose::from_isometry(&x), samples: 4, residual_rad: 4e-4, residual_m: 6e-4 }
     }
 
+    /// JSON keeps f64s to the last unit or so (serde_json parses without `float_roundtrip`).
+    fn same(a: &HandEyeEstimate, b: &HandEyeEstimate) -> bool {
+        let (x, y) = (a.hand_from_camera.to_isometry(), b.hand_from_camera.to_isometry());
+        (x.translation.vector - y.translation.vector).norm() < 1e-15
+            && x.rotation.angle_to(&y.rotation) < 1e-12
+            && a.samples == b.samples
+            && (a.residual_rad - b.residual_rad).abs() < 1e-18
+            && (a.residual_m - b.residual_m).abs() < 1e-18
+    }
+
     #[test]
     fn profiles_round_trip_and_replace_the_old_one_without_leftovers() {
         let dir = scratch("round-trip");
         let path = dir.join("rig-a.json");
         assert!(load_profile(&path).expect("missing is fine").is_none());
         save_profile(&path, &estimate()).expect("saved");
-        assert_eq!(load_profile(&path).expect("loads"), Some(estimate()));
+        assert!(same(&load_profile(&path).expect("loads").expect("present"), &estimate()));
         let newer = HandEyeEstimate { samples: 9, ..estimate() };
         save_profile(&path, &newer).expect("replaced");
-        assert_eq!(load_profile(&path).expect("loads"), Some(newer));
+        assert!(same(&load_profile(&path).expect("loads").expect("present"), &newer));
         let files: Vec<_> = fs::read_dir(&dir).expect("listable").collect();
         assert_eq!(files.len(), 1, "no temporary file left: {files:?}");
         fs::remove_dir_all(&dir).expect("cleanup");

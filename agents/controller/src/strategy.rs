@@ -315,7 +315,12 @@ impl StopRules {
         self.moves
     }
 
-    pub(crate) fn moved(&mut self, hand_motion: Isometry3<f64>, rotation_bound_rad: f64, translation_bound_m: f64) -> Decision {
+    pub(crate) fn moved(
+        &mut self,
+        hand_motion: Isometry3<f64>,
+        rotation_bound_rad: f64,
+        translation_bound_m: f64,
+    ) -> Decision {
         self.moves += 1;
         Decision::Move { hand_motion, rotation_bound_rad, translation_bound_m }
     }
@@ -709,7 +714,12 @@ mod tests {
     #[test]
     fn strategies_by_name_need_their_methods() {
         let cfg = StrategyConfig::default();
-        for (name, method) in [("acr-d", Method::Epnp), ("acr-dx", Method::Epnp), ("acr-b", Method::FivePoint), ("acr-h", Method::Homography)] {
+        for (name, method) in [
+            ("acr-d", Method::Epnp),
+            ("acr-dx", Method::Epnp),
+            ("acr-b", Method::FivePoint),
+            ("acr-h", Method::Homography),
+        ] {
             let s = strategy_by_name(name, &cfg).expect("known strategy");
             assert_eq!((s.name(), s.method()), (name, method));
         }

@@ -53,6 +53,19 @@ fn cell(s: &Summary) -> String {
 }
 
 #[test]
+fn the_model_obeys_m_x_equals_x_c_with_x_hand_from_camera() {
+    // Hand motion M sent, camera motion C = inverse(P_before) * P_after seen: M X = X C.
+    let x = hand_eye(70.0, 9);
+    let mut model = GeometryModel::new(ModelConfig::new(x, 9), random_start(9));
+    let before = model.ref_from_cur();
+    let m = Isometry3::new(Vector3::new(0.02, -0.01, 0.03), Vector3::new(0.05, -0.02, 0.08));
+    model.apply_hand_motion(&m);
+    let c = before.inverse() * model.ref_from_cur();
+    let error = (x * c).inverse() * m * x;
+    assert!(error.translation.vector.norm() < 1e-12 && error.rotation.angle() < 1e-12);
+}
+
+#[test]
 fn acr_dx_converges_at_any_hand_eye_rotation_and_a_warm_start_in_two() {
     // Bounds from the targets: median <= 4 and max 6 cold at every rotation (measured over
     // 40 seeds: median 3-4, max 5, once 6 at 75 and 90 degrees where the last steps meet the
@@ -108,7 +121,8 @@ fn a_profile_round_trips_into_a_warm_start() {
     let report = job(&mut warm, x, 3 + WARM_SEED_OFFSET);
     assert!(report.converged && report.iterations <= 2, "{report:?}");
     let refined = warm.hand_eye().expect("still calibrated");
-    assert_eq!(refined.samples, learned.samples + report.iterations - 1 + u32::from(!report.converged));
+    // Every motion made a pair: the profile's count plus this job's.
+    assert_eq!(refined.samples, learned.samples + report.iterations);
 }
 
 #[test]
@@ -116,7 +130,12 @@ fn a_contradicted_profile_is_dropped_and_x_relearned() {
     // The camera was remounted 40 degrees about another axis since the profile was saved.
     let x = hand_eye(30.0, 5);
     let stale = Isometry3::rotation(Vector3::new(0.0, 40_f64.to_radians(), 0.0)) * x;
-    let profile = HandEyeEstimate { hand_from_camera: Pose::from_isometry(&stale), samples: 6, residual_rad: 5e-4, residual_m: 8e-4 };
+    let profile = HandEyeEstimate {
+        hand_from_camera: Pose::from_isometry(&stale),
+        samples: 6,
+        residual_rad: 5e-4,
+        residual_m: 8e-4,
+    };
     let mut dx = AcrDx::with_hand_eye(StrategyConfig::default(), profile);
     let report = job(&mut dx, x, 5);
     assert!(report.converged, "{}", report.stop_reason);

@@ -295,42 +295,42 @@ pub fn five_point(
 ) -> Result<TwoViewSolution, GeometryError> {
     let (p1, p2) = (points2(cur), points2(reference));
     let eye = identity()?;
-    let mut mask = Mat::default();
-    let e = calib3d::find_essential_mat(
-        &p1,
-        &p2,
-        &eye,
-        calib3d::RANSAC,
-        s.confidence,
-        s.threshold,
-        s.iterations.min(i32::MAX as u32) as i32,
-        &mut mask,
-    )?;
-    // Several stacked 3x3 solutions may come back; RANSAC ranks the first best.
-    if e.rows() < 3 || e.cols() != 3 {
-        return Err(GeometryError::NoModel);
-    }
-    let found = mask_indices(&mask, cur.len())?.len();
-    if found < s.min_inliers {
-        return Err(GeometryError::TooFewInliers {
-            required: s.min_inliers,
-            found,
-        });
-    }
-    let e = Mat::roi(&e, Rect::new(0, 0, 3, 3))?.try_clone()?;
-    let mut r = Mat::default();
-    let mut t = Mat::default();
-    calib3d::recover_pose_estimated(&e, &p1, &p2, &eye, &mut r, &mut t, &mut mask)?;
-    let inliers = mask_indices(&mask, cur.len())?;
-    let t = vec3(&t)?;
-    let norm = t.norm();
-    if !(norm.is_finite() && norm > 0.0) {
-        return Err(GeometryError::NonFinite);
-    }
-    Ok(TwoViewSolution {
-        ref_from_cur: isometry(&mat3(&r)?, t / norm)?,
-        inliers,
-    })
+    let solve = |method: i32| -> Result<TwoViewSolution, GeometryError> {
+        let mut mask = Mat::default();
+        let e = calib3d::find_essential_mat(
+            &p1,
+            &p2,
+            &eye,
+            method,
+            s.confidence,
+            s.threshold,
+            s.iterations.min(i32::MAX as u32) as i32,
+            &mut mask,
+        )?;
+        // Several stacked 3x3 solutions may come back; the first ranks best.
+        if e.rows() < 3 || e.cols() != 3 {
+            return Err(GeometryError::NoModel);
+        }
+        let e = Mat::roi(&e, Rect::new(0, 0, 3, 3))?.try_clone()?;
+        let mut r = Mat::default();
+        let mut t = Mat::default();
+        // The essential matrix's inlier mask goes in; those in front of both cameras come out.
+        calib3d::recover_pose_estimated(&e, &p1, &p2, &eye, &mut r, &mut t, &mut mask)?;
+        let inliers = mask_indices(&mask, cur.len())?;
+        if inliers.len() < s.min_inliers {
+            return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
+        }
+        let t = vec3(&t)?;
+        let norm = t.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(GeometryError::NonFinite);
+        }
+        Ok(TwoViewSolution { ref_from_cur: isometry(&mat3(&r)?, t / norm)?, inliers })
+    };
+    // USAC_ACCURATE refits E on its inliers (plain RANSAC keeps a minimal-sample model that can sit
+    // ~1 deg off along the rotation/translation ambiguity); on a plane seen under pure translation
+    // its degeneracy handling finds no usable model, and RANSAC's answer is the one there is.
+    solve(calib3d::USAC_ACCURATE).or_else(|_| solve(calib3d::RANSAC))
 }
 
 /// One decomposition of `H = R + t n^T / d` (plane `n . X = d` in the current camera).

@@ -11,7 +11,8 @@
 //!   samples, so at low inlier ratios its hypotheses are often wrong while AP3P's four-point
 //!   samples are exact and cheap. The inliers are then refined with Levenberg-Marquardt
 //!   (`solvePnPRefineLM`), re-selected at a tighter threshold and refined again.
-//! - `five-point`: essential matrix (RANSAC) on undistorted normalised points and `recoverPose`;
+//! - `five-point`: essential matrix (USAC_ACCURATE, whose local optimisation refits E on the
+//!   inliers; RANSAC where it finds no model) on undistorted normalised points and `recoverPose`;
 //!   rotation and unit translation direction.
 //! - `homography`: homography (RANSAC) on normalised points, decomposed; the solution with the
 //!   points in front of both cameras whose plane best fits the measured depth wins, and its

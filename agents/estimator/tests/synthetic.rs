@@ -19,11 +19,11 @@ const DEPTH_SCALE: f64 = 1000.0;
 /// Noise-free correspondences: solvers must recover the pose to numerical precision; the
 /// bounds leave room for RANSAC's final refit only.
 const EXACT_DEG: f64 = 0.05;
-/// The five-point pose is RANSAC's best minimal-sample model, not refitted: along the
-/// rotation/translation ambiguity it may sit up to ~1 deg off while every point stays within
-/// the threshold. The test is about the convention and the sign of the direction.
-const FIVE_POINT_DEG: f64 = 1.5;
-const FIVE_POINT_DIRECTION_DEG: f64 = 10.0;
+/// Five-point runs USAC_ACCURATE, whose local optimisation refits E on the inliers: noise-free it
+/// is as exact as the others (plain RANSAC kept a minimal-sample model up to ~1 deg off along the
+/// rotation/translation ambiguity, every point still within the threshold).
+const FIVE_POINT_DEG: f64 = EXACT_DEG;
+const FIVE_POINT_DIRECTION_DEG: f64 = EXACT_DEG;
 
 /// Deterministic xorshift, so the tests need no RNG crate and always see the same data.
 struct Rng(u64);
@@ -269,10 +269,8 @@ fn typed_errors_instead_of_poses() {
         code(estimate(&config, &reference, &no_depth, Method::Homography)),
         EstimateErrorCode::NoDepth
     );
-    assert!(
-        estimate(&config, &reference, &no_depth, Method::FivePoint).is_ok(),
-        "five-point needs no depth"
-    );
+    let fp = estimate(&config, &reference, &no_depth, Method::FivePoint);
+    assert!(fp.is_ok(), "five-point needs no depth: {fp:?}");
     let zero_depth = Frame {
         depth: Some(DepthImage::from_values(
             W,
