@@ -21,6 +21,9 @@ const UNDISTORT_EPSILON: f64 = 1e-12;
 /// Fraction of inliers that must lie in front of both cameras for a homography decomposition to
 /// count as physically valid.
 const VISIBLE_FRACTION: f64 = 0.9;
+/// PnP inlier re-selection: robust standard deviations kept, and the floor in pixels.
+const ADAPTIVE_SIGMAS: f64 = 4.0;
+const ADAPTIVE_FLOOR_PX: f64 = 1.0;
 /// Below this |t/d| OpenCV reports a homography as a pure rotation (zero normal, zero
 /// translation): near convergence, where no plane and no scale can be recovered or are needed.
 const PURE_ROTATION_T_OVER_D: f64 = 1e-9;
@@ -232,13 +235,10 @@ pub fn solve_pnp(
         }
         let mut projected = Vector::<Point2d>::new();
         calib3d::project_points_def(&object, &rvec, &tvec, &k, &dist, &mut projected)?;
-        let reselected: Vec<usize> = projected
-            .iter()
-            .zip(image.iter())
-            .enumerate()
-            .filter(|(_, (p, q))| (p.x - q.x).hypot(p.y - q.y) < s.refine_threshold_px)
-            .map(|(i, _)| i)
-            .collect();
+        let residuals: Vec<f64> = projected.iter().zip(image.iter()).map(|(p, q)| (p.x - q.x).hypot(p.y - q.y)).collect();
+        let threshold = adaptive_threshold(&inliers.iter().map(|&i| residuals[i]).collect::<Vec<_>>(), s.refine_threshold_px);
+        let reselected: Vec<usize> =
+            residuals.iter().enumerate().filter(|(_, r)| **r < threshold).map(|(i, _)| i).collect();
         if reselected.len() < s.min_inliers.max(4) || reselected == inliers {
             break;
         }
@@ -252,6 +252,18 @@ pub fn solve_pnp(
         solve_ms,
         refine_ms: ms(start),
     })
+}
+
+/// Inlier re-selection threshold: `ADAPTIVE_SIGMAS` robust standard deviations (1.4826 x the
+/// median absolute residual) of the current inliers, never above `ceiling_px` nor below
+/// `ADAPTIVE_FLOOR_PX`. Clean data (the simulator) then keeps only its consistent points, while
+/// noisy sensor data keeps the loose ceiling that measured best on TUM.
+fn adaptive_threshold(inlier_residuals: &[f64], ceiling_px: f64) -> f64 {
+    let mut r = inlier_residuals.to_vec();
+    match median(&mut r) {
+        Some(m) if m.is_finite() => (ADAPTIVE_SIGMAS * 1.4826 * m).clamp(ADAPTIVE_FLOOR_PX, ceiling_px),
+        _ => ceiling_px,
+    }
 }
 
 /// RANSAC settings for the two-view solvers, thresholds in normalised image units.
