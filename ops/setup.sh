@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Installs what acr builds against (OpenCV 4.6 with clang for the bindings) and, with --tests,
-# what its tests run against too (the Zenoh router zenohd at the zenoh crate's version).
+# what its tests run against too (the Zenoh router zenohd at the zenoh crate's version, the Python
+# MCAP reader and the font of the report plots).
 # Idempotent and quick when everything is there: it checks before touching apt or cargo.
 set -euo pipefail
 ZENOHD_VERSION=1.10.2
+PYTHON_MCAP_VERSION=1.6.0
 with_tests=0
 for arg in "$@"; do
   case "$arg" in
@@ -28,5 +30,16 @@ if [ $with_tests -eq 1 ]; then
   if ! "$zenohd" --version 2>/dev/null | grep -q "v$ZENOHD_VERSION"; then
     echo "ops/setup.sh: installing zenohd $ZENOHD_VERSION (about 7 minutes on two cores)" >&2
     cargo install zenohd --version "$ZENOHD_VERSION" --locked --quiet
+  fi
+  if ! python3 -c "import mcap" 2>/dev/null; then
+    echo "ops/setup.sh: installing the Python mcap reader $PYTHON_MCAP_VERSION" >&2
+    python3 -m pip install --quiet "mcap==$PYTHON_MCAP_VERSION"
+  fi
+  if ! dpkg-query -W -f='${Status}' fonts-dejavu-core 2>/dev/null | grep -q "install ok installed"; then
+    echo "ops/setup.sh: installing fonts-dejavu-core (the report plots' font)" >&2
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends fonts-dejavu-core
   fi
 fi

@@ -155,3 +155,76 @@ impl Drop for Router {
 pub fn client_of(port: u16) -> Vec<String> {
     vec!["-m".into(), "client".into(), "-e".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
 }
+
+/// A background `acr` whose stdout is read line by line; killed (and reaped) on drop.
+pub struct Watched {
+    child: Child,
+    lines: std::sync::mpsc::Receiver<String>,
+}
+
+impl Watched {
+    pub fn start(args: &[String]) -> Watched {
+        let mut child = acr().args(args).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("spawn acr");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Watched { child, lines }
+    }
+
+    /// Wait for a line of stdout containing `needle`.
+    pub fn wait_for(&self, needle: &str, limit: Duration) -> String {
+        let deadline = Instant::now() + limit;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) if line.contains(needle) => return line,
+                Ok(_) => {}
+                Err(e) => panic!("no line with {needle:?} on stdout within {limit:?}: {e}"),
+            }
+        }
+    }
+
+    /// Send a signal by name (`INT`, `TERM`, `KILL`).
+    pub fn signal(&self, name: &str) {
+        let status = Command::new("kill").args([format!("-{name}"), self.child.id().to_string()]).status().expect("kill");
+        assert!(status.success(), "kill -{name} failed");
+    }
+
+    /// Wait for the process to exit, at most `limit`; the rest of its stdout comes back.
+    pub fn wait(&mut self, limit: Duration) -> (std::process::ExitStatus, Vec<String>) {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                std::thread::sleep(Duration::from_millis(100));
+                return (status, self.lines.try_iter().collect());
+            }
+            assert!(Instant::now() < deadline, "acr did not exit within {limit:?}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Watched {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `python3` with the `mcap` package, as `ops/setup.sh --tests` installs it; its absence fails
+/// the test that needs it.
+pub fn python_mcap() -> Command {
+    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
+    assert!(
+        probe.map(|o| o.status.success()).unwrap_or(false),
+        "python3 with the mcap package not found: run `ops/setup.sh --tests`"
+    );
+    Command::new("python3")
+}

@@ -2,6 +2,8 @@
 //! lives in `cmd/` as `Args` + `run`.
 
 mod cmd;
+mod record;
+mod report;
 mod rig_io;
 
 use clap::Parser;

@@ -1,15 +1,20 @@
 //! `acr bench`: relocalization episodes in the sim for each strategy, with a table per strategy
 //! (iterations, final AFD, true final error, camera path, compute per iteration) and `--json`.
-//! Suites are built in (`standard`) or TOML files (docs/bench.md).
+//! Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot per strategy.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::demo::{Lab, Perturbation};
-use super::relocalize::{write_json_value, JobArgs};
+use super::relocalize::{write_json_value, JobArgs, Watch};
+use crate::report::{write_bench_plot, EpisodePoint};
+
+/// Progress over the suite's episodes (drawn on a terminal only).
+const PROGRESS_TEMPLATE: &str = "{bar:40} {pos}/{len} episodes [{elapsed}<{eta}] {msg}";
 use super::sim::RigArgs;
 
 #[derive(Args, Debug)]
@@ -24,6 +29,9 @@ pub struct BenchArgs {
     pub max_iterations: u32,
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write a comparison plot per strategy (bench_STRATEGY.png) into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// One scenario of a suite.
@@ -105,6 +113,8 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let lab = Lab::start().await?;
     let mut episodes = Vec::new();
     let total = suite.len() * args.strategies.len();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
     for (i, sc) in suite.iter().enumerate() {
         for strategy in &args.strategies {
             let rig = RigArgs {
@@ -124,9 +134,9 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 estimator_wait: 30,
             };
             let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
-            let n = episodes.len() + 1;
-            eprintln!("[{n}/{total}] {} seed {} {strategy}", sc.scene, sc.seed);
-            let o = lab.episode(&format!("bench{i}"), rig.config(0)?, &p, &job, None, false).await?;
+            bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
+            let o = lab.episode(&format!("bench{i}"), rig.config(0)?, &p, &job, None, &Watch::default()).await?;
+            bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
             episodes.push(Episode {
@@ -145,9 +155,20 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             });
         }
     }
+    bar.finish_and_clear();
     lab.close().await?;
     for strategy in &args.strategies {
-        print_table(strategy, &episodes.iter().filter(|e| &e.strategy == strategy).collect::<Vec<_>>());
+        let of_strategy: Vec<&Episode> = episodes.iter().filter(|e| &e.strategy == strategy).collect();
+        print_table(strategy, &of_strategy);
+        if let Some(dir) = &args.out {
+            let points: Vec<EpisodePoint> = of_strategy
+                .iter()
+                .map(|e| EpisodePoint { iterations: e.iterations, final_error_mm: e.final_error_mm, converged: e.converged })
+                .collect();
+            let path = dir.join(format!("bench_{strategy}.png"));
+            write_bench_plot(&path, strategy, &points)?;
+            println!("plot {}", path.display());
+        }
     }
     if let Some(path) = &args.json {
         write_json_value(path, &serde_json::json!({ "episodes": episodes }))?;

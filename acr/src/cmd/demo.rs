@@ -12,17 +12,21 @@ use acr_sim::RigConfig;
 use clap::Args;
 use zenoh::Session;
 
-use super::relocalize::{print_summary, relocalize, write_json, JobArgs, Outcome};
+use super::relocalize::{finish_recording, print_summary, relocalize, JobArgs, Outcome, Watch};
 use super::sim::RigArgs;
+use crate::record::Recording;
 use crate::rig_io::{capture_frame, send_motion, Timeouts};
 
 const DEMO_RIG: &str = "demo";
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Where to write summary.json and the reference image.
+    /// Where to write summary.json and the report pictures.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// Record the job's frames, estimates, motions and statuses to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub rig: RigArgs,
     #[command(flatten)]
@@ -66,12 +70,12 @@ impl Lab {
         perturbation: &Perturbation,
         job: &JobArgs,
         reference_out: Option<&Path>,
-        progress: bool,
+        watch: &Watch,
     ) -> anyhow::Result<Outcome> {
         let session = self.session.clone();
         let id = rig.to_string();
         let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
-        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, progress).await;
+        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, watch).await;
         sim.abort();
         outcome
     }
@@ -88,7 +92,7 @@ async fn run_episode(
     perturbation: &Perturbation,
     job: &JobArgs,
     reference_out: Option<&Path>,
-    progress: bool,
+    watch: &Watch,
 ) -> anyhow::Result<Outcome> {
     let timeouts = Timeouts::default();
     let reference = capture_frame(session, rig, false, &timeouts).await?;
@@ -101,22 +105,22 @@ async fn run_episode(
     if moved.outcome == MotionOutcome::Refused {
         anyhow::bail!("the perturbation was refused: {}", moved.reason);
     }
-    if progress {
+    if watch.progress {
         println!("rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}", p.rotate_deg, p.axis, p.translate_mm, job.strategy);
     }
-    relocalize(session, rig, reference.rgb, reference.intrinsics, job, progress).await
+    relocalize(session, rig, reference.rgb, reference.intrinsics, job, watch).await
 }
 
 pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
+    let recording = args.record.as_deref().map(Recording::create).transpose()?;
+    let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
     let lab = Lab::start().await?;
     let reference = args.out.join("reference.png");
-    let outcome =
-        lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), true).await;
+    let outcome = lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), &watch).await;
     lab.close().await?;
-    let report = outcome?.report;
-    print_summary(&report);
-    let summary = args.out.join("summary.json");
-    write_json(&summary, &report)?;
-    println!("reference image {}, summary {}", reference.display(), summary.display());
-    Ok(if report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    finish_recording(recording, args.record.as_deref())?;
+    let outcome = outcome?;
+    print_summary(&outcome.report);
+    outcome.write_report(&args.out)?;
+    Ok(if outcome.report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

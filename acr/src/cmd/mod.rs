@@ -10,7 +10,9 @@ mod estimate;
 #[cfg(feature = "estimator")]
 mod estimator;
 mod motion;
+mod record;
 mod relocalize;
+mod replay;
 mod sim;
 
 use acr_protocol::net::ZenohArgs;
@@ -50,6 +52,10 @@ pub enum Command {
     /// The whole job in one process: a sim rig, an estimator and a controller on loopback.
     #[cfg(feature = "estimator")]
     Demo(demo::DemoArgs),
+    /// Record what rigs publish to an MCAP file (protocol messages and Foxglove views).
+    Record(record::RecordArgs),
+    /// Publish a recording's protocol messages again on their keys, with the recorded timing.
+    Replay(replay::ReplayArgs),
 }
 
 impl Command {
@@ -81,6 +87,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Demo(args) => demo::run(&args).await,
             #[cfg(feature = "estimator")]
             Command::Bench(args) => bench::run(&args).await,
+            Command::Record(args) => record::run(&cli.zenoh, &args).await,
+            Command::Replay(args) => replay::run(&cli.zenoh, &args).await,
         }
     })
 }

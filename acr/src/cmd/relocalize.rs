@@ -7,10 +7,16 @@ use std::time::{Duration, Instant};
 
 use acr_controller::{run_job, strategy_by_name, JobConfig, JobReport, StrategyConfig};
 use acr_protocol::net::ZenohArgs;
-use acr_protocol::{reference_hash, ControllerStatus, Intrinsics, JobState, ReferenceRegistration, RgbImage, PROTOCOL_VERSION};
+use acr_protocol::{
+    keys, reference_hash, ControllerStatus, Intrinsics, JobState, Pose, ReferenceRegistered, ReferenceRegistration, RgbImage,
+    PROTOCOL_VERSION,
+};
 use clap::Args;
 use zenoh::Session;
 
+use crate::record::tap::Tap;
+use crate::record::{Recorder, Recording, Role};
+use crate::report::{write_job_pictures, JobPictures};
 use crate::rig_io::{capture_frame, platform_state, Timeouts, ZenohRig};
 use acr_controller::RigIo;
 
@@ -26,6 +32,12 @@ pub struct RelocalizeArgs {
     /// Write the summary (with the per-iteration history) as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write summary.json and the report pictures into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Record the job's frames, estimates, motions and statuses to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
 }
 
 /// Strategy settings shared by `relocalize` and `demo`.
@@ -50,11 +62,52 @@ impl JobArgs {
     }
 }
 
-/// A finished job: the controller's report (with truth for sim rigs) and, for sim rigs, the
-/// camera's true path length (mm, degrees).
+/// How a job is watched: a progress line per iteration, and a recording.
+#[derive(Clone, Default)]
+pub struct Watch {
+    pub progress: bool,
+    pub recorder: Option<Recorder>,
+}
+
+/// A finished job: the controller's report (with truth for sim rigs), for sim rigs the camera's
+/// true path length (mm, degrees), and what the report pictures are drawn from.
 pub struct Outcome {
     pub report: JobReport,
     pub path: Option<(f64, f64)>,
+    pub reference: RgbImage,
+    /// The job's first frame (before its first motion) and its last.
+    pub initial: Option<RgbImage>,
+    pub last: Option<RgbImage>,
+    /// `ref_from_cur` of each estimate acted on.
+    pub estimates: Vec<Pose>,
+}
+
+impl Outcome {
+    /// Write summary.json and the pictures into `dir`; a picture that cannot be drawn (no font)
+    /// is reported and the rest still written.
+    pub fn write_report(&self, dir: &Path) -> anyhow::Result<()> {
+        write_json(&dir.join("summary.json"), &self.report)?;
+        let pictures = JobPictures {
+            reference: &self.reference,
+            initial: self.initial.as_ref(),
+            last: self.last.as_ref(),
+            report: &self.report,
+            estimates: &self.estimates,
+        };
+        match write_job_pictures(dir, &pictures) {
+            Ok(files) => println!("report: summary.json and {} pictures in {}", files.len(), dir.display()),
+            Err(e) => eprintln!("acr: warning: report pictures incomplete: {e:#}"),
+        }
+        Ok(())
+    }
+}
+
+/// Finish a recording and say what it holds.
+pub fn finish_recording(recording: Option<Recording>, path: Option<&Path>) -> anyhow::Result<()> {
+    if let (Some(recording), Some(path)) = (recording, path) {
+        println!("recording {}: {}", path.display(), recording.finish()?);
+    }
+    Ok(())
 }
 
 /// Run one job on `rig` toward `reference`.
@@ -64,30 +117,35 @@ pub async fn relocalize(
     reference: RgbImage,
     intrinsics: Intrinsics,
     job: &JobArgs,
-    progress: bool,
+    watch: &Watch,
 ) -> anyhow::Result<Outcome> {
     let mut strategy = strategy_by_name(&job.strategy, &job.strategy_config())?;
     let timeouts = Timeouts::default();
-    let registration = ReferenceRegistration {
-        v: PROTOCOL_VERSION,
-        hash: reference_hash(&intrinsics, &reference),
-        intrinsics,
-        image: reference,
-    };
-    let mut io = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await?;
-    io.progress = progress;
+    let hash = reference_hash(&intrinsics, &reference);
+    let registration = ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: reference.clone() };
+    let reference_key = keys::estimator_reference(&hash)?;
+    if let Some(recorder) = &watch.recorder {
+        recorder.message(&reference_key, Role::Request, &registration);
+    }
+    let mut zenoh_rig = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await?;
+    zenoh_rig.progress = watch.progress;
+    let mut io = Tap::new(zenoh_rig, rig, watch.recorder.clone());
     wait_for_estimator(session, &mut io, rig, &job.strategy, Duration::from_secs(job.estimator_wait)).await?;
-    let features = io.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
-    if progress {
+    let features = io.inner.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
+    if let Some(recorder) = &watch.recorder {
+        recorder.message(&reference_key, Role::Reply, &ReferenceRegistered { v: PROTOCOL_VERSION, hash, features });
+    }
+    if watch.progress {
         println!("reference registered: {features} features");
     }
     let state = platform_state(session, rig, timeouts.motion).await?;
     let mut report = run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
-    io.annotate(&mut report).await;
-    Ok(Outcome { report, path: io.true_path().await })
+    io.inner.annotate(&mut report).await;
+    let path = io.inner.true_path().await;
+    Ok(Outcome { report, path, reference, initial: io.first_frame, last: io.last_frame, estimates: io.estimates })
 }
 
-async fn wait_for_estimator(session: &Session, io: &mut ZenohRig, rig: &str, strategy: &str, wait: Duration) -> anyhow::Result<()> {
+async fn wait_for_estimator(session: &Session, io: &mut impl RigIo, rig: &str, strategy: &str, wait: Duration) -> anyhow::Result<()> {
     let deadline = Instant::now() + wait;
     let mut said = false;
     while !acr_protocol::net::any_alive(session, "estimator", Duration::from_millis(500)).await? {
@@ -154,11 +212,18 @@ pub async fn run(zenoh: &ZenohArgs, args: &RelocalizeArgs) -> anyhow::Result<Exi
     } else {
         capture_frame(&session, &args.rig, false, &Timeouts::default()).await?.intrinsics
     };
-    let report = relocalize(&session, &args.rig, reference, intrinsics, &args.job, true).await?.report;
-    print_summary(&report);
-    if let Some(path) = &args.json {
-        write_json(path, &report)?;
-    }
+    let recording = args.record.as_deref().map(Recording::create).transpose()?;
+    let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
+    let outcome = relocalize(&session, &args.rig, reference, intrinsics, &args.job, &watch).await;
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(if report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    finish_recording(recording, args.record.as_deref())?;
+    let outcome = outcome?;
+    print_summary(&outcome.report);
+    if let Some(path) = &args.json {
+        write_json(path, &outcome.report)?;
+    }
+    if let Some(dir) = &args.out {
+        outcome.write_report(dir)?;
+    }
+    Ok(if outcome.report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
