@@ -13,7 +13,8 @@ for arg in "$@"; do
     *) echo "usage: ops/setup.sh [--tests]" >&2; exit 2 ;;
   esac
 done
-packages=(libopencv-dev clang libclang-dev pkg-config)
+# fonts-dejavu-core: the font of the report plots.
+packages=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -34,12 +35,5 @@ if [ $with_tests -eq 1 ]; then
   if ! python3 -c "import mcap" 2>/dev/null; then
     echo "ops/setup.sh: installing the Python mcap reader $PYTHON_MCAP_VERSION" >&2
     python3 -m pip install --quiet "mcap==$PYTHON_MCAP_VERSION"
-  fi
-  if ! dpkg-query -W -f='${Status}' fonts-dejavu-core 2>/dev/null | grep -q "install ok installed"; then
-    echo "ops/setup.sh: installing fonts-dejavu-core (the report plots' font)" >&2
-    SUDO=""
-    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends fonts-dejavu-core
   fi
 fi

@@ -182,3 +182,29 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
         session.close().await.unwrap();
     });
 }
+
+/// acr-dx learns the hand-eye transform from its own motions: at 75 degrees, where ACR-D must
+/// refuse, it converges (the geometry model needs 4-5 iterations; 8 leaves room for noise), and a
+/// second job on the same rig, warm-started from the saved profile, needs fewer iterations.
+#[test]
+fn acr_dx_converges_at_seventy_five_degrees_and_its_profile_shortens_the_next_job() {
+    let scratch = Scratch::new("acr-dx");
+    let profiles = scratch.path("profiles");
+    let run_job = |name: &str| {
+        let dir = scratch.path(name);
+        let a = args(&["demo", "--out", &dir, "--strategy", "acr-dx", "--hand-eye-deg", "75", "--profile-dir", &profiles]);
+        let out = run(&a, JOB_LIMIT);
+        assert!(out.status.success(), "{name}: {}", describe(&out));
+        json(&format!("{dir}/summary.json"))
+    };
+    let cold = run_job("cold");
+    assert_eq!(cold["converged"], true, "{cold}");
+    let cold_iterations = cold["iterations"].as_u64().unwrap();
+    assert!(cold_iterations <= 8, "acr-dx cold took {cold_iterations} iterations");
+    assert!(cold["final_error_mm"].as_f64().unwrap() < MAX_FINAL_ERROR_MM, "{cold}");
+    assert!(std::path::Path::new(&format!("{profiles}/rigs/demo/hand_eye.json")).exists(), "profile saved");
+    let warm = run_job("warm");
+    assert_eq!(warm["converged"], true, "{warm}");
+    let warm_iterations = warm["iterations"].as_u64().unwrap();
+    assert!(warm_iterations < cold_iterations, "warm start {warm_iterations} vs cold {cold_iterations}");
+}

@@ -121,6 +121,7 @@ impl ZenohRig {
             let (mm, deg) = error_of(&t.ref_from_cur);
             report.final_error_mm = Some(mm);
             report.final_error_deg = Some(deg);
+            report.true_hand_from_camera = Some(t.hand_from_camera);
         }
     }
 }

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::demo::{Lab, Perturbation};
-use super::relocalize::{write_json_value, JobArgs, Watch};
+use super::relocalize::{write_json_value, JobArgs, Profiles, Watch};
 use crate::report::{write_bench_plot, EpisodePoint};
 
 /// Progress over the suite's episodes (drawn on a terminal only).
@@ -132,10 +132,12 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 afd_threshold: acr_controller::StrategyConfig::default().afd_threshold_px,
                 max_iterations: args.max_iterations,
                 estimator_wait: 30,
+                forget_hand_eye: true,
+                profile_dir: None,
             };
             let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
-            let o = lab.episode(&format!("bench{i}"), rig.config(0)?, &p, &job, None, &Watch::default()).await?;
+            let o = lab.episode(&format!("bench{i}"), rig.config(0)?, &p, &job, None, &Watch::default(), Profiles::Ignore).await?;
             bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();

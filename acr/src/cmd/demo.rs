@@ -12,7 +12,7 @@ use acr_sim::RigConfig;
 use clap::Args;
 use zenoh::Session;
 
-use super::relocalize::{finish_recording, print_summary, relocalize, JobArgs, Outcome, Watch};
+use super::relocalize::{finish_recording, print_summary, relocalize, JobArgs, Outcome, Profiles, Watch};
 use super::sim::RigArgs;
 use crate::record::Recording;
 use crate::rig_io::{capture_frame, send_motion, Timeouts};
@@ -71,11 +71,12 @@ impl Lab {
         job: &JobArgs,
         reference_out: Option<&Path>,
         watch: &Watch,
+        profiles: Profiles,
     ) -> anyhow::Result<Outcome> {
         let session = self.session.clone();
         let id = rig.to_string();
         let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
-        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, watch).await;
+        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, watch, profiles).await;
         sim.abort();
         outcome
     }
@@ -93,6 +94,7 @@ async fn run_episode(
     job: &JobArgs,
     reference_out: Option<&Path>,
     watch: &Watch,
+    profiles: Profiles,
 ) -> anyhow::Result<Outcome> {
     let timeouts = Timeouts::default();
     let reference = capture_frame(session, rig, false, &timeouts).await?;
@@ -108,7 +110,7 @@ async fn run_episode(
     if watch.progress {
         println!("rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}", p.rotate_deg, p.axis, p.translate_mm, job.strategy);
     }
-    relocalize(session, rig, reference.rgb, reference.intrinsics, job, watch).await
+    relocalize(session, rig, reference.rgb, reference.intrinsics, job, watch, profiles).await
 }
 
 pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
@@ -116,7 +118,7 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
     let lab = Lab::start().await?;
     let reference = args.out.join("reference.png");
-    let outcome = lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), &watch).await;
+    let outcome = lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), &watch, Profiles::Use).await;
     lab.close().await?;
     finish_recording(recording, args.record.as_deref())?;
     let outcome = outcome?;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use acr_controller::{run_job, strategy_by_name, JobConfig, JobReport, StrategyConfig};
+use acr_controller::{load_profile, run_job, save_profile, strategy_by_name, AcrDx, JobConfig, JobReport, Strategy, StrategyConfig};
 use acr_protocol::net::ZenohArgs;
 use acr_protocol::{
     keys, reference_hash, ControllerStatus, Intrinsics, JobState, Pose, ReferenceRegistered, ReferenceRegistration, RgbImage,
@@ -54,11 +54,58 @@ pub struct JobArgs {
     /// How long to wait for an estimator to come up, seconds.
     #[arg(long, default_value_t = 60)]
     pub estimator_wait: u64,
+    /// acr-dx: do not warm-start from the rig's saved hand-eye profile (a new one is still saved).
+    #[arg(long)]
+    pub forget_hand_eye: bool,
+    /// Where rig profiles live (DIR/rigs/RIG/hand_eye.json); default $ACR_CONFIG_DIR, else
+    /// $XDG_CONFIG_HOME/acr, else ~/.config/acr.
+    #[arg(long)]
+    pub profile_dir: Option<PathBuf>,
+}
+
+/// Whether a job reads and writes the rig's hand-eye profile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Profiles {
+    /// Load (unless --forget-hand-eye) and save the rig's profile.
+    Use,
+    /// Neither load nor save: benchmark episodes stay independent.
+    Ignore,
 }
 
 impl JobArgs {
     pub fn strategy_config(&self) -> StrategyConfig {
         StrategyConfig { afd_threshold_px: self.afd_threshold, max_iterations: self.max_iterations, ..StrategyConfig::default() }
+    }
+
+    /// The rig's hand-eye profile file.
+    pub fn profile_path(&self, rig: &str) -> anyhow::Result<PathBuf> {
+        let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+        let dir = self
+            .profile_dir
+            .clone()
+            .or_else(|| env("ACR_CONFIG_DIR"))
+            .or_else(|| env("XDG_CONFIG_HOME").map(|d| d.join("acr")))
+            .or_else(|| env("HOME").map(|d| d.join(".config/acr")))
+            .ok_or_else(|| anyhow::anyhow!("no profile folder: pass --profile-dir"))?;
+        Ok(dir.join("rigs").join(keys::validate_rig_id(rig).map(|_| rig)?).join("hand_eye.json"))
+    }
+
+    /// The job's strategy; acr-dx starts from the rig's saved hand-eye transform when there is one.
+    fn strategy(&self, rig: &str, profiles: Profiles, progress: bool) -> anyhow::Result<Box<dyn Strategy>> {
+        let cfg = self.strategy_config();
+        if self.strategy != AcrDx::NAME || profiles == Profiles::Ignore || self.forget_hand_eye {
+            return Ok(strategy_by_name(&self.strategy, &cfg)?);
+        }
+        let path = self.profile_path(rig)?;
+        Ok(match load_profile(&path)? {
+            Some(x) => {
+                if progress {
+                    println!("hand-eye warm start from {} ({x})", path.display());
+                }
+                Box::new(AcrDx::with_hand_eye(cfg, x))
+            }
+            None => Box::new(AcrDx::new(cfg)),
+        })
     }
 }
 
@@ -118,8 +165,9 @@ pub async fn relocalize(
     intrinsics: Intrinsics,
     job: &JobArgs,
     watch: &Watch,
+    profiles: Profiles,
 ) -> anyhow::Result<Outcome> {
-    let mut strategy = strategy_by_name(&job.strategy, &job.strategy_config())?;
+    let mut strategy = job.strategy(rig, profiles, watch.progress)?;
     let timeouts = Timeouts::default();
     let hash = reference_hash(&intrinsics, &reference);
     let registration = ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: reference.clone() };
@@ -141,6 +189,13 @@ pub async fn relocalize(
     let state = platform_state(session, rig, timeouts.motion).await?;
     let mut report = run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
     io.inner.annotate(&mut report).await;
+    if let (Some(x), Profiles::Use) = (&report.hand_eye, profiles) {
+        let path = job.profile_path(rig)?;
+        save_profile(&path, x)?;
+        if watch.progress {
+            println!("hand-eye profile saved to {} ({x})", path.display());
+        }
+    }
     let path = io.inner.true_path().await;
     Ok(Outcome { report, path, reference, initial: io.first_frame, last: io.last_frame, estimates: io.estimates })
 }
@@ -185,6 +240,14 @@ pub fn print_summary(r: &JobReport) {
     if let (Some(mm), Some(deg)) = (r.final_error_mm, r.final_error_deg) {
         println!("true final error {mm:.3} mm, {deg:.4} deg (from sim/truth)");
     }
+    if let Some(x) = &r.hand_eye {
+        print!("learned hand-eye: {x}");
+        if let Some(truth) = &r.true_hand_from_camera {
+            let err = truth.to_isometry().inverse() * x.hand_from_camera.to_isometry();
+            print!("; off the hidden one by {:.2} deg, {:.1} mm", err.rotation.angle().to_degrees(), err.translation.vector.norm() * 1e3);
+        }
+        println!();
+    }
 }
 
 pub fn write_json(path: &Path, report: &JobReport) -> anyhow::Result<()> {
@@ -214,7 +277,7 @@ pub async fn run(zenoh: &ZenohArgs, args: &RelocalizeArgs) -> anyhow::Result<Exi
     };
     let recording = args.record.as_deref().map(Recording::create).transpose()?;
     let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
-    let outcome = relocalize(&session, &args.rig, reference, intrinsics, &args.job, &watch).await;
+    let outcome = relocalize(&session, &args.rig, reference, intrinsics, &args.job, &watch, Profiles::Use).await;
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     finish_recording(recording, args.record.as_deref())?;
     let outcome = outcome?;

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use tracing::{info, warn};
 
+use crate::hand_eye::HandEyeEstimate;
 use crate::strategy::{Decision, Observation, StopReason, Strategy};
 
 /// A transport-level failure talking to a camera, platform or estimator.
@@ -128,6 +129,10 @@ pub struct JobReport {
     /// Ground truth at the end, filled by callers that know it (simulated rigs).
     pub final_error_mm: Option<f64>,
     pub final_error_deg: Option<f64>,
+    /// The hand-eye transform the strategy learned (acr-dx), for the rig's profile.
+    pub hand_eye: Option<HandEyeEstimate>,
+    /// The hidden hand-eye transform, filled by callers that know it (simulated rigs).
+    pub true_hand_from_camera: Option<Pose>,
 }
 
 /// Runs one relocalization job to its end; never panics on rig input and never sends a motion
@@ -136,7 +141,9 @@ pub async fn run_job<I: RigIo>(io: &mut I, rig: &str, strategy: &mut dyn Strateg
     let mut job = Job::new(io, rig, strategy.name(), cfg);
     job.status(JobState::Starting, "job started".into()).await;
     let reason = job.drive(strategy).await;
-    job.finish(reason).await
+    let mut report = job.finish(reason).await;
+    report.hand_eye = strategy.hand_eye();
+    report
 }
 
 struct Job<'a, I> {
@@ -379,6 +386,8 @@ impl<'a, I: RigIo> Job<'a, I> {
             history: self.history,
             final_error_mm: None,
             final_error_deg: None,
+            hand_eye: None,
+            true_hand_from_camera: None,
         }
     }
 }

@@ -19,9 +19,12 @@ pub enum ProfileError {
     Corrupt { path: PathBuf, detail: String },
 }
 
-/// Writes `estimate` to `path`, replacing any previous profile atomically.
+/// Writes `estimate` to `path` (creating its folder), replacing any previous profile atomically.
 pub fn save_profile(path: &Path, estimate: &HandEyeEstimate) -> Result<(), ProfileError> {
     let io_error = |source| ProfileError::Io { path: path.to_path_buf(), source };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir).map_err(io_error)?;
+    }
     let json = serde_json::to_vec_pretty(estimate).map_err(|e| io_error(io::Error::other(e)))?;
     let mut temp_name = path.file_name().unwrap_or_default().to_os_string();
     temp_name.push(format!(".tmp.{}", std::process::id()));
