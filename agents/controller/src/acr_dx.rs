@@ -11,7 +11,7 @@ use tracing::{info, warn};
 
 use crate::hand_eye::{axis_spread, solve_hand_eye, HandEyeError, HandEyeEstimate, HandEyeLimits, MotionPair};
 use crate::strategy::{
-    below_resolution, clip_motion, next_bounds, Decision, Observation, StopReason, StopRules, Strategy, StrategyConfig,
+    clip_motion, metric_correction, next_bounds, Decision, Observation, StopRules, Strategy, StrategyConfig,
 };
 
 /// Uncalibrated motions among the first this many may be tilted to excite a second rotation axis;
@@ -161,17 +161,13 @@ impl Strategy for AcrDx {
     }
 
     fn step(&mut self, obs: &Observation) -> Decision {
-        if !obs.metric {
-            return Decision::GiveUp { reason: StopReason::NotMetric };
+        if obs.metric {
+            self.learn(obs);
         }
-        self.learn(obs);
-        if let Some(stop) = self.rules.check(obs.afd_px) {
-            return stop;
-        }
-        let correction = obs.ref_from_cur.inverse();
-        if let Some(stop) = below_resolution(&self.cfg, &correction) {
-            return stop;
-        }
+        let correction = match metric_correction(&self.cfg, &mut self.rules, obs) {
+            Ok(c) => c,
+            Err(stop) => return stop,
+        };
         let (phi, tau) = next_bounds(&self.cfg, &mut self.bounds, &correction);
         let motion = match &self.status {
             HandEyeStatus::Calibrated { estimate } => {

@@ -326,6 +326,26 @@ impl StopRules {
     }
 }
 
+/// What every metric strategy checks first: a metric estimate, the stop rules, and the
+/// correction `inverse(P_A)` unless it is already below the platform's resolution.
+pub(crate) fn metric_correction(
+    cfg: &StrategyConfig,
+    rules: &mut StopRules,
+    obs: &Observation,
+) -> Result<Isometry3<f64>, Decision> {
+    if !obs.metric {
+        return Err(Decision::GiveUp { reason: StopReason::NotMetric });
+    }
+    if let Some(stop) = rules.check(obs.afd_px) {
+        return Err(stop);
+    }
+    let correction = obs.ref_from_cur.inverse();
+    match below_resolution(cfg, &correction) {
+        Some(stop) => Err(stop),
+        None => Ok(correction),
+    }
+}
+
 /// Converged when the whole estimated correction is below what the platform can execute.
 pub(crate) fn below_resolution(cfg: &StrategyConfig, correction: &Isometry3<f64>) -> Option<Decision> {
     let rotation_rad = correction.rotation.angle();
@@ -363,16 +383,10 @@ impl Strategy for AcrD {
     }
 
     fn step(&mut self, obs: &Observation) -> Decision {
-        if !obs.metric {
-            return Decision::GiveUp { reason: StopReason::NotMetric };
-        }
-        if let Some(stop) = self.rules.check(obs.afd_px) {
-            return stop;
-        }
-        let correction = obs.ref_from_cur.inverse();
-        if let Some(stop) = below_resolution(&self.cfg, &correction) {
-            return stop;
-        }
+        let correction = match metric_correction(&self.cfg, &mut self.rules, obs) {
+            Ok(c) => c,
+            Err(stop) => return stop,
+        };
         let (phi, tau) = next_bounds(&self.cfg, &mut self.bounds, &correction);
         self.rules.moved(clip_motion(&correction, phi, tau), phi, tau)
     }
@@ -489,16 +503,10 @@ impl Strategy for AcrH {
     }
 
     fn step(&mut self, obs: &Observation) -> Decision {
-        if !obs.metric {
-            return Decision::GiveUp { reason: StopReason::NotMetric };
-        }
-        if let Some(stop) = self.rules.check(obs.afd_px) {
-            return stop;
-        }
-        let correction = obs.ref_from_cur.inverse();
-        if let Some(stop) = below_resolution(&self.cfg, &correction) {
-            return stop;
-        }
+        let correction = match metric_correction(&self.cfg, &mut self.rules, obs) {
+            Ok(c) => c,
+            Err(stop) => return stop,
+        };
         let gain = self.cfg.homography_gain;
         let motion = Isometry3::new(correction.translation.vector * gain, correction.rotation.scaled_axis() * gain);
         // ACR-H has no bounds; the applied motion's own size is reported in their place.
