@@ -191,7 +191,7 @@ impl Strategy for AcrDx {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::strategy::AcrD;
+    use crate::strategy::{AcrD, StopReason};
     use acr_protocol::Pose;
 
     /// Products of a few unit-scale isometries agree to ~1e-15.
