@@ -66,3 +66,59 @@ fn two_rigs_share_one_estimator_through_zenohd() {
         assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{rig}: {s}");
     }
 }
+
+/// Failover: the job starts with estimator e1 only; a standby e2 comes up and e1 is killed
+/// mid-job. The controller's next estimate reaches e2, which does not know the reference
+/// (`unknown_reference`), registers it again and finishes the job. The platform's own count of
+/// executed motions shows no motion was executed twice: perturbation + the job's iterations.
+#[test]
+fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _sim = Agent::start(&[args(&["sim", "--rig", "f1", "--scene", "shelf", "--seed", "21"]), z.clone()].concat());
+    let first = Agent::start(&[args(&["estimator", "--id", "first"]), z.clone()].concat());
+    let scratch = Scratch::new("failover");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "f1", "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    // A large perturbation, so the job needs several iterations.
+    let mv = args(&["move", "--rig", "f1", "--rotate-deg", "15", "--axis", "-1,1,1", "--translate-mm", "120,100,-110"]);
+    let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "move: {}", describe(&out));
+
+    let summary = scratch.path("summary.json");
+    let job = Command::new(env!("CARGO_BIN_EXE_acr"))
+        .args([args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat())
+        .env("ACR_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn relocalize");
+    // Let the job register and run its first iterations on e1, then swap estimators.
+    std::thread::sleep(Duration::from_secs(2));
+    let _second = Agent::start(&[args(&["estimator", "--id", "second"]), z.clone()].concat());
+    std::thread::sleep(Duration::from_millis(1500));
+    drop(first);
+    let deadline = Instant::now() + JOB_LIMIT;
+    let mut job = job;
+    while job.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = job.kill();
+            panic!("relocalize did not finish within {JOB_LIMIT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = job.wait_with_output().unwrap();
+    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    let iterations = s["iterations"].as_u64().unwrap();
+    assert!(iterations >= 2, "the swap happened mid-job only if the job ran for a while: {s}");
+
+    // The platform's own state: every executed motion is one id, executed once.
+    let state = run(&[args(&["move", "--rig", "f1", "--translate-mm", "0,0,0"]), z.clone()].concat(), JOB_LIMIT);
+    let text = String::from_utf8_lossy(&state.stdout);
+    // The zero move is motion 2 + iterations: ids 1 (perturbation) .. 1 + iterations were each used once.
+    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "{}", describe(&state));
+}

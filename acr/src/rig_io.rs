@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::time::Duration;
 
 use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
-use acr_protocol::net::{publish, query, QueryError};
+use acr_protocol::net::{publish, query, query_all, QueryError};
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
     Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, Truth,
@@ -68,18 +68,25 @@ impl ZenohRig {
         Ok(ZenohRig { session, rig: rig.to_string(), reference, timeouts, simulated, truth: HashMap::new(), progress: false })
     }
 
-    /// Register the job's reference with the estimator(s); returns the feature count.
+    /// Register the job's reference with every estimator alive, so that whichever answers the
+    /// next request knows it; returns the feature count (the first success).
     pub async fn register(&self) -> Result<u32, EstimateFailure> {
         let key = keys::estimator_reference(&self.reference.hash).map_err(|e| {
             EstimateFailure::Estimator(EstimateError::new(EstimateErrorCode::InvalidFrame, e.to_string()))
         })?;
-        match query::<_, ReferenceRegistered, EstimateError>(&self.session, &key, &self.reference, self.timeouts.estimate)
+        let answers = query_all::<_, ReferenceRegistered, EstimateError>(&self.session, &key, &self.reference, self.timeouts.estimate)
             .await
-            .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?
-        {
-            Ok(r) => Ok(r.features),
-            Err(e) => Err(EstimateFailure::Estimator(e)),
+            .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
+        let mut failure = None;
+        for answer in answers {
+            match answer {
+                Ok(r) => return Ok(r.features),
+                Err(e) => failure = Some(e),
+            }
         }
+        Err(EstimateFailure::Estimator(failure.unwrap_or_else(|| {
+            EstimateError::new(EstimateErrorCode::Internal, "no estimator answered the registration")
+        })))
     }
 
     /// Ground truth relative to the reference, if the rig is simulated.

@@ -131,6 +131,46 @@ pub async fn query<Q: Message, R: Message, E: Message>(
     }
 }
 
+/// Send `request` on `key` to every queryable that matches (e.g. every estimator, so that any of
+/// them can serve the next request) and collect all their answers until each has replied or
+/// `timeout` passes. Retries while nobody answers at all, like [`query`].
+pub async fn query_all<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+) -> Result<Vec<Result<R, E>>, QueryError> {
+    let expr = key.expr();
+    let payload = encode(request);
+    let deadline = Instant::now() + timeout;
+    loop {
+        let remaining = deadline.saturating_duration_since(Instant::now());
+        if remaining.is_zero() {
+            return Err(QueryError::NoReply { key: expr, timeout });
+        }
+        let replies = session
+            .get(&expr)
+            .payload(payload.clone())
+            .target(QueryTarget::All)
+            .consolidation(ConsolidationMode::None)
+            .timeout(remaining)
+            .await
+            .map_err(|e| QueryError::Zenoh(e.to_string()))?;
+        let mut answers = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
+            answers.push(match reply.result() {
+                Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),
+                Err(err) => Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?),
+            });
+        }
+        if !answers.is_empty() {
+            return Ok(answers);
+        }
+        tokio::time::sleep(RETRY_PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
+    }
+}
+
 /// Decode a query's payload as `Q`.
 pub fn request<Q: Message>(query: &Query) -> Result<Q, DecodeError> {
     match query.payload() {

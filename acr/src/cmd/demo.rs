@@ -41,7 +41,7 @@ pub struct Perturbation {
     /// Perturbation: rotation angle (degrees) about --axis ...
     #[arg(long, default_value_t = 12.0)]
     pub rotate_deg: f64,
-    #[arg(long, value_parser = super::parse_list::<3>, default_value = "1,2,0")]
+    #[arg(long, value_parser = super::parse_list::<3>, default_value = "1,2,0", allow_hyphen_values = true)]
     pub axis: [f64; 3],
     /// ... and translation "x,y,z" in millimetres, both in the hand frame.
     #[arg(long, value_parser = super::parse_list::<3>, default_value = "80,-40,60", allow_hyphen_values = true)]

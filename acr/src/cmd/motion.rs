@@ -17,7 +17,7 @@ pub struct MoveArgs {
     #[arg(long, default_value_t = 0.0)]
     pub rotate_deg: f64,
     /// Rotation axis "x,y,z" (normalised here).
-    #[arg(long, value_parser = super::parse_list::<3>, default_value = "0,0,1")]
+    #[arg(long, value_parser = super::parse_list::<3>, default_value = "0,0,1", allow_hyphen_values = true)]
     pub axis: [f64; 3],
     /// Translation "x,y,z" in millimetres, in the hand frame.
     #[arg(long, value_parser = super::parse_list::<3>, default_value = "0,0,0", allow_hyphen_values = true)]

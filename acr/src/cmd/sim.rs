@@ -43,10 +43,10 @@ pub struct RigArgs {
     #[arg(long)]
     pub hand_eye_deg: Option<f64>,
     /// Hidden hand-eye rotation axis "x,y,z" (default: the sim's generic axis).
-    #[arg(long, value_parser = super::parse_list::<3>)]
+    #[arg(long, value_parser = super::parse_list::<3>, allow_hyphen_values = true)]
     pub hand_eye_axis: Option<[f64; 3]>,
     /// Hidden hand-eye translation "x,y,z" in millimetres (default 50,50,50).
-    #[arg(long, value_parser = super::parse_list::<3>)]
+    #[arg(long, value_parser = super::parse_list::<3>, allow_hyphen_values = true)]
     pub hand_eye_mm: Option<[f64; 3]>,
     #[arg(long, default_value_t = 640)]
     pub width: u32,
@@ -86,7 +86,7 @@ pub struct RenderArgs {
     #[command(flatten)]
     pub rig: RigArgs,
     /// world_from_camera as "tx,ty,tz,qx,qy,qz,qw" (metres); default: the scene's viewpoint.
-    #[arg(long, value_parser = super::parse_list::<7>)]
+    #[arg(long, value_parser = super::parse_list::<7>, allow_hyphen_values = true)]
     pub camera_pose: Option<[f64; 7]>,
     #[arg(long)]
     pub out: PathBuf,
