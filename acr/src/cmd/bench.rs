@@ -115,7 +115,7 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let total = suite.len() * args.strategies.len();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
-    for (i, sc) in suite.iter().enumerate() {
+    for sc in &suite {
         for strategy in &args.strategies {
             let rig = RigArgs {
                 scene: sc.scene.clone(),
@@ -137,7 +137,7 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             };
             let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
-            let o = lab.episode(&format!("bench{i}"), rig.config(0)?, &p, &job, None, &Watch::default(), Profiles::Ignore).await?;
+            let o = lab.episode(&format!("bench{}", episodes.len()), rig.config(0)?, &p, &job, None, &Watch::default(), Profiles::Ignore).await?;
             bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();

@@ -77,7 +77,9 @@ impl Lab {
         let id = rig.to_string();
         let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
         let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, watch, profiles).await;
+        // Wait until the rig's services are really gone, so the next episode cannot meet them.
         sim.abort();
+        let _ = sim.await;
         outcome
     }
 

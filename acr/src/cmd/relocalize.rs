@@ -168,6 +168,8 @@ pub async fn relocalize(
     profiles: Profiles,
 ) -> anyhow::Result<Outcome> {
     let mut strategy = job.strategy(rig, profiles, watch.progress)?;
+    // Others see that this rig has a controller at work (undeclared when the job ends).
+    let _alive = acr_protocol::net::declare_alive(session, "controller", rig).await?;
     let timeouts = Timeouts::default();
     let hash = reference_hash(&intrinsics, &reference);
     let registration = ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: reference.clone() };
