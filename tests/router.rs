@@ -122,3 +122,59 @@ fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
     // The zero move is motion 2 + iterations: ids 1 (perturbation) .. 1 + iterations were each used once.
     assert!(text.contains(&format!("motion {} ", 2 + iterations)), "{}", describe(&state));
 }
+
+/// The rig behind an impaired link to the router (20 ms delay + up to 10 ms jitter each way, a
+/// 50 Mbit/s cap), then a 5 s cut of that link in mid-job: ACR-D still converges in the same
+/// iteration budget as on loopback (8, the e2e bound), the job waits out the cut instead of failing,
+/// and no motion is executed twice.
+#[test]
+fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
+    let router_port = free_port();
+    let relay_port = free_port();
+    let _router = Router::start(router_port);
+    let relay = Relay::start(
+        relay_port,
+        router_port,
+        Impairment { delay: Duration::from_millis(20), jitter: Duration::from_millis(10), bytes_per_s: 50e6 / 8.0 },
+    );
+    let z = client_of(router_port);
+    let _sim = Agent::start(&[args(&["sim", "--rig", "w1", "--scene", "desk", "--seed", "31"]), client_of(relay_port)].concat());
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "ws"]), z.clone()].concat());
+    let scratch = Scratch::new("impaired");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "w1", "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "w1", "--rotate-deg", "12", "--axis", "1,2,0", "--translate-mm", "80,-40,60"]);
+    let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "move: {}", describe(&out));
+
+    let summary = scratch.path("summary.json");
+    let mut job = Command::new(env!("CARGO_BIN_EXE_acr"))
+        .args([args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat())
+        .env("ACR_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn relocalize");
+    std::thread::sleep(Duration::from_secs(2));
+    relay.cut(true);
+    std::thread::sleep(Duration::from_secs(5));
+    relay.cut(false);
+    let deadline = Instant::now() + JOB_LIMIT;
+    while job.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = job.kill();
+            panic!("relocalize did not finish within {JOB_LIMIT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = job.wait_with_output().unwrap();
+    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    let iterations = s["iterations"].as_u64().unwrap();
+    assert!(iterations <= 8, "{iterations} iterations over the impaired link");
+    let state = run(&[args(&["move", "--rig", "w1", "--translate-mm", "0,0,0"]), z.clone()].concat(), JOB_LIMIT);
+    let text = String::from_utf8_lossy(&state.stdout);
+    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
+}

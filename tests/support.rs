@@ -228,3 +228,92 @@ pub fn python_mcap() -> Command {
     );
     Command::new("python3")
 }
+
+/// An impairment relay between a rig and the router, on loopback: every byte is delayed by
+/// `delay` plus up to `jitter` (order kept), paced to `bytes_per_s`, and held while the link is
+/// cut. The kernel here has no netem, so this stands in for it. Stops when dropped.
+pub struct Relay {
+    cut: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    runtime: Option<tokio::runtime::Runtime>,
+}
+
+#[derive(Clone, Copy)]
+pub struct Impairment {
+    pub delay: Duration,
+    pub jitter: Duration,
+    pub bytes_per_s: f64,
+}
+
+impl Relay {
+    pub fn start(listen_port: u16, target_port: u16, imp: Impairment) -> Relay {
+        use std::sync::atomic::AtomicBool;
+        use std::sync::Arc;
+        let cut = Arc::new(AtomicBool::new(false));
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+        let listener = runtime.block_on(tokio::net::TcpListener::bind(("127.0.0.1", listen_port))).expect("relay bind");
+        let c = cut.clone();
+        runtime.spawn(async move {
+            while let Ok((inbound, _)) = listener.accept().await {
+                let Ok(outbound) = tokio::net::TcpStream::connect(("127.0.0.1", target_port)).await else { continue };
+                let (ri, wi) = inbound.into_split();
+                let (ro, wo) = outbound.into_split();
+                tokio::spawn(pump(ri, wo, imp, c.clone()));
+                tokio::spawn(pump(ro, wi, imp, c.clone()));
+            }
+        });
+        Relay { cut, runtime: Some(runtime) }
+    }
+
+    /// Hold (true) or release (false) all traffic, as a cable pulled and plugged back.
+    pub fn cut(&self, on: bool) {
+        self.cut.store(on, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+/// One direction: read, stamp, release in order after the delay, paced to the bandwidth.
+async fn pump(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    imp: Impairment,
+    cut: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(tokio::time::Instant, Vec<u8>)>();
+    let writer = tokio::spawn(async move {
+        // A small deterministic jitter sequence keeps runs repeatable.
+        let mut state: u64 = 0x9e3779b97f4a7c15;
+        let mut last_release = tokio::time::Instant::now();
+        while let Some((stamp, chunk)) = rx.recv().await {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let jitter = imp.jitter.mul_f64((state >> 11) as f64 / (1u64 << 53) as f64);
+            let release = (stamp + imp.delay + jitter).max(last_release);
+            tokio::time::sleep_until(release).await;
+            while cut.load(std::sync::atomic::Ordering::SeqCst) {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            if to.write_all(&chunk).await.is_err() {
+                return;
+            }
+            let pace = Duration::from_secs_f64(chunk.len() as f64 / imp.bytes_per_s);
+            last_release = tokio::time::Instant::now() + pace;
+        }
+    });
+    let mut buf = vec![0u8; 64 * 1024];
+    while let Ok(n) = from.read(&mut buf).await {
+        if n == 0 || tx.send((tokio::time::Instant::now(), buf[..n].to_vec())).is_err() {
+            break;
+        }
+    }
+    drop(tx);
+    let _ = writer.await;
+}
