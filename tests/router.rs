@@ -4,7 +4,8 @@
 
 mod support;
 
-use std::process::{Command, Stdio};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
 
@@ -175,6 +176,63 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     let iterations = s["iterations"].as_u64().unwrap();
     assert!(iterations <= 8, "{iterations} iterations over the impaired link");
     let state = run(&[args(&["move", "--rig", "w1", "--translate-mm", "0,0,0"]), z.clone()].concat(), JOB_LIMIT);
+    let text = String::from_utf8_lossy(&state.stdout);
+    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
+}
+
+/// An edge + workstation deployment on hosts of our own: network namespaces for the router, the
+/// rig and the workstation (ops/netns/netns.sh), zenohd on the router host, the sim on the rig
+/// host, estimator and controller on the workstation; the rig's link is taken down for 5 s in
+/// mid-job (a partition) and the job still converges, each motion id executed once.
+#[test]
+fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
+    let net = Netns::up();
+    let acr = Path::new(env!("CARGO_BIN_EXE_acr"));
+    let spawn = |host: &str, program: &Path, a: &[String]| {
+        Guard(net.command(host, program).args(a).env("ACR_LOG", "warn").stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().expect("spawn"))
+    };
+    let _router = spawn("router", &zenohd(), &args(&["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]));
+    net.wait_for("rig", "10.77.0.1", 7447);
+    net.wait_for("ws", "10.78.0.1", 7447);
+    let rig_z = args(&["-m", "client", "-e", "tcp/10.77.0.1:7447", "--no-multicast-scouting"]);
+    let ws_z = args(&["-m", "client", "-e", "tcp/10.78.0.1:7447", "--no-multicast-scouting"]);
+    let _sim = spawn("rig", acr, &[args(&["sim", "--rig", "n1", "--scene", "wall", "--seed", "51"]), rig_z].concat());
+    let _estimator = spawn("ws", acr, &[args(&["estimator", "--id", "ws"]), ws_z.clone()].concat());
+    let scratch = Scratch::new("netns");
+    let ws_run = |a: Vec<String>| {
+        let child = net.command("ws", acr).args(&a).env("ACR_LOG", "warn").stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        child
+    };
+    let wait = |mut child: Child| {
+        let deadline = Instant::now() + JOB_LIMIT;
+        while child.try_wait().unwrap().is_none() {
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!("command did not finish within {JOB_LIMIT:?}");
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        child.wait_with_output().unwrap()
+    };
+    let reference = scratch.path("ref.png");
+    let out = wait(ws_run([args(&["capture", "--rig", "n1", "--out", &reference]), ws_z.clone()].concat()));
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "n1", "--rotate-deg", "12", "--axis", "1,2,0", "--translate-mm", "80,-40,60"]);
+    let out = wait(ws_run([mv, ws_z.clone()].concat()));
+    assert!(out.status.success(), "move: {}", describe(&out));
+
+    let summary = scratch.path("summary.json");
+    let job = ws_run([args(&["relocalize", "--rig", "n1", "--reference", &reference, "--json", &summary]), ws_z.clone()].concat());
+    std::thread::sleep(Duration::from_secs(2));
+    net.cut(true);
+    std::thread::sleep(Duration::from_secs(5));
+    net.cut(false);
+    let out = wait(job);
+    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    let iterations = s["iterations"].as_u64().unwrap();
+    let state = wait(ws_run([args(&["move", "--rig", "n1", "--translate-mm", "0,0,0"]), ws_z].concat()));
     let text = String::from_utf8_lossy(&state.stdout);
     assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
 }

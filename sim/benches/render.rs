@@ -1,8 +1,11 @@
 //! One 640x480 frame of the desk scene at the default viewpoint with 2x2 supersampling on one
 //! thread, next to a plain copy of a frame's bytes (RGB8 + u16 depth) for scale.
+//!
+//! `RENDER_FRAMES=n` renders n frames and exits without Criterion, for instruction counts:
+//! `RENDER_FRAMES=1 valgrind --tool=callgrind --toggle-collect='*Renderer*render*' <bench binary>`.
 
 use acr_sim::{default_intrinsics, Renderer, Scene};
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{black_box, criterion_group, Criterion};
 
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 480;
@@ -28,4 +31,18 @@ fn bench_render(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench_render);
-criterion_main!(benches);
+
+fn main() {
+    if let Some(frames) = std::env::var("RENDER_FRAMES").ok().and_then(|n| n.parse::<usize>().ok()) {
+        let scene = Scene::builtin("desk", 1).expect("built-in scene");
+        let k = default_intrinsics(WIDTH, HEIGHT);
+        let pose = scene.default_world_from_camera();
+        let mut renderer = Renderer::new();
+        for _ in 0..frames {
+            black_box(renderer.render(&scene, &k, black_box(&pose), SUPERSAMPLING).expect("render"));
+        }
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

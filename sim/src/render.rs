@@ -1,12 +1,14 @@
 //! Software rasteriser: z-buffered, perspective-correct textured triangles, supersampled and
 //! box-filtered down; depth is the camera-frame z of the surface on each pixel centre's ray.
-//! Two passes: visibility (nearest triangle per sub-sample), then one shading per sub-sample.
+//! Two passes over bands of image rows small enough to stay in cache: visibility (nearest
+//! triangle per sub-sample, z-buffered), then one shading per sub-sample (a perspective divide
+//! and a bilinear fetch), box filter and depth.
 
 use acr_protocol::{Intrinsics, RgbImage};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::scene::Scene;
-use crate::texture::{self, ONE};
+use crate::texture::{self, Texture, ONE};
 use crate::SimError;
 
 /// Largest supersampling factor per axis accepted by [`Renderer::render`].
@@ -22,6 +24,9 @@ const EDGE_ON: f64 = 1e-9;
 const MIN_AREA: f64 = 1e-12;
 /// Largest relative change of depth from a central sub-sample to the pixel centre on one face.
 const EXTRAPOLATION: f64 = 0.05;
+/// Sub-samples per band of the image rasterised and resolved at a time (the buffers of a band
+/// take 8 bytes a sub-sample).
+const BAND_SAMPLES: usize = 1 << 15;
 /// Marks a sub-sample that no triangle covers.
 const NO_HIT: u32 = u32::MAX;
 
@@ -37,10 +42,11 @@ pub struct RenderedFrame {
 struct ScreenFace {
     /// `1/z = a x + b y + c`, f64 for the depth output.
     inv_z: [f64; 3],
-    /// The same plane in f32 for the hot loops, and texel-x / z, texel-y / z.
+    /// The same plane in f32 for the hot loops.
     inv_z32: [f32; 3],
-    tx_over_z: [f32; 3],
-    ty_over_z: [f32; 3],
+    /// 256 texel-x / z and 256 texel-y / z, for texel coordinates in 1/256ths of a texel.
+    tx_over_z256: [f32; 3],
+    ty_over_z256: [f32; 3],
     texture: u32,
     /// Lighting factor in 1/256ths.
     shade: u32,
@@ -52,6 +58,16 @@ pub struct Renderer {
     inv_z: Vec<f32>,
     ids: Vec<u32>,
     faces: Vec<ScreenFace>,
+    triangles: Vec<ScreenTriangle>,
+    row_sums: Vec<u64>,
+    footprints: Vec<[u32; 4]>,
+}
+
+/// A screen-space triangle of a face, with the range of sub-sample rows it may cover.
+struct ScreenTriangle {
+    corners: [(f64, f64); 3],
+    id: u32,
+    rows: (usize, usize),
 }
 
 /// The pinhole of the supersampled image: sub-sample `(i, j)` of pixel `(u, v)` sits at
@@ -112,17 +128,40 @@ impl Renderer {
         let (w, h) = (k.width as usize, k.height as usize);
         let (sw, sh) = (w * s, h * s);
         let pin = Pinhole::supersampled(k, supersampling);
-        self.inv_z.clear();
-        self.inv_z.resize(sw * sh, 0.0);
-        self.ids.clear();
-        self.ids.resize(sw * sh, NO_HIT);
         self.faces.clear();
-        self.rasterise(scene, world_from_camera, &pin, sw, sh);
-        self.resolve(scene, w, h, s)
+        self.triangles.clear();
+        self.set_up(scene, world_from_camera, &pin, sw, sh);
+        let mut rgb = vec![0u8; w * h * 3];
+        let mut depth = vec![0f32; w * h];
+        // Bands of whole pixel rows, small enough that their buffers stay in cache between the
+        // two passes; every band draws the triangles that reach it, in scene order.
+        let band = (BAND_SAMPLES / (s * sw)).clamp(1, h.max(1));
+        self.inv_z.resize(band * s * sw, 0.0);
+        self.ids.resize(band * s * sw, NO_HIT);
+        self.row_sums.clear();
+        self.row_sums.resize(sw, 0);
+        self.footprints.resize(sw, [0; 4]);
+        for (b, (rgb, depth)) in rgb.chunks_mut(band * w * 3).zip(depth.chunks_mut(band * w)).enumerate() {
+            let first_row = b * band * s;
+            let n = depth.len() / w.max(1) * s * sw;
+            let (inv_z, ids) = (&mut self.inv_z[..n], &mut self.ids[..n]);
+            inv_z.fill(0.0);
+            ids.fill(NO_HIT);
+            let last_row = first_row + n / sw.max(1) - 1;
+            for tri in &self.triangles {
+                if tri.rows.0 <= last_row && tri.rows.1 >= first_row {
+                    let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
+                    raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
+                }
+            }
+            let buffers = Band { ids, inv_z, first_row: b * band, rgb, depth };
+            resolve(&self.faces, scene.textures(), buffers, w, s, &mut self.row_sums, &mut self.footprints);
+        }
+        RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth }
     }
 
-    /// Pass 1: clip, project and z-buffer every triangle; keeps the nearest face per sub-sample.
-    fn rasterise(&mut self, scene: &Scene, world_from_camera: &Isometry3<f64>, pin: &Pinhole, sw: usize, sh: usize) {
+    /// Clips and projects every triangle: the screen triangles of each visible face, in scene order.
+    fn set_up(&mut self, scene: &Scene, world_from_camera: &Isometry3<f64>, pin: &Pinhole, sw: usize, sh: usize) {
         let camera_from_world = world_from_camera.inverse();
         let rot = camera_from_world.rotation.to_rotation_matrix();
         let eye = world_from_camera.translation.vector;
@@ -182,101 +221,151 @@ impl Renderer {
                 pin.affine(&m).map(|c| c as f32)
             };
             let id = self.faces.len() as u32;
+            let (tx_over_z, ty_over_z) = (tex_plane(&tri.grad_x, tri.base_x), tex_plane(&tri.grad_y, tri.base_y));
             self.faces.push(ScreenFace {
                 inv_z,
                 inv_z32: inv_z.map(|c| c as f32),
-                tx_over_z: tex_plane(&tri.grad_x, tri.base_x),
-                ty_over_z: tex_plane(&tri.grad_y, tri.base_y),
+                tx_over_z256: tx_over_z.map(|c| c * ONE as f32),
+                ty_over_z256: ty_over_z.map(|c| c * ONE as f32),
                 texture: tri.texture,
                 shade: (tri.shade * ONE as f32).round().min(ONE as f32) as u32,
             });
             screen.clear();
             screen.extend(poly.iter().map(|p| (pin.fx * p.x / p.z + pin.cx, pin.fy * p.y / p.z + pin.cy)));
             for i in 1..screen.len() - 1 {
-                let target = Target { width: sw, height: sh, inv_z: &mut self.inv_z, ids: &mut self.ids };
-                raster_triangle([screen[0], screen[i], screen[i + 1]], &self.faces[id as usize].inv_z32, id, target);
+                let corners = [screen[0], screen[i], screen[i + 1]];
+                // The rows raster_triangle may cover (it settles the exact ones).
+                let ys = corners.map(|c| c.1);
+                let min_y = ys[0].min(ys[1]).min(ys[2]).ceil().max(0.0);
+                let max_y = ys[0].max(ys[1]).max(ys[2]).floor().min(sh as f64 - 1.0);
+                if min_y <= max_y {
+                    self.triangles.push(ScreenTriangle { corners, id, rows: (min_y as usize, max_y as usize) });
+                }
             }
         }
     }
+}
 
-    /// Pass 2: shade each sub-sample once, box-filter to pixels, and take each pixel's depth on
-    /// the plane of the nearest face among its central sub-samples, evaluated at the pixel centre.
-    fn resolve(&self, scene: &Scene, w: usize, h: usize, s: usize) -> RenderedFrame {
-        let sw = w * s;
-        let textures = scene.textures();
-        let samples = (s * s) as u32;
-        // The sub-samples nearest the pixel centre: one for odd factors, two per axis for even ones.
-        let central: &[usize] = if s % 2 == 1 { &[s / 2] } else { &[s / 2 - 1, s / 2] };
-        let mut rgb = vec![0u8; w * h * 3];
-        let mut depth = vec![0f32; w * h];
-        let (Some(first_face), Some(first_texture)) = (self.faces.first(), textures.first()) else {
-            return RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth };
-        };
-        let mut sums = vec![[0u32; 2]; w];
-        for v in 0..h {
-            sums.fill([0; 2]);
-            for j in 0..s {
-                let y = v * s + j;
-                let yf = y as f32;
-                let row = &self.ids[y * sw..(y + 1) * sw];
-                // Runs of sub-samples share a face: look it up once per run.
-                let mut current = NO_HIT;
-                let mut face = first_face;
-                let mut texture = first_texture;
-                let mut row_terms = [0f32; 3];
-                for (u, (sum, ids)) in sums.iter_mut().zip(row.chunks_exact(s)).enumerate() {
-                    for (i, &id) in ids.iter().enumerate() {
-                        if id == NO_HIT {
-                            continue;
-                        }
-                        if id != current {
-                            current = id;
-                            face = &self.faces[id as usize];
-                            texture = &textures[face.texture as usize];
-                            row_terms = [&face.inv_z32, &face.tx_over_z, &face.ty_over_z].map(|p| p[1] * yf + p[2]);
-                        }
-                        let xf = (u * s + i) as f32;
-                        let z = 1.0 / (face.inv_z32[0] * xf + row_terms[0]);
-                        let tx = (face.tx_over_z[0] * xf + row_terms[1]) * z - 0.5;
-                        let ty = (face.ty_over_z[0] * xf + row_terms[2]) * z - 0.5;
-                        texture::accumulate(sum, texture::scale(texture.sample(tx, ty), face.shade));
-                    }
+/// The sub-sample buffers of a band of pixel rows, and its rows of the output.
+struct Band<'a> {
+    ids: &'a [u32],
+    inv_z: &'a [f32],
+    /// The band's first pixel row.
+    first_row: usize,
+    rgb: &'a mut [u8],
+    depth: &'a mut [f32],
+}
+
+/// Pass 2 over a band: shade each sub-sample once, box-filter to pixels, and take each pixel's
+/// depth on the plane of the nearest face among its central sub-samples, evaluated at the pixel
+/// centre. `sums` (one per sub-sample column) must be zero, and are left so.
+#[inline(never)]
+fn resolve(faces: &[ScreenFace], textures: &[Texture], band: Band<'_>, w: usize, s: usize, sums: &mut [u64], footprints: &mut [[u32; 4]]) {
+    let sw = w * s;
+    let samples = (s * s) as u32;
+    // The sub-samples nearest the pixel centre: one for odd factors, two per axis for even ones.
+    let central: &[usize] = if s % 2 == 1 { &[s / 2] } else { &[s / 2 - 1, s / 2] };
+    let shift = samples.is_power_of_two().then(|| samples.trailing_zeros());
+    let centre = |i: usize| (i * s) as f64 + 0.5 * (s as f64 - 1.0);
+    let pixel_rows = band.rgb.chunks_exact_mut(w * 3).zip(band.depth.chunks_exact_mut(w));
+    let sample_rows = band.ids.chunks_exact(s * sw).zip(band.inv_z.chunks_exact(s * sw));
+    for (((rgb_row, depth_row), (ids, inv_z)), v) in pixel_rows.zip(sample_rows).zip(band.first_row..) {
+        for (j, ids) in ids.chunks_exact(sw).enumerate() {
+            let yf = (v * s + j) as f32;
+            // Runs of sub-samples share a face: set it up once per run.
+            let mut x = 0;
+            while x < sw {
+                let id = ids[x];
+                let end = x + run_length(&ids[x..], id);
+                if id != NO_HIT {
+                    let face = &faces[id as usize];
+                    shade_run(face, &textures[face.texture as usize], x, yf, footprints, &mut sums[x..end]);
                 }
-            }
-            for (u, &sum) in sums.iter().enumerate() {
-                let o = (v * w + u) * 3;
-                for (out, total) in rgb[o..o + 3].iter_mut().zip(texture::unpack_sum(sum)) {
-                    *out = ((total + samples / 2) / samples).min(255) as u8;
-                }
-            }
-            for u in 0..w {
-                let mut nearest: Option<(f32, u32)> = None;
-                for &j in central {
-                    for &i in central {
-                        let idx = (v * s + j) * sw + u * s + i;
-                        let id = self.ids[idx];
-                        if id != NO_HIT && nearest.is_none_or(|(iz, _)| self.inv_z[idx] > iz) {
-                            nearest = Some((self.inv_z[idx], id));
-                        }
-                    }
-                }
-                if let Some((iz_sample, id)) = nearest {
-                    let p = &self.faces[id as usize].inv_z;
-                    let centre = |i: usize| (i * s) as f64 + 0.5 * (s as f64 - 1.0);
-                    let iz = p[0] * centre(u) + p[1] * centre(v) + p[2];
-                    // A face seen nearly edge-on can extrapolate badly over half a sub-sample:
-                    // then the sub-sample's own depth is the better answer.
-                    let z_sample = 1.0 / iz_sample as f64;
-                    let z = if iz > 0.0 && (1.0 / iz - z_sample).abs() <= EXTRAPOLATION * z_sample {
-                        1.0 / iz
-                    } else {
-                        z_sample
-                    };
-                    depth[v * w + u] = z as f32;
-                }
+                x = end;
             }
         }
-        RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth }
+        // Box filter; the sums are left at zero for the next row.
+        for (px, cols) in rgb_row.chunks_exact_mut(3).zip(sums.chunks_exact_mut(s)) {
+            let total = texture::unpack_wide(cols.iter_mut().map(std::mem::take).sum());
+            for (o, t) in px.iter_mut().zip(total) {
+                let mean = match shift {
+                    Some(k) => (t + samples / 2) >> k,
+                    None => (t + samples / 2) / samples,
+                };
+                *o = mean.min(255) as u8;
+            }
+        }
+        // Nearest face among the central sub-samples (in row-major order, the first of equals):
+        // sub-samples no face covers keep 1/z = 0 and never win, covered ones have 1/z > 0.
+        let yc = centre(v);
+        // Odd factors have one central row and column: it then appears twice, which changes
+        // nothing (a repeat is never strictly nearer).
+        let (c0, c1) = (central[0], central[central.len() - 1]);
+        assert!(c1 < s);
+        let row = |j: usize| (inv_z[j * sw..(j + 1) * sw].chunks_exact(s), ids[j * sw..(j + 1) * sw].chunks_exact(s));
+        let ((z0, i0), (z1, i1)) = (row(c0), row(c1));
+        for (u, (out, ((za, zb), (ia, ib)))) in depth_row.iter_mut().zip(z0.zip(z1).zip(i0.zip(i1))).enumerate() {
+            let candidates = [(za[c0], ia[c0]), (za[c1], ia[c1]), (zb[c0], ib[c0]), (zb[c1], ib[c1])];
+            let mut nearest = candidates[0];
+            for c in candidates {
+                if c.0 > nearest.0 {
+                    nearest = c;
+                }
+            }
+            let (iz_sample, id) = nearest;
+            if id != NO_HIT {
+                let p = &faces[id as usize].inv_z;
+                let iz = p[0] * centre(u) + p[1] * yc + p[2];
+                // A face seen nearly edge-on can extrapolate badly over half a sub-sample:
+                // then the sub-sample's own depth is the better answer.
+                let z_sample = 1.0 / iz_sample as f64;
+                let z = if iz > 0.0 && (1.0 / iz - z_sample).abs() <= EXTRAPOLATION * z_sample {
+                    1.0 / iz
+                } else {
+                    z_sample
+                };
+                *out = z as f32;
+            }
+        }
+    }
+}
+
+/// How many leading entries of `ids` (at least one) equal `id`, eight at a time where it can.
+#[inline(always)]
+fn run_length(ids: &[u32], id: u32) -> usize {
+    let mut n = 0;
+    for chunk in ids.chunks_exact(8) {
+        if !chunk.iter().fold(true, |same, &other| same & (other == id)) {
+            break;
+        }
+        n += 8;
+    }
+    n + ids[n..].iter().take_while(|&&other| other == id).count()
+}
+
+/// Shades the sub-samples `x0..x0 + out.len()` of sub-row `yf`, all on `face`, adding their
+/// colours to `out`: one perspective divide and one bilinear fetch each.
+#[inline(never)]
+fn shade_run(face: &ScreenFace, texture: &Texture, x0: usize, yf: f32, footprints: &mut [[u32; 4]], out: &mut [u64]) {
+    let [iz, tx, ty] = [&face.inv_z32, &face.tx_over_z256, &face.ty_over_z256];
+    let [iz_row, tx_row, ty_row] = [iz, tx, ty].map(|p| p[1] * yf + p[2]);
+    let footprints = &mut footprints[..out.len()];
+    let (hi_x, hi_y) = texture.coordinate_limits();
+    // Texel footprints first, in a loop the compiler vectorises; then the fetches.
+    let x0 = x0 as i32;
+    for (k, f) in (0..).zip(footprints.iter_mut()) {
+        let xf = (x0 + k) as f32;
+        let z = 1.0 / (iz[0] * xf + iz_row);
+        // 256 (t z - 1/2) with the 256 folded into the planes: scaling by a power of two commutes
+        // with rounding, so this is exactly 256 times the texel coordinate of the unscaled planes.
+        let u = (tx[0] * xf + tx_row) * z - 128.0;
+        let v = (ty[0] * xf + ty_row) * z - 128.0;
+        // Clamped to the texture (max/min send NaN to 0), then truncated.
+        let (u, v) = (texture::floor_small(u.max(0.0).min(hi_x)), texture::floor_small(v.max(0.0).min(hi_y)));
+        *f = texture.footprint(u, v);
+    }
+    for (acc, &f) in out.iter_mut().zip(footprints.iter()) {
+        *acc += texture::scale_wide(texture.fetch(f), face.shade);
     }
 }
 
@@ -301,13 +390,15 @@ fn clip(input: &[Point3<f64>], plane: &Vector3<f64>, offset: f64, out: &mut Vec<
 /// Depth and face-id buffers of the supersampled image.
 struct Target<'a> {
     width: usize,
-    height: usize,
+    /// The sub-sample row of the buffers' first row.
+    first_row: usize,
     inv_z: &'a mut [f32],
     ids: &'a mut [u32],
 }
 
 /// Edge-function rasterisation with a tie rule: a sample exactly on an edge shared by two faces
 /// belongs to exactly one of them (the edge's two orientations give opposite answers).
+#[inline(never)]
 fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>) {
     let [p0, mut p1, mut p2] = p;
     let area = (p1.0 - p0.0) * (p2.1 - p0.1) - (p2.0 - p0.0) * (p1.1 - p0.1);
@@ -326,7 +417,10 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
     let min_x = p0.0.min(p1.0).min(p2.0).ceil().max(0.0);
     let max_x = p0.0.max(p1.0).max(p2.0).floor().min(t.width as f64 - 1.0);
     let min_y = p0.1.min(p1.1).min(p2.1).ceil().max(0.0);
-    let max_y = p0.1.max(p1.1).max(p2.1).floor().min(t.height as f64 - 1.0);
+    // Rows of this band only (bands cover whole image rows, so nothing is lost at the bottom).
+    let rows = t.ids.len() / t.width;
+    let max_y = p0.1.max(p1.1).max(p2.1).floor().min((t.first_row + rows) as f64 - 1.0);
+    let min_y = min_y.max(t.first_row as f64);
     if min_x > max_x || min_y > max_y {
         return;
     }
@@ -369,17 +463,20 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
             continue;
         }
         let z_row = inv_z[1] * y as f32 + inv_z[2];
-        let row = y * t.width;
+        let row = (y - t.first_row) * t.width;
         let (lo, hi) = (lo as usize, hi as usize);
         let depths = &mut t.inv_z[row + lo..=row + hi];
         let ids = &mut t.ids[row + lo..=row + hi];
         let base = lo as i32;
-        // Branch-free so that the compiler can vectorise the depth test.
-        for (k, (depth, face)) in depths.iter_mut().zip(ids.iter_mut()).enumerate() {
-            let iz = inv_z[0] * (base + k as i32) as f32 + z_row;
-            let nearer = iz > *depth;
-            *depth = if nearer { iz } else { *depth };
-            *face = if nearer { id } else { *face };
+        // Branch-free, with the selects spelled as masks: the compiler then vectorises the depth
+        // test (a select that may keep the old value would become a conditional store instead).
+        for (k, (depth, face)) in (0..).zip(depths.iter_mut().zip(ids.iter_mut())) {
+            let iz = inv_z[0] * (base + k) as f32 + z_row;
+            let old = *depth;
+            let nearer = 0u32.wrapping_sub(u32::from(iz > old));
+            *depth = f32::from_bits((iz.to_bits() & nearer) | (old.to_bits() & !nearer));
+            *face = (id & nearer) | (*face & !nearer);
         }
     }
 }
+

@@ -19,6 +19,9 @@ const SHAPE_ALPHA: std::ops::Range<f32> = 0.4..0.85;
 const MAX_LINE_HEIGHT: f32 = 0.02;
 /// Smallest texture side, texels (bilinear sampling needs two texels per axis).
 pub(crate) const MIN_SIDE: usize = 2;
+/// Largest texture side, texels: fixed-point coordinates (1/256ths of a texel) stay below 2^22,
+/// where [`floor_small`] is exact, and texel rows and columns fit in i16.
+pub(crate) const MAX_SIDE: usize = 16_384;
 /// Darkest ink of print, grey levels: above the default dark-dropout threshold after shading.
 const MIN_INK: f32 = 30.0;
 
@@ -35,37 +38,48 @@ pub(crate) struct Style {
     pub print: f32,
 }
 
-/// Red and blue of a packed `0x00BBGGRR` texel, and green: each lane has 8 spare bits above it,
-/// so a lane can be scaled by up to 256 without spilling into the next.
-const RB: u32 = 0x00FF_00FF;
-const G: u32 = 0x0000_FF00;
 /// Fixed-point unit of bilinear weights and shading factors.
 pub(crate) const ONE: u32 = 256;
 
-/// An RGB8 texture, texels packed as `0x00BBGGRR`, texel centres at integer coordinates.
+/// Red, green and blue of a widened texel (see [`widen`]): one 16-bit lane each, so that a lane
+/// can be scaled by up to 256 and a few hundred colours summed without spilling into the next.
+pub(crate) const LANES: u64 = 0x0000_00FF_00FF_00FF;
+
+/// An RGB8 texture, texel centres at integer coordinates. Texels are stored widened
+/// (`0x0000_00BB_00GG_00RR`, see [`widen`]) so that a bilinear blend takes one multiply per texel.
 pub(crate) struct Texture {
     width: usize,
     height: usize,
-    texels: Vec<u32>,
+    texels: Vec<u64>,
 }
 
-/// `c * weight / ONE` lane by lane for a packed colour and a weight in `0..=ONE`.
+/// `x as i32` for `x` in `0..2^22`, in operations that vectorise (`as` saturates, which the
+/// compiler does not vectorise without AVX-512): add 2^23 to round to an integer, then step down
+/// where that rounded up.
+#[inline(always)]
+pub(crate) fn floor_small(x: f32) -> i32 {
+    const MAGIC: f32 = 8_388_608.0;
+    let rounded = x + MAGIC;
+    (rounded.to_bits() as i32 - MAGIC.to_bits() as i32) - i32::from(rounded - MAGIC > x)
+}
+
+/// `0x00BBGGRR` -> `0x0000_00BB_00GG_00RR`.
+#[inline(always)]
+pub(crate) fn widen(c: u32) -> u64 {
+    let c = c as u64;
+    ((c | (c << 16)) & 0x00FF_0000_00FF) | ((c << 8) & 0xFF_0000)
+}
+
+/// `c * weight / ONE` lane by lane (truncated) for a widened colour and a weight in `0..=ONE`.
+#[inline(always)]
+pub(crate) fn scale_wide(c: u64, weight: u32) -> u64 {
+    ((c * weight as u64) >> 8) & LANES
+}
+
+/// `[r, g, b]` of a sum of widened colours (each lane below 65536).
 #[inline]
-pub(crate) fn scale(c: u32, weight: u32) -> u32 {
-    ((((c & RB) * weight) >> 8) & RB) | ((((c & G) * weight) >> 8) & G)
-}
-
-/// Adds a packed colour to a running sum: red and blue in the 16-bit lanes of `sum[0]`, green in
-/// `sum[1]`. Up to 257 colours fit.
-#[inline]
-pub(crate) fn accumulate(sum: &mut [u32; 2], c: u32) {
-    sum[0] += c & RB;
-    sum[1] += (c >> 8) & 0xFF;
-}
-
-/// `[r, g, b]` totals of an [`accumulate`]d sum.
-pub(crate) fn unpack_sum(sum: [u32; 2]) -> [u32; 3] {
-    [sum[0] & 0xFFFF, sum[1], sum[0] >> 16]
+pub(crate) fn unpack_wide(sum: u64) -> [u32; 3] {
+    [(sum & 0xFFFF) as u32, ((sum >> 16) & 0xFFFF) as u32, ((sum >> 32) & 0xFFFF) as u32]
 }
 
 impl Texture {
@@ -77,32 +91,48 @@ impl Texture {
         self.height
     }
 
-    /// Bilinear sample at texel coordinates (texel `(i, j)` is centred on `(i, j)`), clamped at the
-    /// borders; weights in 1/256ths. Returns a packed colour.
-    #[inline]
-    pub fn sample(&self, x: f32, y: f32) -> u32 {
-        let x = x.clamp(0.0, (self.width - 1) as f32);
-        let y = y.clamp(0.0, (self.height - 1) as f32);
-        // Sides are at least MIN_SIDE >= 2, so x0 + 1 and y0 + 1 stay inside.
-        let x0 = (x as usize).min(self.width - 2);
-        let y0 = (y as usize).min(self.height - 2);
-        let fx = ((x - x0 as f32) * ONE as f32) as u32;
-        let fy = ((y - y0 as f32) * ONE as f32) as u32;
-        let w11 = (fx * fy) >> 8;
+    /// Largest texel coordinates in 1/256ths of a texel: `256 (width - 1)`, `256 (height - 1)`.
+    #[inline(always)]
+    pub fn coordinate_limits(&self) -> (f32, f32) {
+        ((self.width - 1) as f32 * ONE as f32, (self.height - 1) as f32 * ONE as f32)
+    }
+
+    /// The bilinear footprint at texel coordinates `(x, y)` (texel `(i, j)` is centred on
+    /// `(i, j)`) given in 1/256ths of a texel, as `256 x` and `256 y` clamped to
+    /// [`Texture::coordinate_limits`] and truncated: the index of the top-left texel of the 2x2
+    /// block, the fractions `fx`, `fy` and the weight `fx fy` of the bottom-right texel, all in
+    /// 1/256ths. Plain integer arithmetic, which vectorises.
+    #[inline(always)]
+    pub fn footprint(&self, x: i32, y: i32) -> [u32; 4] {
+        // Sides are at least MIN_SIDE >= 2, so x0 + 1 and y0 + 1 stay inside; and at most MAX_SIDE,
+        // so the factors of both products fit in i16 (which lets them vectorise as such).
+        let x0 = (x >> 8).min(self.width as i32 - 2);
+        let y0 = (y >> 8).min(self.height as i32 - 2);
+        let fx = x - (x0 << 8);
+        let fy = y - (y0 << 8);
+        let narrow = |v: i32| v as i16 as i32;
+        let index = narrow(y0) * narrow(self.width as i32) + x0;
+        [index as u32, fx as u32, fy as u32, (narrow(fx) * narrow(fy)) as u32 >> 8]
+    }
+
+    /// Bilinear sample over a [`Texture::footprint`], weights in 1/256ths (truncated), clamped at
+    /// the borders by the footprint; returns a widened colour.
+    #[inline(always)]
+    pub fn fetch(&self, [i, fx, fy, w11]: [u32; 4]) -> u64 {
         let (w10, w01) = (fx - w11, fy - w11);
         let w00 = ONE + w11 - fx - fy;
-        let i = y0 * self.width + x0;
-        let (t00, t10) = (self.texels[i], self.texels[i + 1]);
-        let (t01, t11) = (self.texels[i + self.width], self.texels[i + self.width + 1]);
+        let i = i as usize;
+        let quad = &self.texels[i..i + self.width + 2];
+        let (t00, t10) = (quad[0], quad[1]);
+        let (t01, t11) = (quad[self.width], quad[self.width + 1]);
         // Weights sum to ONE, so each lane's weighted sum stays below 255 * 256.
-        let rb = (t00 & RB) * w00 + (t10 & RB) * w10 + (t01 & RB) * w01 + (t11 & RB) * w11;
-        let g = (t00 & G) * w00 + (t10 & G) * w10 + (t01 & G) * w01 + (t11 & G) * w11;
-        ((rb >> 8) & RB) | ((g >> 8) & G)
+        let sum = t00 * w00 as u64 + t10 * w10 as u64 + t01 * w01 as u64 + t11 * w11 as u64;
+        (sum >> 8) & LANES
     }
 
     /// A `width` x `height` texture in `style`, fully determined by `seed`.
     pub fn generate(width: usize, height: usize, seed: u64, style: &Style) -> Texture {
-        let (width, height) = (width.max(MIN_SIDE), height.max(MIN_SIDE));
+        let (width, height) = (width.clamp(MIN_SIDE, MAX_SIDE), height.clamp(MIN_SIDE, MAX_SIDE));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut canvas = Canvas { width, height, rgb: vec![style.base; width * height] };
         canvas.add_noise(&mut rng, style.contrast);
@@ -125,7 +155,7 @@ impl Texture {
         let texels = canvas
             .rgb
             .iter()
-            .map(|c| u32::from_le_bytes([to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0]))
+            .map(|c| widen(u32::from_le_bytes([to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0])))
             .collect();
         Texture { width, height, texels }
     }
