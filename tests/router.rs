@@ -236,3 +236,31 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     let text = String::from_utf8_lossy(&state.stdout);
     assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
 }
+
+/// The controller as its own process: `acr controller` takes the job over Zenoh from
+/// `acr relocalize --via-controller`, runs it against the sim and the estimator (each a process
+/// of its own) and answers with the report.
+#[test]
+fn a_controller_daemon_runs_a_job_it_is_handed() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let scratch = Scratch::new("daemon");
+    let _sim = Agent::start(&[args(&["sim", "--rig", "d1", "--scene", "desk", "--seed", "61"]), z.clone()].concat());
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "de"]), z.clone()].concat());
+    let profiles = scratch.path("profiles");
+    let _controller = Agent::start(&[args(&["controller", "--rig", "d1", "--profile-dir", &profiles]), z.clone()].concat());
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "d1", "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "d1", "--rotate-deg", "9", "--axis", "1,-1,0.5", "--translate-mm", "-60,40,50"]);
+    let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "move: {}", describe(&out));
+    let summary = scratch.path("summary.json");
+    let reloc = args(&["relocalize", "--rig", "d1", "--reference", &reference, "--via-controller", "--json", &summary]);
+    let out = run(&[reloc, z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "relocalize via the daemon: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{s}");
+}

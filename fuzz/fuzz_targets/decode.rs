@@ -28,4 +28,6 @@ fuzz_target!(|data: &[u8]| {
     check::<Truth>(data);
     check::<AgentError>(data);
     check::<StateRequest>(data);
+    check::<JobRequest>(data);
+    check::<JobResult>(data);
 });

@@ -50,6 +50,7 @@ pub enum Key {
     PlatformMove { rig: String },
     PlatformState { rig: String },
     ControllerStatus { rig: String },
+    ControllerJob { rig: String },
     SimTruth { rig: String },
     EstimatorReference { hash: String },
     EstimatorEstimate,
@@ -66,6 +67,7 @@ impl Key {
             Key::PlatformMove { rig } => format!("{ROOT}/rig/{rig}/platform/move"),
             Key::PlatformState { rig } => format!("{ROOT}/rig/{rig}/platform/state"),
             Key::ControllerStatus { rig } => format!("{ROOT}/rig/{rig}/controller/status"),
+            Key::ControllerJob { rig } => format!("{ROOT}/rig/{rig}/controller/job"),
             Key::SimTruth { rig } => format!("{ROOT}/rig/{rig}/sim/truth"),
             Key::EstimatorReference { hash } => format!("{ROOT}/estimator/reference/{hash}"),
             Key::EstimatorEstimate => format!("{ROOT}/estimator/estimate"),
@@ -84,6 +86,7 @@ impl Key {
             ["rig", r, "platform", "move"] => Ok(Key::PlatformMove { rig: rig(r)? }),
             ["rig", r, "platform", "state"] => Ok(Key::PlatformState { rig: rig(r)? }),
             ["rig", r, "controller", "status"] => Ok(Key::ControllerStatus { rig: rig(r)? }),
+            ["rig", r, "controller", "job"] => Ok(Key::ControllerJob { rig: rig(r)? }),
             ["rig", r, "sim", "truth"] => Ok(Key::SimTruth { rig: rig(r)? }),
             ["estimator", "reference", h] => {
                 validate_hash(h)?;
@@ -118,6 +121,8 @@ rig_key! {
     platform_state => PlatformState,
     /// Publisher, controller: [`crate::ControllerStatus`] per step.
     controller_status => ControllerStatus,
+    /// Queryable, controller daemon: [`crate::JobRequest`] -> [`crate::JobResult`] when the job ends.
+    controller_job => ControllerJob,
     /// Queryable, sim only: [`crate::TruthRequest`] -> [`crate::Truth`].
     sim_truth => SimTruth,
 }

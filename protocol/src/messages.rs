@@ -464,3 +464,53 @@ pub struct StateRequest {
 }
 
 message!(StateRequest, "StateRequest", |self| { check_rig(&self.rig) });
+
+/// Ask a controller daemon to relocalize its rig toward a reference image. Answered when the job
+/// ends (minutes): query with a long timeout and watch `controller/status` meanwhile.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobRequest {
+    pub v: u16,
+    pub rig: String,
+    pub reference_intrinsics: Intrinsics,
+    pub reference: RgbImage,
+    /// `acr-d`, `acr-b`, `acr-h` or `acr-dx`.
+    pub strategy: String,
+    pub afd_threshold_px: f64,
+    pub max_iterations: u32,
+}
+
+message!(JobRequest, "JobRequest", |self| {
+    check_rig(&self.rig)?;
+    self.reference_intrinsics.validate()?;
+    self.reference.validate()?;
+    if (self.reference.width, self.reference.height) != (self.reference_intrinsics.width, self.reference_intrinsics.height) {
+        return Err(ValidationError::SizeMismatch { what: "reference image vs intrinsics" });
+    }
+    check_finite("afd_threshold_px", self.afd_threshold_px)
+});
+
+/// How a controller daemon's job ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobResult {
+    pub v: u16,
+    pub rig: String,
+    pub converged: bool,
+    /// Why the job stopped, for people.
+    pub stop_reason: String,
+    pub iterations: u32,
+    pub final_afd_px: Option<f64>,
+    /// True final error, for simulated rigs.
+    pub final_error_mm: Option<f64>,
+    pub final_error_deg: Option<f64>,
+    /// The controller's full report (per-iteration history) as JSON text, the same document
+    /// `acr relocalize --json` writes.
+    pub report_json: String,
+}
+
+message!(JobResult, "JobResult", |self| {
+    check_rig(&self.rig)?;
+    for v in [self.final_afd_px, self.final_error_mm, self.final_error_deg].into_iter().flatten() {
+        check_finite("job result", v)?;
+    }
+    Ok(())
+});

@@ -175,6 +175,19 @@ proptest! {
     }
 
     #[test]
+    fn job_messages_round_trip(f in frame(), strategy in "acr-[a-z]{1,2}", afd in 0.0f64..10.0, n in any::<u32>(),
+                               done in any::<bool>(), e in prop::option::of(finite()), text in ".{0,80}") {
+        round_trip(&JobRequest {
+            v: PROTOCOL_VERSION, rig: f.rig.clone(), reference_intrinsics: f.intrinsics, reference: f.rgb,
+            strategy, afd_threshold_px: afd, max_iterations: n,
+        });
+        round_trip(&JobResult {
+            v: PROTOCOL_VERSION, rig: f.rig, converged: done, stop_reason: text.clone(), iterations: n,
+            final_afd_px: e, final_error_mm: e, final_error_deg: e, report_json: text,
+        });
+    }
+
+    #[test]
     fn state_request_round_trips(rig in rig()) {
         round_trip(&StateRequest { v: PROTOCOL_VERSION, rig });
     }

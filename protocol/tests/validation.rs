@@ -181,6 +181,7 @@ fn keys_build_and_parse_back() {
         keys::platform_move("r-2").unwrap(),
         keys::platform_state("r_3").unwrap(),
         keys::controller_status("r1").unwrap(),
+        keys::controller_job("r1").unwrap(),
         keys::sim_truth("r1").unwrap(),
         keys::estimator_reference(&hash).unwrap(),
         keys::estimator_estimate(),

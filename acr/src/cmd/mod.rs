@@ -3,6 +3,7 @@
 #[cfg(feature = "estimator")]
 mod bench;
 mod capture;
+mod controller;
 #[cfg(feature = "estimator")]
 mod demo;
 #[cfg(feature = "estimator")]
@@ -40,6 +41,8 @@ pub enum Command {
     /// Estimate relative poses offline from image files, one JSON object per frame.
     #[cfg(feature = "estimator")]
     Estimate(estimate::EstimateArgs),
+    /// The controller as a daemon: relocalization jobs for its rigs, requested over Zenoh.
+    Controller(controller::ControllerArgs),
     /// Take a reference image (RGB) where the rig's camera is now.
     Capture(capture::CaptureArgs),
     /// Jog the rig's platform by a hand motion.
@@ -65,6 +68,7 @@ impl Command {
             Command::Sim(args) => args.render.is_none(),
             #[cfg(feature = "estimator")]
             Command::Estimator(_) => true,
+            Command::Controller(_) => true,
             _ => false,
         }
     }
@@ -81,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             #[cfg(feature = "estimator")]
             Command::Estimate(args) => estimate::run(&args),
             Command::Capture(args) => capture::run(&cli.zenoh, &args).await,
+            Command::Controller(args) => controller::run(&cli.zenoh, &args).await,
             Command::Move(args) => motion::run(&cli.zenoh, &args).await,
             Command::Relocalize(args) => relocalize::run(&cli.zenoh, &args).await,
             #[cfg(feature = "estimator")]

@@ -38,6 +38,37 @@ pub struct RelocalizeArgs {
     /// Record the job's frames, estimates, motions and statuses to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Hand the job to the rig's controller daemon (`acr controller`) instead of running the loop
+    /// here; its progress is on `controller/status`.
+    #[arg(long, conflicts_with_all = ["record", "out"])]
+    pub via_controller: bool,
+}
+
+/// How long a daemon's job may take before `--via-controller` gives up waiting.
+const DAEMON_JOB_TIMEOUT: Duration = Duration::from_secs(30 * 60);
+
+async fn via_controller(session: &Session, args: &RelocalizeArgs, reference: RgbImage, intrinsics: Intrinsics) -> anyhow::Result<ExitCode> {
+    let req = acr_protocol::JobRequest {
+        v: PROTOCOL_VERSION,
+        rig: args.rig.clone(),
+        reference_intrinsics: intrinsics,
+        reference,
+        strategy: args.job.strategy.clone(),
+        afd_threshold_px: args.job.afd_threshold,
+        max_iterations: args.job.max_iterations,
+    };
+    let key = keys::controller_job(&args.rig)?;
+    println!("job handed to the controller of rig {}", args.rig);
+    let result = match acr_protocol::net::query::<_, acr_protocol::JobResult, acr_protocol::AgentError>(session, &key, &req, DAEMON_JOB_TIMEOUT).await? {
+        Ok(r) => r,
+        Err(e) => anyhow::bail!("controller of rig {}: {e}", args.rig),
+    };
+    let report: JobReport = serde_json::from_str(&result.report_json)?;
+    print_summary(&report);
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    Ok(if result.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
 /// Strategy settings shared by `relocalize` and `demo`.
@@ -277,6 +308,11 @@ pub async fn run(zenoh: &ZenohArgs, args: &RelocalizeArgs) -> anyhow::Result<Exi
     } else {
         capture_frame(&session, &args.rig, false, &Timeouts::default()).await?.intrinsics
     };
+    if args.via_controller {
+        let code = via_controller(&session, args, reference, intrinsics).await;
+        session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        return code;
+    }
     let recording = args.record.as_deref().map(Recording::create).transpose()?;
     let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
     let outcome = relocalize(&session, &args.rig, reference, intrinsics, &args.job, &watch, Profiles::Use).await;
