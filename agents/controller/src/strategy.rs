@@ -346,6 +346,9 @@ pub(crate) fn metric_correction(
     }
 }
 
+/// ACR-B tolerates this many times the configured run of AFD rises before calling it divergence.
+const ACR_B_DIVERGENCE_FACTOR: u32 = 2;
+
 /// Converged when the whole estimated correction is below what the platform can execute.
 pub(crate) fn below_resolution(cfg: &StrategyConfig, correction: &Isometry3<f64>) -> Option<Decision> {
     let rotation_rad = correction.rotation.angle();
@@ -426,8 +429,11 @@ impl AcrB {
     pub const NAME: &'static str = "acr-b";
 
     pub fn new(cfg: StrategyConfig) -> Self {
+        // Bisection reciprocates by design: every overshoot raises the AFD before the halved step
+        // brings it down, so a run of rises is its normal course, not divergence.
+        let rules_cfg = StrategyConfig { divergence_window: cfg.divergence_window * ACR_B_DIVERGENCE_FACTOR, ..cfg.clone() };
         AcrB {
-            rules: StopRules::new(&cfg),
+            rules: StopRules::new(&rules_cfg),
             step_m: cfg.initial_step_m,
             angle_bound_rad: cfg.initial_angle_bound_rad,
             cfg,
@@ -467,8 +473,9 @@ impl Strategy for AcrB {
         self.last_axis = axis.or(self.last_axis);
         self.last_direction = direction.or(self.last_direction);
         if self.step_m < self.cfg.resolution_translation_m && self.angle_bound_rad < self.cfg.resolution_rotation_rad {
+            // Not converged: the AFD is still over its threshold (or the rules would have stopped).
             let reason = StopReason::StepsExhausted { step_m: self.step_m, angle_bound_rad: self.angle_bound_rad };
-            return Decision::Converged { reason };
+            return Decision::GiveUp { reason };
         }
         let rotation = clip_length(correction.rotation.scaled_axis(), self.angle_bound_rad);
         let translation = direction.map_or(Vector3::zeros(), |d| d * self.step_m);
@@ -701,7 +708,7 @@ mod tests {
             if i < 10 {
                 assert!(matches!(d, Decision::Move { .. }), "iteration {i}: {d:?}");
             } else {
-                assert!(matches!(d, Decision::Converged { reason: StopReason::StepsExhausted { .. } }), "{d:?}");
+                assert!(matches!(d, Decision::GiveUp { reason: StopReason::StepsExhausted { .. } }), "{d:?}");
             }
         }
     }
