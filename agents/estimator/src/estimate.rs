@@ -339,16 +339,24 @@ fn solve_five_point(
     let stage = Instant::now();
     let (cur, refn, settings) = normalised_pairs(config, reference, frame, pairs)?;
     let sol = geometry::five_point(&cur, &refn, &settings).map_err(geometry_error)?;
-    // Distance of each reference point from its epipolar line, in reference pixels.
     let r = sol.ref_from_cur.rotation.to_rotation_matrix().into_inner();
-    let e = sol.ref_from_cur.translation.vector.cross_matrix() * r;
+    let t = sol.ref_from_cur.translation.vector;
     let f = mean_focal(&reference.intrinsics);
-    let errs = sol.inliers.iter().map(|&i| {
-        let line = e * Vector3::new(cur[i][0], cur[i][1], 1.0);
-        let x2 = Vector3::new(refn[i][0], refn[i][1], 1.0);
-        f * x2.dot(&line).abs() / line.xy().norm()
-    });
-    let rms_px = rms_of(errs);
+    let rms_px = if t == Vector3::zeros() {
+        // A pure rotation: each reference point against the rotated current ray, in pixels.
+        rms_of(sol.inliers.iter().map(|&i| {
+            let x = r * Vector3::new(cur[i][0], cur[i][1], 1.0);
+            f * ((x.x / x.z - refn[i][0]).powi(2) + (x.y / x.z - refn[i][1]).powi(2)).sqrt()
+        }))
+    } else {
+        // Distance of each reference point from its epipolar line, in reference pixels.
+        let e = t.cross_matrix() * r;
+        rms_of(sol.inliers.iter().map(|&i| {
+            let line = e * Vector3::new(cur[i][0], cur[i][1], 1.0);
+            let x2 = Vector3::new(refn[i][0], refn[i][1], 1.0);
+            f * x2.dot(&line).abs() / line.xy().norm()
+        }))
+    };
     Ok(Solved {
         ref_from_cur: sol.ref_from_cur,
         inliers: sol.inliers,

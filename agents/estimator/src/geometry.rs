@@ -21,6 +21,10 @@ const UNDISTORT_EPSILON: f64 = 1e-12;
 /// Fraction of inliers that must lie in front of both cameras for a homography decomposition to
 /// count as physically valid.
 const VISIBLE_FRACTION: f64 = 0.9;
+/// How far from orthonormal (Frobenius norm of HᵀH - I) a scaled homography may be and still be
+/// read as a pure rotation. H = R + t nᵀ/d puts it near 2|t|/d: 0.002 is about 1.5 mm at 1.5 m,
+/// half a pixel of feature displacement at 640x480, where a direction is noise anyway.
+const PURE_ROTATION_TOLERANCE: f64 = 0.002;
 /// PnP inlier re-selection: robust standard deviations kept, and the floor in pixels.
 const ADAPTIVE_SIGMAS: f64 = 4.0;
 const ADAPTIVE_FLOOR_PX: f64 = 1.0;
@@ -342,7 +346,43 @@ pub fn five_point(
     // USAC_ACCURATE refits E on its inliers (plain RANSAC keeps a minimal-sample model that can sit
     // ~1 deg off along the rotation/translation ambiguity); on a plane seen under pure translation
     // its degeneracy handling finds no usable model, and RANSAC's answer is the one there is.
-    solve(calib3d::USAC_ACCURATE).or_else(|_| solve(calib3d::RANSAC))
+    // Near convergence the translation vanishes; every E = [t]x R then fits and the five-point
+    // samples are degenerate. A homography that is a rotation identifies that case first.
+    pure_rotation(&p1, &p2, cur.len(), s)
+        .or_else(|_| solve(calib3d::USAC_ACCURATE))
+        .or_else(|_| solve(calib3d::RANSAC))
+}
+
+/// Two views related by the infinite homography, H = R in normalised coordinates, within
+/// [`PURE_ROTATION_TOLERANCE`]: the nearest rotation is the estimate, with a zero translation
+/// (no direction can be known from a baseline this small).
+fn pure_rotation(
+    p1: &Vector<Point2d>,
+    p2: &Vector<Point2d>,
+    n: usize,
+    s: &TwoViewSettings,
+) -> Result<TwoViewSolution, GeometryError> {
+    let mut mask = Mat::default();
+    let iterations = s.iterations.min(i32::MAX as u32) as i32;
+    let h = calib3d::find_homography_ext(p1, p2, calib3d::RANSAC, s.threshold, &mut mask, iterations, s.confidence)?;
+    if h.rows() != 3 || h.cols() != 3 || h.typ() != CV_64F {
+        return Err(GeometryError::NoModel);
+    }
+    let inliers = mask_indices(&mask, n)?;
+    if inliers.len() < s.min_inliers {
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
+    }
+    let h = mat3(&h)?;
+    let det = h.determinant();
+    if !(det.is_finite() && det > 0.0) {
+        return Err(GeometryError::NoModel);
+    }
+    let r = h / det.cbrt();
+    if (r.transpose() * r - Matrix3::identity()).norm() > PURE_ROTATION_TOLERANCE {
+        return Err(GeometryError::NoModel);
+    }
+    let nearest = Rotation3::from_matrix(&r);
+    Ok(TwoViewSolution { ref_from_cur: isometry(nearest.matrix(), Vector3::zeros())?, inliers })
 }
 
 /// One decomposition of `H = R + t n^T / d` (plane `n . X = d` in the current camera).
@@ -499,5 +539,25 @@ mod tests {
         let px = [[0.1, 0.2], [-0.1, 0.05], [0.0, -0.2]];
         let pts = [[0.2, 0.4, 2.0], [-0.2, 0.1, 2.0], [0.0, -0.4, 2.0]];
         assert_eq!(choose_homography(&[pure], &px, &px, &pts), Some((0, 1.0)));
+    }
+
+    /// Without translation the essential matrix vanishes; five-point must still give the rotation
+    /// (from the infinite homography) with a zero translation, not a typed failure.
+    #[test]
+    fn five_point_on_a_pure_rotation_gives_the_rotation() {
+        let truth = Rotation3::from_scaled_axis(Vector3::new(0.01, -0.02, 0.005));
+        let (mut cur, mut reference) = (Vec::new(), Vec::new());
+        for i in 0..200 {
+            let (u, v) = ((i % 20) as f64 / 20.0 - 0.5, (i / 20) as f64 / 10.0 - 0.5);
+            let x = Vector3::new(u * 0.8, v * 0.6, 1.0) * (1.0 + (i % 7) as f64 * 0.3);
+            let y = truth * x;
+            cur.push([x.x / x.z, x.y / x.z]);
+            reference.push([y.x / y.z, y.y / y.z]);
+        }
+        let s = TwoViewSettings { threshold: 1.0 / 525.0, min_inliers: 20, confidence: 0.999, iterations: 2000 };
+        let sol = five_point(&cur, &reference, &s).expect("a rotation");
+        let err = (truth.inverse() * sol.ref_from_cur.rotation.to_rotation_matrix()).angle().to_degrees();
+        assert!(err < 1e-3, "rotation off by {err} deg");
+        assert_eq!(sol.ref_from_cur.translation.vector, Vector3::zeros());
     }
 }
