@@ -21,6 +21,9 @@ const UNDISTORT_EPSILON: f64 = 1e-12;
 /// Fraction of inliers that must lie in front of both cameras for a homography decomposition to
 /// count as physically valid.
 const VISIBLE_FRACTION: f64 = 0.9;
+/// Triangulated points farther than this many baselines are left out of the cheirality vote: at
+/// 1e5, a 0.1 mm baseline still counts points out to 10 m.
+const CHEIRALITY_DISTANCE_BASELINES: f64 = 1e5;
 /// How far from orthonormal (Frobenius norm of HᵀH - I) a scaled homography may be and still be
 /// read as a pure rotation. H = R + t nᵀ/d puts it near 2|t|/d: 0.002 is about 1.5 mm at 1.5 m,
 /// half a pixel of feature displacement at 640x480, where a direction is noise anyway.
@@ -331,7 +334,20 @@ pub fn five_point(
         let mut r = Mat::default();
         let mut t = Mat::default();
         // The essential matrix's inlier mask goes in; those in front of both cameras come out.
-        calib3d::recover_pose_estimated(&e, &p1, &p2, &eye, &mut r, &mut t, &mut mask)?;
+        // (The overload without a distance keeps only points within 50 baselines: with a 5 mm
+        // baseline that is nothing beyond 25 cm, and every point of a near-converged view failed.)
+        let mut triangulated = Mat::default();
+        calib3d::recover_pose_triangulated(
+            &e,
+            &p1,
+            &p2,
+            &eye,
+            &mut r,
+            &mut t,
+            CHEIRALITY_DISTANCE_BASELINES,
+            &mut mask,
+            &mut triangulated,
+        )?;
         let inliers = mask_indices(&mask, cur.len())?;
         if inliers.len() < s.min_inliers {
             return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
