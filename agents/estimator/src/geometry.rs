@@ -557,6 +557,26 @@ mod tests {
         assert_eq!(choose_homography(&[pure], &px, &px, &pts), Some((0, 1.0)));
     }
 
+    /// A 5 mm baseline to points 1.5-3 m away (300-600 baselines): the cheirality vote must still
+    /// count them (OpenCV's default distance of 50 baselines dropped every one).
+    #[test]
+    fn five_point_keeps_far_points_of_a_small_baseline() {
+        let truth = Isometry3::new(Vector3::new(0.004, -0.002, 0.003), Vector3::new(0.002, 0.01, -0.004));
+        let (mut cur, mut reference) = (Vec::new(), Vec::new());
+        for i in 0..300 {
+            let (u, v) = ((i % 20) as f64 / 20.0 - 0.5, (i / 20) as f64 / 15.0 - 0.5);
+            let x = Vector3::new(u * 0.8, v * 0.6, 1.0) * (1.5 + (i % 11) as f64 * 0.15);
+            let y = truth * Point3::from(x);
+            cur.push([x.x / x.z, x.y / x.z]);
+            reference.push([y.x / y.z, y.y / y.z]);
+        }
+        let s = TwoViewSettings { threshold: 0.2 / 525.0, min_inliers: 20, confidence: 0.999, iterations: 2000 };
+        let sol = five_point(&cur, &reference, &s).expect("a pose");
+        assert!(sol.inliers.len() > 250, "{} of 300 points kept", sol.inliers.len());
+        let dir = sol.ref_from_cur.translation.vector.angle(&truth.translation.vector).to_degrees();
+        assert!(dir < 5.0, "direction off by {dir} deg");
+    }
+
     /// Without translation the essential matrix vanishes; five-point must still give the rotation
     /// (from the infinite homography) with a zero translation, not a typed failure.
     #[test]
