@@ -5,8 +5,8 @@
 mod support;
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Child, Stdio};
+use std::time::Duration;
 use support::*;
 
 const JOB_LIMIT: Duration = Duration::from_secs(300);
@@ -40,27 +40,12 @@ fn two_rigs_share_one_estimator_through_zenohd() {
         .map(|rig| {
             let summary = scratch.path(&format!("{rig}.json"));
             let reference = scratch.path(&format!("{rig}.png"));
-            let a = [args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()].concat();
-            let child = Command::new(env!("CARGO_BIN_EXE_acr"))
-                .args(&a)
-                .env("ACR_LOG", "warn")
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .expect("spawn relocalize");
+            let child = spawn(&[args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()].concat());
             (rig.to_string(), summary, child)
         })
         .collect();
-    let deadline = Instant::now() + JOB_LIMIT;
-    for (rig, summary, mut child) in jobs {
-        while child.try_wait().unwrap().is_none() {
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                panic!("relocalize {rig} did not finish within {JOB_LIMIT:?}");
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let out = child.wait_with_output().unwrap();
+    for (rig, summary, child) in jobs {
+        let out = finish(child, JOB_LIMIT);
         assert!(out.status.success(), "relocalize {rig}: {}", describe(&out));
         let s = json(&summary);
         assert_eq!(s["converged"], true, "{rig}: {s}");
@@ -89,28 +74,13 @@ fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let job = Command::new(env!("CARGO_BIN_EXE_acr"))
-        .args([args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat())
-        .env("ACR_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn relocalize");
+    let job = spawn(&[args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
     // Let the job register and run its first iterations on e1, then swap estimators.
     std::thread::sleep(Duration::from_secs(2));
     let _second = Agent::start(&[args(&["estimator", "--id", "second"]), z.clone()].concat());
     std::thread::sleep(Duration::from_millis(1500));
     drop(first);
-    let deadline = Instant::now() + JOB_LIMIT;
-    let mut job = job;
-    while job.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = job.kill();
-            panic!("relocalize did not finish within {JOB_LIMIT:?}");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let out = job.wait_with_output().unwrap();
+    let out = finish(job, JOB_LIMIT);
     assert!(out.status.success(), "relocalize: {}", describe(&out));
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
@@ -150,26 +120,12 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let mut job = Command::new(env!("CARGO_BIN_EXE_acr"))
-        .args([args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat())
-        .env("ACR_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn relocalize");
+    let job = spawn(&[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
     std::thread::sleep(Duration::from_secs(2));
     relay.cut(true);
     std::thread::sleep(Duration::from_secs(5));
     relay.cut(false);
-    let deadline = Instant::now() + JOB_LIMIT;
-    while job.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = job.kill();
-            panic!("relocalize did not finish within {JOB_LIMIT:?}");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let out = job.wait_with_output().unwrap();
+    let out = finish(job, JOB_LIMIT);
     assert!(out.status.success(), "relocalize: {}", describe(&out));
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
@@ -203,17 +159,7 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
         let child = net.command("ws", acr).args(&a).env("ACR_LOG", "warn").stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
         child
     };
-    let wait = |mut child: Child| {
-        let deadline = Instant::now() + JOB_LIMIT;
-        while child.try_wait().unwrap().is_none() {
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                panic!("command did not finish within {JOB_LIMIT:?}");
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        child.wait_with_output().unwrap()
-    };
+    let wait = |child: Child| finish(child, JOB_LIMIT);
     let reference = scratch.path("ref.png");
     let out = wait(ws_run([args(&["capture", "--rig", "n1", "--out", &reference]), ws_z.clone()].concat()));
     assert!(out.status.success(), "capture: {}", describe(&out));

@@ -40,14 +40,13 @@ impl Drop for Agent {
     }
 }
 
-/// Run `acr args` to completion, killing it after `limit`.
-pub fn run(args: &[String], limit: Duration) -> Output {
-    let mut child = acr()
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn acr");
+/// Start `acr args` with its output captured.
+pub fn spawn(args: &[String]) -> Child {
+    acr().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn acr")
+}
+
+/// Wait for `child` to finish, killing it (and failing) after `limit`.
+pub fn finish(mut child: Child, limit: Duration) -> Output {
     let deadline = Instant::now() + limit;
     loop {
         if child.try_wait().expect("wait").is_some() {
@@ -56,14 +55,15 @@ pub fn run(args: &[String], limit: Duration) -> Output {
         if Instant::now() > deadline {
             let _ = child.kill();
             let out = child.wait_with_output().expect("output");
-            panic!(
-                "acr {args:?} did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
+            panic!("a command did not finish within {limit:?}\n{}", describe(&out));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// Run `acr args` to completion, killing it after `limit`.
+pub fn run(args: &[String], limit: Duration) -> Output {
+    finish(spawn(args), limit)
 }
 
 pub fn args(list: &[&str]) -> Vec<String> {

@@ -104,31 +104,8 @@ pub async fn query<Q: Message, R: Message, E: Message>(
     request: &Q,
     timeout: Duration,
 ) -> Result<Result<R, E>, QueryError> {
-    let expr = key.expr();
-    let payload = encode(request);
-    let deadline = Instant::now() + timeout;
-    loop {
-        let remaining = deadline.saturating_duration_since(Instant::now());
-        if remaining.is_zero() {
-            return Err(QueryError::NoReply { key: expr, timeout });
-        }
-        let replies = session
-            .get(&expr)
-            .payload(payload.clone())
-            .target(QueryTarget::BestMatching)
-            .consolidation(ConsolidationMode::None)
-            .timeout(remaining)
-            .await
-            .map_err(|e| QueryError::Zenoh(e.to_string()))?;
-        if let Ok(reply) = replies.recv_async().await {
-            let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
-            return match reply.result() {
-                Ok(sample) => Ok(Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?)),
-                Err(err) => Ok(Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?)),
-            };
-        }
-        tokio::time::sleep(RETRY_PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
-    }
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true).await?;
+    Ok(answers.remove(0))
 }
 
 /// Send `request` on `key` to every queryable that matches (e.g. every estimator, so that any of
@@ -139,6 +116,19 @@ pub async fn query_all<Q: Message, R: Message, E: Message>(
     key: &Key,
     request: &Q,
     timeout: Duration,
+) -> Result<Vec<Result<R, E>>, QueryError> {
+    gather(session, key, request, timeout, QueryTarget::All, false).await
+}
+
+/// The answers to one query (at least one: without any it is sent again until `timeout`), only
+/// the first when `first_only`.
+async fn gather<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+    target: QueryTarget,
+    first_only: bool,
 ) -> Result<Vec<Result<R, E>>, QueryError> {
     let expr = key.expr();
     let payload = encode(request);
@@ -151,7 +141,7 @@ pub async fn query_all<Q: Message, R: Message, E: Message>(
         let replies = session
             .get(&expr)
             .payload(payload.clone())
-            .target(QueryTarget::All)
+            .target(target)
             .consolidation(ConsolidationMode::None)
             .timeout(remaining)
             .await
@@ -163,6 +153,9 @@ pub async fn query_all<Q: Message, R: Message, E: Message>(
                 Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),
                 Err(err) => Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?),
             });
+            if first_only {
+                return Ok(answers);
+            }
         }
         if !answers.is_empty() {
             return Ok(answers);
