@@ -82,6 +82,7 @@ pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<Pat
     Ok(written)
 }
 
+#[cfg(feature = "estimator")]
 /// One benchmark episode, for the comparison plot.
 pub struct EpisodePoint {
     pub iterations: u32,
@@ -89,6 +90,7 @@ pub struct EpisodePoint {
     pub converged: bool,
 }
 
+#[cfg(feature = "estimator")]
 /// Per strategy: iterations and true final error per episode, side by side.
 pub fn write_bench_plot(path: &Path, strategy: &str, episodes: &[EpisodePoint]) -> anyhow::Result<()> {
     let iterations: Vec<(f64, f64)> = episodes.iter().enumerate().map(|(i, e)| ((i + 1) as f64, e.iterations as f64)).collect();
@@ -193,6 +195,7 @@ fn line_chart(area: &Area, title: &str, y_label: &str, series: &[(&str, &[(f64, 
     Ok(())
 }
 
+#[cfg(feature = "estimator")]
 fn scatter_chart(area: &Area, title: &str, x_label: &str, y_label: &str, points: &[(f64, f64)]) -> DrawResult {
     let x = span(points.iter().map(|p| p.0));
     let y = span(points.iter().map(|p| p.1).chain([0.0]));

@@ -151,6 +151,7 @@ pub struct Watch {
 /// true path length (mm, degrees), and what the report pictures are drawn from.
 pub struct Outcome {
     pub report: JobReport,
+    #[cfg_attr(not(feature = "estimator"), allow(dead_code))] // read by `acr bench`
     pub path: Option<(f64, f64)>,
     pub reference: RgbImage,
     /// The job's first frame (before its first motion) and its last.
