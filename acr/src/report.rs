@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 use acr_controller::JobReport;
 use acr_protocol::{Pose, RgbImage};
 use anyhow::Context;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -172,21 +173,31 @@ fn span(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
-fn line_chart(area: &Area, title: &str, y_label: &str, series: &[(&str, &[(f64, f64)])]) -> DrawResult {
-    let x = span(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
-    let y = span(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.1)).chain([0.0]));
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart over `x` by `y` with labelled axes, in the one style of every report plot.
+fn axes<'a, 'b>(
+    area: &'a Area<'b>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<Chart<'a, 'b>, Box<dyn std::error::Error>> {
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT_FAMILY, CAPTION_PX))
         .margin(MARGIN_PX)
         .x_label_area_size(AXIS_AREA_PX)
         .y_label_area_size(AXIS_AREA_PX + MARGIN_PX)
         .build_cartesian_2d(x, y)?;
-    chart
-        .configure_mesh()
-        .x_desc("iteration")
-        .y_desc(y_label)
-        .label_style((FONT_FAMILY, LABEL_PX))
-        .draw()?;
+    chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style((FONT_FAMILY, LABEL_PX)).draw()?;
+    Ok(chart)
+}
+
+fn line_chart(area: &Area, title: &str, y_label: &str, series: &[(&str, &[(f64, f64)])]) -> DrawResult {
+    let x = span(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
+    let y = span(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.1)).chain([0.0]));
+    let mut chart = axes(area, title, "iteration", y_label, x, y)?;
     for (i, (_, points)) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
         chart.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?;
@@ -199,13 +210,7 @@ fn line_chart(area: &Area, title: &str, y_label: &str, series: &[(&str, &[(f64, 
 fn scatter_chart(area: &Area, title: &str, x_label: &str, y_label: &str, points: &[(f64, f64)]) -> DrawResult {
     let x = span(points.iter().map(|p| p.0));
     let y = span(points.iter().map(|p| p.1).chain([0.0]));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT_FAMILY, CAPTION_PX))
-        .margin(MARGIN_PX)
-        .x_label_area_size(AXIS_AREA_PX)
-        .y_label_area_size(AXIS_AREA_PX + MARGIN_PX)
-        .build_cartesian_2d(x, y)?;
-    chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style((FONT_FAMILY, LABEL_PX)).draw()?;
+    let mut chart = axes(area, title, x_label, y_label, x, y)?;
     chart.draw_series(points.iter().map(|&p| Circle::new(p, POINT_PX, BLUE.filled())))?;
     Ok(())
 }
@@ -235,13 +240,7 @@ fn camera_path(area: &Area, estimates: &[Pose]) -> DrawResult {
         let points: Vec<(f64, f64)> = centres.iter().map(project).collect();
         let x = span(points.iter().map(|p| p.0).chain([0.0]));
         let y = span(points.iter().map(|p| p.1).chain([0.0]));
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, (FONT_FAMILY, CAPTION_PX))
-            .margin(MARGIN_PX)
-            .x_label_area_size(AXIS_AREA_PX)
-            .y_label_area_size(AXIS_AREA_PX + MARGIN_PX)
-            .build_cartesian_2d(x, y)?;
-        chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style((FONT_FAMILY, LABEL_PX)).draw()?;
+        let mut chart = axes(area, title, x_label, y_label, x, y)?;
         chart.draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))?;
         chart.draw_series(points.iter().map(|&p| Circle::new(p, POINT_PX, BLUE.filled())))?;
         if let Some(&start) = points.first() {
