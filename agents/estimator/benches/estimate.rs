@@ -57,14 +57,7 @@ fn bench(c: &mut Criterion) {
             let (_, inliers) =
                 estimate_with_inliers(&config, &reference, &frame, Method::Epnp).expect("estimate");
             let points: Vec<[f64; 3]> = inliers.current_points.iter().flatten().copied().collect();
-            let pnp = PnpSettings {
-                threshold_px: config.ransac_threshold_px,
-                confidence: config.ransac_confidence,
-                iterations: config.ransac_iterations,
-                refine_threshold_px: config.refine_threshold_px,
-                refine_rounds: config.refine_rounds,
-                min_inliers: config.min_inliers,
-            };
+            let pnp = PnpSettings::from(&config);
             c.bench_function(&id("detect"), |b| {
                 b.iter(|| detect(&reference.settings, &frame.rgb).expect("detect"))
             });

@@ -181,3 +181,16 @@ impl EstimatorConfig {
         Ok(())
     }
 }
+
+impl From<&EstimatorConfig> for crate::geometry::PnpSettings {
+    fn from(config: &EstimatorConfig) -> Self {
+        crate::geometry::PnpSettings {
+            threshold_px: config.ransac_threshold_px,
+            confidence: config.ransac_confidence,
+            iterations: config.ransac_iterations,
+            refine_threshold_px: config.refine_threshold_px,
+            refine_rounds: config.refine_rounds,
+            min_inliers: config.min_inliers,
+        }
+    }
+}

@@ -275,14 +275,7 @@ fn solve_epnp(
     let obj: Vec<[f64; 3]> = with_depth.iter().filter_map(|&i| points[i]).collect();
     let img: Vec<[f64; 2]> = with_depth.iter().map(|&i| pairs.reference[i]).collect();
     let back_project_ms = ms(stage);
-    let settings = PnpSettings {
-        threshold_px: config.ransac_threshold_px,
-        confidence: config.ransac_confidence,
-        iterations: config.ransac_iterations,
-        refine_threshold_px: config.refine_threshold_px,
-        refine_rounds: config.refine_rounds,
-        min_inliers: config.min_inliers,
-    };
+    let settings = PnpSettings::from(config);
     let pnp = geometry::solve_pnp(&obj, &img, &reference.intrinsics, &settings)
         .map_err(geometry_error)?;
     let in_ref: Vec<[f64; 3]> = pnp
