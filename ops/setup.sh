@@ -13,8 +13,9 @@ for arg in "$@"; do
     *) echo "usage: ops/setup.sh [--tests]" >&2; exit 2 ;;
   esac
 done
-# fonts-dejavu-core: the font of the report plots.
-packages=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core)
+# fonts-dejavu-core: the font of the report plots; openssl: certificates of `acr ops secure`;
+# iproute2: the network namespaces of ops/netns.
+packages=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core openssl iproute2)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

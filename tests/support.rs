@@ -121,14 +121,23 @@ pub fn zenohd() -> PathBuf {
     on_path.expect("zenohd not found: run `ops/setup.sh --tests` (installs zenohd 1.10.2)")
 }
 
-/// A `zenohd` on 127.0.0.1:`port`, multicast scouting off, killed on drop; returns once it accepts
-/// connections.
+/// A `zenohd` on 127.0.0.1:`port` (multicast scouting off, or as its configuration says), killed
+/// on drop; returns once it accepts connections.
 pub struct Router(Child);
 
 impl Router {
     pub fn start(port: u16) -> Router {
+        Router::with_args(&["-l", &format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting"], port)
+    }
+
+    /// `zenohd -c CONFIG` whose configuration listens on 127.0.0.1:`port` (any protocol over TCP).
+    pub fn with_config(config: &Path, port: u16) -> Router {
+        Router::with_args(&["-c", config.to_str().expect("utf-8 path")], port)
+    }
+
+    fn with_args(args: &[&str], port: u16) -> Router {
         let child = Command::new(zenohd())
-            .args(["-l", &format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting"])
+            .args(args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())

@@ -5,6 +5,7 @@ mod cmd;
 mod record;
 mod report;
 mod rig_io;
+mod secure;
 
 use clap::Parser;
 

@@ -162,3 +162,31 @@ pub fn rig_pattern(rig: &str) -> Result<String, KeyError> {
     validate_rig_id(rig)?;
     Ok(format!("{ROOT}/rig/{rig}/**"))
 }
+
+/// The agents that own a part of a rig's keys: `acr/v1/rig/{rig}/{part}/...`.
+pub const RIG_PARTS: [&str; 4] = ["camera", "platform", "controller", "sim"];
+
+/// `acr/v1/rig/{rig}/{part}/**`: one agent's share of a rig's keys (used by access control).
+pub fn rig_part_pattern(rig: &str, part: &str) -> Result<String, KeyError> {
+    validate_rig_id(rig)?;
+    if !RIG_PARTS.contains(&part) {
+        return Err(KeyError::Unknown(format!("{ROOT}/rig/{rig}/{part}")));
+    }
+    Ok(format!("{ROOT}/rig/{rig}/{part}/**"))
+}
+
+/// `acr/v1/estimator/**`: every estimator key.
+pub fn estimator_pattern() -> String {
+    format!("{ROOT}/estimator/**")
+}
+
+/// `acr/v1/alive/**`: every liveliness token.
+pub fn alive_pattern() -> String {
+    format!("{ROOT}/alive/**")
+}
+
+/// `acr/v1/**`: every acr key.
+pub fn all_pattern() -> String {
+    format!("{ROOT}/**")
+}
+

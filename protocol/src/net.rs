@@ -39,6 +39,10 @@ pub struct ZenohArgs {
     /// Disable multicast scouting (peers then meet only through -e or a router).
     #[arg(long = "no-multicast-scouting", global = true)]
     pub no_multicast_scouting: bool,
+    /// Allow listening beyond loopback without authentication (anyone who reaches the port could
+    /// then command the platform): refused unless given.
+    #[arg(long = "insecure", global = true)]
+    pub insecure: bool,
 }
 
 impl ZenohArgs {
@@ -81,8 +85,68 @@ impl ZenohArgs {
 
     pub async fn open(&self) -> anyhow::Result<Session> {
         let config = self.to_config()?;
+        if !self.insecure {
+            check_exposure(&config)?;
+        }
         zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening Zenoh session: {e}"))
     }
+}
+
+/// A configuration that would let strangers in.
+#[derive(Debug, Error, PartialEq)]
+pub enum Exposure {
+    #[error(
+        "refusing to listen on {endpoints:?} without authentication: anyone who reaches it could command the \
+         platform. Listen on loopback, use a secure deployment (`acr ops secure`, docs/security.md), or pass \
+         --insecure on a network you trust"
+    )]
+    Unauthenticated { endpoints: Vec<String> },
+    #[error("Zenoh config {key}: {message}")]
+    Unreadable { key: &'static str, message: String },
+}
+
+/// Refuse a configuration that listens beyond loopback unless every such listener authenticates
+/// whoever connects: a user/password dictionary, or TLS/QUIC with client certificates (mTLS).
+pub fn check_exposure(config: &zenoh::Config) -> Result<(), Exposure> {
+    let get = |key: &'static str| -> Result<serde_json::Value, Exposure> {
+        let text = config.get_json(key).map_err(|e| Exposure::Unreadable { key, message: e.to_string() })?;
+        serde_json::from_str(&text).map_err(|e| Exposure::Unreadable { key, message: e.to_string() })
+    };
+    let mode = get("mode")?.as_str().unwrap_or("peer").to_string();
+    let endpoints = match get("listen/endpoints")? {
+        serde_json::Value::Object(per_mode) => per_mode.get(&mode).cloned().unwrap_or_default(),
+        other => other,
+    };
+    let endpoints: Vec<String> =
+        endpoints.as_array().map(|a| a.iter().filter_map(|e| e.as_str().map(String::from)).collect()).unwrap_or_default();
+    let exposed: Vec<String> = endpoints.into_iter().filter(|e| !is_loopback_endpoint(e)).collect();
+    if exposed.is_empty() || !get("transport/auth/usrpwd/dictionary_file")?.is_null() {
+        return Ok(());
+    }
+    let mtls = get("transport/link/tls/enable_mtls")?.as_bool().unwrap_or(false);
+    let unauthenticated: Vec<String> =
+        exposed.into_iter().filter(|e| !(mtls && (e.starts_with("tls/") || e.starts_with("quic/")))).collect();
+    if unauthenticated.is_empty() {
+        Ok(())
+    } else {
+        Err(Exposure::Unauthenticated { endpoints: unauthenticated })
+    }
+}
+
+/// Whether a Zenoh endpoint (`proto/address[?metadata][#config]`) can only be reached from this
+/// machine: a loopback address, `localhost`, or a Unix socket or pipe.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let locator = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
+    let Some((proto, address)) = locator.split_once('/') else { return false };
+    if matches!(proto, "unixsock-stream" | "unixpipe") {
+        return true;
+    }
+    let host = match address.rsplit_once(':') {
+        Some((host, port)) if port.chars().all(|c| c.is_ascii_digit()) => host,
+        _ => address,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 /// A query that got no usable answer.
@@ -214,4 +278,60 @@ pub async fn any_alive(session: &Session, role: &str, timeout: Duration) -> anyh
         .await
         .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;
     Ok(replies.recv_async().await.is_ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(listen: &[&str]) -> ZenohArgs {
+        ZenohArgs { listen: listen.iter().map(|s| s.to_string()).collect(), ..ZenohArgs::isolated() }
+    }
+
+    #[test]
+    fn loopback_endpoints_are_recognised() {
+        for e in ["tcp/127.0.0.1:7447", "tcp/127.3.2.1:0", "tcp/[::1]:7447", "tls/localhost:7447", "unixsock-stream//tmp/z.sock", "tcp/127.0.0.1:7447#iface=lo"] {
+            assert!(is_loopback_endpoint(e), "{e}");
+        }
+        for e in ["tcp/0.0.0.0:7447", "tcp/[::]:0", "tcp/10.77.0.2:7447", "tls/router.example:7447", "udp/192.168.1.2:7447", "serial//dev/ttyUSB0", "garbage"] {
+            assert!(!is_loopback_endpoint(e), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_defaults_and_loopback_listeners_start() {
+        check_exposure(&ZenohArgs::isolated().to_config().unwrap()).unwrap();
+        check_exposure(&args(&["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]).to_config().unwrap()).unwrap();
+        let client = ZenohArgs { mode: Some("client".into()), connect: vec!["tcp/10.0.0.5:7447".into()], ..ZenohArgs::isolated() };
+        check_exposure(&client.to_config().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn an_unauthenticated_listener_beyond_loopback_is_refused() {
+        let err = check_exposure(&args(&["tcp/127.0.0.1:1", "tcp/0.0.0.0:7447"]).to_config().unwrap()).unwrap_err();
+        assert_eq!(err, Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7447".into()] });
+        assert!(err.to_string().contains("--insecure"));
+        // A config file without listen endpoints gets Zenoh's default: every interface.
+        let dir = std::env::temp_dir().join(format!("acr-net-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("peer.json5");
+        std::fs::write(&file, "{ mode: \"peer\" }").unwrap();
+        let from_file = ZenohArgs { config: Some(file), ..ZenohArgs::default() };
+        assert!(matches!(check_exposure(&from_file.to_config().unwrap()), Err(Exposure::Unauthenticated { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn authenticated_listeners_beyond_loopback_start() {
+        let mut mtls = args(&["tls/0.0.0.0:7447"]).to_config().unwrap();
+        mtls.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        check_exposure(&mtls).unwrap();
+        // mTLS covers TLS listeners only: a plain TCP one next to it is still refused.
+        let mut mixed = args(&["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"]).to_config().unwrap();
+        mixed.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        assert_eq!(check_exposure(&mixed), Err(Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7448".into()] }));
+        let mut password = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
+        password.insert_json5("transport/auth/usrpwd/dictionary_file", "\"/etc/acr/users.txt\"").unwrap();
+        check_exposure(&password).unwrap();
+    }
 }

@@ -11,6 +11,7 @@ mod estimate;
 #[cfg(feature = "estimator")]
 mod estimator;
 mod motion;
+mod ops;
 mod record;
 mod relocalize;
 mod replay;
@@ -59,6 +60,8 @@ pub enum Command {
     Record(record::RecordArgs),
     /// Publish a recording's protocol messages again on their keys, with the recorded timing.
     Replay(replay::ReplayArgs),
+    /// Deployment tools: `ops secure` writes a TLS deployment with per-agent access control.
+    Ops(ops::OpsArgs),
 }
 
 impl Command {
@@ -94,6 +97,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Bench(args) => bench::run(&args).await,
             Command::Record(args) => record::run(&cli.zenoh, &args).await,
             Command::Replay(args) => replay::run(&cli.zenoh, &args).await,
+            Command::Ops(args) => ops::run(&args),
         }
     })
 }

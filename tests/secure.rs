@@ -1,0 +1,247 @@
+//! Secure deployments end to end: `acr ops secure` writes a CA, identities and a default-deny
+//! `zenohd` configuration; a real `zenohd` (TLS on 127.0.0.1 only) enforces it on real agents.
+//!
+//! A denied query is not answered by anyone: the router drops it, so the asker sees "no agent
+//! answered" after its timeout. DENIED_WAIT is that timeout; every denial is paired with the same
+//! request from the right identity, answered, so a slow machine cannot fake a denial.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use acr_protocol::net::{query, QueryError, ZenohArgs};
+use acr_protocol::{keys, AgentError, MotionCommand, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION};
+use support::*;
+
+const QUICK: Duration = Duration::from_secs(60);
+const JOB_LIMIT: Duration = Duration::from_secs(240);
+/// How long a request the router should drop is given to be answered anyway.
+const DENIED_WAIT: Duration = Duration::from_secs(3);
+/// How long an allowed request may take (first queries wait for declarations to propagate).
+const ALLOWED_WAIT: Duration = Duration::from_secs(20);
+
+/// A generated deployment for rigs r1 and r2 with its router running.
+struct Deployment {
+    dir: PathBuf,
+    port: u16,
+    _router: Router,
+}
+
+impl Deployment {
+    fn start(scratch: &Scratch, name: &str, auth: &str) -> Deployment {
+        let port = free_port();
+        let dir = PathBuf::from(scratch.path(name));
+        let out = run(
+            &args(&["ops", "secure", "--rigs", "r1,r2", "--auth", auth, "--port", &port.to_string(), "--out", dir.to_str().unwrap()]),
+            QUICK,
+        );
+        assert!(out.status.success(), "ops secure: {}", describe(&out));
+        let router = Router::with_config(&dir.join("router.json5"), port);
+        Deployment { dir, port, _router: router }
+    }
+
+    /// The arguments that make an `acr` command use `identity`'s configuration.
+    fn as_(&self, identity: &str) -> Vec<String> {
+        vec!["-c".into(), self.config(identity).display().to_string()]
+    }
+
+    fn config(&self, identity: &str) -> PathBuf {
+        self.dir.join(format!("{identity}.json5"))
+    }
+
+    async fn session(&self, identity: &str) -> zenoh::Session {
+        ZenohArgs { config: Some(self.config(identity)), ..ZenohArgs::default() }.open().await.expect("open session")
+    }
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap()
+}
+
+async fn state(session: &zenoh::Session, rig: &str, wait: Duration) -> Result<PlatformState, QueryError> {
+    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig.into() };
+    let answer = query::<_, PlatformState, AgentError>(session, &keys::platform_state(rig).unwrap(), &req, wait).await?;
+    Ok(answer.expect("a state, not an error"))
+}
+
+async fn jog(session: &zenoh::Session, rig: &str, id: u64, mm: f64, wait: Duration) -> Result<MotionResult, QueryError> {
+    let cmd = MotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: rig.into(),
+        id,
+        hand_motion: Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3),
+    };
+    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig).unwrap(), &cmd, wait).await?;
+    Ok(answer.expect("a motion result, not an error"))
+}
+
+fn denied<T: std::fmt::Debug>(what: &str, answer: Result<T, QueryError>) {
+    match answer {
+        Err(QueryError::NoReply { .. }) => {}
+        other => panic!("{what}: expected the router to drop it, got {other:?}"),
+    }
+}
+
+/// The whole job through the secure deployment: sim, estimator and controller each with their
+/// own identity, so every key a job needs is granted to the right agent.
+#[test]
+fn a_job_runs_through_a_default_deny_router_with_mutual_tls() {
+    let scratch = Scratch::new("secure-job");
+    let d = Deployment::start(&scratch, "deploy", "mtls");
+    let _sim = Agent::start(&[args(&["sim", "--rig", "r1", "--scene", "shelf", "--seed", "4"]), d.as_("r1-sim")].concat());
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "e1"]), d.as_("estimator")].concat());
+
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "r1", "--out", &reference]), d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "r1", "--rotate-deg", "6", "--axis", "1,2,0", "--translate-mm", "40,-20,30"]);
+    let out = run(&[mv, d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "move: {}", describe(&out));
+    let summary = scratch.path("summary.json");
+    let reloc = args(&["relocalize", "--rig", "r1", "--reference", &reference, "--json", &summary]);
+    let out = run(&[reloc, d.as_("r1-controller")].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    // sim/truth answered through the router too: the true error is known and small (e2e.rs bound).
+    assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{s}");
+}
+
+#[test]
+fn no_or_wrong_credentials_reach_nothing() {
+    let scratch = Scratch::new("secure-creds");
+    let d = Deployment::start(&scratch, "deploy", "mtls");
+    let other = PathBuf::from(scratch.path("other"));
+    let out = run(&args(&["ops", "secure", "--rigs", "r1", "--out", other.to_str().unwrap()]), QUICK);
+    assert!(out.status.success(), "second deployment: {}", describe(&out));
+    let _sim = Agent::start(&[args(&["sim", "--rig", "r1"]), d.as_("r1-sim")].concat());
+
+    // The right identity works (and waits until the sim is up).
+    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "capture with the right identity: {}", describe(&out));
+
+    let endpoint = format!("tls/127.0.0.1:{}", d.port);
+    // No certificate at all, plain TCP, and a certificate from another CA (trusting our router's
+    // CA, so only the client's identity is wrong): the session is never opened.
+    let mut stranger = std::fs::read_to_string(other.join("r1-controller.json5")).unwrap();
+    stranger = stranger.replace(&other.join("ca.pem").display().to_string(), &d.dir.join("ca.pem").display().to_string());
+    stranger = stranger.replace(&format!("127.0.0.1:7447"), &format!("127.0.0.1:{}", d.port));
+    let stranger_config = scratch.path("stranger.json5");
+    std::fs::write(&stranger_config, stranger).unwrap();
+    let attempts: [(&str, Vec<String>); 3] = [
+        ("no certificate", args(&["-m", "client", "-e", &endpoint, "--no-multicast-scouting"])),
+        ("plain tcp", args(&["-m", "client", "-e", &format!("tcp/127.0.0.1:{}", d.port), "--no-multicast-scouting"])),
+        ("another CA's certificate", args(&["-c", &stranger_config])),
+    ];
+    for (what, zenoh) in attempts {
+        let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png")]), zenoh].concat(), QUICK);
+        assert!(!out.status.success(), "{what} must not capture: {}", describe(&out));
+        assert!(!Path::new(&scratch.path("no.png")).exists(), "{what}: nothing written");
+    }
+}
+
+#[test]
+fn a_wrong_password_reaches_nothing_and_the_right_one_works() {
+    let scratch = Scratch::new("secure-password");
+    let d = Deployment::start(&scratch, "deploy", "password");
+    let _sim = Agent::start(&[args(&["sim", "--rig", "r1"]), d.as_("r1-sim")].concat());
+    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "capture with the right password: {}", describe(&out));
+
+    let config = std::fs::read_to_string(d.config("r1-controller")).unwrap();
+    let users = std::fs::read_to_string(d.dir.join("users.txt")).unwrap();
+    let password = users.lines().find_map(|l| l.strip_prefix("r1-controller:")).expect("r1-controller in users.txt");
+    assert!(config.contains(password));
+    let wrong = scratch.path("wrong.json5");
+    std::fs::write(&wrong, config.replace(password, "not-the-password")).unwrap();
+    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png")]), args(&["-c", &wrong])].concat(), QUICK);
+    assert!(!out.status.success(), "a wrong password must not capture: {}", describe(&out));
+    assert!(!Path::new(&scratch.path("no.png")).exists());
+}
+
+/// r1's controller cannot move r2's platform or capture from r2's camera; the estimator cannot
+/// command any platform; a monitor sees traffic but can neither publish nor ask.
+#[test]
+fn identities_stay_on_their_own_keys() {
+    let scratch = Scratch::new("secure-acl");
+    let d = Deployment::start(&scratch, "deploy", "mtls");
+    let _r1 = Agent::start(&[args(&["sim", "--rig", "r1"]), d.as_("r1-sim")].concat());
+    let _r2 = Agent::start(&[args(&["sim", "--rig", "r2", "--seed", "2"]), d.as_("r2-sim")].concat());
+    runtime().block_on(async {
+        let r1c = d.session("r1-controller").await;
+        let r2c = d.session("r2-controller").await;
+        let estimator = d.session("estimator").await;
+        let monitor = d.session("monitor").await;
+        // Both platforms are up and answer their own controllers.
+        assert_eq!(state(&r1c, "r1", ALLOWED_WAIT).await.unwrap().motions_executed, 0);
+        assert_eq!(state(&r2c, "r2", ALLOWED_WAIT).await.unwrap().motions_executed, 0);
+
+        denied("r1's controller moving r2", jog(&r1c, "r2", 1, 10.0, DENIED_WAIT).await);
+        denied("r1's controller asking r2's state", state(&r1c, "r2", DENIED_WAIT).await);
+        let capture = acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: "r2".into(), after_motion: 0, with_depth: false };
+        let frame = query::<_, acr_protocol::Frame, AgentError>(&r1c, &keys::camera_capture("r2").unwrap(), &capture, DENIED_WAIT).await;
+        denied("r1's controller capturing from r2", frame);
+        denied("the estimator moving r1", jog(&estimator, "r1", 1, 10.0, DENIED_WAIT).await);
+        denied("the estimator moving r2", jog(&estimator, "r2", 1, 10.0, DENIED_WAIT).await);
+        denied("a monitor moving r1", jog(&monitor, "r1", 1, 10.0, DENIED_WAIT).await);
+
+        // The monitor hears r1's platform state when r1's controller moves it, but what it
+        // publishes itself on r1's keys reaches nobody.
+        let heard = monitor.declare_subscriber(keys::rig_pattern("r1").unwrap()).await.unwrap();
+        let listener = r1c.declare_subscriber(keys::rig_pattern("r1").unwrap()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await; // subscriptions reach the router
+        let garbage = keys::platform_state("r1").unwrap().expr();
+        for _ in 0..5 {
+            monitor.put(&garbage, vec![0xffu8; 16]).await.unwrap();
+        }
+        let moved = jog(&r1c, "r1", 1, 10.0, ALLOWED_WAIT).await.expect("r1's controller moves r1");
+        assert_eq!(moved.outcome, acr_protocol::MotionOutcome::Executed);
+        // (Its own puts come back to it locally, before any router: skip them.)
+        let deadline = tokio::time::Instant::now() + ALLOWED_WAIT;
+        loop {
+            let sample = tokio::time::timeout_at(deadline, heard.recv_async()).await.expect("the monitor hears r1").unwrap();
+            if acr_protocol::decode::<PlatformState>(&sample.payload().to_bytes()).is_ok() {
+                break;
+            }
+        }
+        let mut got = Vec::new();
+        while let Ok(Ok(s)) = tokio::time::timeout(Duration::from_secs(1), listener.recv_async()).await {
+            got.push(s.payload().to_bytes().to_vec());
+        }
+        assert!(!got.is_empty(), "r1's controller hears r1's platform");
+        assert!(got.iter().all(|p| p != &vec![0xffu8; 16]), "the monitor's puts were dropped by the router");
+
+        // Nothing moved on r2; r1 moved exactly once.
+        assert_eq!(state(&r2c, "r2", ALLOWED_WAIT).await.unwrap().motions_executed, 0, "r2 never moved");
+        assert_eq!(state(&r1c, "r1", ALLOWED_WAIT).await.unwrap().motions_executed, 1);
+        for s in [r1c, r2c, estimator, monitor] {
+            s.close().await.unwrap();
+        }
+    });
+}
+
+/// Listening beyond loopback without authentication is refused with the reason, unless
+/// `--insecure` says so; a loopback listener starts.
+#[test]
+fn agents_refuse_to_listen_beyond_loopback_without_authentication() {
+    let port = free_port();
+    let out = run(&args(&["sim", "--rig", "r1", "-l", &format!("tcp/0.0.0.0:{port}"), "--no-multicast-scouting"]), QUICK);
+    assert!(!out.status.success(), "{}", describe(&out));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("without authentication") && stderr.contains("--insecure"), "{stderr}");
+    // With --insecure it starts and serves. Beyond loopback means a real interface: the rig host
+    // of a network-namespace set this test creates (10.77.0.2), never the machine's own.
+    let net = Netns::up();
+    let acr_bin = Path::new(env!("CARGO_BIN_EXE_acr"));
+    let listen = format!("tcp/10.77.0.2:{port}");
+    let mut sim = net.command("rig", acr_bin);
+    sim.args(["sim", "--rig", "r1", "-l", &listen, "--no-multicast-scouting", "--insecure"]).env("ACR_LOG", "warn");
+    let _sim = Guard(sim.stdout(std::process::Stdio::null()).spawn().expect("spawn sim in the rig namespace"));
+    let scratch = Scratch::new("secure-insecure");
+    let reference = scratch.path("ref.png");
+    let mut capture = net.command("rig", acr_bin);
+    capture.args(["capture", "--rig", "r1", "--out", &reference, "-e", &listen, "--no-multicast-scouting"]).env("ACR_LOG", "warn");
+    let out = finish(capture.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap(), QUICK);
+    assert!(out.status.success(), "capture from an --insecure sim: {}", describe(&out));
+}
