@@ -6,10 +6,13 @@ mod support;
 
 use std::path::Path;
 use std::process::{Child, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use support::*;
 
 const JOB_LIMIT: Duration = Duration::from_secs(300);
+/// The link cut in mid-job, and the longest wait for the job to say it is paused.
+const CUT: Duration = Duration::from_secs(5);
+const PAUSE_LIMIT: Duration = Duration::from_secs(8);
 
 /// Two sim rigs (one process each) and one estimator, all clients of one router: both rigs
 /// relocalize at the same time, sharing the estimator.
@@ -96,8 +99,8 @@ fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
 
 /// The rig behind an impaired link to the router (20 ms delay + up to 10 ms jitter each way, a
 /// 50 Mbit/s cap), then a 5 s cut of that link in mid-job: ACR-D still converges in the same
-/// iteration budget as on loopback (8, the e2e bound), the job waits out the cut instead of failing,
-/// and no motion is executed twice.
+/// iteration budget as on loopback (8, the e2e bound), the job says it is waiting during the cut
+/// and that it resumed after, instead of failing, and no motion is executed twice.
 #[test]
 fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     let router_port = free_port();
@@ -120,13 +123,21 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let job = spawn(&[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
+    let mut job = Watched::start(&[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
     std::thread::sleep(Duration::from_secs(2));
     relay.cut(true);
-    std::thread::sleep(Duration::from_secs(5));
+    let cut = Instant::now();
+    // Within an iteration the job needs the rig (a capture or a motion); unanswered for 2 s
+    // (rig_io::STALL_NOTICE) the controller says it is waiting. The link stays cut for 5 s, or
+    // until that line shows if a slow estimate delayed it (at most PAUSE_LIMIT, under the
+    // 10 s capture deadline, so the job waits out the cut rather than retrying).
+    let line = job.wait_for("waiting: no reply from rig w1", PAUSE_LIMIT);
+    assert!(line.contains("still waiting"), "{line}");
+    std::thread::sleep(CUT.saturating_sub(cut.elapsed()));
     relay.cut(false);
-    let out = finish(job, JOB_LIMIT);
-    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let (status, rest) = job.wait(JOB_LIMIT);
+    assert!(status.success(), "relocalize: {status}\n{}", rest.join("\n"));
+    assert!(rest.iter().any(|l| l.starts_with("resumed: rig w1")), "the job said it resumed:\n{}", rest.join("\n"));
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
     let iterations = s["iterations"].as_u64().unwrap();
@@ -209,4 +220,77 @@ fn a_controller_daemon_runs_a_job_it_is_handed() {
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
     assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{s}");
+}
+
+/// Processes whose command line contains `needle`.
+fn processes_with(needle: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        if let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) {
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            if cmdline.contains(needle) {
+                found.push(format!("{}: {cmdline}", entry.file_name().to_string_lossy()));
+            }
+        }
+    }
+    found
+}
+
+/// Every child of a benchmark (zenohd and the agents) has the router's endpoint on its command
+/// line; once the benchmark exited none may be left.
+fn assert_no_children_left(report: &serde_json::Value) {
+    let router = report["router"].as_str().expect("the report names its router");
+    let left = processes_with(router);
+    assert!(left.is_empty(), "processes left behind: {left:?}");
+}
+
+/// `acr bench overhead` with one episode per mode, through a zenohd of its own. Structure only,
+/// no timing: the figures are for docs/bench.md. Both modes must have run the same episode (same
+/// seed, so the same frames and estimates), or the comparison would mean nothing.
+#[test]
+fn bench_overhead_runs_the_same_episode_in_both_modes() {
+    let scratch = Scratch::new("bench-overhead");
+    let report = scratch.path("overhead.json");
+    let zenohd = zenohd().to_string_lossy().into_owned();
+    let out = run(&args(&["bench", "overhead", "--episodes", "1", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
+    assert!(out.status.success(), "bench overhead: {}", describe(&out));
+    let o = json(&report);
+    for field in ["cores", "local", "distributed", "overhead_ms", "overhead_pct_of_compute", "same_episode", "episodes"] {
+        assert!(o.get(field).is_some(), "no {field} in {o}");
+    }
+    for mode in ["local", "distributed"] {
+        for field in ["iteration_ms_median", "estimate_ms_median", "samples"] {
+            assert!(o[mode].get(field).is_some(), "no {mode}.{field} in {o}");
+        }
+        assert_eq!(o[mode]["converged"], serde_json::json!([true]), "{mode}: {o}");
+    }
+    assert_eq!(o["local"]["iterations"], o["distributed"]["iterations"], "{o}");
+    assert!(o["local"]["iterations"][0].as_u64().unwrap() >= 1, "{o}");
+    assert!(o["local"]["compute_ms_median"].as_f64().is_some(), "the local mode times render and estimate: {o}");
+    assert_eq!(o["episodes"].as_array().unwrap().len(), 2, "{o}");
+    assert_no_children_left(&o);
+}
+
+/// `acr bench rigs` with 1 and 2 rigs for 5 s each (a debug-build estimate takes well under a
+/// second, so each rig completes several even on a loaded machine): every rig is served.
+#[test]
+fn bench_rigs_serves_every_rig() {
+    let scratch = Scratch::new("bench-rigs");
+    let report = scratch.path("rigs.json");
+    let zenohd = zenohd().to_string_lossy().into_owned();
+    let out = run(&args(&["bench", "rigs", "--rigs", "1,2", "--seconds", "5", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
+    assert!(out.status.success(), "bench rigs: {}", describe(&out));
+    let r = json(&report);
+    assert!(r["cores"].as_u64().unwrap() >= 1, "{r}");
+    let runs = r["runs"].as_array().expect("runs");
+    assert_eq!(runs.iter().map(|x| x["rigs"].as_u64().unwrap()).collect::<Vec<_>>(), [1, 2], "{r}");
+    for run in runs {
+        for field in ["completed", "requests_per_s", "min_share_over_mean", "busy", "per_rig", "throughput_vs_one_rig"] {
+            assert!(run.get(field).is_some(), "no {field} in {run}");
+        }
+        let per_rig = run["per_rig"].as_array().unwrap();
+        assert_eq!(per_rig.len() as u64, run["rigs"].as_u64().unwrap(), "{run}");
+        assert!(per_rig.iter().all(|c| c.as_u64().unwrap() >= 1), "every rig completed a request: {run}");
+    }
+    assert_no_children_left(&r);
 }

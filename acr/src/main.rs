@@ -2,6 +2,8 @@
 //! lives in `cmd/` as `Args` + `run`.
 
 mod cmd;
+#[cfg(feature = "estimator")]
+mod local_rig;
 mod record;
 mod report;
 mod rig_io;

@@ -1,9 +1,11 @@
 //! The controller's view of a rig over Zenoh: camera, platform and estimator queries with
 //! timeouts, reference (re-)registration, status publishing, and ground truth where the rig is
-//! simulated (recorded per frame for reports; never used to steer).
+//! simulated (recorded per frame for reports; never used to steer). A query that goes unanswered
+//! for a while is said out loud ("waiting: no reply from ...") and on `controller/status`.
 
 use std::collections::HashMap;
-use std::time::Duration;
+use std::future::Future;
+use std::time::{Duration, Instant};
 
 use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
 use acr_protocol::net::{publish, query, query_all, QueryError};
@@ -35,6 +37,10 @@ impl Default for Timeouts {
     }
 }
 
+/// A query unanswered for this long is reported as a pause (and again each time it passes again);
+/// longer than a capture or a motion takes over a slow link, far shorter than their deadlines.
+pub const STALL_NOTICE: Duration = Duration::from_secs(2);
+
 pub struct ZenohRig {
     session: Session,
     rig: String,
@@ -44,6 +50,10 @@ pub struct ZenohRig {
     simulated: bool,
     /// Truth at each captured frame, by frame seq.
     truth: HashMap<u64, Truth>,
+    /// Record the truth at every frame (an extra `sim/truth` query per capture) for reports.
+    pub truth_per_frame: bool,
+    /// The last status reported, republished with a "waiting" message while a query stalls.
+    last_status: Option<ControllerStatus>,
     /// Print a progress line per iteration.
     pub progress: bool,
 }
@@ -65,7 +75,59 @@ impl ZenohRig {
         let simulated = acr_protocol::net::any_alive(&session, "sim", Duration::from_millis(500))
             .await
             .unwrap_or(false);
-        Ok(ZenohRig { session, rig: rig.to_string(), reference, timeouts, simulated, truth: HashMap::new(), progress: false })
+        Ok(ZenohRig {
+            session,
+            rig: rig.to_string(),
+            reference,
+            timeouts,
+            simulated,
+            truth: HashMap::new(),
+            truth_per_frame: true,
+            last_status: None,
+            progress: false,
+        })
+    }
+
+    /// Await `reply` (a query to `whom` with deadline `limit`); each [`STALL_NOTICE`] without an
+    /// answer, say that the job is waiting, and say when it resumes.
+    async fn patiently<T>(&mut self, whom: &str, limit: Duration, reply: impl Future<Output = T>) -> T {
+        let start = Instant::now();
+        let mut reply = std::pin::pin!(reply);
+        let mut stalled = false;
+        loop {
+            tokio::select! {
+                out = &mut reply => {
+                    if stalled && self.progress {
+                        println!("resumed: {whom} answered after {:.1} s", start.elapsed().as_secs_f64());
+                    }
+                    return out;
+                }
+                _ = tokio::time::sleep(STALL_NOTICE) => {
+                    stalled = true;
+                    let message = format!(
+                        "waiting: no reply from {whom} for {:.0} s; still waiting (gives up after {} s)",
+                        start.elapsed().as_secs_f64(),
+                        limit.as_secs()
+                    );
+                    self.say_waiting(message).await;
+                }
+            }
+        }
+    }
+
+    /// Print `message` and publish it as the job's status (the last state, with this message).
+    async fn say_waiting(&mut self, message: String) {
+        if self.progress {
+            println!("{message}");
+        }
+        tracing::info!(rig = %self.rig, %message, "job paused");
+        if let Some(mut status) = self.last_status.clone() {
+            status.stamp_ns = acr_protocol::now_ns();
+            status.message = message;
+            if let Ok(key) = keys::controller_status(&self.rig) {
+                let _ = publish(&self.session, &key, &status).await;
+            }
+        }
     }
 
     /// Register the job's reference with every estimator alive, so that whichever answers the
@@ -152,12 +214,17 @@ impl RigIo for ZenohRig {
     async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
         let key = keys::camera_capture(&self.rig).map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })?;
         let req = CaptureRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), after_motion, with_depth: true };
-        let frame = query::<_, Frame, AgentError>(&self.session, &key, &req, self.timeouts.capture)
+        let (session, limit) = (self.session.clone(), self.timeouts.capture);
+        let whom = format!("rig {} camera", self.rig);
+        let frame = self
+            .patiently(&whom, limit, query::<_, Frame, AgentError>(&session, &key, &req, limit))
             .await
             .map_err(transport("capture"))?
             .map_err(refused("capture"))?;
-        if let Some(t) = self.truth().await {
-            self.truth.insert(frame.seq, t);
+        if self.truth_per_frame {
+            if let Some(t) = self.truth().await {
+                self.truth.insert(frame.seq, t);
+            }
         }
         Ok(frame)
     }
@@ -166,8 +233,10 @@ impl RigIo for ZenohRig {
         let key = keys::estimator_estimate();
         let req = EstimateRequest { v: PROTOCOL_VERSION, reference: self.reference.hash.clone(), method, frame: frame.clone() };
         let mut registered_again = false;
+        let (session, limit) = (self.session.clone(), self.timeouts.estimate);
         loop {
-            let answer = query::<_, Estimate, EstimateError>(&self.session, &key, &req, self.timeouts.estimate)
+            let answer = self
+                .patiently("the estimator", limit, query::<_, Estimate, EstimateError>(&session, &key, &req, limit))
                 .await
                 .map_err(|e| EstimateFailure::Io(transport("estimate")(e)))?;
             match answer {
@@ -185,13 +254,16 @@ impl RigIo for ZenohRig {
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
         let key = keys::platform_move(&self.rig).map_err(|e| IoError::Transport { operation: "motion", detail: e.to_string() })?;
-        query::<_, MotionResult, AgentError>(&self.session, &key, &command, self.timeouts.motion)
+        let (session, limit) = (self.session.clone(), self.timeouts.motion);
+        let whom = format!("rig {} platform", self.rig);
+        self.patiently(&whom, limit, query::<_, MotionResult, AgentError>(&session, &key, &command, limit))
             .await
             .map_err(transport("motion"))?
             .map_err(refused("motion"))
     }
 
     async fn report(&mut self, status: &ControllerStatus) {
+        self.last_status = Some(status.clone());
         if self.progress {
             print_progress(status);
         }

@@ -49,7 +49,7 @@ pub enum Command {
     Move(motion::MoveArgs),
     /// Move the rig back to the pose of a reference image.
     Relocalize(relocalize::RelocalizeArgs),
-    /// Relocalization episodes in the sim per strategy, with a comparison table.
+    /// Benchmarks: the strategy suite in the sim (default), `overhead` of the transport, many `rigs`.
     #[cfg(feature = "estimator")]
     Bench(bench::BenchArgs),
     /// The whole job in one process: a sim rig, an estimator and a controller on loopback.
@@ -91,7 +91,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             #[cfg(feature = "estimator")]
             Command::Demo(args) => demo::run(&args).await,
             #[cfg(feature = "estimator")]
-            Command::Bench(args) => bench::run(&args).await,
+            Command::Bench(args) => bench::run(&cli.zenoh, &args).await,
             Command::Record(args) => record::run(&cli.zenoh, &args).await,
             Command::Replay(args) => replay::run(&cli.zenoh, &args).await,
         }

@@ -79,6 +79,55 @@ impl RigArgs {
         cfg.hand_from_camera = Isometry3::from_parts(translation.into(), UnitQuaternion::from_axis_angle(&axis, angle));
         Ok(cfg)
     }
+
+    /// The command-line flags that build this rig again (for an `acr sim` child process).
+    #[cfg_attr(not(feature = "estimator"), allow(dead_code))] // used by `acr bench overhead`
+    pub fn cli_args(&self) -> Vec<String> {
+        let list = |v: [f64; 3]| format!("{},{},{}", v[0], v[1], v[2]);
+        let mut out = vec![
+            "--scene".into(),
+            self.scene.clone(),
+            "--seed".into(),
+            self.seed.to_string(),
+            "--width".into(),
+            self.width.to_string(),
+            "--height".into(),
+            self.height.to_string(),
+        ];
+        if self.no_noise {
+            out.push("--no-noise".into());
+        }
+        if let Some(deg) = self.hand_eye_deg {
+            out.extend(["--hand-eye-deg".into(), deg.to_string()]);
+        }
+        if let Some(axis) = self.hand_eye_axis {
+            out.extend(["--hand-eye-axis".into(), list(axis)]);
+        }
+        if let Some(mm) = self.hand_eye_mm {
+            out.extend(["--hand-eye-mm".into(), list(mm)]);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        rig: RigArgs,
+    }
+
+    #[test]
+    fn cli_args_build_the_same_rig() {
+        let args = ["x", "--scene", "wall", "--seed", "9", "--no-noise", "--hand-eye-deg", "20", "--hand-eye-axis", "1,-2,0.5", "--hand-eye-mm", "-10,0,30"];
+        let rig = Wrapper::parse_from(args).rig;
+        let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;
+        assert_eq!(rig.config(0).unwrap(), again.config(0).unwrap());
+    }
 }
 
 #[derive(Args, Debug)]

@@ -1,6 +1,6 @@
-//! `acr bench`: relocalization episodes in the sim for each strategy, with a table per strategy
-//! (iterations, final AFD, true final error, camera path, compute per iteration) and `--json`.
-//! Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot per strategy.
+//! `acr bench` (no subcommand): relocalization episodes in the sim for each strategy, with a table
+//! per strategy (iterations, final AFD, true final error, camera path, compute per iteration) and
+//! `--json`. Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,16 +9,17 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use super::demo::{Lab, Perturbation};
-use super::relocalize::{write_json_value, JobArgs, Profiles, Watch};
+use super::median;
+use crate::cmd::demo::{Lab, Perturbation};
+use crate::cmd::relocalize::{write_json_value, JobArgs, Profiles, Watch};
+use crate::cmd::sim::RigArgs;
 use crate::report::{write_bench_plot, EpisodePoint};
 
 /// Progress over the suite's episodes (drawn on a terminal only).
 const PROGRESS_TEMPLATE: &str = "{bar:40} {pos}/{len} episodes [{elapsed}<{eta}] {msg}";
-use super::sim::RigArgs;
 
 #[derive(Args, Debug)]
-pub struct BenchArgs {
+pub struct SuiteArgs {
     /// `standard` (3 scenes x 3 perturbations) or a suite TOML file.
     #[arg(long, default_value = "standard")]
     pub suite: String,
@@ -105,7 +106,7 @@ struct Episode {
     compute_ms_per_iteration: Option<f64>,
 }
 
-pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
+pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
         path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
@@ -176,19 +177,6 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         write_json_value(path, &serde_json::json!({ "episodes": episodes }))?;
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
 }
 
 fn max(v: &[f64]) -> f64 {
