@@ -37,7 +37,7 @@ impl Default for Timeouts {
     }
 }
 
-/// A query unanswered for this long is reported as a pause (and again each time it passes again);
+/// A query unanswered for this long is reported as a pause, and again after each further period;
 /// longer than a capture or a motion takes over a slow link, far shorter than their deadlines.
 pub const STALL_NOTICE: Duration = Duration::from_secs(2);
 
