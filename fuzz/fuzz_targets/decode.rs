@@ -30,4 +30,6 @@ fuzz_target!(|data: &[u8]| {
     check::<StateRequest>(data);
     check::<JobRequest>(data);
     check::<JobResult>(data);
+    check::<SimHandRequest>(data);
+    check::<SimHand>(data);
 });

@@ -52,6 +52,7 @@ pub enum Key {
     ControllerStatus { rig: String },
     ControllerJob { rig: String },
     SimTruth { rig: String },
+    SimHand { rig: String },
     EstimatorReference { hash: String },
     EstimatorEstimate,
     Alive { role: String, id: String },
@@ -69,6 +70,7 @@ impl Key {
             Key::ControllerStatus { rig } => format!("{ROOT}/rig/{rig}/controller/status"),
             Key::ControllerJob { rig } => format!("{ROOT}/rig/{rig}/controller/job"),
             Key::SimTruth { rig } => format!("{ROOT}/rig/{rig}/sim/truth"),
+            Key::SimHand { rig } => format!("{ROOT}/rig/{rig}/sim/hand"),
             Key::EstimatorReference { hash } => format!("{ROOT}/estimator/reference/{hash}"),
             Key::EstimatorEstimate => format!("{ROOT}/estimator/estimate"),
             Key::Alive { role, id } => format!("{ROOT}/alive/{role}/{id}"),
@@ -88,6 +90,7 @@ impl Key {
             ["rig", r, "controller", "status"] => Ok(Key::ControllerStatus { rig: rig(r)? }),
             ["rig", r, "controller", "job"] => Ok(Key::ControllerJob { rig: rig(r)? }),
             ["rig", r, "sim", "truth"] => Ok(Key::SimTruth { rig: rig(r)? }),
+            ["rig", r, "sim", "hand"] => Ok(Key::SimHand { rig: rig(r)? }),
             ["estimator", "reference", h] => {
                 validate_hash(h)?;
                 Ok(Key::EstimatorReference { hash: h.to_string() })
@@ -125,6 +128,9 @@ rig_key! {
     controller_job => ControllerJob,
     /// Queryable, sim only: [`crate::TruthRequest`] -> [`crate::Truth`].
     sim_truth => SimTruth,
+    /// Queryable, sim platform agent (`acr platform --driver sim`): [`crate::SimHandRequest`] ->
+    /// [`crate::SimHand`], the true hand pose a sim camera renders from. Secret, like `sim/truth`.
+    sim_hand => SimHand,
 }
 
 /// Queryable, estimator: [`crate::ReferenceRegistration`] -> [`crate::ReferenceRegistered`].
@@ -139,7 +145,8 @@ pub fn estimator_estimate() -> Key {
     Key::EstimatorEstimate
 }
 
-/// Liveliness token of an agent: `role` is `sim`, `camera`, `platform`, `estimator`, `controller`.
+/// Liveliness token of an agent: `role` is `sim` (serves `sim/truth`), `camera`, `platform`,
+/// `estimator`, `controller`.
 pub fn alive(role: &str, id: &str) -> Result<Key, KeyError> {
     for s in [role, id] {
         if !valid_id(s) {

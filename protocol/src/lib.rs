@@ -45,6 +45,8 @@ pub enum ValidationError {
     BadRigId { rig: String },
     #[error("motion id 0 is reserved for 'no motion'")]
     ZeroMotionId,
+    #[error("a motion result carries a refusal code if and only if its outcome is refused")]
+    RefusalMismatch,
     #[error("reference hash {claimed:?} does not match the content ({expected})")]
     HashMismatch { claimed: String, expected: String },
 }

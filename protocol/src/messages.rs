@@ -117,8 +117,37 @@ pub enum MotionOutcome {
     Executed,
     /// This id had already been executed; nothing moved this time.
     AlreadyExecuted,
-    /// Refused (see `reason`); nothing moved.
+    /// Refused (see `refusal` and `reason`); nothing moved.
     Refused,
+}
+
+/// Which of its limits made a platform refuse a motion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefusalCode {
+    /// The id is below the last executed one and was never executed.
+    StaleId,
+    /// The rotation or translation of this one command is over the per-command limit.
+    StepTooLarge,
+    /// The commanded pose after it would leave the workspace (radius, angle or box around home).
+    OutsideWorkspace,
+    /// It came sooner after the previous executed motion than the rate limit allows; the same
+    /// command may be sent again later.
+    RateExceeded,
+    /// The driver (the hardware) failed to execute it.
+    Driver,
+}
+
+impl RefusalCode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::StaleId => "stale_id",
+            Self::StepTooLarge => "step_too_large",
+            Self::OutsideWorkspace => "outside_workspace",
+            Self::RateExceeded => "rate_exceeded",
+            Self::Driver => "driver",
+        }
+    }
 }
 
 /// The platform's answer to a [`MotionCommand`], sent once the motion has settled.
@@ -128,13 +157,18 @@ pub struct MotionResult {
     pub rig: String,
     pub id: u64,
     pub outcome: MotionOutcome,
-    /// Why a motion was refused; empty otherwise.
+    /// Which limit refused the motion: present exactly when `outcome` is `Refused`.
+    pub refusal: Option<RefusalCode>,
+    /// Why a motion was refused, for people; empty otherwise.
     pub reason: String,
     pub state: PlatformState,
 }
 
 message!(MotionResult, "MotionResult", |self| {
     check_rig(&self.rig)?;
+    if (self.outcome == MotionOutcome::Refused) != self.refusal.is_some() {
+        return Err(ValidationError::RefusalMismatch);
+    }
     self.state.validate()
 });
 
@@ -430,6 +464,34 @@ message!(Truth, "Truth", |self| {
     check_rig(&self.rig)?;
     self.ref_from_cur.validate()?;
     self.hand_from_camera.validate()
+});
+
+/// Ask a simulated platform where its hand truly is (sim only: the camera of a split sim rig
+/// renders from it, as a real camera bolted to the hand would see from there).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimHandRequest {
+    pub v: u16,
+    pub rig: String,
+}
+
+message!(SimHandRequest, "SimHandRequest", |self| { check_rig(&self.rig) });
+
+/// The simulated platform's true hand pose and the motion it follows, read together (no motion
+/// can execute between the two). Secret like [`Truth`]: never used to steer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimHand {
+    pub v: u16,
+    pub rig: String,
+    /// Id of the last executed motion (0 = none yet).
+    pub last_motion: u64,
+    /// True `home_from_hand`: the hand's pose in the platform's home frame, every executed
+    /// motion with its execution error (the odometry in [`PlatformState`] has no error).
+    pub home_from_hand: Pose,
+}
+
+message!(SimHand, "SimHand", |self| {
+    check_rig(&self.rig)?;
+    self.home_from_hand.validate()
 });
 
 /// A camera, platform or sim request that could not be served (bad request, stale motion id,

@@ -64,6 +64,16 @@ fn method() -> impl Strategy<Value = Method> {
     prop::sample::select(vec![Method::Epnp, Method::FivePoint, Method::Homography])
 }
 
+fn refusal_code() -> impl Strategy<Value = RefusalCode> {
+    prop::sample::select(vec![
+        RefusalCode::StaleId,
+        RefusalCode::StepTooLarge,
+        RefusalCode::OutsideWorkspace,
+        RefusalCode::RateExceeded,
+        RefusalCode::Driver,
+    ])
+}
+
 fn finite() -> impl Strategy<Value = f64> {
     -1e6f64..1e6
 }
@@ -95,9 +105,32 @@ proptest! {
         s in state(),
         id in any::<u64>(),
         outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused]),
+        code in refusal_code(),
         reason in ".{0,40}",
     ) {
-        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, reason, state: s });
+        let refusal = (outcome == MotionOutcome::Refused).then_some(code);
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, refusal, reason, state: s });
+    }
+
+    /// A refusal code travels exactly with a refused outcome; either without the other is invalid.
+    #[test]
+    fn refusal_code_goes_with_a_refused_outcome(
+        s in state(),
+        outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused]),
+        code in refusal_code(),
+    ) {
+        let refusal = (outcome != MotionOutcome::Refused).then_some(code);
+        let bad = MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id: 1, outcome, refusal, reason: String::new(), state: s };
+        prop_assert_eq!(
+            decode::<MotionResult>(&encode(&bad)),
+            Err(DecodeError::Invalid { message: "MotionResult", source: ValidationError::RefusalMismatch })
+        );
+    }
+
+    #[test]
+    fn sim_hand_round_trips(rig in rig(), last in any::<u64>(), p in pose()) {
+        round_trip(&SimHandRequest { v: PROTOCOL_VERSION, rig: rig.clone() });
+        round_trip(&SimHand { v: PROTOCOL_VERSION, rig, last_motion: last, home_from_hand: p });
     }
 
     #[test]

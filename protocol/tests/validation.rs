@@ -183,6 +183,7 @@ fn keys_build_and_parse_back() {
         keys::controller_status("r1").unwrap(),
         keys::controller_job("r1").unwrap(),
         keys::sim_truth("r1").unwrap(),
+        keys::sim_hand("r1").unwrap(),
         keys::estimator_reference(&hash).unwrap(),
         keys::estimator_estimate(),
         keys::alive("estimator", "e1").unwrap(),

@@ -330,6 +330,7 @@ impl RigIo for ModelRig {
             rig: self.rig.clone(),
             id: command.id,
             outcome,
+            refusal: None,
             reason: String::new(),
             state: self.platform_state(),
         })

@@ -100,6 +100,7 @@ impl RigIo for FaultyRig {
                 rig: state.rig.clone(),
                 id: command.id,
                 outcome: MotionOutcome::Refused,
+                refusal: Some(acr_protocol::RefusalCode::OutsideWorkspace),
                 reason,
                 state,
             });

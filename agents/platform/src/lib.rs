@@ -1,13 +1,15 @@
 //! The platform agent: serves `platform/move` for one rig, executes each motion id at most once,
-//! refuses any motion past its own limits (whatever the controller asks), and publishes
-//! `platform/state`. The hardware (or the simulator) sits behind [`PlatformDriver`].
+//! refuses any motion past its own limits (step, workspace, rate: [`PlatformLimits`], whatever
+//! the controller asks) with a typed [`RefusalCode`], and publishes `platform/state`. The hardware (or the simulator) sits behind [`PlatformDriver`].
 
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use acr_protocol::net::{publish, reply, reply_err, request};
 use acr_protocol::{
-    keys, AgentError, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION,
+    keys, AgentError, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, StateRequest,
+    PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
@@ -27,7 +29,7 @@ pub trait PlatformDriver: Send {
 pub struct DriverError(pub String);
 
 /// Limits the platform enforces on every command. Defaults suit a bench-top 6-DoF stage.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlatformLimits {
     /// Largest rotation of one command, radians.
     pub max_step_rad: f64,
@@ -35,9 +37,18 @@ pub struct PlatformLimits {
     pub max_step_m: f64,
     /// Workspace: the hand must stay within this distance of home, metres ...
     pub workspace_radius_m: f64,
-    /// ... and within this rotation of home, radians.
+    /// ... and within this rotation of home, radians ...
     pub workspace_angle_rad: f64,
+    /// ... and, if set, inside this box: half extents along home's x, y, z, metres.
+    pub workspace_box_m: Option<[f64; 3]>,
+    /// Executed motions per second at most: one that comes sooner than `1 / max_rate_hz` after
+    /// the previous executed one is refused.
+    pub max_rate_hz: f64,
 }
+
+/// Default rate limit. An ACR iteration (capture, estimate, decide) takes well over 100 ms, so
+/// 10 Hz never slows a job; it stops a runaway client from streaming commands.
+pub const DEFAULT_MAX_RATE_HZ: f64 = 10.0;
 
 impl Default for PlatformLimits {
     fn default() -> Self {
@@ -46,7 +57,89 @@ impl Default for PlatformLimits {
             max_step_m: 0.5,
             workspace_radius_m: 1.0,
             workspace_angle_rad: 90f64.to_radians(),
+            workspace_box_m: None,
+            max_rate_hz: DEFAULT_MAX_RATE_HZ,
         }
+    }
+}
+
+/// A limit that cannot be enforced: every limit must be a finite number above zero.
+#[derive(Debug, Error, PartialEq)]
+#[error("platform limit {field} = {value} must be a finite number above zero")]
+pub struct LimitsError {
+    pub field: &'static str,
+    pub value: f64,
+}
+
+impl PlatformLimits {
+    pub fn validate(&self) -> Result<(), LimitsError> {
+        let box_m = self.workspace_box_m.unwrap_or([1.0; 3]);
+        for (field, value) in [
+            ("max_step_rad", self.max_step_rad),
+            ("max_step_m", self.max_step_m),
+            ("workspace_radius_m", self.workspace_radius_m),
+            ("workspace_angle_rad", self.workspace_angle_rad),
+            ("workspace_box_m[x]", box_m[0]),
+            ("workspace_box_m[y]", box_m[1]),
+            ("workspace_box_m[z]", box_m[2]),
+            ("max_rate_hz", self.max_rate_hz),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(LimitsError { field, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// Shortest time between two executed motions.
+    pub fn min_interval(&self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.max_rate_hz)
+    }
+}
+
+/// The `[limits]` section of a rig configuration file, in people's units (degrees, millimetres,
+/// hertz). Absent fields keep the [`PlatformLimits`] defaults.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    pub max_step_deg: Option<f64>,
+    pub max_step_mm: Option<f64>,
+    pub workspace_radius_mm: Option<f64>,
+    pub workspace_angle_deg: Option<f64>,
+    /// Half extents of the workspace box along home's x, y, z, millimetres.
+    pub workspace_box_mm: Option<[f64; 3]>,
+    pub max_rate_hz: Option<f64>,
+}
+
+impl LimitsConfig {
+    /// The limits in wire units, checked.
+    pub fn limits(&self) -> Result<PlatformLimits, LimitsError> {
+        // Checked in the file's own units first, so that the error names the field as written.
+        for (field, value) in [
+            ("max_step_deg", self.max_step_deg),
+            ("max_step_mm", self.max_step_mm),
+            ("workspace_radius_mm", self.workspace_radius_mm),
+            ("workspace_angle_deg", self.workspace_angle_deg),
+            ("workspace_box_mm[x]", self.workspace_box_mm.map(|b| b[0])),
+            ("workspace_box_mm[y]", self.workspace_box_mm.map(|b| b[1])),
+            ("workspace_box_mm[z]", self.workspace_box_mm.map(|b| b[2])),
+            ("max_rate_hz", self.max_rate_hz),
+        ] {
+            if let Some(value) = value.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(LimitsError { field, value });
+            }
+        }
+        let d = PlatformLimits::default();
+        let limits = PlatformLimits {
+            max_step_rad: self.max_step_deg.map_or(d.max_step_rad, f64::to_radians),
+            max_step_m: self.max_step_mm.map_or(d.max_step_m, |mm| mm * 1e-3),
+            workspace_radius_m: self.workspace_radius_mm.map_or(d.workspace_radius_m, |mm| mm * 1e-3),
+            workspace_angle_rad: self.workspace_angle_deg.map_or(d.workspace_angle_rad, f64::to_radians),
+            workspace_box_m: self.workspace_box_mm.map(|b| b.map(|mm| mm * 1e-3)),
+            max_rate_hz: self.max_rate_hz.unwrap_or(d.max_rate_hz),
+        };
+        limits.validate()?;
+        Ok(limits)
     }
 }
 
@@ -59,11 +152,29 @@ pub enum Refusal {
     StepTooLarge { angle_deg: f64, length_mm: f64, max_deg: f64, max_mm: f64 },
     #[error("motion would leave the workspace ({distance_mm:.1} mm, {angle_deg:.2} deg from home)")]
     OutsideWorkspace { distance_mm: f64, angle_deg: f64 },
+    #[error("motion would leave the workspace box: {axis} = {position_mm:.1} mm from home, the box ends at ±{half_extent_mm:.1} mm")]
+    OutsideBox { axis: char, position_mm: f64, half_extent_mm: f64 },
+    #[error("motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms")]
+    RateExceeded { since_ms: f64, min_ms: f64, max_rate_hz: f64 },
     #[error("{0}")]
     Driver(String),
 }
 
-/// The platform's state machine, independent of the transport.
+impl Refusal {
+    /// The code that travels in [`MotionResult::refusal`].
+    pub fn code(&self) -> RefusalCode {
+        match self {
+            Refusal::StaleId { .. } => RefusalCode::StaleId,
+            Refusal::StepTooLarge { .. } => RefusalCode::StepTooLarge,
+            Refusal::OutsideWorkspace { .. } | Refusal::OutsideBox { .. } => RefusalCode::OutsideWorkspace,
+            Refusal::RateExceeded { .. } => RefusalCode::RateExceeded,
+            Refusal::Driver(_) => RefusalCode::Driver,
+        }
+    }
+}
+
+/// The platform's state machine, independent of the transport and of the clock (every command is
+/// handled at an [`Instant`] the caller gives).
 pub struct Platform<D> {
     rig: String,
     driver: D,
@@ -71,6 +182,8 @@ pub struct Platform<D> {
     /// `home_from_hand` as commanded (the platform's odometry).
     odometry: Isometry3<f64>,
     last_motion: u64,
+    /// When the last executed motion was accepted, for the rate limit.
+    last_executed_at: Option<Instant>,
     executed: BTreeSet<u64>,
     motions_executed: u64,
 }
@@ -78,15 +191,21 @@ pub struct Platform<D> {
 impl<D: PlatformDriver> Platform<D> {
     pub fn new(rig: &str, driver: D, limits: PlatformLimits) -> anyhow::Result<Self> {
         keys::validate_rig_id(rig)?;
+        limits.validate()?;
         Ok(Platform {
             rig: rig.to_string(),
             driver,
             limits,
             odometry: Isometry3::identity(),
             last_motion: 0,
+            last_executed_at: None,
             executed: BTreeSet::new(),
             motions_executed: 0,
         })
+    }
+
+    pub fn rig(&self) -> &str {
+        &self.rig
     }
 
     pub fn last_motion(&self) -> u64 {
@@ -95,6 +214,10 @@ impl<D: PlatformDriver> Platform<D> {
 
     pub fn driver(&self) -> &D {
         &self.driver
+    }
+
+    pub fn limits(&self) -> &PlatformLimits {
+        &self.limits
     }
 
     pub fn state(&self) -> PlatformState {
@@ -108,7 +231,9 @@ impl<D: PlatformDriver> Platform<D> {
         }
     }
 
-    fn check(&self, cmd: &MotionCommand) -> Result<Isometry3<f64>, Refusal> {
+    /// The limits, in order: id, step, workspace (radius, angle, box), rate. A command that breaks
+    /// a geometric limit is told so even when it also comes too soon (waiting would not help it).
+    fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Isometry3<f64>, Refusal> {
         if cmd.id < self.last_motion {
             return Err(Refusal::StaleId { id: cmd.id, last: self.last_motion });
         }
@@ -127,32 +252,64 @@ impl<D: PlatformDriver> Platform<D> {
         if distance > self.limits.workspace_radius_m || turned > self.limits.workspace_angle_rad {
             return Err(Refusal::OutsideWorkspace { distance_mm: distance * 1e3, angle_deg: turned.to_degrees() });
         }
+        if let Some(half) = self.limits.workspace_box_m {
+            for (i, axis) in ['x', 'y', 'z'].into_iter().enumerate() {
+                let position = after.translation.vector[i];
+                if position.abs() > half[i] {
+                    return Err(Refusal::OutsideBox { axis, position_mm: position * 1e3, half_extent_mm: half[i] * 1e3 });
+                }
+            }
+        }
+        if let Some(previous) = self.last_executed_at {
+            let (since, min) = (now.saturating_duration_since(previous), self.limits.min_interval());
+            if since < min {
+                return Err(Refusal::RateExceeded {
+                    since_ms: since.as_secs_f64() * 1e3,
+                    min_ms: min.as_secs_f64() * 1e3,
+                    max_rate_hz: self.limits.max_rate_hz,
+                });
+            }
+        }
         Ok(m)
     }
 
-    /// Execute `cmd` unless it repeats an executed id or breaks a limit.
+    /// Execute `cmd` now unless it repeats an executed id or breaks a limit.
     pub fn handle(&mut self, cmd: &MotionCommand) -> MotionResult {
-        let (outcome, reason) = if self.executed.contains(&cmd.id) {
-            (MotionOutcome::AlreadyExecuted, String::new())
+        self.handle_at(cmd, Instant::now())
+    }
+
+    /// Execute `cmd`, received at `now`, unless it repeats an executed id or breaks a limit.
+    pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
+        let (outcome, refusal) = if self.executed.contains(&cmd.id) {
+            (MotionOutcome::AlreadyExecuted, None)
         } else {
-            match self.check(cmd).and_then(|m| {
+            match self.check(cmd, now).and_then(|m| {
                 self.driver.execute(&m).map_err(|e| Refusal::Driver(e.to_string()))?;
                 Ok(m)
             }) {
                 Ok(m) => {
                     self.odometry *= m;
                     self.last_motion = cmd.id;
+                    self.last_executed_at = Some(now);
                     self.motions_executed += 1;
                     self.executed.insert(cmd.id);
                     while self.executed.len() > REMEMBERED_IDS {
                         self.executed.pop_first();
                     }
-                    (MotionOutcome::Executed, String::new())
+                    (MotionOutcome::Executed, None)
                 }
-                Err(refusal) => (MotionOutcome::Refused, refusal.to_string()),
+                Err(refusal) => (MotionOutcome::Refused, Some(refusal)),
             }
         };
-        MotionResult { v: PROTOCOL_VERSION, rig: self.rig.clone(), id: cmd.id, outcome, reason, state: self.state() }
+        MotionResult {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            id: cmd.id,
+            outcome,
+            refusal: refusal.as_ref().map(Refusal::code),
+            reason: refusal.map(|r| r.to_string()).unwrap_or_default(),
+            state: self.state(),
+        }
     }
 }
 
@@ -203,7 +360,10 @@ pub async fn serve<D: PlatformDriver + 'static>(
                 on_executed(result.id);
             }
             MotionOutcome::AlreadyExecuted => info!(rig = %rig, id = result.id, "repeated motion id: not moved again"),
-            MotionOutcome::Refused => warn!(rig = %rig, id = result.id, reason = %result.reason, "motion refused"),
+            MotionOutcome::Refused => {
+                let code = result.refusal.map_or("", RefusalCode::as_str);
+                warn!(rig = %rig, id = result.id, code, reason = %result.reason, "motion refused")
+            }
         }
         reply(&query, &result).await?;
         publish(session, &state_key, &result.state).await?;
@@ -243,33 +403,143 @@ mod tests {
     #[test]
     fn a_repeated_id_moves_once() {
         let mut p = Platform::new("r1", Recorder::default(), PlatformLimits::default()).unwrap();
-        assert_eq!(p.handle(&cmd(1, 5.0, 10.0)).outcome, MotionOutcome::Executed);
-        assert_eq!(p.handle(&cmd(1, 5.0, 10.0)).outcome, MotionOutcome::AlreadyExecuted);
+        let t = Instant::now();
+        assert_eq!(p.handle_at(&cmd(1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
+        // Repeated at once: a repeat is acknowledged, not rate-limited (it does not move).
+        let again = p.handle_at(&cmd(1, 5.0, 10.0), t);
+        assert_eq!((again.outcome, again.refusal), (MotionOutcome::AlreadyExecuted, None));
         assert_eq!(p.driver().0.len(), 1);
         assert_eq!(p.state().motions_executed, 1);
     }
 
+    /// Each limit refuses with its own code, and a refusal reaches neither the driver nor the
+    /// odometry nor the last motion id.
     #[test]
-    fn stale_and_oversized_commands_never_move() {
-        let mut p = Platform::new("r1", Recorder::default(), PlatformLimits::default()).unwrap();
-        assert_eq!(p.handle(&cmd(5, 1.0, 1.0)).outcome, MotionOutcome::Executed);
-        let stale = p.handle(&cmd(3, 1.0, 1.0));
-        assert_eq!(stale.outcome, MotionOutcome::Refused);
-        assert!(stale.reason.contains("older"), "{}", stale.reason);
-        assert_eq!(p.handle(&cmd(6, 50.0, 0.0)).outcome, MotionOutcome::Refused);
-        assert_eq!(p.handle(&cmd(7, 0.0, 600.0)).outcome, MotionOutcome::Refused);
-        assert_eq!(p.driver().0.len(), 1, "refusals reach the driver");
-        assert_eq!(p.last_motion(), 5);
+    fn every_refusal_has_its_code_and_nothing_moves() {
+        let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.05, 0.05]), ..PlatformLimits::default() };
+        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let t0 = Instant::now();
+        let first = p.handle_at(&cmd(5, 1.0, 1.0), t0);
+        assert_eq!((first.outcome, first.refusal, first.reason.as_str()), (MotionOutcome::Executed, None, ""));
+        let later = t0 + Duration::from_secs(1);
+        let cases = [
+            (cmd(3, 1.0, 1.0), later, RefusalCode::StaleId, "older"),
+            (cmd(6, 50.0, 0.0), later, RefusalCode::StepTooLarge, "per-command"),
+            (cmd(7, 0.0, 600.0), later, RefusalCode::StepTooLarge, "per-command"),
+            (cmd(8, 0.0, 60.0), later, RefusalCode::OutsideWorkspace, "box"),
+            (cmd(9, 1.0, 1.0), t0 + Duration::from_millis(50), RefusalCode::RateExceeded, "rate"),
+        ];
+        for (c, at, code, words) in cases {
+            let r = p.handle_at(&c, at);
+            assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(code)), "id {}: {}", c.id, r.reason);
+            assert!(r.reason.contains(words), "id {}: {}", c.id, r.reason);
+            assert_eq!(r.state.last_motion, 5);
+            assert_eq!(r.state.hand_pose, first.state.hand_pose, "odometry unchanged after id {}", c.id);
+        }
+        assert_eq!(p.driver().0.len(), 1, "no refusal reaches the driver");
+        assert_eq!(p.state().motions_executed, 1);
+    }
+
+    #[test]
+    fn a_failing_driver_is_a_driver_refusal() {
+        struct Broken;
+        impl PlatformDriver for Broken {
+            fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
+                Err(DriverError("axis 3 fault".into()))
+            }
+        }
+        let mut p = Platform::new("r1", Broken, PlatformLimits::default()).unwrap();
+        let r = p.handle(&cmd(1, 1.0, 1.0));
+        assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+        assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
+        assert_eq!((p.last_motion(), p.state().motions_executed), (0, 0));
+    }
+
+    /// The interval runs from the last *executed* motion: refusals do not restart it, and a
+    /// motion exactly one interval later passes.
+    #[test]
+    fn rate_limit_counts_from_the_last_executed_motion() {
+        let limits = PlatformLimits { max_rate_hz: 2.0, ..PlatformLimits::default() };
+        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let t0 = Instant::now();
+        let at = |ms| t0 + Duration::from_millis(ms);
+        assert_eq!(p.handle_at(&cmd(1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
+        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
+        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
+        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(500)).outcome, MotionOutcome::Executed, "the refused id may be sent again");
+        assert_eq!(p.handle_at(&cmd(3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
+        assert_eq!(p.driver().0.len(), 2);
     }
 
     #[test]
     fn workspace_is_enforced_on_the_accumulated_pose() {
         let mut p = Platform::new("r1", Recorder::default(), PlatformLimits::default()).unwrap();
+        let t0 = Instant::now();
         for id in 1..=2 {
-            assert_eq!(p.handle(&cmd(id, 0.0, 400.0)).outcome, MotionOutcome::Executed);
+            let at = t0 + Duration::from_secs(id);
+            assert_eq!(p.handle_at(&cmd(id, 0.0, 400.0), at).outcome, MotionOutcome::Executed);
         }
-        let third = p.handle(&cmd(3, 0.0, 400.0));
-        assert_eq!(third.outcome, MotionOutcome::Refused, "1.2 m from home is outside the 1 m workspace");
+        let third = p.handle_at(&cmd(3, 0.0, 400.0), t0 + Duration::from_secs(3));
+        assert_eq!(third.refusal, Some(RefusalCode::OutsideWorkspace), "1.2 m from home is outside the 1 m workspace");
         assert!((third.state.hand_pose.translation[0] - 0.8).abs() < 1e-12);
+    }
+
+    /// The box is checked per axis on the accumulated pose: two 30 mm steps along x leave a
+    /// 50 mm half extent, while the same path along a 100 mm axis stays inside.
+    #[test]
+    fn workspace_box_is_enforced_per_axis_on_the_accumulated_pose() {
+        let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.1, 0.1]), ..PlatformLimits::default() };
+        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let t0 = Instant::now();
+        let step = |id: u64, v: Vector3<f64>| MotionCommand {
+            v: PROTOCOL_VERSION,
+            rig: "r1".into(),
+            id,
+            hand_motion: Pose::from_axis_angle(Vector3::zeros(), v),
+        };
+        let at = |s| t0 + Duration::from_secs(s);
+        assert_eq!(p.handle_at(&step(1, Vector3::x() * 0.03), at(1)).outcome, MotionOutcome::Executed);
+        let out = p.handle_at(&step(2, Vector3::x() * 0.03), at(2));
+        assert_eq!(out.refusal, Some(RefusalCode::OutsideWorkspace));
+        assert!(out.reason.contains("x = 60.0 mm") && out.reason.contains("50.0 mm"), "{}", out.reason);
+        assert_eq!(p.handle_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
+        assert_eq!(p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal, Some(RefusalCode::OutsideWorkspace), "-110 mm on y");
+        assert_eq!(p.state().hand_pose.translation, [0.03, 0.06, 0.0]);
+    }
+
+    #[test]
+    fn limits_from_people_units() {
+        let cfg = LimitsConfig {
+            max_step_deg: Some(10.0),
+            max_step_mm: Some(100.0),
+            workspace_box_mm: Some([20.0, 30.0, 40.0]),
+            max_rate_hz: Some(4.0),
+            ..LimitsConfig::default()
+        };
+        let limits = cfg.limits().unwrap();
+        assert!((limits.max_step_rad - 10f64.to_radians()).abs() < 1e-15);
+        assert!((limits.max_step_m - 0.1).abs() < 1e-15);
+        assert_eq!(limits.workspace_box_m, Some([0.02, 0.03, 0.04]));
+        assert_eq!(limits.min_interval(), Duration::from_millis(250));
+        let d = PlatformLimits::default();
+        assert_eq!((limits.workspace_radius_m, limits.workspace_angle_rad), (d.workspace_radius_m, d.workspace_angle_rad));
+        assert_eq!(LimitsConfig::default().limits().unwrap(), d, "an empty section keeps the defaults");
+    }
+
+    #[test]
+    fn limits_that_cannot_hold_are_refused() {
+        let bad = [
+            (LimitsConfig { max_step_deg: Some(0.0), ..Default::default() }, "max_step_deg"),
+            (LimitsConfig { max_step_mm: Some(-5.0), ..Default::default() }, "max_step_mm"),
+            (LimitsConfig { workspace_radius_mm: Some(f64::NAN), ..Default::default() }, "workspace_radius_mm"),
+            (LimitsConfig { workspace_angle_deg: Some(f64::INFINITY), ..Default::default() }, "workspace_angle_deg"),
+            (LimitsConfig { workspace_box_mm: Some([10.0, 0.0, 10.0]), ..Default::default() }, "workspace_box_mm[y]"),
+            (LimitsConfig { max_rate_hz: Some(-1.0), ..Default::default() }, "max_rate_hz"),
+        ];
+        for (cfg, field) in bad {
+            assert_eq!(cfg.limits().unwrap_err().field, field);
+        }
+        let zero_rate = PlatformLimits { max_rate_hz: 0.0, ..PlatformLimits::default() };
+        assert!(Platform::new("r1", Recorder::default(), zero_rate).is_err(), "a platform never runs with a broken limit");
     }
 }
