@@ -4,6 +4,7 @@
 mod cmd;
 mod record;
 mod report;
+mod rig_config;
 mod rig_io;
 
 use clap::Parser;

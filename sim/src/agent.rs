@@ -1,15 +1,20 @@
-//! The sim agent: plays camera and platform of one or more simulated rigs over Zenoh
-//! (`camera/capture`, `camera/frame`, `platform/move`, `platform/state`) and serves
-//! `sim/truth`, the only key that reveals the hidden hand-eye transform or the true pose.
+//! The sim agent: plays camera and platform of simulated rigs over Zenoh (`camera/capture`,
+//! `camera/frame`, `platform/move`, `platform/state`) and serves `sim/truth`, the only key that
+//! reveals the hidden hand-eye transform or the true pose. [`serve_rig`] plays both in one process;
+//! [`serve_platform`] and [`serve_camera`] split them, the platform telling the camera the true
+//! hand pose on `sim/hand` (the stand-in for the camera being bolted to the hand).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use acr_camera::{Camera, CameraDriver, Capture};
+use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
-use acr_protocol::net::{reply, reply_err, request};
-use acr_protocol::{keys, reference_hash, AgentError, Pose, Truth, TruthRequest, PROTOCOL_VERSION};
+use acr_protocol::net::{query, reply, reply_err, request};
+use acr_protocol::{
+    keys, reference_hash, AgentError, Pose, SimHand, SimHandRequest, Truth, TruthRequest, PROTOCOL_VERSION,
+};
 use nalgebra::Isometry3;
 use tracing::info;
 
@@ -32,6 +37,12 @@ impl SimRig {
 
     /// Ground truth relative to the pose a served frame (named by its hash) was taken from.
     pub fn truth(&self, rig_id: &str, reference: &str) -> Result<Truth, AgentError> {
+        self.truth_at(rig_id, reference, &self.rig.home_from_hand())
+    }
+
+    /// Ground truth as [`SimRig::truth`], for the hand at `home_from_hand` (a split camera asks its
+    /// platform where the hand is now).
+    pub fn truth_at(&self, rig_id: &str, reference: &str, home_from_hand: &Isometry3<f64>) -> Result<Truth, AgentError> {
         let (_, world_from_ref) = self
             .captures
             .iter()
@@ -41,7 +52,7 @@ impl SimRig {
         Ok(Truth {
             v: PROTOCOL_VERSION,
             rig: rig_id.to_string(),
-            ref_from_cur: Pose::from_isometry(&(world_from_ref.inverse() * self.rig.world_from_camera())),
+            ref_from_cur: Pose::from_isometry(&(world_from_ref.inverse() * self.rig.world_from_camera_at(home_from_hand))),
             hand_from_camera: Pose::from_isometry(&self.rig.hand_from_camera()),
         })
     }
@@ -72,7 +83,8 @@ impl PlatformDriver for SimDriver {
     }
 }
 
-/// Serve one rig's camera, platform and truth keys until the session closes.
+/// Serve one rig's camera, platform and truth keys until the session closes; the camera learns
+/// acknowledged motions from the platform in this process.
 pub async fn serve_rig(session: &zenoh::Session, rig_id: &str, config: RigConfig, limits: PlatformLimits) -> anyhow::Result<()> {
     let rig = Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig_id}: {e}"))?;
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
@@ -81,28 +93,129 @@ pub async fn serve_rig(session: &zenoh::Session, rig_id: &str, config: RigConfig
     let platform = Arc::new(Mutex::new(Platform::new(rig_id, driver, limits)?));
     let last_motion = Arc::new(AtomicU64::new(0));
     let acked = last_motion.clone();
-    let truth_key = keys::sim_truth(rig_id)?;
-    let truth_queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_protocol::net::declare_alive(session, "sim", rig_id).await?;
     info!(rig = rig_id, "sim rig up");
-    let truth = async {
-        while let Ok(query) = truth_queryable.recv_async().await {
-            let answer = match request::<TruthRequest>(&query) {
-                Ok(req) => lock(&shared).truth(rig_id, &req.reference),
-                Err(e) => Err(AgentError::new(format!("malformed TruthRequest: {e}"))),
+    tokio::try_join!(
+        acr_camera::serve(session, camera, last_motion),
+        acr_platform::serve(session, platform, move |id| acked.store(id, Ordering::SeqCst)),
+        serve_truth(session, rig_id, shared, Hand::Here),
+    )?;
+    Ok(())
+}
+
+/// Serve the platform of a sim rig alone: `platform/move`, `platform/state`, and `sim/hand` for
+/// its camera. It owns the true hand pose (execution errors drawn from the rig's seed as in
+/// [`serve_rig`]); the rig's scene and camera are not used here.
+pub async fn serve_platform(session: &zenoh::Session, rig_id: &str, rig: Rig, limits: PlatformLimits) -> anyhow::Result<()> {
+    let platform = Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
+    let hand_key = keys::sim_hand(rig_id)?;
+    let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _token = acr_protocol::net::declare_alive(session, "platform", rig_id).await?;
+    info!(rig = rig_id, "sim platform up");
+    let answer_hands = async {
+        while let Ok(query) = hands.recv_async().await {
+            let answer = match request::<SimHandRequest>(&query) {
+                Ok(req) if req.rig == rig_id => {
+                    // Under the platform's lock no motion is mid-way: id and pose belong together.
+                    let p = lock(&platform);
+                    let home_from_hand = lock(&p.driver().0).rig.home_from_hand();
+                    Ok(SimHand {
+                        v: PROTOCOL_VERSION,
+                        rig: rig_id.to_string(),
+                        last_motion: p.last_motion(),
+                        home_from_hand: Pose::from_isometry(&home_from_hand),
+                    })
+                }
+                Ok(req) => Err(AgentError::new(format!("hand of rig {:?} asked of rig {rig_id:?}", req.rig))),
+                Err(e) => Err(AgentError::new(format!("malformed SimHandRequest: {e}"))),
             };
             match answer {
-                Ok(t) => reply(&query, &t).await?,
+                Ok(hand) => reply(&query, &hand).await?,
                 Err(e) => reply_err(&query, &e).await?,
             }
         }
         anyhow::Ok(())
     };
+    tokio::try_join!(acr_platform::serve(session, platform.clone(), |_| {}), answer_hands)?;
+    Ok(())
+}
+
+/// Serve the camera of a sim rig alone, and its `sim/truth`: frames are rendered at the true hand
+/// pose the rig's sim platform gives on `sim/hand`, which also says which motions it has executed.
+pub async fn serve_camera(session: &zenoh::Session, rig_id: &str, rig: Rig) -> anyhow::Result<()> {
+    let shared = Arc::new(Mutex::new(SimRig::new(rig)));
+    let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))?));
+    let acks = SimHandAcks { session: session.clone(), rig: rig_id.to_string(), sim: shared.clone() };
+    let _camera = acr_protocol::net::declare_alive(session, "camera", rig_id).await?;
+    // `sim` is the role that answers `sim/truth`: controllers look for it to report true errors.
+    let _sim = acr_protocol::net::declare_alive(session, "sim", rig_id).await?;
+    info!(rig = rig_id, "sim camera up");
     tokio::try_join!(
-        acr_camera::serve(session, camera, last_motion),
-        acr_platform::serve(session, platform, move |id| acked.store(id, Ordering::SeqCst)),
-        truth,
+        acr_camera::serve(session, camera, acks),
+        serve_truth(session, rig_id, shared, Hand::AskPlatform),
     )?;
+    Ok(())
+}
+
+/// The true hand pose and last executed motion of a sim rig's platform, from `sim/hand`.
+pub async fn sim_hand(session: &zenoh::Session, rig_id: &str, timeout: Duration) -> Result<SimHand, AckError> {
+    let key = keys::sim_hand(rig_id).map_err(|e| AckError(e.to_string()))?;
+    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: rig_id.to_string() };
+    match query::<_, SimHand, AgentError>(session, &key, &req, timeout).await {
+        Ok(Ok(hand)) => Ok(hand),
+        Ok(Err(e)) => Err(AckError(format!("the sim platform refused: {e}"))),
+        Err(e) => Err(AckError(e.to_string())),
+    }
+}
+
+/// A split sim camera's acknowledged motions: each `sim/hand` answer also places the camera's rig
+/// at the true hand pose, so the next capture renders where the acknowledged motion left it.
+struct SimHandAcks {
+    session: zenoh::Session,
+    rig: String,
+    sim: Arc<Mutex<SimRig>>,
+}
+
+impl MotionAcks for SimHandAcks {
+    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+        let hand = sim_hand(&self.session, &self.rig, timeout).await?;
+        lock(&self.sim).rig.place_hand(hand.home_from_hand.to_isometry());
+        Ok(hand.last_motion)
+    }
+}
+
+/// Where `sim/truth` finds the current hand pose.
+#[derive(Clone, Copy)]
+enum Hand {
+    /// In the served rig itself (the platform runs in this process).
+    Here,
+    /// On the rig's sim platform, asked on `sim/hand` for each answer (the camera's own copy is
+    /// only as recent as its last capture).
+    AskPlatform,
+}
+
+/// How long a truth answer may wait for the sim platform's hand pose.
+const HAND_WAIT: Duration = Duration::from_secs(2);
+
+async fn serve_truth(session: &zenoh::Session, rig_id: &str, sim: Arc<Mutex<SimRig>>, hand: Hand) -> anyhow::Result<()> {
+    let truth_key = keys::sim_truth(rig_id)?;
+    let queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    while let Ok(query) = queryable.recv_async().await {
+        let answer = match request::<TruthRequest>(&query) {
+            Ok(req) => match hand {
+                Hand::Here => lock(&sim).truth(rig_id, &req.reference),
+                Hand::AskPlatform => match sim_hand(session, rig_id, HAND_WAIT).await {
+                    Ok(h) => lock(&sim).truth_at(rig_id, &req.reference, &h.home_from_hand.to_isometry()),
+                    Err(e) => Err(AgentError::new(format!("truth needs the hand pose: {e}"))),
+                },
+            },
+            Err(e) => Err(AgentError::new(format!("malformed TruthRequest: {e}"))),
+        };
+        match answer {
+            Ok(t) => reply(&query, &t).await?,
+            Err(e) => reply_err(&query, &e).await?,
+        }
+    }
     Ok(())
 }
 

@@ -158,7 +158,19 @@ impl Rig {
 
     /// Secret: the true camera pose in the world.
     pub fn world_from_camera(&self) -> Isometry3<f64> {
-        self.world_from_home * self.home_from_hand * self.config.hand_from_camera
+        self.world_from_camera_at(&self.home_from_hand)
+    }
+
+    /// Secret: where the camera is in the world when the hand is at `home_from_hand`.
+    pub fn world_from_camera_at(&self, home_from_hand: &Isometry3<f64>) -> Isometry3<f64> {
+        self.world_from_home * home_from_hand * self.config.hand_from_camera
+    }
+
+    /// Puts the hand at a true pose found elsewhere: the camera of a split sim rig renders where
+    /// its platform (another process, which executes the motions and their errors) says the hand
+    /// is. The odometry is left alone; no motion noise is drawn.
+    pub fn place_hand(&mut self, home_from_hand: Isometry3<f64>) {
+        self.home_from_hand = home_from_hand;
     }
 
     /// Secret: the hand-eye transform X.

@@ -2,6 +2,7 @@
 
 #[cfg(feature = "estimator")]
 mod bench;
+mod camera;
 mod capture;
 mod controller;
 #[cfg(feature = "estimator")]
@@ -11,6 +12,7 @@ mod estimate;
 #[cfg(feature = "estimator")]
 mod estimator;
 mod motion;
+mod platform;
 mod record;
 mod relocalize;
 mod replay;
@@ -35,6 +37,11 @@ pub struct Cli {
 pub enum Command {
     /// Simulated rigs (camera + platform with a hidden hand-eye transform), or `sim render`.
     Sim(sim::SimArgs),
+    /// The camera agent of one rig, alone: `--driver sim` (with `acr platform --driver sim`) or
+    /// `--driver replay` (a recording's frames).
+    Camera(camera::CameraArgs),
+    /// The platform agent of one rig, alone, enforcing the limits of `--rig-config`.
+    Platform(platform::PlatformArgs),
     /// The estimator agent: reference registration and relative-pose estimates for every rig.
     #[cfg(feature = "estimator")]
     Estimator(estimator::EstimatorArgs),
@@ -66,6 +73,7 @@ impl Command {
     pub fn is_agent(&self) -> bool {
         match self {
             Command::Sim(args) => args.render.is_none(),
+            Command::Camera(_) | Command::Platform(_) => true,
             #[cfg(feature = "estimator")]
             Command::Estimator(_) => true,
             Command::Controller(_) => true,
@@ -79,6 +87,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     runtime.block_on(async move {
         match cli.command {
             Command::Sim(args) => sim::run(&cli.zenoh, &args).await,
+            Command::Camera(args) => camera::run(&cli.zenoh, &args).await,
+            Command::Platform(args) => platform::run(&cli.zenoh, &args).await,
             #[cfg(feature = "estimator")]
             Command::Estimator(args) => estimator::run(&cli.zenoh, &args).await,
             // Offline and CPU-bound: no session.

@@ -46,7 +46,8 @@ pub async fn run(zenoh: &ZenohArgs, args: &MoveArgs) -> anyhow::Result<ExitCode>
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     match result.outcome {
         MotionOutcome::Refused => {
-            eprintln!("motion {} refused: {}", result.id, result.reason);
+            let code = result.refusal.map_or("unknown", acr_protocol::RefusalCode::as_str);
+            eprintln!("motion {} refused ({code}): {}", result.id, result.reason);
             Ok(ExitCode::FAILURE)
         }
         outcome => {

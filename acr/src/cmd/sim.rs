@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use acr_platform::PlatformLimits;
 use acr_protocol::net::ZenohArgs;
 use acr_protocol::Pose;
 use acr_sim::{NoiseConfig, Rig, RigConfig, Scene};
@@ -18,6 +17,10 @@ pub struct SimArgs {
     /// Rig ids to serve (repeatable); each gets its own platform, camera and seed.
     #[arg(long = "rig", default_value = "r1")]
     pub rigs: Vec<String>,
+    /// Rig configuration (TOML) with the platform `[limits]` every served rig enforces, as
+    /// `acr platform --rig-config` does; defaults without it.
+    #[arg(long)]
+    pub rig_config: Option<PathBuf>,
     #[command(flatten)]
     pub rig: RigArgs,
 }
@@ -28,7 +31,8 @@ pub enum SimCommand {
     Render(RenderArgs),
 }
 
-/// How a simulated rig is built.
+/// How a simulated rig is built (`acr sim`, and `acr camera` / `acr platform --driver sim`, which
+/// must be given the same to play one rig).
 #[derive(Args, Debug, Clone)]
 pub struct RigArgs {
     /// Built-in scene: desk, shelf or wall.
@@ -99,11 +103,12 @@ pub async fn run(zenoh: &ZenohArgs, args: &SimArgs) -> anyhow::Result<ExitCode> 
     if !Scene::NAMES.contains(&args.rig.scene.as_str()) {
         anyhow::bail!("unknown scene {:?}; built-in scenes are {:?}", args.rig.scene, Scene::NAMES);
     }
+    let limits = crate::rig_config::limits(args.rig_config.as_deref())?;
     let session = zenoh.open().await?;
     let mut rigs = tokio::task::JoinSet::new();
     for (i, rig) in args.rigs.iter().enumerate() {
-        let (session, rig, cfg) = (session.clone(), rig.clone(), args.rig.config(i as u64)?);
-        rigs.spawn(async move { acr_sim::agent::serve_rig(&session, &rig, cfg, PlatformLimits::default()).await });
+        let (session, rig, cfg, limits) = (session.clone(), rig.clone(), args.rig.config(i as u64)?, limits.clone());
+        rigs.spawn(async move { acr_sim::agent::serve_rig(&session, &rig, cfg, limits).await });
     }
     tokio::select! {
         _ = super::shutdown_signal() => {}

@@ -360,6 +360,28 @@ pub struct Contents {
     pub truncated: Option<String>,
 }
 
+/// The frames a rig's camera served in a recording, in recorded order: capture replies and
+/// `camera/frame` publications, each capture once (the two carry the same frame, same `seq`).
+pub fn camera_frames(contents: &Contents, rig: &str) -> anyhow::Result<Vec<Frame>> {
+    let mut seen = std::collections::HashSet::new();
+    let mut frames = Vec::new();
+    for m in &contents.protocol {
+        let served = match Key::parse(&m.key) {
+            Ok(Key::CameraCapture { rig: r }) => r == rig && m.role == Role::Reply,
+            Ok(Key::CameraFrame { rig: r }) => r == rig && m.role == Role::Publication,
+            _ => false,
+        };
+        if !served {
+            continue;
+        }
+        let frame: Frame = decode(&m.bytes).with_context(|| format!("a recorded frame on {}", m.key))?;
+        if seen.insert(frame.seq) {
+            frames.push(frame);
+        }
+    }
+    Ok(frames)
+}
+
 /// Read a recording; a file cut short is read up to its last complete record.
 pub fn read(path: &Path) -> anyhow::Result<Contents> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;

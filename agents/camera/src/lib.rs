@@ -1,13 +1,19 @@
 //! The camera agent: serves `camera/capture` for one rig and publishes every frame on
 //! `camera/frame`. A capture asked for "after motion N" is taken only once the platform has
 //! acknowledged motion N, so no estimate is ever made from a frame older than the last motion.
+//! Where acknowledgements come from is a [`MotionAcks`]: the platform in the same process, the
+//! platform's `platform/state` over the network, or none at all.
 
+use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_protocol::net::{publish, reply, reply_err, request};
-use acr_protocol::{keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, RgbImage, PROTOCOL_VERSION};
+use acr_protocol::net::{publish, query, reply, reply_err, request};
+use acr_protocol::{
+    keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, StateRequest,
+    PROTOCOL_VERSION,
+};
 use thiserror::Error;
 use tracing::{info, warn};
 
@@ -30,6 +36,68 @@ pub trait CameraDriver: Send {
 #[derive(Debug, Error)]
 #[error("camera driver: {0}")]
 pub struct DriverError(pub String);
+
+/// The acknowledged motions could not be learnt (the platform is unreachable or refused to say).
+#[derive(Debug, Error)]
+#[error("acknowledged motions: {0}")]
+pub struct AckError(pub String);
+
+/// Where the camera learns the id of the last motion the platform acknowledged.
+pub trait MotionAcks: Send + Sync + 'static {
+    /// The last acknowledged motion id (0 = none), taking at most `timeout` to find out.
+    fn last_motion(&self, timeout: Duration) -> impl Future<Output = Result<u64, AckError>> + Send;
+
+    /// Whether the answer can still grow. A camera without a platform never sees a motion, so a
+    /// capture after one is refused at once instead of after [`FRESHNESS_WAIT`].
+    fn can_advance(&self) -> bool {
+        true
+    }
+}
+
+/// In-process: the platform of the same process stores each executed id here (`acr sim`).
+impl MotionAcks for Arc<AtomicU64> {
+    async fn last_motion(&self, _timeout: Duration) -> Result<u64, AckError> {
+        Ok(self.load(Ordering::SeqCst))
+    }
+}
+
+/// No platform at all (a replayed recording on its own): no motion is ever acknowledged, frames
+/// are stamped `after_motion` 0 and a capture after any motion is refused.
+pub struct NoPlatform;
+
+impl MotionAcks for NoPlatform {
+    async fn last_motion(&self, _timeout: Duration) -> Result<u64, AckError> {
+        Ok(0)
+    }
+
+    fn can_advance(&self) -> bool {
+        false
+    }
+}
+
+/// Over the network: the platform agent's `platform/state` queryable (its `last_motion`).
+pub struct PlatformStateAcks {
+    session: zenoh::Session,
+    key: keys::Key,
+    request: StateRequest,
+}
+
+impl PlatformStateAcks {
+    pub fn new(session: zenoh::Session, rig: &str) -> Result<Self, keys::KeyError> {
+        let key = keys::platform_state(rig)?;
+        Ok(PlatformStateAcks { session, key, request: StateRequest { v: PROTOCOL_VERSION, rig: rig.to_string() } })
+    }
+}
+
+impl MotionAcks for PlatformStateAcks {
+    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+        match query::<_, PlatformState, AgentError>(&self.session, &self.key, &self.request, timeout).await {
+            Ok(Ok(state)) => Ok(state.last_motion),
+            Ok(Err(e)) => Err(AckError(format!("the platform refused a state request: {e}"))),
+            Err(e) => Err(AckError(e.to_string())),
+        }
+    }
+}
 
 /// Numbers frames and stamps them with the motion they follow.
 pub struct Camera<D> {
@@ -68,12 +136,13 @@ impl<D: CameraDriver> Camera<D> {
     }
 }
 
-/// Serve captures for one camera until the session closes. `last_motion` is the id of the last
-/// motion the platform acknowledged (kept current by whoever watches the platform).
-pub async fn serve<D: CameraDriver + 'static>(
+/// Serve captures for one camera until the session closes, learning acknowledged motions from
+/// `acks`. Captures are served one at a time: the acknowledgement a frame is stamped with is the
+/// last one `acks` gave before the driver captured it.
+pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     session: &zenoh::Session,
     camera: Arc<Mutex<Camera<D>>>,
-    last_motion: Arc<AtomicU64>,
+    acks: A,
 ) -> anyhow::Result<()> {
     let rig = lock(&camera).rig.clone();
     let capture_key = keys::camera_capture(&rig)?;
@@ -93,16 +162,13 @@ pub async fn serve<D: CameraDriver + 'static>(
                 continue;
             }
         };
-        let deadline = Instant::now() + FRESHNESS_WAIT;
-        while last_motion.load(Ordering::SeqCst) < req.after_motion && Instant::now() < deadline {
-            tokio::time::sleep(FRESHNESS_POLL).await;
-        }
-        let acked = last_motion.load(Ordering::SeqCst);
-        if acked < req.after_motion {
-            let msg = format!("motion {} not acknowledged by the platform (last is {acked})", req.after_motion);
-            reply_err(&query, &AgentError::new(msg)).await?;
-            continue;
-        }
+        let acked = match acknowledged(&acks, req.after_motion).await {
+            Ok(acked) => acked,
+            Err(msg) => {
+                reply_err(&query, &AgentError::new(msg)).await?;
+                continue;
+            }
+        };
         let cam = camera.clone();
         match tokio::task::spawn_blocking(move || lock(&cam).capture(acked, req.with_depth)).await? {
             Ok(frame) => {
@@ -115,6 +181,60 @@ pub async fn serve<D: CameraDriver + 'static>(
     Ok(())
 }
 
+/// The last acknowledged motion once it is at least `wanted`, waiting up to [`FRESHNESS_WAIT`];
+/// else why not.
+async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, String> {
+    let deadline = Instant::now() + FRESHNESS_WAIT;
+    loop {
+        // A query is always given at least one poll interval, so the last one can still answer.
+        let left = deadline.saturating_duration_since(Instant::now()).max(FRESHNESS_POLL);
+        let acked = acks.last_motion(left).await.map_err(|e| format!("motion {wanted} not confirmed: {e}"))?;
+        if acked >= wanted {
+            return Ok(acked);
+        }
+        if !acks.can_advance() {
+            return Err(format!("motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"));
+        }
+        if Instant::now() >= deadline {
+            return Err(format!("motion {wanted} not acknowledged by the platform (last is {acked})"));
+        }
+        tokio::time::sleep(FRESHNESS_POLL).await;
+    }
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Unreachable;
+
+    impl MotionAcks for Unreachable {
+        async fn last_motion(&self, _timeout: Duration) -> Result<u64, AckError> {
+            Err(AckError("no agent answered".into()))
+        }
+    }
+
+    #[tokio::test]
+    async fn a_capture_waits_for_nothing_once_its_motion_is_acknowledged() {
+        let acks = Arc::new(AtomicU64::new(3));
+        assert_eq!(acknowledged(&acks, 2).await, Ok(3), "stamped with the latest acknowledgement");
+        assert_eq!(acknowledged(&acks, 3).await, Ok(3));
+    }
+
+    #[tokio::test]
+    async fn without_a_platform_only_motion_zero_is_served() {
+        assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(0));
+        let err = acknowledged(&NoPlatform, 1).await.unwrap_err();
+        assert!(err.contains("no platform"), "{err}");
+    }
+
+    #[tokio::test]
+    async fn an_unreachable_platform_is_an_error_not_a_stale_frame() {
+        let err = acknowledged(&Unreachable, 0).await.unwrap_err();
+        assert!(err.contains("not confirmed") && err.contains("no agent answered"), "{err}");
+    }
 }

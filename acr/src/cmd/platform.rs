@@ -1,0 +1,46 @@
+//! `acr platform`: the platform agent of one rig as its own process, behind a driver. With
+//! `--driver sim` it is the simulated rig's platform (same rig arguments and seeds as `acr sim`) and
+//! also tells the rig's sim camera the true hand pose on `sim/hand`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use acr_protocol::net::ZenohArgs;
+use acr_sim::Rig;
+use clap::{Args, ValueEnum};
+
+use super::sim::RigArgs;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PlatformDriverKind {
+    /// The simulated rig's platform: motions with their execution noise.
+    Sim,
+}
+
+#[derive(Args, Debug)]
+pub struct PlatformArgs {
+    #[arg(long)]
+    pub rig: String,
+    #[arg(long, value_enum)]
+    pub driver: PlatformDriverKind,
+    /// Rig configuration (TOML) with the platform's `[limits]`; defaults without it.
+    #[arg(long)]
+    pub rig_config: Option<PathBuf>,
+    /// How the simulated rig is built (`--driver sim`); give its camera the same.
+    #[command(flatten)]
+    pub sim: RigArgs,
+}
+
+pub async fn run(zenoh: &ZenohArgs, args: &PlatformArgs) -> anyhow::Result<ExitCode> {
+    acr_protocol::keys::validate_rig_id(&args.rig)?;
+    let limits = crate::rig_config::limits(args.rig_config.as_deref())?;
+    let PlatformDriverKind::Sim = args.driver;
+    let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
+    let session = zenoh.open().await?;
+    tokio::select! {
+        _ = super::shutdown_signal() => {}
+        done = acr_sim::agent::serve_platform(&session, &args.rig, rig, limits) => done?,
+    }
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(ExitCode::SUCCESS)
+}
