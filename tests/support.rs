@@ -135,11 +135,7 @@ impl Router {
             .spawn()
             .expect("spawn zenohd");
         let router = Router(child);
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(Instant::now() < deadline, "zenohd did not listen on {port} within 20 s");
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_listening(port, "zenohd");
         router
     }
 }
@@ -148,6 +144,15 @@ impl Drop for Router {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
+    }
+}
+
+/// Wait (at most 20 s) until `what` accepts TCP connections on 127.0.0.1:`port`.
+pub fn wait_listening(port: u16, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "{what} did not listen on {port} within 20 s");
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
@@ -385,5 +390,50 @@ impl Drop for Guard {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
+    }
+}
+
+/// The test's own Zenoh session, a client of the router or listening agent on `port`, with its
+/// own runtime: for checks made directly in the protocol. Every query is bounded by its timeout.
+pub struct Client {
+    runtime: tokio::runtime::Runtime,
+    session: Option<zenoh::Session>,
+}
+
+impl Client {
+    /// Once something listens on `port` (at most 20 s).
+    pub fn connect(port: u16) -> Client {
+        wait_listening(port, "the agent or router to connect to");
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+        let zenoh = acr_protocol::net::ZenohArgs {
+            mode: Some("client".into()),
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            no_multicast_scouting: true,
+            ..Default::default()
+        };
+        let session = runtime.block_on(zenoh.open()).expect("a client session");
+        Client { runtime, session: Some(session) }
+    }
+
+    /// Query `key` with `request`: the reply, or the agent's typed error reply. Panics when nobody
+    /// answers within `timeout`.
+    pub fn ask<Q: acr_protocol::Message, R: acr_protocol::Message>(
+        &self,
+        key: &acr_protocol::keys::Key,
+        request: &Q,
+        timeout: Duration,
+    ) -> Result<R, acr_protocol::AgentError> {
+        let session = self.session.as_ref().expect("open");
+        self.runtime
+            .block_on(acr_protocol::net::query::<_, R, acr_protocol::AgentError>(session, key, request, timeout))
+            .unwrap_or_else(|e| panic!("{}: {e}", key.expr()))
+    }
+}
+
+impl Drop for Client {
+    fn drop(&mut self) {
+        if let Some(session) = self.session.take() {
+            let _ = self.runtime.block_on(async { session.close().await });
+        }
     }
 }

@@ -1,0 +1,170 @@
+//! Camera and platform as their own processes (`acr camera`, `acr platform`) over Zenoh on loopback
+//! (127.0.0.1 only, multicast scouting off), and the platform limits of a rig configuration file.
+//! Every command is bounded in time; every agent is killed when its test ends.
+
+mod support;
+
+use std::time::Duration;
+
+use acr_protocol::*;
+use support::*;
+
+const JOB_LIMIT: Duration = Duration::from_secs(240);
+const QUICK: Duration = Duration::from_secs(60);
+const ANSWER: Duration = Duration::from_secs(20);
+/// As in e2e.rs: ACR-D stops at AFD < 0.5 px, which at 640x480 (~554 px focal length) and 1-2 m
+/// is 1-2 mm of camera motion; a split rig renders from the same true pose, so the same bound.
+const MAX_FINAL_ERROR_MM: f64 = 2.0;
+const MAX_FINAL_ERROR_DEG: f64 = 0.1;
+
+fn state(client: &Client, rig: &str) -> PlatformState {
+    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig.into() };
+    client.ask(&keys::platform_state(rig).unwrap(), &req, ANSWER).expect("a platform state")
+}
+
+/// The listen arguments of an agent other processes connect to directly (no router).
+fn listen(port: u16) -> Vec<String> {
+    vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
+}
+
+/// zenohd, the sim rig split in two processes (platform owning the true hand pose, camera
+/// rendering from it), an estimator, and the capture / move / relocalize tools: ACR-D converges,
+/// the true error (the camera's own `sim/truth`, from the platform's true hand pose) is under the
+/// e2e bound, and the platform executed every motion id once: the perturbation plus one per
+/// iteration.
+#[test]
+fn split_sim_camera_and_platform_relocalize_through_zenohd() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let rig_args = args(&["--rig", "s1", "--driver", "sim", "--scene", "shelf", "--seed", "4"]);
+    let _platform = Agent::start(&[args(&["platform"]), rig_args.clone(), z.clone()].concat());
+    let _camera = Agent::start(&[args(&["camera"]), rig_args, z.clone()].concat());
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "e-split"]), z.clone()].concat());
+    let scratch = Scratch::new("split");
+
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "s1", "--out", &reference]), z.clone()].concat(), QUICK);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "s1", "--rotate-deg", "10", "--axis", "1,2,0", "--translate-mm", "60,-30,40"]);
+    let out = run(&[mv, z.clone()].concat(), QUICK);
+    assert!(out.status.success(), "move: {}", describe(&out));
+
+    let summary = scratch.path("summary.json");
+    let reloc = args(&["relocalize", "--rig", "s1", "--reference", &reference, "--json", &summary]);
+    let out = run(&[reloc, z.clone()].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let s = json(&summary);
+    assert_eq!(s["converged"], true, "{s}");
+    let iterations = s["iterations"].as_u64().unwrap();
+    assert!((1..=8).contains(&iterations), "ACR-D took {iterations} iterations (paper: 4-7)");
+    assert!(s["final_error_mm"].as_f64().expect("true error from the split camera's sim/truth") < MAX_FINAL_ERROR_MM, "{s}");
+    assert!(s["final_error_deg"].as_f64().unwrap() < MAX_FINAL_ERROR_DEG, "{s}");
+
+    let client = Client::connect(port);
+    let st = state(&client, "s1");
+    assert_eq!(st.motions_executed, 1 + iterations, "each motion id executed once: {st:?}");
+    assert_eq!(st.last_motion, 1 + iterations, "{st:?}");
+    // The platform owns the true pose: the odometry plus every motion's execution error.
+    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: "s1".into() };
+    let hand: SimHand = client.ask(&keys::sim_hand("s1").unwrap(), &req, ANSWER).expect("sim/hand");
+    assert_eq!(hand.last_motion, st.last_motion);
+    let slip = st.hand_pose.to_isometry().inverse() * hand.home_from_hand.to_isometry();
+    assert!(slip.translation.vector.norm() > 0.0, "motion noise is on: the true pose is not the odometry");
+}
+
+/// Frames of one rig in a recording, in recorded order (capture replies, read with the mcap crate).
+fn recorded_frames(file: &str, rig: &str) -> Vec<Frame> {
+    let bytes = std::fs::read(file).unwrap();
+    let topic = keys::camera_capture(rig).unwrap().expr();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.expect("a readable recording"))
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| decode::<Frame>(&m.data).expect("a recorded frame"))
+        .collect()
+}
+
+/// A demo recording served by `acr camera --driver replay --no-platform`: each capture gets the
+/// next recorded frame's pixels, depth and intrinsics, in order, with a fresh seq and stamped
+/// after motion 0; a capture after a motion is refused (no platform acknowledges any) without
+/// using up a frame; once every frame is served the camera says the recording is exhausted.
+#[test]
+fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
+    let scratch = Scratch::new("replay-camera");
+    let file = scratch.path("demo.mcap");
+    let out = run(&args(&["demo", "--out", &scratch.path("demo"), "--record", &file]), JOB_LIMIT);
+    assert!(out.status.success(), "demo: {}", describe(&out));
+    let recorded = recorded_frames(&file, "demo");
+    assert!(recorded.len() >= 2, "a demo job captures a frame per estimate: {}", recorded.len());
+
+    let port = free_port();
+    let camera = args(&["camera", "--rig", "demo", "--driver", "replay", "--recording", &file, "--no-platform"]);
+    let _camera = Agent::start(&[camera, listen(port)].concat());
+    let client = Client::connect(port);
+    let key = keys::camera_capture("demo").unwrap();
+    let capture = |after_motion| {
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: "demo".into(), after_motion, with_depth: true };
+        client.ask::<_, Frame>(&key, &req, ANSWER)
+    };
+
+    let refused = capture(1).expect_err("no platform: motion 1 is never acknowledged");
+    assert!(refused.message.contains("no platform"), "{refused}");
+    for (i, want) in recorded.iter().enumerate() {
+        let got = capture(0).unwrap_or_else(|e| panic!("frame {i}: {e}"));
+        assert_eq!(got.seq, i as u64 + 1, "a fresh seq per served frame");
+        assert_eq!(got.after_motion, 0);
+        assert_eq!(got.rgb, want.rgb, "frame {i}: the recorded pixels");
+        assert_eq!(got.depth, want.depth, "frame {i}: the recorded depth");
+        assert_eq!(got.intrinsics, want.intrinsics);
+    }
+    let exhausted = capture(0).expect_err("every recorded frame has been served");
+    assert!(exhausted.message.contains("exhausted"), "{exhausted}");
+}
+
+/// A rig configuration with a 50 mm workspace box and a rate limit of 0.005 Hz (one executed
+/// motion per 200 s, longer than this whole test can take within its command limits, so the
+/// window cannot pass between the first move and the third): a move past the box is refused as
+/// `outside_workspace`, a move inside it but too soon as `rate_exceeded`, and neither changes the
+/// platform's odometry. A file with an impossible limit or an unknown field stops `acr platform`
+/// before it serves anything.
+#[test]
+fn limits_from_a_rig_config_refuse_with_typed_codes_and_nothing_moves() {
+    let scratch = Scratch::new("limits");
+    let config = scratch.path("rig.toml");
+    std::fs::write(&config, "[limits]\nworkspace_box_mm = [50, 50, 50]\nmax_rate_hz = 0.005\n").unwrap();
+    let port = free_port();
+    let _sim = Agent::start(&[args(&["sim", "--rig", "l1", "--rig-config", &config]), listen(port)].concat());
+    let mv = |mm: &str| run(&[args(&["move", "--rig", "l1", "--translate-mm", mm]), connect(port)].concat(), QUICK);
+
+    let out = mv("30,0,0");
+    assert!(out.status.success(), "inside the box: {}", describe(&out));
+    let client = Client::connect(port);
+    let moved = state(&client, "l1");
+    assert_eq!((moved.last_motion, moved.motions_executed), (1, 1));
+
+    let out = mv("30,0,0");
+    assert!(!out.status.success(), "60 mm on x is past the 50 mm box: {}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refused (outside_workspace)"), "{}", describe(&out));
+    let after = state(&client, "l1");
+    assert_eq!(after.hand_pose, moved.hand_pose, "odometry unchanged by a refusal");
+    assert_eq!((after.last_motion, after.motions_executed), (1, 1));
+
+    let out = mv("-10,0,0");
+    assert!(!out.status.success(), "a second executed motion within 200 s: {}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refused (rate_exceeded)"), "{}", describe(&out));
+    let after = state(&client, "l1");
+    assert_eq!(after.hand_pose, moved.hand_pose, "odometry unchanged by a refusal");
+    assert_eq!((after.last_motion, after.motions_executed), (1, 1));
+
+    for (name, text, field) in [
+        ("zero.toml", "[limits]\nmax_rate_hz = 0\n", "max_rate_hz"),
+        ("typo.toml", "[limits]\nmax_step_cm = 3\n", "max_step_cm"),
+    ] {
+        let bad = scratch.path(name);
+        std::fs::write(&bad, text).unwrap();
+        let out = run(&[args(&["platform", "--rig", "l2", "--driver", "sim", "--rig-config", &bad]), listen(free_port())].concat(), QUICK);
+        assert!(!out.status.success(), "{name}: {}", describe(&out));
+        assert!(String::from_utf8_lossy(&out.stderr).contains(field), "{name}: {}", describe(&out));
+    }
+}
