@@ -1,5 +1,6 @@
 //! The rig: exact composition of motions without noise, odometry, bounded execution error,
-//! reproducible captures, depth noise, dropout and quantisation.
+//! reproducible captures, a split rig seeing what the whole one sees, depth noise, dropout and
+//! quantisation.
 
 use acr_sim::{quantise_depth, MotionNoise, NoiseConfig, Rig, RigConfig};
 use nalgebra::{Isometry3, Vector3};
@@ -77,6 +78,26 @@ fn captures_are_reproducible_and_independent() {
     let (rgb, depth) = a.capture(false);
     assert!(depth.is_none());
     assert_eq!(rgb.data.len(), (SMALL.0 * SMALL.1 * 3) as usize);
+}
+
+/// A split sim rig (`acr platform` + `acr camera`): one rig executes the motions (with their
+/// errors), another of the same config is placed at the resulting true hand pose and captures.
+/// Its frames are those of the whole rig (`acr sim`), bit for bit: same pose, same noise streams.
+#[test]
+fn a_camera_placed_at_the_platforms_true_hand_sees_what_the_whole_rig_sees() {
+    let mut whole = Rig::new(config(NoiseConfig::default())).expect("rig");
+    let mut platform = Rig::new(config(NoiseConfig::default())).expect("rig");
+    let mut camera = Rig::new(config(NoiseConfig::default())).expect("rig");
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for _ in 0..3 {
+        let m = random_motion(&mut rng);
+        whole.execute(&m);
+        platform.execute(&m);
+        camera.place_hand(platform.home_from_hand());
+        assert_eq!(camera.world_from_camera(), whole.world_from_camera());
+        assert_eq!(camera.capture(true), whole.capture(true));
+    }
+    assert_ne!(platform.home_from_hand(), platform.home_from_hand_commanded(), "execution errors were drawn");
 }
 
 /// Depth noise follows sigma = k z²: the measured deviation of (noisy - exact) / z² is within
