@@ -31,15 +31,15 @@ fn listen(port: u16) -> Vec<String> {
 /// rendering from it), an estimator, and the capture / move / relocalize tools: ACR-D converges,
 /// the true error (the camera's own `sim/truth`, from the platform's true hand pose) is under the
 /// e2e bound, and the platform executed every motion id once: the perturbation plus one per
-/// iteration.
+/// iteration. Both agents exit 0 on SIGINT / SIGTERM.
 #[test]
 fn split_sim_camera_and_platform_relocalize_through_zenohd() {
     let port = free_port();
     let _router = Router::start(port);
     let z = client_of(port);
     let rig_args = args(&["--rig", "s1", "--driver", "sim", "--scene", "shelf", "--seed", "4"]);
-    let _platform = Agent::start(&[args(&["platform"]), rig_args.clone(), z.clone()].concat());
-    let _camera = Agent::start(&[args(&["camera"]), rig_args, z.clone()].concat());
+    let mut platform = Watched::start(&[args(&["platform"]), rig_args.clone(), z.clone()].concat());
+    let mut camera = Watched::start(&[args(&["camera"]), rig_args, z.clone()].concat());
     let _estimator = Agent::start(&[args(&["estimator", "--id", "e-split"]), z.clone()].concat());
     let scratch = Scratch::new("split");
 
@@ -71,6 +71,14 @@ fn split_sim_camera_and_platform_relocalize_through_zenohd() {
     assert_eq!(hand.last_motion, st.last_motion);
     let slip = st.hand_pose.to_isometry().inverse() * hand.home_from_hand.to_isometry();
     assert!(slip.translation.vector.norm() > 0.0, "motion noise is on: the true pose is not the odometry");
+
+    // Both agents shut down cleanly on a signal.
+    platform.signal("INT");
+    camera.signal("TERM");
+    for (name, agent) in [("platform", &mut platform), ("camera", &mut camera)] {
+        let (status, _) = agent.wait(QUICK);
+        assert!(status.success(), "{name} exits 0 on a signal: {status:?}");
+    }
 }
 
 /// Frames of one rig in a recording, in recorded order (capture replies, read with the mcap crate).
@@ -88,7 +96,8 @@ fn recorded_frames(file: &str, rig: &str) -> Vec<Frame> {
 /// A demo recording served by `acr camera --driver replay --no-platform`: each capture gets the
 /// next recorded frame's pixels, depth and intrinsics, in order, with a fresh seq and stamped
 /// after motion 0; a capture after a motion is refused (no platform acknowledges any) without
-/// using up a frame; once every frame is served the camera says the recording is exhausted.
+/// using up a frame; once every frame is served the camera says the recording is exhausted. Served
+/// again with a platform (through zenohd), frames carry the motion the platform acknowledged.
 #[test]
 fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
     let scratch = Scratch::new("replay-camera");
@@ -120,6 +129,26 @@ fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
     }
     let exhausted = capture(0).expect_err("every recorded frame has been served");
     assert!(exhausted.message.contains("exhausted"), "{exhausted}");
+
+    // With a platform, frames are stamped with the motion its `platform/state` acknowledges.
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _platform = Agent::start(&[args(&["platform", "--rig", "demo", "--driver", "sim"]), z.clone()].concat());
+    let camera = args(&["camera", "--rig", "demo", "--driver", "replay", "--recording", &file]);
+    let _camera = Agent::start(&[camera, z].concat());
+    let client = Client::connect(port);
+    let capture = |after_motion| {
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: "demo".into(), after_motion, with_depth: true };
+        client.ask::<_, Frame>(&key, &req, ANSWER).expect("a replayed frame")
+    };
+    let first = capture(0);
+    assert_eq!((first.after_motion, &first.rgb), (0, &recorded[0].rgb));
+    let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: "demo".into(), id: 1, hand_motion: Pose::IDENTITY };
+    let moved: MotionResult = client.ask(&keys::platform_move("demo").unwrap(), &cmd, ANSWER).expect("a motion result");
+    assert_eq!(moved.outcome, MotionOutcome::Executed);
+    let second = capture(1);
+    assert_eq!((second.seq, second.after_motion, &second.rgb), (2, 1, &recorded[1].rgb));
 }
 
 /// A rig configuration with a 50 mm workspace box and a rate limit of 0.005 Hz (one executed
