@@ -5,13 +5,13 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
 
 use acr_camera::{Camera, CameraDriver, Capture, DriverError, NoPlatform, PlatformStateAcks};
 use acr_protocol::net::ZenohArgs;
 use acr_protocol::Frame;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
-use std::sync::{Arc, Mutex};
 
 use super::sim::RigArgs;
 
