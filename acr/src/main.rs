@@ -6,6 +6,7 @@ mod cmd;
 mod local_rig;
 mod record;
 mod report;
+mod rig_config;
 mod rig_io;
 mod secure;
 
