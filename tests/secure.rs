@@ -245,3 +245,62 @@ fn agents_refuse_to_listen_beyond_loopback_without_authentication() {
     let out = finish(capture.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap(), QUICK);
     assert!(out.status.success(), "capture from an --insecure sim: {}", describe(&out));
 }
+
+/// The platform's own limits hold for an authenticated controller: past the step or the
+/// workspace box, typed refusals and no motion; the hand stays inside the box.
+#[test]
+fn an_authenticated_controller_past_the_limits_gets_typed_refusals() {
+    let scratch = Scratch::new("secure-limits");
+    let d = Deployment::start(&scratch, "deploy", "mtls");
+    let config = scratch.path("rig.toml");
+    // Box 50 mm along x, steps of 30 mm at most; the default rate (10 Hz) is far above the pace
+    // of these queries, each a round trip through the router.
+    std::fs::write(&config, "[limits]\nmax_step_mm = 30.0\nworkspace_box_mm = [50.0, 50.0, 50.0]\n").unwrap();
+    let _sim = Agent::start(&[args(&["sim", "--rig", "r1", "--rig-config", &config]), d.as_("r1-sim")].concat());
+    runtime().block_on(async {
+        use acr_protocol::{MotionOutcome, RefusalCode};
+        let c = d.session("r1-controller").await;
+        let wait = ALLOWED_WAIT;
+        let plan: [(f64, MotionOutcome, Option<RefusalCode>); 5] = [
+            (20.0, MotionOutcome::Executed, None),
+            (45.0, MotionOutcome::Refused, Some(RefusalCode::StepTooLarge)),
+            (25.0, MotionOutcome::Executed, None),
+            (25.0, MotionOutcome::Refused, Some(RefusalCode::OutsideWorkspace)), // 70 mm > 50 mm
+            (-30.0, MotionOutcome::Executed, None),
+        ];
+        let mut id = 0;
+        for (mm, outcome, refusal) in plan {
+            tokio::time::sleep(Duration::from_millis(150)).await; // above the 10 Hz rate limit
+            id += 1;
+            let r = jog(&c, "r1", id, mm, wait).await.expect("the platform answers its controller");
+            assert_eq!((r.outcome, r.refusal), (outcome, refusal), "{mm} mm: {}", r.reason);
+        }
+        let s = state(&c, "r1", wait).await.unwrap();
+        assert_eq!(s.motions_executed, 3, "refused motions did not move");
+        assert!((s.hand_pose.translation[0] - 0.015).abs() < 1e-9, "20 + 25 - 30 mm: {:?}", s.hand_pose);
+        c.close().await.unwrap();
+    });
+}
+
+/// Camera and platform as separate agents, each with its own identity, serve their rig; the
+/// identity of r1's platform cannot serve r2's platform keys (r2's controller gets no answer).
+#[test]
+fn camera_and_platform_identities_serve_only_their_own_rig() {
+    let scratch = Scratch::new("secure-split");
+    let d = Deployment::start(&scratch, "deploy", "mtls");
+    let _platform = Agent::start(&[args(&["platform", "--rig", "r1", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    let _camera = Agent::start(&[args(&["camera", "--rig", "r1", "--driver", "sim"]), d.as_("r1-camera")].concat());
+    let _impostor = Agent::start(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    let mv = args(&["move", "--rig", "r1", "--translate-mm", "10,0,0"]);
+    let out = run(&[mv, d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "move r1 through its own platform identity: {}", describe(&out));
+    // A capture after that motion needs the camera to learn it from the platform (sim/hand).
+    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("r1.png")]), d.as_("r1-controller")].concat(), QUICK);
+    assert!(out.status.success(), "capture after the move: {}", describe(&out));
+    runtime().block_on(async {
+        let r2c = d.session("r2-controller").await;
+        denied("r2's platform served by r1's identity", state(&r2c, "r2", DENIED_WAIT).await);
+        denied("a move of r2 through r1's identity", jog(&r2c, "r2", 1, 10.0, DENIED_WAIT).await);
+        r2c.close().await.unwrap();
+    });
+}

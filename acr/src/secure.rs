@@ -81,7 +81,8 @@ pub fn identities(rigs: &[String]) -> anyhow::Result<Vec<Identity>> {
                 Grant::Serve(vec![camera.clone(), sim.clone()]),
                 Grant::Publish(vec![camera.clone()]),
                 Grant::Ask(vec![platform.clone(), sim.clone()]),
-                Grant::Token(vec![alive("camera")?]),
+                // A simulated camera says "sim" too: controllers then ask it for the truth.
+                Grant::Token(vec![alive("camera")?, alive("sim")?]),
             ],
         });
         out.push(Identity {
