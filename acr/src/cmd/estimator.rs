@@ -21,6 +21,11 @@ pub struct EstimatorArgs {
     /// References kept in the feature cache.
     #[arg(long, default_value_t = AgentConfig::default().cache_capacity)]
     pub cache: usize,
+    /// Threads of OpenCV's parallel loops inside each request (default: OpenCV's, one per core).
+    /// 1 gives the most requests per second when several rigs share this estimator
+    /// (docs/bench.md, `acr bench rigs`); the default gives one rig the shortest iterations.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub opencv_threads: Option<u32>,
     /// ORB instead of SIFT: the documented fast setting.
     #[arg(long)]
     pub fast: bool,
@@ -32,6 +37,7 @@ pub async fn run(zenoh: &ZenohArgs, args: &EstimatorArgs) -> anyhow::Result<Exit
         workers: args.workers,
         queue: args.queue,
         cache_capacity: args.cache,
+        opencv_threads: args.opencv_threads.map(|n| n as usize),
         estimator: if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() },
     };
     let session = zenoh.open().await?;

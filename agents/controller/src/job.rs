@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use acr_protocol::{
     now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Message, Method,
-    MotionCommand, MotionOutcome, MotionResult, Pose, StageTimings, PROTOCOL_VERSION,
+    MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, StageTimings, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -279,7 +279,8 @@ impl<'a, I: RigIo> Job<'a, I> {
     }
 
     /// Sends `command` until the platform answers for its id; a retry reuses the id, so a motion
-    /// whose acknowledgement was lost is not executed twice.
+    /// whose acknowledgement was lost is not executed twice. A refusal ends the job, except one
+    /// for the platform's rate limit, which is retried after the retry delay.
     async fn execute(&mut self, command: MotionCommand) -> Result<(), StopReason> {
         let id = command.id;
         let attempts = self.cfg.max_retries + 1;
@@ -299,6 +300,10 @@ impl<'a, I: RigIo> Job<'a, I> {
                         }
                         info!(rig = %self.rig, motion = id, outcome = ?result.outcome, "motion acknowledged");
                         return Ok(());
+                    }
+                    // Too soon after the previous motion: nothing moved, the same id may go again.
+                    MotionOutcome::Refused if result.refusal == Some(RefusalCode::RateExceeded) => {
+                        last_error = format!("refused (rate_exceeded): {}", result.reason);
                     }
                     MotionOutcome::Refused => return Err(StopReason::MotionRefused { id, reason: result.reason }),
                 },

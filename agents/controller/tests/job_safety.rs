@@ -1,6 +1,6 @@
 //! The job loop's safety rules, checked against the geometry model behind a fault-injecting
 //! rig: stale or failed estimates never lead to a motion, retries are bounded, refusals end the
-//! job, and a lost acknowledgement is resent under the same id.
+//! job (a rate-limit refusal is retried), and a lost acknowledgement is resent under the same id.
 
 use std::collections::VecDeque;
 
@@ -28,6 +28,8 @@ struct Faults {
     always_fail: Option<EstimateFailure>,
     /// Every motion is refused with this reason.
     refuse: Option<String>,
+    /// The next motions are refused by the platform's rate limit (nothing moves).
+    rate_limited: u32,
     /// The next motions execute but their acknowledgement is lost.
     lost_acks: u32,
 }
@@ -102,6 +104,19 @@ impl RigIo for FaultyRig {
                 outcome: MotionOutcome::Refused,
                 refusal: Some(acr_protocol::RefusalCode::OutsideWorkspace),
                 reason,
+                state,
+            });
+        }
+        if self.faults.rate_limited > 0 {
+            self.faults.rate_limited -= 1;
+            let state = self.inner.platform_state();
+            return Ok(MotionResult {
+                v: state.v,
+                rig: state.rig.clone(),
+                id: command.id,
+                outcome: MotionOutcome::Refused,
+                refusal: Some(acr_protocol::RefusalCode::RateExceeded),
+                reason: "too soon".into(),
                 state,
             });
         }
@@ -235,6 +250,18 @@ fn a_refused_motion_ends_the_job_with_the_reason() {
     assert_eq!(rig.last_command, Some(1), "one command was sent");
     assert_eq!((rig.inner.platform_state().motions_executed, report.iterations), (0, 0));
     assert_eq!(rig.inner.statuses.last().map(|s| s.state), Some(JobState::Failed));
+}
+
+/// The rate limit refuses without moving, so the same command goes again after the retry delay.
+#[test]
+fn a_rate_limited_motion_is_resent_under_the_same_id() {
+    let mut rig = FaultyRig::new(Faults { rate_limited: 2, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    let ids: Vec<u64> = rig.inner.commands.iter().map(|c| c.id).collect();
+    assert_eq!(ids.iter().filter(|&&id| id == 1).count(), 1, "motion 1 reached the platform once: {ids:?}");
+    assert_eq!(rig.inner.platform_state().motions_executed, u64::from(report.iterations));
+    assert_eq!(rig.violations, 0);
 }
 
 #[test]

@@ -29,6 +29,11 @@ pub struct AgentConfig {
     pub queue: usize,
     /// References kept (LRU).
     pub cache_capacity: usize,
+    /// Threads of OpenCV's own parallel loops (process-wide). `None` keeps OpenCV's default, one
+    /// per core inside every request: the lowest latency for one rig, but then one request
+    /// already fills the machine and more workers add no throughput. `Some(1)` runs each request
+    /// on its own worker's thread: the most requests per second when several rigs share it.
+    pub opencv_threads: Option<usize>,
     pub estimator: EstimatorConfig,
 }
 
@@ -39,6 +44,7 @@ impl Default for AgentConfig {
             workers: 0,
             queue: 8,
             cache_capacity: 64,
+            opencv_threads: None,
             estimator: EstimatorConfig::default(),
         }
     }
@@ -61,6 +67,10 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
             .unwrap_or(1),
         n => n,
     };
+    if let Some(n) = config.opencv_threads {
+        anyhow::ensure!(n > 0, "opencv threads must be at least 1");
+        opencv::core::set_num_threads(i32::try_from(n)?)?;
+    }
     let cache = Arc::new(ReferenceCache::new(config.cache_capacity));
     let estimator = Arc::new(config.estimator.clone());
     let (tx, rx) = sync_channel::<Job>(config.queue);
@@ -85,7 +95,8 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_protocol::net::declare_alive(session, "estimator", &config.id).await?;
-    info!(id = %config.id, workers, queue = config.queue, "estimator serving");
+    let opencv_threads = opencv::core::get_num_threads()?;
+    info!(id = %config.id, workers, queue = config.queue, opencv_threads, "estimator serving");
     loop {
         let job = tokio::select! {
             q = references.recv_async() => match q {

@@ -59,6 +59,9 @@ pub struct RigsArgs {
     /// Worker threads of the estimator started here (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub workers: usize,
+    /// OpenCV threads inside each request of the estimator started here (default: OpenCV's).
+    #[arg(long)]
+    pub opencv_threads: Option<u32>,
     /// Queue of the estimator started here.
     #[arg(long, default_value_t = acr_estimator::agent::AgentConfig::default().queue)]
     pub queue: usize,
@@ -123,7 +126,11 @@ pub async fn run(zenoh: &ZenohArgs, args: &RigsArgs) -> anyhow::Result<ExitCode>
         let zenohd = find_zenohd(args.zenohd.as_deref())?;
         let router = Router::start(&mut children, &zenohd)?;
         let (workers, queue) = (args.workers.to_string(), args.queue.to_string());
-        let estimator = ["estimator", "--id", ESTIMATOR_ID, "--workers", &workers, "--queue", &queue].map(String::from);
+        let mut estimator: Vec<String> =
+            ["estimator", "--id", ESTIMATOR_ID, "--workers", &workers, "--queue", &queue].map(String::from).into();
+        if let Some(n) = args.opencv_threads {
+            estimator.extend(["--opencv-threads".to_string(), n.to_string()]);
+        }
         children.acr("estimator", &estimator, &router)?;
         let session = router.session().await?;
         wait_alive(&session, &mut children, "estimator", ESTIMATOR_ID).await?;
@@ -138,7 +145,12 @@ pub async fn run(zenoh: &ZenohArgs, args: &RigsArgs) -> anyhow::Result<ExitCode>
         (session, None)
     };
     let estimator = match &router {
-        Some(_) => format!("estimator started here: workers {} (0 = one per core), queue {}", args.workers, args.queue),
+        Some(_) => format!(
+            "estimator started here: workers {} (0 = one per core), queue {}, OpenCV threads per request {}",
+            args.workers,
+            args.queue,
+            args.opencv_threads.map(|n| n.to_string()).unwrap_or_else(|| "default (one per core)".into())
+        ),
         None => format!("estimator of the deployment at {}", zenoh.connect.join(",")),
     };
     println!("rigs: {} cores on this machine; {estimator}", cores());
