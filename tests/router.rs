@@ -271,14 +271,15 @@ fn bench_overhead_runs_the_same_episode_in_both_modes() {
     assert_no_children_left(&o);
 }
 
-/// `acr bench rigs` with 1 and 2 rigs for 5 s each (a debug-build estimate takes well under a
-/// second, so each rig completes several even on a loaded machine): every rig is served.
+/// `acr bench rigs` with 1 and 2 rigs for 10 s each (an estimate of these frames takes about
+/// 0.5-0.8 s on 2 cores, so each rig completes several even while another test of this file
+/// runs beside it): every rig is served.
 #[test]
 fn bench_rigs_serves_every_rig() {
     let scratch = Scratch::new("bench-rigs");
     let report = scratch.path("rigs.json");
     let zenohd = zenohd().to_string_lossy().into_owned();
-    let out = run(&args(&["bench", "rigs", "--rigs", "1,2", "--seconds", "5", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
+    let out = run(&args(&["bench", "rigs", "--rigs", "1,2", "--seconds", "10", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
     assert!(out.status.success(), "bench rigs: {}", describe(&out));
     let r = json(&report);
     assert!(r["cores"].as_u64().unwrap() >= 1, "{r}");
