@@ -126,7 +126,7 @@ fn no_or_wrong_credentials_reach_nothing() {
     // CA, so only the client's identity is wrong): the session is never opened.
     let mut stranger = std::fs::read_to_string(other.join("r1-controller.json5")).unwrap();
     stranger = stranger.replace(&other.join("ca.pem").display().to_string(), &d.dir.join("ca.pem").display().to_string());
-    stranger = stranger.replace(&format!("127.0.0.1:7447"), &format!("127.0.0.1:{}", d.port));
+    stranger = stranger.replace("127.0.0.1:7447", &format!("127.0.0.1:{}", d.port)); // its default port
     let stranger_config = scratch.path("stranger.json5");
     std::fs::write(&stranger_config, stranger).unwrap();
     let attempts: [(&str, Vec<String>); 3] = [

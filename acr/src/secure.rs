@@ -127,9 +127,13 @@ pub fn identities(rigs: &[String]) -> anyhow::Result<Vec<Identity>> {
     Ok(out)
 }
 
+/// Zenoh ACL message types and the flows they are allowed in.
+type Allowed = (&'static [&'static str], &'static [&'static str]);
+
 /// The access-control rules of one grant: (messages, flows) pairs, seen from the router
-/// ("ingress" is what the agent sends to it, "egress" what it forwards to the agent).
-fn rules_of(grant: &Grant) -> (Vec<(&'static [&'static str], &'static [&'static str])>, Vec<String>) {
+/// ("ingress" is what the agent sends to it, "egress" what it forwards to the agent), and the
+/// key expressions they apply to.
+fn rules_of(grant: &Grant) -> (Vec<Allowed>, Vec<String>) {
     const IN: &[&str] = &["ingress"];
     const OUT: &[&str] = &["egress"];
     const BOTH: &[&str] = &["ingress", "egress"];
