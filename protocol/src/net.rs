@@ -258,6 +258,36 @@ pub async fn publish<M: Message>(session: &Session, key: &Key, msg: &M) -> anyho
         .map_err(|e| anyhow::anyhow!("publish on {}: {e}", key.expr()))
 }
 
+/// A publisher of one key that encodes and sends a message only while somebody subscribes to it:
+/// a 1.5 MB frame that nobody watches costs nothing (measured: sending it anyway added 6 ms of
+/// transport and slowed the estimate beside it, `acr bench overhead`). Best effort, like
+/// [`publish`]: a subscriber that has just appeared may miss a message.
+pub struct Feed {
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Feed {
+    pub async fn declare(session: &Session, key: &Key) -> anyhow::Result<Feed> {
+        let publisher = session
+            .declare_publisher(key.expr())
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .await
+            .map_err(|e| anyhow::anyhow!("publisher on {}: {e}", key.expr()))?;
+        Ok(Feed { publisher })
+    }
+
+    /// Publish `msg` if anybody subscribes; whether it was sent.
+    pub async fn publish<M: Message>(&self, msg: &M) -> anyhow::Result<bool> {
+        let key = self.publisher.key_expr();
+        let status = self.publisher.matching_status().await.map_err(|e| anyhow::anyhow!("matching on {key}: {e}"))?;
+        if !status.matching() {
+            return Ok(false);
+        }
+        self.publisher.put(encode(msg)).await.map_err(|e| anyhow::anyhow!("publish on {key}: {e}"))?;
+        Ok(true)
+    }
+}
+
 /// Declare this agent's liveliness token; keep the returned token alive for as long as the agent.
 pub async fn declare_alive(session: &Session, role: &str, id: &str) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
     let key = crate::keys::alive(role, id)?;
@@ -333,5 +363,25 @@ mod tests {
         let mut password = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
         password.insert_json5("transport/auth/usrpwd/dictionary_file", "\"/etc/acr/users.txt\"").unwrap();
         check_exposure(&password).unwrap();
+    }
+
+    /// A feed sends only while a subscriber matches: nothing before one exists, the message once
+    /// one does (within the bound the declaration takes to be seen, here in one session).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_feed_sends_only_while_somebody_subscribes() {
+        let session = ZenohArgs::isolated().open().await.unwrap();
+        let key = crate::keys::platform_state("feed-test").unwrap();
+        let feed = Feed::declare(&session, &key).await.unwrap();
+        let msg = crate::StateRequest { v: crate::PROTOCOL_VERSION, rig: "feed-test".into() };
+        assert!(!feed.publish(&msg).await.unwrap(), "nobody subscribes yet");
+        let subscriber = session.declare_subscriber(key.expr()).await.unwrap();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while !feed.publish(&msg).await.unwrap() {
+            assert!(Instant::now() < deadline, "the subscriber was never matched");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let sample = tokio::time::timeout(Duration::from_secs(5), subscriber.recv_async()).await.unwrap().unwrap();
+        assert_eq!(decode::<crate::StateRequest>(&sample.payload().to_bytes()).unwrap(), msg);
+        session.close().await.unwrap();
     }
 }

@@ -1,6 +1,7 @@
 //! The camera agent: serves `camera/capture` for one rig and publishes every frame on
-//! `camera/frame`. A capture asked for "after motion N" is taken only once the platform has
-//! acknowledged motion N, so no estimate is ever made from a frame older than the last motion.
+//! `camera/frame` while anyone subscribes to it. A capture asked for "after motion N" is taken
+//! only once the platform has acknowledged motion N, so no estimate is ever made from a frame
+//! older than the last motion.
 //! Where acknowledgements come from is a [`MotionAcks`]: the platform in the same process, the
 //! platform's `platform/state` over the network, or none at all.
 
@@ -9,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_protocol::net::{publish, query, reply, reply_err, request};
+use acr_protocol::net::{query, reply, reply_err, request, Feed};
 use acr_protocol::{
     keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, StateRequest,
     PROTOCOL_VERSION,
@@ -146,7 +147,8 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
 ) -> anyhow::Result<()> {
     let rig = lock(&camera).rig.clone();
     let capture_key = keys::camera_capture(&rig)?;
-    let frame_key = keys::camera_frame(&rig)?;
+    // Frames go to monitors and recorders only while one subscribes.
+    let frames = Feed::declare(session, &keys::camera_frame(&rig)?).await?;
     let queryable = session.declare_queryable(capture_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     info!(rig = %rig, key = %capture_key.expr(), "camera serving");
     while let Ok(query) = queryable.recv_async().await {
@@ -173,7 +175,8 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
         match tokio::task::spawn_blocking(move || lock(&cam).capture(acked, req.with_depth)).await? {
             Ok(frame) => {
                 reply(&query, &frame).await?;
-                publish(session, &frame_key, &frame).await?;
+                let sent = frames.publish(&frame).await?;
+                tracing::debug!(rig = %rig, seq = frame.seq, sent, "frame publication");
             }
             Err(e) => reply_err(&query, &AgentError::new(e.to_string())).await?,
         }

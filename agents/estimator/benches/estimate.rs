@@ -1,13 +1,15 @@
 //! Per-stage and end-to-end timings on TUM fr1_desk 0->4 (TUM RGB-D benchmark, Sturm et al.,
-//! IROS 2012, CC BY) at 640x480 and upscaled to 1280x720, for SIFT (default) and ORB (fast).
+//! IROS 2012, CC BY) at 640x480 and upscaled to 1280x720, for SIFT (default) and ORB (fast);
+//! and brute force against FLANN matching of N x N SIFT-like descriptors, side by side.
 
 use std::path::Path;
 
 use acr_estimator::features::detect;
 use acr_estimator::geometry::{solve_pnp, PnpSettings};
 use acr_estimator::io::{load_depth, load_rgb, resize_depth, resize_rgb};
+use acr_estimator::config::Matcher;
 use acr_estimator::matching::match_descriptors;
-use acr_estimator::{estimate, estimate_with_inliers, EstimatorConfig, ReferenceFeatures};
+use acr_estimator::{estimate, estimate_with_inliers, Descriptors, EstimatorConfig, ReferenceFeatures};
 use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
 use criterion::{criterion_group, criterion_main, Criterion};
 
@@ -68,6 +70,7 @@ fn bench(c: &mut Criterion) {
                         &reference.features.descriptors,
                         config.ratio,
                         config.mutual_check,
+                        config.matcher,
                     )
                     .expect("match")
                 })
@@ -89,5 +92,34 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// N pseudo-random 128-float descriptors and a noisy copy: what the matcher sees for N SIFT
+/// keypoints in each image (the sim's textured scenes give about 4000, TUM frames far fewer).
+fn descriptor_pair(rows: usize) -> (Descriptors, Descriptors) {
+    let cols = 128;
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let a: Vec<f32> = (0..rows * cols).map(|_| (next() % 256) as f32).collect();
+    let b: Vec<f32> = a.iter().map(|v| v + (next() % 61) as f32 - 30.0).collect();
+    (Descriptors::Float { cols, data: b }, Descriptors::Float { cols, data: a })
+}
+
+fn matchers(c: &mut Criterion) {
+    let Matcher::Flann { trees, checks, .. } = Matcher::default() else { unreachable!("FLANN is the default") };
+    let always_flann = Matcher::Flann { trees, checks, above: 0 };
+    for rows in [1000, 2000, 3000, 4000] {
+        let (current, reference) = descriptor_pair(rows);
+        for (name, kind) in [("brute force", Matcher::BruteForce), ("flann", always_flann)] {
+            c.bench_function(&format!("match {rows}x{rows}/{name}"), |b| {
+                b.iter(|| match_descriptors(&current, &reference, 0.75, true, kind).expect("match"))
+            });
+        }
+    }
+}
+
+criterion_group!(benches, bench, matchers);
 criterion_main!(benches);

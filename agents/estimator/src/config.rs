@@ -21,6 +21,28 @@ impl Default for Detector {
     }
 }
 
+/// How descriptors are matched.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Matcher {
+    /// Exact nearest neighbours.
+    BruteForce,
+    /// FLANN randomized k-d trees (`trees`, `checks` leaves searched) for float descriptors (SIFT)
+    /// once current x reference keypoints exceed `above`; below that, and for binary (ORB)
+    /// descriptors, brute force. Medians, `cargo bench -p acr-estimator --bench estimate --
+    /// "^match "` (N x N SIFT-like descriptors, mutual check, 2 cores): brute force / FLANN
+    /// 18.6 / 32.1 ms at 1000, 73.7 / 65.9 ms at 2000, 186 / 113 ms at 3000, 323 / 165 ms at
+    /// 4000; hence FLANN above 4 M pairs (2000 x 2000). Approximate, but seeded: a frame always
+    /// gives the same matches.
+    Flann { trees: u32, checks: u32, above: u64 },
+}
+
+impl Default for Matcher {
+    fn default() -> Self {
+        Matcher::Flann { trees: 4, checks: 32, above: 4_000_000 }
+    }
+}
+
 /// Keypoints kept by the default SIFT detector.
 pub const DEFAULT_SIFT_FEATURES: usize = 4000;
 /// Keypoints kept by the fast ORB setting.
@@ -46,6 +68,7 @@ pub struct EstimatorConfig {
     pub ratio: f64,
     /// Keep only matches that are also the best reference-to-current match.
     pub mutual_check: bool,
+    pub matcher: Matcher,
     /// Fewest keypoints per image before an estimate is attempted.
     pub min_features: usize,
     /// Fewest matches after the ratio test (and depth lookup for metric methods).
@@ -91,6 +114,7 @@ impl Default for EstimatorConfig {
             orb_levels: 8,
             ratio: 0.75,
             mutual_check: true,
+            matcher: Matcher::default(),
             min_features: 20,
             min_matches: 20,
             min_inliers: 20,
@@ -172,6 +196,11 @@ impl EstimatorConfig {
                 "depth range [{}, {}] is empty",
                 self.min_depth_m, self.max_depth_m
             ));
+        }
+        if let Matcher::Flann { trees, checks, .. } = self.matcher {
+            if !(1..=64).contains(&trees) || checks == 0 || checks > 1 << 20 {
+                return Err(format!("matcher flann trees = {trees} (1..=64) and checks = {checks} (1..=1048576)"));
+            }
         }
         if self.ransac_iterations == 0 || self.sift_octave_layers == 0 || self.orb_levels == 0 {
             return Err(

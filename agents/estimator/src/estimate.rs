@@ -88,6 +88,7 @@ pub fn estimate_with_inliers(
         &reference.features.descriptors,
         config.ratio,
         config.mutual_check,
+        config.matcher,
     )
     .map_err(internal("matching"))?;
     let pairs = Pairs::new(&current, &reference.features, &matches);

@@ -1,11 +1,19 @@
-//! Descriptor matching: brute force k=2 nearest neighbours with Lowe's ratio test, optionally
-//! kept only when the match is also the reference keypoint's best (mutual check).
+//! Descriptor matching: k=2 nearest neighbours with Lowe's ratio test, optionally kept only when
+//! the match is also the reference keypoint's best (mutual check). Many float (SIFT) descriptors
+//! go through FLANN's randomized k-d trees by default, fewer and binary (ORB) ones through brute
+//! force.
 
-use opencv::core::{no_array, DMatch, Vector, NORM_HAMMING, NORM_L2};
-use opencv::features2d::BFMatcher;
+use opencv::core::{no_array, DMatch, Ptr, Vector, NORM_HAMMING, NORM_L2};
+use opencv::features2d::{BFMatcher, DescriptorMatcher, FlannBasedMatcher};
+use opencv::flann::{IndexParams, KDTreeIndexParams, SearchParams};
 use opencv::prelude::*;
 
+use crate::config::Matcher;
 use crate::features::Descriptors;
+
+/// Seed of OpenCV's per-thread random generator before each FLANN match, so that the randomized
+/// trees, and the estimate, depend on the images only (a replayed job gives the same estimates).
+const FLANN_SEED: i32 = 0x0ac2;
 
 /// A putative correspondence: index into the current and the reference keypoints.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,6 +30,7 @@ pub fn match_descriptors(
     reference: &Descriptors,
     ratio: f64,
     mutual_check: bool,
+    kind: Matcher,
 ) -> opencv::Result<Vec<Match>> {
     let norm = match (current, reference) {
         (Descriptors::Float { .. }, Descriptors::Float { .. }) => NORM_L2,
@@ -36,7 +45,17 @@ pub fn match_descriptors(
     if current.rows() == 0 || reference.rows() == 0 {
         return Ok(Vec::new());
     }
-    let matcher = BFMatcher::create(norm, false)?;
+    let matcher: Ptr<DescriptorMatcher> = match kind {
+        Matcher::Flann { trees, checks, above }
+            if norm == NORM_L2 && (current.rows() as u64).saturating_mul(reference.rows() as u64) > above =>
+        {
+            opencv::core::set_rng_seed(FLANN_SEED)?;
+            let index: Ptr<IndexParams> = Ptr::new(KDTreeIndexParams::new(trees as i32)?).into();
+            let search = Ptr::new(SearchParams::new_1(checks as i32, 0.0, true)?);
+            Ptr::new(FlannBasedMatcher::new(&index, &search)?).into()
+        }
+        _ => BFMatcher::create(norm, false)?.into(),
+    };
     let mut knn = Vector::<Vector<DMatch>>::new();
     current.with_mat(|cur| {
         reference
@@ -71,4 +90,74 @@ pub fn match_descriptors(
         matches.retain(|m| best_current.get(m.reference) == Some(&m.current));
     }
     Ok(matches)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 1500 SIFT-like descriptors (128 values in 0..255, a fixed pseudo-random sequence) and the
+    /// same ones in another order with uniform noise of +-`noise`, as a second view of the same
+    /// keypoints would give.
+    fn pair(noise: u64) -> (Descriptors, Descriptors, Vec<usize>) {
+        let (rows, cols) = (1500usize, 128usize);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let reference: Vec<f32> = (0..rows * cols).map(|_| (next() % 256) as f32).collect();
+        let order: Vec<usize> = (0..rows).rev().collect(); // current row i is reference row order[i]
+        let mut current = Vec::with_capacity(rows * cols);
+        for &r in &order {
+            current.extend(
+                reference[r * cols..(r + 1) * cols].iter().map(|v| v + (next() % (2 * noise + 1)) as f32 - noise as f32),
+            );
+        }
+        (Descriptors::Float { cols, data: current }, Descriptors::Float { cols, data: reference }, order)
+    }
+
+    #[test]
+    fn flann_finds_what_brute_force_finds() {
+        let (current, reference, order) = pair(4);
+        let exact = match_descriptors(&current, &reference, 0.75, true, Matcher::BruteForce).unwrap();
+        assert_eq!(exact.len(), order.len(), "distinct descriptors all match exactly");
+        assert!(exact.iter().all(|m| order[m.current] == m.reference));
+        let flann = ALWAYS_FLANN;
+        let approx = match_descriptors(&current, &reference, 0.75, true, flann).unwrap();
+        // Approximate search may miss a neighbour, but what it returns must be right, and 32
+        // checks over 4 trees find nearly all of these well-separated neighbours.
+        assert!(approx.iter().all(|m| order[m.current] == m.reference), "no wrong match");
+        assert!(approx.len() * 100 >= exact.len() * 95, "{} of {}", approx.len(), exact.len());
+    }
+
+    /// The default trees and checks, used whatever the keypoint counts.
+    const ALWAYS_FLANN: Matcher = Matcher::Flann { trees: 4, checks: 32, above: 0 };
+
+    /// Descriptor noise at which 32 checks over 4 trees miss a few percent of the neighbours.
+    const PAIR_NOISE: u64 = 90;
+
+    /// Noisy enough that the approximate search misses some neighbours: which ones depends on
+    /// the random trees, and the trees only on the seed, so every run finds the same matches.
+    #[test]
+    fn flann_matches_repeat_themselves() {
+        let (current, reference, _) = pair(PAIR_NOISE);
+        let first = match_descriptors(&current, &reference, 0.9, false, ALWAYS_FLANN).unwrap();
+        let exact = match_descriptors(&current, &reference, 0.9, false, Matcher::BruteForce).unwrap();
+        assert!(first.len() < exact.len(), "the search must miss some for this test to mean anything");
+        for run in 0..4 {
+            let again = match_descriptors(&current, &reference, 0.9, false, ALWAYS_FLANN).unwrap();
+            assert!(again == first, "run {run}: {} matches, the first run {}", again.len(), first.len());
+        }
+    }
+
+    #[test]
+    fn few_keypoints_are_matched_exactly_by_default() {
+        let (current, reference, _) = pair(PAIR_NOISE);
+        // 1500 x 1500 pairs is below the default threshold: brute force, exact.
+        let default = match_descriptors(&current, &reference, 0.9, false, Matcher::default()).unwrap();
+        assert_eq!(default, match_descriptors(&current, &reference, 0.9, false, Matcher::BruteForce).unwrap());
+    }
 }
