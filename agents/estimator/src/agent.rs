@@ -30,9 +30,10 @@ pub struct AgentConfig {
     /// References kept (LRU).
     pub cache_capacity: usize,
     /// Threads of OpenCV's own parallel loops (process-wide). `None` keeps OpenCV's default, one
-    /// per core inside every request: the lowest latency for one rig, but then one request
-    /// already fills the machine and more workers add no throughput. `Some(1)` runs each request
-    /// on its own worker's thread: the most requests per second when several rigs share it.
+    /// per core inside every request: the lowest latency for one rig, but one request then keeps
+    /// more than one core busy and more workers add less throughput. `Some(1)` runs each request
+    /// on its own worker's thread: the most requests per second when several rigs share it
+    /// (docs/bench.md, `acr bench rigs`).
     pub opencv_threads: Option<usize>,
     pub estimator: EstimatorConfig,
 }
