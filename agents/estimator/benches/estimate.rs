@@ -8,8 +8,8 @@ use acr_estimator::features::detect;
 use acr_estimator::geometry::{solve_pnp, PnpSettings};
 use acr_estimator::io::{load_depth, load_rgb, resize_depth, resize_rgb};
 use acr_estimator::config::Matcher;
-use acr_estimator::matching::match_descriptors;
-use acr_estimator::{estimate, estimate_with_inliers, Descriptors, EstimatorConfig, ReferenceFeatures};
+use acr_estimator::matching::{descriptor_pair, match_descriptors};
+use acr_estimator::{estimate, estimate_with_inliers, EstimatorConfig, ReferenceFeatures};
 use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
 use criterion::{criterion_group, criterion_main, Criterion};
 
@@ -92,27 +92,12 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-/// N pseudo-random 128-float descriptors and a noisy copy: what the matcher sees for N SIFT
-/// keypoints in each image (the sim's textured scenes give about 4000, TUM frames far fewer).
-fn descriptor_pair(rows: usize) -> (Descriptors, Descriptors) {
-    let cols = 128;
-    let mut state = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        state
-    };
-    let a: Vec<f32> = (0..rows * cols).map(|_| (next() % 256) as f32).collect();
-    let b: Vec<f32> = a.iter().map(|v| v + (next() % 61) as f32 - 30.0).collect();
-    (Descriptors::Float { cols, data: b }, Descriptors::Float { cols, data: a })
-}
-
 fn matchers(c: &mut Criterion) {
     let Matcher::Flann { trees, checks, .. } = Matcher::default() else { unreachable!("FLANN is the default") };
     let always_flann = Matcher::Flann { trees, checks, above: 0 };
     for rows in [1000, 2000, 3000, 4000] {
-        let (current, reference) = descriptor_pair(rows);
+        // N SIFT keypoints per image: the sim's textured scenes give about 4000, TUM far fewer.
+        let (current, reference) = descriptor_pair(rows, 30);
         for (name, kind) in [("brute force", Matcher::BruteForce), ("flann", always_flann)] {
             c.bench_function(&format!("match {rows}x{rows}/{name}"), |b| {
                 b.iter(|| match_descriptors(&current, &reference, 0.75, true, kind).expect("match"))

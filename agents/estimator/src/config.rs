@@ -31,9 +31,9 @@ pub enum Matcher {
     /// once current x reference keypoints exceed `above`; below that, and for binary (ORB)
     /// descriptors, brute force. Medians, `cargo bench -p acr-estimator --bench estimate --
     /// "^match "` (N x N SIFT-like descriptors, mutual check, 2 cores): brute force / FLANN
-    /// 18.6 / 32.1 ms at 1000, 73.7 / 65.9 ms at 2000, 186 / 113 ms at 3000, 323 / 165 ms at
-    /// 4000; hence FLANN above 4 M pairs (2000 x 2000). Approximate, but seeded: a frame always
-    /// gives the same matches.
+    /// 16.1 / 31.0 ms at 1000, 104 / 68 ms at 2000, 183 / 138 ms at 3000, 365 / 157 ms at 4000
+    /// (another run: 18.6 / 32.1, 73.7 / 65.9, 186 / 113, 323 / 165); hence FLANN above 4 M
+    /// pairs (2000 x 2000). Approximate, but seeded: a frame always gives the same matches.
     Flann { trees: u32, checks: u32, above: u64 },
 }
 

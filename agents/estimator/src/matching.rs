@@ -92,31 +92,37 @@ pub fn match_descriptors(
     Ok(matches)
 }
 
+/// `rows` SIFT-like descriptors (128 values in 0..255 from a fixed pseudo-random sequence) as the
+/// reference, and the same ones in reverse order with uniform noise of +-`noise` as the current
+/// image, as a second view of the same keypoints would give: (current, reference). For tests and
+/// benchmarks of the matchers.
+#[doc(hidden)]
+pub fn descriptor_pair(rows: usize, noise: u64) -> (Descriptors, Descriptors) {
+    let cols = 128;
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let reference: Vec<f32> = (0..rows * cols).map(|_| (next() % 256) as f32).collect();
+    let mut current = Vec::with_capacity(rows * cols);
+    for r in (0..rows).rev() {
+        let row = &reference[r * cols..(r + 1) * cols];
+        current.extend(row.iter().map(|v| v + (next() % (2 * noise + 1)) as f32 - noise as f32));
+    }
+    (Descriptors::Float { cols, data: current }, Descriptors::Float { cols, data: reference })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// 1500 SIFT-like descriptors (128 values in 0..255, a fixed pseudo-random sequence) and the
-    /// same ones in another order with uniform noise of +-`noise`, as a second view of the same
-    /// keypoints would give.
+    /// 1500 descriptors; current row i is reference row `order[i]`.
     fn pair(noise: u64) -> (Descriptors, Descriptors, Vec<usize>) {
-        let (rows, cols) = (1500usize, 128usize);
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
-        let reference: Vec<f32> = (0..rows * cols).map(|_| (next() % 256) as f32).collect();
-        let order: Vec<usize> = (0..rows).rev().collect(); // current row i is reference row order[i]
-        let mut current = Vec::with_capacity(rows * cols);
-        for &r in &order {
-            current.extend(
-                reference[r * cols..(r + 1) * cols].iter().map(|v| v + (next() % (2 * noise + 1)) as f32 - noise as f32),
-            );
-        }
-        (Descriptors::Float { cols, data: current }, Descriptors::Float { cols, data: reference }, order)
+        let (current, reference) = descriptor_pair(1500, noise);
+        (current, reference, (0..1500).rev().collect())
     }
 
     #[test]
