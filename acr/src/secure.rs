@@ -40,7 +40,7 @@ pub struct Plan {
     /// first one goes into the agents' `connect` endpoint.
     pub router_hosts: Vec<String>,
     pub port: u16,
-    /// The address `zenohd` listens on.
+    /// The address `zenohd` listens on (IPv6 without brackets).
     pub listen: String,
     /// Where the files will live on the machines that use them (paths inside the configurations).
     pub install_dir: PathBuf,
@@ -216,7 +216,7 @@ pub fn generate(plan: &Plan, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     });
     let mut router = json!({
         "mode": "router",
-        "listen": { "endpoints": [format!("tls/{}:{}", plan.listen, plan.port)] },
+        "listen": { "endpoints": [format!("tls/{}:{}", host_for_endpoint(&plan.listen), plan.port)] },
         "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
         "transport": { "link": { "tls": Value::Null } },
         "access_control": access_control(&ids, plan.auth),

@@ -300,10 +300,19 @@ pub async fn declare_alive(session: &Session, role: &str, id: &str) -> anyhow::R
 
 /// Whether at least one agent of `role` is alive.
 pub async fn any_alive(session: &Session, role: &str, timeout: Duration) -> anyhow::Result<bool> {
-    let pattern = crate::keys::alive_role_pattern(role)?;
+    alive_on(session, &crate::keys::alive_role_pattern(role)?, timeout).await
+}
+
+/// Whether agent `role`/`id` is alive.
+pub async fn is_alive(session: &Session, role: &str, id: &str, timeout: Duration) -> anyhow::Result<bool> {
+    alive_on(session, &crate::keys::alive(role, id)?.expr(), timeout).await
+}
+
+/// Whether a liveliness token matches `pattern`, waiting at most `timeout` for one.
+async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> anyhow::Result<bool> {
     let replies = session
         .liveliness()
-        .get(&pattern)
+        .get(pattern)
         .timeout(timeout)
         .await
         .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;

@@ -63,20 +63,11 @@ impl Lab {
     }
 
     /// One episode on a fresh sim rig: reference, perturbation, relocalization.
-    pub async fn episode(
-        &self,
-        rig: &str,
-        config: RigConfig,
-        perturbation: &Perturbation,
-        job: &JobArgs,
-        reference_out: Option<&Path>,
-        watch: &Watch,
-        profiles: Profiles,
-    ) -> anyhow::Result<Outcome> {
+    pub async fn episode(&self, rig: &str, config: RigConfig, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
         let session = self.session.clone();
         let id = rig.to_string();
         let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
-        let outcome = run_episode(&self.session, rig, perturbation, job, reference_out, watch, profiles).await;
+        let outcome = run_episode(&self.session, rig, plan).await;
         // Wait until the rig's services are really gone, so the next episode cannot meet them.
         sim.abort();
         let _ = sim.await;
@@ -89,15 +80,18 @@ impl Lab {
     }
 }
 
-async fn run_episode(
-    session: &Session,
-    rig: &str,
-    perturbation: &Perturbation,
-    job: &JobArgs,
-    reference_out: Option<&Path>,
-    watch: &Watch,
-    profiles: Profiles,
-) -> anyhow::Result<Outcome> {
+/// What one episode does once its rig is up.
+pub struct EpisodePlan<'a> {
+    pub perturbation: &'a Perturbation,
+    pub job: &'a JobArgs,
+    /// Where to save the reference image, if anywhere.
+    pub reference_out: Option<&'a Path>,
+    pub watch: &'a Watch,
+    pub profiles: Profiles,
+}
+
+async fn run_episode(session: &Session, rig: &str, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
+    let EpisodePlan { perturbation, job, reference_out, watch, profiles } = *plan;
     let timeouts = Timeouts::default();
     let reference = capture_frame(session, rig, false, &timeouts).await?;
     if let Some(path) = reference_out {
@@ -120,7 +114,14 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
     let lab = Lab::start().await?;
     let reference = args.out.join("reference.png");
-    let outcome = lab.episode(DEMO_RIG, args.rig.config(0)?, &args.perturbation, &args.job, Some(&reference), &watch, Profiles::Use).await;
+    let plan = EpisodePlan {
+        perturbation: &args.perturbation,
+        job: &args.job,
+        reference_out: Some(&reference),
+        watch: &watch,
+        profiles: Profiles::Use,
+    };
+    let outcome = lab.episode(DEMO_RIG, args.rig.config(0)?, &plan).await;
     lab.close().await?;
     finish_recording(recording, args.record.as_deref())?;
     let outcome = outcome?;

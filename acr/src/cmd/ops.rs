@@ -51,7 +51,6 @@ pub fn run(args: &OpsArgs) -> anyhow::Result<ExitCode> {
     let listen = match &s.listen {
         Some(l) => l.clone(),
         None => match s.router_hosts[0].parse::<std::net::IpAddr>() {
-            Ok(std::net::IpAddr::V6(a)) => format!("[{a}]"),
             Ok(a) => a.to_string(),
             Err(_) => anyhow::bail!("--router-host {:?} is a name: give the address to listen on with --listen", s.router_hosts[0]),
         },

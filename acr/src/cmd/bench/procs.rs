@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use acr_protocol::keys;
 use acr_protocol::net::ZenohArgs;
 use anyhow::Context;
 use zenoh::Session;
@@ -145,12 +144,10 @@ pub fn find_zenohd(given: Option<&Path>) -> anyhow::Result<PathBuf> {
 
 /// Wait until agent `role`/`id` has declared its liveliness token, failing early if a child died.
 pub async fn wait_alive(session: &Session, children: &mut Children, role: &str, id: &str) -> anyhow::Result<()> {
-    let key = keys::alive(role, id)?.expr();
     let deadline = Instant::now() + START_LIMIT;
     loop {
         children.check()?;
-        let replies = session.liveliness().get(&key).timeout(Duration::from_millis(500)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-        if replies.recv_async().await.is_ok() {
+        if acr_protocol::net::is_alive(session, role, id, Duration::from_millis(500)).await? {
             return Ok(());
         }
         if Instant::now() > deadline {

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::median;
-use crate::cmd::demo::{Lab, Perturbation};
+use crate::cmd::demo::{EpisodePlan, Lab, Perturbation};
 use crate::cmd::relocalize::{write_json_value, JobArgs, Profiles, Watch};
 use crate::cmd::sim::RigArgs;
 use crate::report::{write_bench_plot, EpisodePoint};
@@ -138,7 +138,9 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
             };
             let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
-            let o = lab.episode(&format!("bench{}", episodes.len()), rig.config(0)?, &p, &job, None, &Watch::default(), Profiles::Ignore).await?;
+            let watch = Watch::default();
+            let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch, profiles: Profiles::Ignore };
+            let o = lab.episode(&format!("bench{}", episodes.len()), rig.config(0)?, &plan).await?;
             bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
