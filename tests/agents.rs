@@ -58,7 +58,10 @@ fn split_sim_camera_and_platform_relocalize_through_zenohd() {
     assert_eq!(s["converged"], true, "{s}");
     let iterations = s["iterations"].as_u64().unwrap();
     assert!((1..=8).contains(&iterations), "ACR-D took {iterations} iterations (paper: 4-7)");
-    assert!(s["final_error_mm"].as_f64().expect("true error from the split camera's sim/truth") < MAX_FINAL_ERROR_MM, "{s}");
+    assert!(
+        s["final_error_mm"].as_f64().expect("true error from the split camera's sim/truth") < MAX_FINAL_ERROR_MM,
+        "{s}"
+    );
     assert!(s["final_error_deg"].as_f64().unwrap() < MAX_FINAL_ERROR_DEG, "{s}");
 
     let client = Client::connect(port);
@@ -192,7 +195,11 @@ fn limits_from_a_rig_config_refuse_with_typed_codes_and_nothing_moves() {
     ] {
         let bad = scratch.path(name);
         std::fs::write(&bad, text).unwrap();
-        let out = run(&[args(&["platform", "--rig", "l2", "--driver", "sim", "--rig-config", &bad]), listen(free_port())].concat(), QUICK);
+        let out = run(
+            &[args(&["platform", "--rig", "l2", "--driver", "sim", "--rig-config", &bad]), listen(free_port())]
+                .concat(),
+            QUICK,
+        );
         assert!(!out.status.success(), "{name}: {}", describe(&out));
         assert!(String::from_utf8_lossy(&out.stderr).contains(field), "{name}: {}", describe(&out));
     }

@@ -138,46 +138,82 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
     // Reference and current frame from an in-process sim rig, 2 degrees / 20 mm apart.
     let mut rig = acr_sim::Rig::new(acr_sim::RigConfig { seed: 3, ..Default::default() }).unwrap();
     let (rgb, _) = rig.capture(false);
-    rig.execute(&nalgebra::Isometry3::new(nalgebra::Vector3::new(0.02, 0.0, 0.0), nalgebra::Vector3::y() * 2f64.to_radians()));
+    rig.execute(&nalgebra::Isometry3::new(
+        nalgebra::Vector3::new(0.02, 0.0, 0.0),
+        nalgebra::Vector3::y() * 2f64.to_radians(),
+    ));
     let (cur_rgb, cur_depth) = rig.capture(true);
     let intrinsics = rig.intrinsics().clone();
 
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     rt.block_on(async {
-        let client = ZenohArgs { connect: connect(port)[1..2].to_vec(), no_multicast_scouting: true, mode: Some("client".into()), ..Default::default() };
+        let client = ZenohArgs {
+            connect: connect(port)[1..2].to_vec(),
+            no_multicast_scouting: true,
+            mode: Some("client".into()),
+            ..Default::default()
+        };
         let session = client.open().await.unwrap();
         let timeout = Duration::from_secs(30);
         let estimate_key = keys::estimator_estimate();
 
         // Garbage bytes on the estimate key.
-        let replies = session.get(estimate_key.expr()).payload(vec![0xde, 0xad, 0xbe, 0xef]).timeout(timeout).await.unwrap();
-        let reply = tokio::time::timeout(timeout, replies.recv_async()).await.expect("a reply in time").expect("a reply");
+        let replies =
+            session.get(estimate_key.expr()).payload(vec![0xde, 0xad, 0xbe, 0xef]).timeout(timeout).await.unwrap();
+        let reply =
+            tokio::time::timeout(timeout, replies.recv_async()).await.expect("a reply in time").expect("a reply");
         let err = reply.result().expect_err("garbage is refused");
         let err: EstimateError = decode(&err.payload().to_bytes()).expect("a typed error");
         assert_eq!(err.code, EstimateErrorCode::InvalidFrame, "{err}");
 
         // A frame against a reference that was never registered.
         let frame = Frame {
-            v: PROTOCOL_VERSION, rig: "x".into(), seq: 1, stamp_ns: 0, after_motion: 0,
-            intrinsics: intrinsics.clone(), rgb: rgb.clone(), depth: None,
+            v: PROTOCOL_VERSION,
+            rig: "x".into(),
+            seq: 1,
+            stamp_ns: 0,
+            after_motion: 0,
+            intrinsics: intrinsics.clone(),
+            rgb: rgb.clone(),
+            depth: None,
         };
-        let unknown = EstimateRequest { v: PROTOCOL_VERSION, reference: "0".repeat(64), method: Method::Epnp, frame: frame.clone() };
+        let unknown = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: "0".repeat(64),
+            method: Method::Epnp,
+            frame: frame.clone(),
+        };
         let r = query::<_, Estimate, EstimateError>(&session, &estimate_key, &unknown, timeout).await.unwrap();
         assert_eq!(r.unwrap_err().code, EstimateErrorCode::UnknownReference);
 
         // Register the view, then ask for EPnP on a frame without depth: no_depth, never a pose.
         let hash = reference_hash(&intrinsics, &rgb);
         let reg = ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: rgb };
-        let r = query::<_, ReferenceRegistered, EstimateError>(&session, &keys::estimator_reference(&hash).unwrap(), &reg, timeout).await.unwrap();
+        let r = query::<_, ReferenceRegistered, EstimateError>(
+            &session,
+            &keys::estimator_reference(&hash).unwrap(),
+            &reg,
+            timeout,
+        )
+        .await
+        .unwrap();
         assert!(r.expect("registered").features > 100);
-        let no_depth = EstimateRequest { v: PROTOCOL_VERSION, reference: hash.clone(), method: Method::Epnp, frame: frame.clone() };
+        let no_depth = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: hash.clone(),
+            method: Method::Epnp,
+            frame: frame.clone(),
+        };
         let r = query::<_, Estimate, EstimateError>(&session, &estimate_key, &no_depth, timeout).await.unwrap();
         assert_eq!(r.unwrap_err().code, EstimateErrorCode::NoDepth);
 
         // Still serving: a proper RGB-D frame gets an estimate.
         let good = Frame { seq: 2, rgb: cur_rgb, depth: cur_depth, ..frame };
         let ok = EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: Method::Epnp, frame: good };
-        let e = query::<_, Estimate, EstimateError>(&session, &estimate_key, &ok, timeout).await.unwrap().expect("an estimate");
+        let e = query::<_, Estimate, EstimateError>(&session, &estimate_key, &ok, timeout)
+            .await
+            .unwrap()
+            .expect("an estimate");
         assert!(e.inliers >= 20 && e.afd_px > 1.0, "a 2 degree / 20 mm move is seen: {e:?}");
         session.close().await.unwrap();
     });
@@ -192,7 +228,8 @@ fn acr_dx_converges_at_seventy_five_degrees_and_its_profile_shortens_the_next_jo
     let profiles = scratch.path("profiles");
     let run_job = |name: &str| {
         let dir = scratch.path(name);
-        let a = args(&["demo", "--out", &dir, "--strategy", "acr-dx", "--hand-eye-deg", "75", "--profile-dir", &profiles]);
+        let a =
+            args(&["demo", "--out", &dir, "--strategy", "acr-dx", "--hand-eye-deg", "75", "--profile-dir", &profiles]);
         let out = run(&a, JOB_LIMIT);
         assert!(out.status.success(), "{name}: {}", describe(&out));
         json(&format!("{dir}/summary.json"))

@@ -212,7 +212,10 @@ fn killed_recorder_leaves_a_readable_prefix_and_sigint_closes_cleanly() {
     std::thread::sleep(Duration::from_secs(1));
     let captures = 2;
     for i in 0..captures {
-        let out = run(&[args(&["capture", "--rig", "k1", "--out", &scratch.path(&format!("c{i}.png"))]), connect(port)].concat(), QUICK);
+        let out = run(
+            &[args(&["capture", "--rig", "k1", "--out", &scratch.path(&format!("c{i}.png"))]), connect(port)].concat(),
+            QUICK,
+        );
         assert!(out.status.success(), "capture: {}", describe(&out));
     }
     let out = run(&[args(&["move", "--rig", "k1", "--translate-mm", "10,0,0"]), connect(port)].concat(), QUICK);
@@ -282,7 +285,8 @@ fn replayed_frames_give_the_recorded_estimates() {
         let deadline = Instant::now() + QUICK;
         while replayed.len() < frames.len() {
             let left = deadline.saturating_duration_since(Instant::now());
-            let sample = tokio::time::timeout(left, subscriber.recv_async()).await.expect("replayed frames in time").unwrap();
+            let sample =
+                tokio::time::timeout(left, subscriber.recv_async()).await.expect("replayed frames in time").unwrap();
             if sample.key_expr().as_str().ends_with("camera/capture") {
                 replayed.push(sample.payload().to_bytes().into_owned());
             }
@@ -292,7 +296,12 @@ fn replayed_frames_give_the_recorded_estimates() {
         for bytes in &replayed {
             let frame: Frame = decode(bytes).unwrap();
             let recorded = &estimates[&frame.seq];
-            let request = EstimateRequest { v: PROTOCOL_VERSION, reference: registration.hash.clone(), method: recorded.method, frame };
+            let request = EstimateRequest {
+                v: PROTOCOL_VERSION,
+                reference: registration.hash.clone(),
+                method: recorded.method,
+                frame,
+            };
             let again = query::<_, Estimate, EstimateError>(&session, &keys::estimator_estimate(), &request, timeout)
                 .await
                 .unwrap()

@@ -23,7 +23,9 @@ fn two_rigs_share_one_estimator_through_zenohd() {
     let z = client_of(port);
     let _sims: Vec<Agent> = [("r1", "desk", "11"), ("r2", "wall", "12")]
         .iter()
-        .map(|(rig, scene, seed)| Agent::start(&[args(&["sim", "--rig", rig, "--scene", scene, "--seed", seed]), z.clone()].concat()))
+        .map(|(rig, scene, seed)| {
+            Agent::start(&[args(&["sim", "--rig", rig, "--scene", scene, "--seed", seed]), z.clone()].concat())
+        })
         .collect();
     let _estimator = Agent::start(&[args(&["estimator", "--id", "shared"]), z.clone()].concat());
     let scratch = Scratch::new("two-rigs");
@@ -43,7 +45,10 @@ fn two_rigs_share_one_estimator_through_zenohd() {
         .map(|rig| {
             let summary = scratch.path(&format!("{rig}.json"));
             let reference = scratch.path(&format!("{rig}.png"));
-            let child = spawn(&[args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()].concat());
+            let child = spawn(
+                &[args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()]
+                    .concat(),
+            );
             (rig.to_string(), summary, child)
         })
         .collect();
@@ -77,7 +82,9 @@ fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let job = spawn(&[args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
+    let job = spawn(
+        &[args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat(),
+    );
     // Let the job register and run its first iterations on e1, then swap estimators.
     std::thread::sleep(Duration::from_secs(2));
     let _second = Agent::start(&[args(&["estimator", "--id", "second"]), z.clone()].concat());
@@ -112,7 +119,9 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
         Impairment { delay: Duration::from_millis(20), jitter: Duration::from_millis(10), bytes_per_s: 50e6 / 8.0 },
     );
     let z = client_of(router_port);
-    let _sim = Agent::start(&[args(&["sim", "--rig", "w1", "--scene", "desk", "--seed", "31"]), client_of(relay_port)].concat());
+    let _sim = Agent::start(
+        &[args(&["sim", "--rig", "w1", "--scene", "desk", "--seed", "31"]), client_of(relay_port)].concat(),
+    );
     let _estimator = Agent::start(&[args(&["estimator", "--id", "ws"]), z.clone()].concat());
     let scratch = Scratch::new("impaired");
     let reference = scratch.path("ref.png");
@@ -123,7 +132,9 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let mut job = Watched::start(&[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat());
+    let mut job = Watched::start(
+        &[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat(),
+    );
     std::thread::sleep(Duration::from_secs(2));
     relay.cut(true);
     let cut = Instant::now();
@@ -156,7 +167,15 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     let net = Netns::up();
     let acr = Path::new(env!("CARGO_BIN_EXE_acr"));
     let spawn = |host: &str, program: &Path, a: &[String]| {
-        Guard(net.command(host, program).args(a).env("ACR_LOG", "warn").stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().expect("spawn"))
+        Guard(
+            net.command(host, program)
+                .args(a)
+                .env("ACR_LOG", "warn")
+                .stdout(Stdio::null())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .expect("spawn"),
+        )
     };
     let _router = spawn("router", &zenohd(), &args(&["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]));
     net.wait_for("rig", "10.77.0.1", 7447);
@@ -167,7 +186,14 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     let _estimator = spawn("ws", acr, &[args(&["estimator", "--id", "ws"]), ws_z.clone()].concat());
     let scratch = Scratch::new("netns");
     let ws_run = |a: Vec<String>| {
-        let child = net.command("ws", acr).args(&a).env("ACR_LOG", "warn").stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        let child = net
+            .command("ws", acr)
+            .args(&a)
+            .env("ACR_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
         child
     };
     let wait = |child: Child| finish(child, JOB_LIMIT);
@@ -179,7 +205,9 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     assert!(out.status.success(), "move: {}", describe(&out));
 
     let summary = scratch.path("summary.json");
-    let job = ws_run([args(&["relocalize", "--rig", "n1", "--reference", &reference, "--json", &summary]), ws_z.clone()].concat());
+    let job = ws_run(
+        [args(&["relocalize", "--rig", "n1", "--reference", &reference, "--json", &summary]), ws_z.clone()].concat(),
+    );
     std::thread::sleep(Duration::from_secs(2));
     net.cut(true);
     std::thread::sleep(Duration::from_secs(5));
@@ -206,7 +234,8 @@ fn a_controller_daemon_runs_a_job_it_is_handed() {
     let _sim = Agent::start(&[args(&["sim", "--rig", "d1", "--scene", "desk", "--seed", "61"]), z.clone()].concat());
     let _estimator = Agent::start(&[args(&["estimator", "--id", "de"]), z.clone()].concat());
     let profiles = scratch.path("profiles");
-    let _controller = Agent::start(&[args(&["controller", "--rig", "d1", "--profile-dir", &profiles]), z.clone()].concat());
+    let _controller =
+        Agent::start(&[args(&["controller", "--rig", "d1", "--profile-dir", &profiles]), z.clone()].concat());
     let reference = scratch.path("ref.png");
     let out = run(&[args(&["capture", "--rig", "d1", "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
     assert!(out.status.success(), "capture: {}", describe(&out));
@@ -255,7 +284,8 @@ fn bench_overhead_runs_the_same_episode_in_both_modes() {
     let out = run(&args(&["bench", "overhead", "--episodes", "1", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
     assert!(out.status.success(), "bench overhead: {}", describe(&out));
     let o = json(&report);
-    for field in ["cores", "local", "distributed", "overhead_ms", "overhead_pct_of_compute", "same_episode", "episodes"] {
+    for field in ["cores", "local", "distributed", "overhead_ms", "overhead_pct_of_compute", "same_episode", "episodes"]
+    {
         assert!(o.get(field).is_some(), "no {field} in {o}");
     }
     for mode in ["local", "distributed"] {
@@ -279,14 +309,18 @@ fn bench_rigs_serves_every_rig() {
     let scratch = Scratch::new("bench-rigs");
     let report = scratch.path("rigs.json");
     let zenohd = zenohd().to_string_lossy().into_owned();
-    let out = run(&args(&["bench", "rigs", "--rigs", "1,2", "--seconds", "10", "--zenohd", &zenohd, "--json", &report]), JOB_LIMIT);
+    let out = run(
+        &args(&["bench", "rigs", "--rigs", "1,2", "--seconds", "10", "--zenohd", &zenohd, "--json", &report]),
+        JOB_LIMIT,
+    );
     assert!(out.status.success(), "bench rigs: {}", describe(&out));
     let r = json(&report);
     assert!(r["cores"].as_u64().unwrap() >= 1, "{r}");
     let runs = r["runs"].as_array().expect("runs");
     assert_eq!(runs.iter().map(|x| x["rigs"].as_u64().unwrap()).collect::<Vec<_>>(), [1, 2], "{r}");
     for run in runs {
-        for field in ["completed", "requests_per_s", "min_share_over_mean", "busy", "per_rig", "throughput_vs_one_rig"] {
+        for field in ["completed", "requests_per_s", "min_share_over_mean", "busy", "per_rig", "throughput_vs_one_rig"]
+        {
             assert!(run.get(field).is_some(), "no {field} in {run}");
         }
         let per_rig = run["per_rig"].as_array().unwrap();

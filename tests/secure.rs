@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use acr_protocol::net::{query, QueryError, ZenohArgs};
-use acr_protocol::{keys, AgentError, MotionCommand, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION};
+use acr_protocol::{
+    keys, AgentError, MotionCommand, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION,
+};
 use support::*;
 
 const QUICK: Duration = Duration::from_secs(60);
@@ -33,7 +35,18 @@ impl Deployment {
         let port = free_port();
         let dir = PathBuf::from(scratch.path(name));
         let out = run(
-            &args(&["ops", "secure", "--rigs", "r1,r2", "--auth", auth, "--port", &port.to_string(), "--out", dir.to_str().unwrap()]),
+            &args(&[
+                "ops",
+                "secure",
+                "--rigs",
+                "r1,r2",
+                "--auth",
+                auth,
+                "--port",
+                &port.to_string(),
+                "--out",
+                dir.to_str().unwrap(),
+            ]),
             QUICK,
         );
         assert!(out.status.success(), "ops secure: {}", describe(&out));
@@ -61,11 +74,18 @@ fn runtime() -> tokio::runtime::Runtime {
 
 async fn state(session: &zenoh::Session, rig: &str, wait: Duration) -> Result<PlatformState, QueryError> {
     let req = StateRequest { v: PROTOCOL_VERSION, rig: rig.into() };
-    let answer = query::<_, PlatformState, AgentError>(session, &keys::platform_state(rig).unwrap(), &req, wait).await?;
+    let answer =
+        query::<_, PlatformState, AgentError>(session, &keys::platform_state(rig).unwrap(), &req, wait).await?;
     Ok(answer.expect("a state, not an error"))
 }
 
-async fn jog(session: &zenoh::Session, rig: &str, id: u64, mm: f64, wait: Duration) -> Result<MotionResult, QueryError> {
+async fn jog(
+    session: &zenoh::Session,
+    rig: &str,
+    id: u64,
+    mm: f64,
+    wait: Duration,
+) -> Result<MotionResult, QueryError> {
     let cmd = MotionCommand {
         v: PROTOCOL_VERSION,
         rig: rig.into(),
@@ -89,7 +109,8 @@ fn denied<T: std::fmt::Debug>(what: &str, answer: Result<T, QueryError>) {
 fn a_job_runs_through_a_default_deny_router_with_mutual_tls() {
     let scratch = Scratch::new("secure-job");
     let d = Deployment::start(&scratch, "deploy", "mtls");
-    let _sim = Agent::start(&[args(&["sim", "--rig", "r1", "--scene", "shelf", "--seed", "4"]), d.as_("r1-sim")].concat());
+    let _sim =
+        Agent::start(&[args(&["sim", "--rig", "r1", "--scene", "shelf", "--seed", "4"]), d.as_("r1-sim")].concat());
     let _estimator = Agent::start(&[args(&["estimator", "--id", "e1"]), d.as_("estimator")].concat());
 
     let reference = scratch.path("ref.png");
@@ -118,14 +139,18 @@ fn no_or_wrong_credentials_reach_nothing() {
     let _sim = Agent::start(&[args(&["sim", "--rig", "r1"]), d.as_("r1-sim")].concat());
 
     // The right identity works (and waits until the sim is up).
-    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(), QUICK);
+    let out = run(
+        &[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(),
+        QUICK,
+    );
     assert!(out.status.success(), "capture with the right identity: {}", describe(&out));
 
     let endpoint = format!("tls/127.0.0.1:{}", d.port);
     // No certificate at all, plain TCP, and a certificate from another CA (trusting our router's
     // CA, so only the client's identity is wrong): the session is never opened.
     let mut stranger = std::fs::read_to_string(other.join("r1-controller.json5")).unwrap();
-    stranger = stranger.replace(&other.join("ca.pem").display().to_string(), &d.dir.join("ca.pem").display().to_string());
+    stranger =
+        stranger.replace(&other.join("ca.pem").display().to_string(), &d.dir.join("ca.pem").display().to_string());
     stranger = stranger.replace("127.0.0.1:7447", &format!("127.0.0.1:{}", d.port)); // its default port
     let stranger_config = scratch.path("stranger.json5");
     std::fs::write(&stranger_config, stranger).unwrap();
@@ -146,7 +171,10 @@ fn a_wrong_password_reaches_nothing_and_the_right_one_works() {
     let scratch = Scratch::new("secure-password");
     let d = Deployment::start(&scratch, "deploy", "password");
     let _sim = Agent::start(&[args(&["sim", "--rig", "r1"]), d.as_("r1-sim")].concat());
-    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(), QUICK);
+    let out = run(
+        &[args(&["capture", "--rig", "r1", "--out", &scratch.path("ok.png")]), d.as_("r1-controller")].concat(),
+        QUICK,
+    );
     assert!(out.status.success(), "capture with the right password: {}", describe(&out));
 
     let config = std::fs::read_to_string(d.config("r1-controller")).unwrap();
@@ -155,7 +183,10 @@ fn a_wrong_password_reaches_nothing_and_the_right_one_works() {
     assert!(config.contains(password));
     let wrong = scratch.path("wrong.json5");
     std::fs::write(&wrong, config.replace(password, "not-the-password")).unwrap();
-    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png")]), args(&["-c", &wrong])].concat(), QUICK);
+    let out = run(
+        &[args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png")]), args(&["-c", &wrong])].concat(),
+        QUICK,
+    );
     assert!(!out.status.success(), "a wrong password must not capture: {}", describe(&out));
     assert!(!Path::new(&scratch.path("no.png")).exists());
 }
@@ -179,8 +210,15 @@ fn identities_stay_on_their_own_keys() {
 
         denied("r1's controller moving r2", jog(&r1c, "r2", 1, 10.0, DENIED_WAIT).await);
         denied("r1's controller asking r2's state", state(&r1c, "r2", DENIED_WAIT).await);
-        let capture = acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: "r2".into(), after_motion: 0, with_depth: false };
-        let frame = query::<_, acr_protocol::Frame, AgentError>(&r1c, &keys::camera_capture("r2").unwrap(), &capture, DENIED_WAIT).await;
+        let capture =
+            acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: "r2".into(), after_motion: 0, with_depth: false };
+        let frame = query::<_, acr_protocol::Frame, AgentError>(
+            &r1c,
+            &keys::camera_capture("r2").unwrap(),
+            &capture,
+            DENIED_WAIT,
+        )
+        .await;
         denied("r1's controller capturing from r2", frame);
         denied("the estimator moving r1", jog(&estimator, "r1", 1, 10.0, DENIED_WAIT).await);
         denied("the estimator moving r2", jog(&estimator, "r2", 1, 10.0, DENIED_WAIT).await);
@@ -200,7 +238,8 @@ fn identities_stay_on_their_own_keys() {
         // (Its own puts come back to it locally, before any router: skip them.)
         let deadline = tokio::time::Instant::now() + ALLOWED_WAIT;
         loop {
-            let sample = tokio::time::timeout_at(deadline, heard.recv_async()).await.expect("the monitor hears r1").unwrap();
+            let sample =
+                tokio::time::timeout_at(deadline, heard.recv_async()).await.expect("the monitor hears r1").unwrap();
             if acr_protocol::decode::<PlatformState>(&sample.payload().to_bytes()).is_ok() {
                 break;
             }
@@ -226,7 +265,8 @@ fn identities_stay_on_their_own_keys() {
 #[test]
 fn agents_refuse_to_listen_beyond_loopback_without_authentication() {
     let port = free_port();
-    let out = run(&args(&["sim", "--rig", "r1", "-l", &format!("tcp/0.0.0.0:{port}"), "--no-multicast-scouting"]), QUICK);
+    let out =
+        run(&args(&["sim", "--rig", "r1", "-l", &format!("tcp/0.0.0.0:{port}"), "--no-multicast-scouting"]), QUICK);
     assert!(!out.status.success(), "{}", describe(&out));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("without authentication") && stderr.contains("--insecure"), "{stderr}");
@@ -241,8 +281,13 @@ fn agents_refuse_to_listen_beyond_loopback_without_authentication() {
     let scratch = Scratch::new("secure-insecure");
     let reference = scratch.path("ref.png");
     let mut capture = net.command("rig", acr_bin);
-    capture.args(["capture", "--rig", "r1", "--out", &reference, "-e", &listen, "--no-multicast-scouting"]).env("ACR_LOG", "warn");
-    let out = finish(capture.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap(), QUICK);
+    capture
+        .args(["capture", "--rig", "r1", "--out", &reference, "-e", &listen, "--no-multicast-scouting"])
+        .env("ACR_LOG", "warn");
+    let out = finish(
+        capture.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap(),
+        QUICK,
+    );
     assert!(out.status.success(), "capture from an --insecure sim: {}", describe(&out));
 }
 
@@ -288,14 +333,19 @@ fn an_authenticated_controller_past_the_limits_gets_typed_refusals() {
 fn camera_and_platform_identities_serve_only_their_own_rig() {
     let scratch = Scratch::new("secure-split");
     let d = Deployment::start(&scratch, "deploy", "mtls");
-    let _platform = Agent::start(&[args(&["platform", "--rig", "r1", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    let _platform =
+        Agent::start(&[args(&["platform", "--rig", "r1", "--driver", "sim"]), d.as_("r1-platform")].concat());
     let _camera = Agent::start(&[args(&["camera", "--rig", "r1", "--driver", "sim"]), d.as_("r1-camera")].concat());
-    let _impostor = Agent::start(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    let _impostor =
+        Agent::start(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r1-platform")].concat());
     let mv = args(&["move", "--rig", "r1", "--translate-mm", "10,0,0"]);
     let out = run(&[mv, d.as_("r1-controller")].concat(), QUICK);
     assert!(out.status.success(), "move r1 through its own platform identity: {}", describe(&out));
     // A capture after that motion needs the camera to learn it from the platform (sim/hand).
-    let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("r1.png")]), d.as_("r1-controller")].concat(), QUICK);
+    let out = run(
+        &[args(&["capture", "--rig", "r1", "--out", &scratch.path("r1.png")]), d.as_("r1-controller")].concat(),
+        QUICK,
+    );
     assert!(out.status.success(), "capture after the move: {}", describe(&out));
     runtime().block_on(async {
         let r2c = d.session("r2-controller").await;

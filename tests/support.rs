@@ -116,8 +116,8 @@ pub fn zenohd() -> PathBuf {
     if installed.exists() {
         return installed;
     }
-    let on_path = std::env::var_os("PATH")
-        .and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
+    let on_path =
+        std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
     on_path.expect("zenohd not found: run `ops/setup.sh --tests` (installs zenohd 1.10.2)")
 }
 
@@ -207,7 +207,8 @@ impl Watched {
 
     /// Send a signal by name (`INT`, `TERM`, `KILL`).
     pub fn signal(&self, name: &str) {
-        let status = Command::new("kill").args([format!("-{name}"), self.child.id().to_string()]).status().expect("kill");
+        let status =
+            Command::new("kill").args([format!("-{name}"), self.child.id().to_string()]).status().expect("kill");
         assert!(status.success(), "kill -{name} failed");
     }
 

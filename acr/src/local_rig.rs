@@ -31,7 +31,12 @@ pub struct LocalRig {
 }
 
 impl LocalRig {
-    pub fn new(rig: &str, config: RigConfig, limits: PlatformLimits, estimator: EstimatorConfig) -> anyhow::Result<Self> {
+    pub fn new(
+        rig: &str,
+        config: RigConfig,
+        limits: PlatformLimits,
+        estimator: EstimatorConfig,
+    ) -> anyhow::Result<Self> {
         let sim = Arc::new(Mutex::new(SimRig::new(Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig}: {e}"))?)));
         let camera = Camera::new(rig, SimDriver(sim.clone()))?;
         let platform = Platform::new(rig, SimDriver(sim.clone()), limits)?;

@@ -12,7 +12,8 @@ mod secure;
 
 use clap::Parser;
 
-const AGENT_LOG: &str = "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info,acr_controller=info";
+const AGENT_LOG: &str =
+    "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info,acr_controller=info";
 
 fn main() -> std::process::ExitCode {
     let cli = cmd::Cli::parse();

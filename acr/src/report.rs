@@ -65,8 +65,10 @@ pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<Pat
         let title = format!("{}: AFD per iteration", p.report.strategy);
         save("afd.png", plot(PLOT_SIZE, |area| line_chart(area, &title, "AFD (px)", &[("AFD", &afd)]))?)?;
     }
-    let true_mm: Vec<(f64, f64)> = history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_mm?))).collect();
-    let true_deg: Vec<(f64, f64)> = history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_deg?))).collect();
+    let true_mm: Vec<(f64, f64)> =
+        history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_mm?))).collect();
+    let true_deg: Vec<(f64, f64)> =
+        history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_deg?))).collect();
     if !true_mm.is_empty() {
         save(
             "error.png",
@@ -94,7 +96,8 @@ pub struct EpisodePoint {
 #[cfg(feature = "estimator")]
 /// Per strategy: iterations and true final error per episode, side by side.
 pub fn write_bench_plot(path: &Path, strategy: &str, episodes: &[EpisodePoint]) -> anyhow::Result<()> {
-    let iterations: Vec<(f64, f64)> = episodes.iter().enumerate().map(|(i, e)| ((i + 1) as f64, e.iterations as f64)).collect();
+    let iterations: Vec<(f64, f64)> =
+        episodes.iter().enumerate().map(|(i, e)| ((i + 1) as f64, e.iterations as f64)).collect();
     let errors: Vec<(f64, f64)> =
         episodes.iter().enumerate().filter_map(|(i, e)| Some(((i + 1) as f64, e.final_error_mm?))).collect();
     let converged = episodes.iter().filter(|e| e.converged).count();
@@ -138,10 +141,12 @@ pub fn difference(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<imag
 fn font() -> anyhow::Result<()> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
-        let bytes = std::fs::read(FONT_PATH).map_err(|e| format!("{FONT_PATH}: {e} (Debian package fonts-dejavu-core)"))?;
+        let bytes =
+            std::fs::read(FONT_PATH).map_err(|e| format!("{FONT_PATH}: {e} (Debian package fonts-dejavu-core)"))?;
         // Registered fonts live as long as the process; this is the one copy.
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, bytes).map_err(|_| format!("{FONT_PATH}: not a font"))
+        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, bytes)
+            .map_err(|_| format!("{FONT_PATH}: not a font"))
     })
     .clone()
     .map_err(|e| anyhow::anyhow!("no font for the plots: {e}"))
@@ -230,10 +235,23 @@ fn camera_path(area: &Area, estimates: &[Pose]) -> DrawResult {
     let centres: Vec<[f64; 3]> = estimates.iter().map(|p| p.translation.map(|v| v * M_TO_MM)).collect();
     let (left, right) = area.split_horizontally(PATH_SIZE.0 / 2);
     let views = [
-        (&left, Projection { title: "camera path from above", x_label: "x (mm)", y_label: "z (mm)", project: |c| (c[0], c[2]) }),
+        (
+            &left,
+            Projection {
+                title: "camera path from above",
+                x_label: "x (mm)",
+                y_label: "z (mm)",
+                project: |c| (c[0], c[2]),
+            },
+        ),
         (
             &right,
-            Projection { title: "camera path from the side", x_label: "z (mm)", y_label: "-y, up (mm)", project: |c| (c[2], -c[1]) },
+            Projection {
+                title: "camera path from the side",
+                x_label: "z (mm)",
+                y_label: "-y, up (mm)",
+                project: |c| (c[2], -c[1]),
+            },
         ),
     ];
     for (area, Projection { title, x_label, y_label, project }) in views {

@@ -25,7 +25,8 @@ impl RigFile {
 /// The platform limits of `path`, or the defaults when no file is given.
 pub fn limits(path: Option<&Path>) -> anyhow::Result<PlatformLimits> {
     let Some(path) = path else { return Ok(PlatformLimits::default()) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading rig configuration {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading rig configuration {}", path.display()))?;
     let file = RigFile::parse(&text).with_context(|| format!("rig configuration {}", path.display()))?;
     file.limits.limits().with_context(|| format!("rig configuration {}", path.display()))
 }

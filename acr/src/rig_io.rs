@@ -70,11 +70,15 @@ fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
 }
 
 impl ZenohRig {
-    pub async fn new(session: Session, rig: &str, reference: ReferenceRegistration, timeouts: Timeouts) -> anyhow::Result<Self> {
+    pub async fn new(
+        session: Session,
+        rig: &str,
+        reference: ReferenceRegistration,
+        timeouts: Timeouts,
+    ) -> anyhow::Result<Self> {
         keys::validate_rig_id(rig)?;
-        let simulated = acr_protocol::net::any_alive(&session, "sim", Duration::from_millis(500))
-            .await
-            .unwrap_or(false);
+        let simulated =
+            acr_protocol::net::any_alive(&session, "sim", Duration::from_millis(500)).await.unwrap_or(false);
         Ok(ZenohRig {
             session,
             rig: rig.to_string(),
@@ -136,9 +140,14 @@ impl ZenohRig {
         let key = keys::estimator_reference(&self.reference.hash).map_err(|e| {
             EstimateFailure::Estimator(EstimateError::new(EstimateErrorCode::InvalidFrame, e.to_string()))
         })?;
-        let answers = query_all::<_, ReferenceRegistered, EstimateError>(&self.session, &key, &self.reference, self.timeouts.estimate)
-            .await
-            .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
+        let answers = query_all::<_, ReferenceRegistered, EstimateError>(
+            &self.session,
+            &key,
+            &self.reference,
+            self.timeouts.estimate,
+        )
+        .await
+        .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
         let mut failure = None;
         for answer in answers {
             match answer {
@@ -212,7 +221,8 @@ pub async fn platform_state(session: &Session, rig: &str, timeout: Duration) -> 
 
 impl RigIo for ZenohRig {
     async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
-        let key = keys::camera_capture(&self.rig).map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })?;
+        let key = keys::camera_capture(&self.rig)
+            .map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })?;
         let req = CaptureRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), after_motion, with_depth: true };
         let (session, limit) = (self.session.clone(), self.timeouts.capture);
         let whom = format!("rig {} camera", self.rig);
@@ -231,7 +241,12 @@ impl RigIo for ZenohRig {
 
     async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
         let key = keys::estimator_estimate();
-        let req = EstimateRequest { v: PROTOCOL_VERSION, reference: self.reference.hash.clone(), method, frame: frame.clone() };
+        let req = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: self.reference.hash.clone(),
+            method,
+            frame: frame.clone(),
+        };
         let mut registered_again = false;
         let (session, limit) = (self.session.clone(), self.timeouts.estimate);
         loop {
@@ -253,7 +268,8 @@ impl RigIo for ZenohRig {
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
-        let key = keys::platform_move(&self.rig).map_err(|e| IoError::Transport { operation: "motion", detail: e.to_string() })?;
+        let key = keys::platform_move(&self.rig)
+            .map_err(|e| IoError::Transport { operation: "motion", detail: e.to_string() })?;
         let (session, limit) = (self.session.clone(), self.timeouts.motion);
         let whom = format!("rig {} platform", self.rig);
         self.patiently(&whom, limit, query::<_, MotionResult, AgentError>(&session, &key, &command, limit))
@@ -276,7 +292,12 @@ impl RigIo for ZenohRig {
 }
 
 /// One frame from the rig's camera, taken after the platform's last acknowledged motion.
-pub async fn capture_frame(session: &Session, rig: &str, with_depth: bool, timeouts: &Timeouts) -> anyhow::Result<Frame> {
+pub async fn capture_frame(
+    session: &Session,
+    rig: &str,
+    with_depth: bool,
+    timeouts: &Timeouts,
+) -> anyhow::Result<Frame> {
     let after_motion = platform_state(session, rig, timeouts.motion).await?.last_motion;
     let key = keys::camera_capture(rig)?;
     let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig.to_string(), after_motion, with_depth };
@@ -323,7 +344,9 @@ fn print_progress(s: &ControllerStatus) {
             s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
             pose(&s.motion),
         ),
-        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => println!("{:?}: {}", s.state, s.message),
+        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => {
+            println!("{:?}: {}", s.state, s.message)
+        }
         _ => {}
     }
 }

@@ -74,7 +74,8 @@ pub fn identities(rigs: &[String]) -> anyhow::Result<Vec<Identity>> {
     for rig in rigs {
         let part = |p: &str| keys::rig_part_pattern(rig, p);
         let alive = |role: &str| keys::alive(role, rig).map(|k| k.expr());
-        let (camera, platform, sim, controller) = (part("camera")?, part("platform")?, part("sim")?, part("controller")?);
+        let (camera, platform, sim, controller) =
+            (part("camera")?, part("platform")?, part("sim")?, part("controller")?);
         out.push(Identity {
             name: format!("{rig}-camera"),
             grants: vec![
@@ -235,7 +236,11 @@ pub fn generate(plan: &Plan, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
         router["transport"]["auth"] = json!({ "usrpwd": { "dictionary_file": installed("users.txt") } });
     }
     router["transport"]["link"]["tls"] = tls_router.take();
-    write_config(&out.join("router.json5"), "zenohd -c router.json5 (the router; keep ca.key off every machine)", &router)?;
+    write_config(
+        &out.join("router.json5"),
+        "zenohd -c router.json5 (the router; keep ca.key off every machine)",
+        &router,
+    )?;
     written.push(out.join("router.json5"));
 
     let connect = format!("tls/{}:{}", host_for_endpoint(&plan.router_hosts[0]), plan.port);
@@ -256,8 +261,7 @@ pub fn generate(plan: &Plan, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
                 tls["connect_private_key"] = json!(installed(&format!("{}.key", id.name)));
             }
             Auth::Password => {
-                agent["transport"]["auth"] =
-                    json!({ "usrpwd": { "user": id.name, "password": passwords[&id.name] } });
+                agent["transport"]["auth"] = json!({ "usrpwd": { "user": id.name, "password": passwords[&id.name] } });
             }
         }
         agent["transport"]["link"]["tls"] = tls;
@@ -339,8 +343,21 @@ impl Openssl {
         self.key("ca")?;
         let days = self.days.to_string();
         self.run(&[
-            "req", "-x509", "-new", "-key", "ca.key", "-out", "ca.pem", "-days", &days, "-subj", "/CN=acr deployment CA",
-            "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign",
+            "req",
+            "-x509",
+            "-new",
+            "-key",
+            "ca.key",
+            "-out",
+            "ca.pem",
+            "-days",
+            &days,
+            "-subj",
+            "/CN=acr deployment CA",
+            "-addext",
+            "basicConstraints=critical,CA:TRUE",
+            "-addext",
+            "keyUsage=critical,keyCertSign,cRLSign",
         ])
     }
 
@@ -362,8 +379,21 @@ impl Openssl {
         std::fs::write(self.dir.join(&ext_file), ext)?;
         let days = self.days.to_string();
         let signed = self.run(&[
-            "x509", "-req", "-in", &csr, "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out",
-            &format!("{name}.pem"), "-days", &days, "-extfile", &ext_file,
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca.key",
+            "-CAcreateserial",
+            "-out",
+            &format!("{name}.pem"),
+            "-days",
+            &days,
+            "-extfile",
+            &ext_file,
         ]);
         for f in [csr, ext_file, "ca.srl".to_string()] {
             let _ = std::fs::remove_file(self.dir.join(f));

@@ -196,4 +196,3 @@ pub fn alive_pattern() -> String {
 pub fn all_pattern() -> String {
     format!("{ROOT}/**")
 }
-

@@ -70,8 +70,5 @@ pub fn reference_hash(intrinsics: &Intrinsics, image: &RgbImage) -> String {
 
 /// Nanoseconds since the Unix epoch, for message stamps.
 pub fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }

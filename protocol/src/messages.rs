@@ -545,7 +545,9 @@ message!(JobRequest, "JobRequest", |self| {
     check_rig(&self.rig)?;
     self.reference_intrinsics.validate()?;
     self.reference.validate()?;
-    if (self.reference.width, self.reference.height) != (self.reference_intrinsics.width, self.reference_intrinsics.height) {
+    if (self.reference.width, self.reference.height)
+        != (self.reference_intrinsics.width, self.reference_intrinsics.height)
+    {
         return Err(ValidationError::SizeMismatch { what: "reference image vs intrinsics" });
     }
     check_finite("afd_threshold_px", self.afd_threshold_px)

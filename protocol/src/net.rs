@@ -117,8 +117,10 @@ pub fn check_exposure(config: &zenoh::Config) -> Result<(), Exposure> {
         serde_json::Value::Object(per_mode) => per_mode.get(&mode).cloned().unwrap_or_default(),
         other => other,
     };
-    let endpoints: Vec<String> =
-        endpoints.as_array().map(|a| a.iter().filter_map(|e| e.as_str().map(String::from)).collect()).unwrap_or_default();
+    let endpoints: Vec<String> = endpoints
+        .as_array()
+        .map(|a| a.iter().filter_map(|e| e.as_str().map(String::from)).collect())
+        .unwrap_or_default();
     let exposed: Vec<String> = endpoints.into_iter().filter(|e| !is_loopback_endpoint(e)).collect();
     if exposed.is_empty() || !get("transport/auth/usrpwd/dictionary_file")?.is_null() {
         return Ok(());
@@ -289,7 +291,11 @@ impl Feed {
 }
 
 /// Declare this agent's liveliness token; keep the returned token alive for as long as the agent.
-pub async fn declare_alive(session: &Session, role: &str, id: &str) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+pub async fn declare_alive(
+    session: &Session,
+    role: &str,
+    id: &str,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
     let key = crate::keys::alive(role, id)?;
     session
         .liveliness()
@@ -329,10 +335,25 @@ mod tests {
 
     #[test]
     fn loopback_endpoints_are_recognised() {
-        for e in ["tcp/127.0.0.1:7447", "tcp/127.3.2.1:0", "tcp/[::1]:7447", "tls/localhost:7447", "unixsock-stream//tmp/z.sock", "tcp/127.0.0.1:7447#iface=lo"] {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.3.2.1:0",
+            "tcp/[::1]:7447",
+            "tls/localhost:7447",
+            "unixsock-stream//tmp/z.sock",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
             assert!(is_loopback_endpoint(e), "{e}");
         }
-        for e in ["tcp/0.0.0.0:7447", "tcp/[::]:0", "tcp/10.77.0.2:7447", "tls/router.example:7447", "udp/192.168.1.2:7447", "serial//dev/ttyUSB0", "garbage"] {
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:0",
+            "tcp/10.77.0.2:7447",
+            "tls/router.example:7447",
+            "udp/192.168.1.2:7447",
+            "serial//dev/ttyUSB0",
+            "garbage",
+        ] {
             assert!(!is_loopback_endpoint(e), "{e}");
         }
     }
@@ -341,7 +362,11 @@ mod tests {
     fn the_defaults_and_loopback_listeners_start() {
         check_exposure(&ZenohArgs::isolated().to_config().unwrap()).unwrap();
         check_exposure(&args(&["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]).to_config().unwrap()).unwrap();
-        let client = ZenohArgs { mode: Some("client".into()), connect: vec!["tcp/10.0.0.5:7447".into()], ..ZenohArgs::isolated() };
+        let client = ZenohArgs {
+            mode: Some("client".into()),
+            connect: vec!["tcp/10.0.0.5:7447".into()],
+            ..ZenohArgs::isolated()
+        };
         check_exposure(&client.to_config().unwrap()).unwrap();
     }
 
@@ -368,7 +393,10 @@ mod tests {
         // mTLS covers TLS listeners only: a plain TCP one next to it is still refused.
         let mut mixed = args(&["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"]).to_config().unwrap();
         mixed.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
-        assert_eq!(check_exposure(&mixed), Err(Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7448".into()] }));
+        assert_eq!(
+            check_exposure(&mixed),
+            Err(Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7448".into()] })
+        );
         let mut password = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
         password.insert_json5("transport/auth/usrpwd/dictionary_file", "\"/etc/acr/users.txt\"").unwrap();
         check_exposure(&password).unwrap();

@@ -25,18 +25,12 @@ pub struct Pose {
 }
 
 impl Pose {
-    pub const IDENTITY: Pose = Pose {
-        translation: [0.0; 3],
-        rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
-    };
+    pub const IDENTITY: Pose = Pose { translation: [0.0; 3], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] };
 
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let q = iso.rotation.quaternion();
         let t = iso.translation.vector;
-        Pose {
-            translation: [t.x, t.y, t.z],
-            rotation_xyzw: [q.i, q.j, q.k, q.w],
-        }
+        Pose { translation: [t.x, t.y, t.z], rotation_xyzw: [q.i, q.j, q.k, q.w] }
     }
 
     /// The transform as a nalgebra isometry (the quaternion is renormalised).

@@ -8,9 +8,8 @@ fn rig() -> impl Strategy<Value = String> {
 }
 
 fn pose() -> impl Strategy<Value = Pose> {
-    (prop::array::uniform3(-5.0f64..5.0), prop::array::uniform3(-3.0f64..3.0)).prop_map(|(t, r)| {
-        Pose::from_axis_angle(nalgebra::Vector3::from(r), nalgebra::Vector3::from(t))
-    })
+    (prop::array::uniform3(-5.0f64..5.0), prop::array::uniform3(-3.0f64..3.0))
+        .prop_map(|(t, r)| Pose::from_axis_angle(nalgebra::Vector3::from(r), nalgebra::Vector3::from(t)))
 }
 
 fn intrinsics(w: u32, h: u32) -> impl Strategy<Value = Intrinsics> {

@@ -42,7 +42,12 @@ impl SimRig {
 
     /// Ground truth as [`SimRig::truth`], for the hand at `home_from_hand` (a split camera asks its
     /// platform where the hand is now).
-    pub fn truth_at(&self, rig_id: &str, reference: &str, home_from_hand: &Isometry3<f64>) -> Result<Truth, AgentError> {
+    pub fn truth_at(
+        &self,
+        rig_id: &str,
+        reference: &str,
+        home_from_hand: &Isometry3<f64>,
+    ) -> Result<Truth, AgentError> {
         let (_, world_from_ref) = self
             .captures
             .iter()
@@ -52,7 +57,9 @@ impl SimRig {
         Ok(Truth {
             v: PROTOCOL_VERSION,
             rig: rig_id.to_string(),
-            ref_from_cur: Pose::from_isometry(&(world_from_ref.inverse() * self.rig.world_from_camera_at(home_from_hand))),
+            ref_from_cur: Pose::from_isometry(
+                &(world_from_ref.inverse() * self.rig.world_from_camera_at(home_from_hand)),
+            ),
             hand_from_camera: Pose::from_isometry(&self.rig.hand_from_camera()),
         })
     }
@@ -85,7 +92,12 @@ impl PlatformDriver for SimDriver {
 
 /// Serve one rig's camera, platform and truth keys until the session closes; the camera learns
 /// acknowledged motions from the platform in this process.
-pub async fn serve_rig(session: &zenoh::Session, rig_id: &str, config: RigConfig, limits: PlatformLimits) -> anyhow::Result<()> {
+pub async fn serve_rig(
+    session: &zenoh::Session,
+    rig_id: &str,
+    config: RigConfig,
+    limits: PlatformLimits,
+) -> anyhow::Result<()> {
     let rig = Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig_id}: {e}"))?;
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
     let driver = SimDriver(shared.clone());
@@ -106,8 +118,14 @@ pub async fn serve_rig(session: &zenoh::Session, rig_id: &str, config: RigConfig
 /// Serve the platform of a sim rig alone: `platform/move`, `platform/state`, and `sim/hand` for
 /// its camera. It owns the true hand pose (execution errors drawn from the rig's seed as in
 /// [`serve_rig`]); the rig's scene and camera are not used here.
-pub async fn serve_platform(session: &zenoh::Session, rig_id: &str, rig: Rig, limits: PlatformLimits) -> anyhow::Result<()> {
-    let platform = Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
+pub async fn serve_platform(
+    session: &zenoh::Session,
+    rig_id: &str,
+    rig: Rig,
+    limits: PlatformLimits,
+) -> anyhow::Result<()> {
+    let platform =
+        Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
     let hand_key = keys::sim_hand(rig_id)?;
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_protocol::net::declare_alive(session, "platform", rig_id).await?;
@@ -197,7 +215,12 @@ enum Hand {
 /// How long a truth answer may wait for the sim platform's hand pose.
 const HAND_WAIT: Duration = Duration::from_secs(2);
 
-async fn serve_truth(session: &zenoh::Session, rig_id: &str, sim: Arc<Mutex<SimRig>>, hand: Hand) -> anyhow::Result<()> {
+async fn serve_truth(
+    session: &zenoh::Session,
+    rig_id: &str,
+    sim: Arc<Mutex<SimRig>>,
+    hand: Hand,
+) -> anyhow::Result<()> {
     let truth_key = keys::sim_truth(rig_id)?;
     let queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(query) = queryable.recv_async().await {

@@ -14,10 +14,7 @@ mod texture;
 
 pub use camera::{back_project, default_intrinsics, project};
 pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
-pub use noise::{
-    quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise,
-    NoiseConfig,
-};
+pub use noise::{quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise, NoiseConfig};
 pub use render::{RenderedFrame, Renderer};
 pub use rig::{Rig, RigConfig};
 pub use scene::Scene;

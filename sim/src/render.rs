@@ -260,7 +260,15 @@ struct Band<'a> {
 /// depth on the plane of the nearest face among its central sub-samples, evaluated at the pixel
 /// centre. `sums` (one per sub-sample column) must be zero, and are left so.
 #[inline(never)]
-fn resolve(faces: &[ScreenFace], textures: &[Texture], band: Band<'_>, w: usize, s: usize, sums: &mut [u64], footprints: &mut [[u32; 4]]) {
+fn resolve(
+    faces: &[ScreenFace],
+    textures: &[Texture],
+    band: Band<'_>,
+    w: usize,
+    s: usize,
+    sums: &mut [u64],
+    footprints: &mut [[u32; 4]],
+) {
     let sw = w * s;
     let samples = (s * s) as u32;
     // The sub-samples nearest the pixel centre: one for odd factors, two per axis for even ones.
@@ -479,4 +487,3 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
         }
     }
 }
-

@@ -88,10 +88,7 @@ impl Scene {
     /// Distance along `direction` (world frame, need not be unit: the result is in its units) to
     /// the nearest surface hit from `origin`. A brute-force reference for tests, not for rendering.
     pub fn ray_cast(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<f64> {
-        self.triangles
-            .iter()
-            .filter_map(|t| ray_triangle(origin, direction, &t.vertices))
-            .min_by(f64::total_cmp)
+        self.triangles.iter().filter_map(|t| ray_triangle(origin, direction, &t.vertices)).min_by(f64::total_cmp)
     }
 
     pub(crate) fn triangles(&self) -> &[Triangle] {
@@ -470,7 +467,12 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
     b.block_with(Block::new([x0 + PANEL, y1 - PANEL, 0.0], [x1 - PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
     let mut layout = ChaCha8Rng::seed_from_u64(LAYOUT_SEED);
     for level in [0.1, 0.55, 1.0, 1.45, 1.86] {
-        b.block_with(Block::new([x0 + PANEL, y0, level], [x1 - PANEL, y1 - PANEL, level + PANEL]), ALL_FACES, MID_TEXEL, WOOD);
+        b.block_with(
+            Block::new([x0 + PANEL, y0, level], [x1 - PANEL, y1 - PANEL, level + PANEL]),
+            ALL_FACES,
+            MID_TEXEL,
+            WOOD,
+        );
         if level > 1.8 {
             continue;
         }
@@ -488,7 +490,8 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
             b.block_with(Block::new([bx, by0, z], [bx + WALL, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
             b.block_with(Block::new([bx1 - WALL, by0, z], [bx1, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
             for _ in 0..layout.random_range(2..5) {
-                let (w, d, h): (f64, f64, f64) = (layout.random_range(0.05..0.14), layout.random_range(0.05..0.14), layout.random_range(0.04..0.3));
+                let (w, d, h): (f64, f64, f64) =
+                    (layout.random_range(0.05..0.14), layout.random_range(0.05..0.14), layout.random_range(0.04..0.3));
                 let cx = layout.random_range(bx + WALL + 0.08..bx1 - WALL - 0.08);
                 let cy = layout.random_range(by0 + 0.08..by1 - 0.08);
                 let zb = z + WALL;
@@ -496,8 +499,14 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
                     b.prism_with([cx, cy, zb], 0.5 * w.min(d), h, FINE_TEXEL, PRINTED);
                 } else {
                     let yaw = layout.random_range(-30.0..30.0);
-                    let block = Block::new([cx - 0.5 * w, cy - 0.5 * d, zb], [cx + 0.5 * w, cy + 0.5 * d, zb + h]).yawed(yaw);
-                    b.block_with(block, NO_BOTTOM, FINE_TEXEL, if layout.random_bool(0.5) { CARDBOARD } else { PRINTED });
+                    let block =
+                        Block::new([cx - 0.5 * w, cy - 0.5 * d, zb], [cx + 0.5 * w, cy + 0.5 * d, zb + h]).yawed(yaw);
+                    b.block_with(
+                        block,
+                        NO_BOTTOM,
+                        FINE_TEXEL,
+                        if layout.random_bool(0.5) { CARDBOARD } else { PRINTED },
+                    );
                 }
             }
         }

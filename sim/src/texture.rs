@@ -152,11 +152,8 @@ impl Texture {
         // Fine octaves over the shapes and print so that no drawn region is flat.
         canvas.add_octave(&mut rng, MIN_WAVELENGTH * 2.0, FINE_OVERLAY * style.contrast);
         canvas.add_octave(&mut rng, MIN_WAVELENGTH, FINE_OVERLAY * style.contrast);
-        let texels = canvas
-            .rgb
-            .iter()
-            .map(|c| widen(u32::from_le_bytes([to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0])))
-            .collect();
+        let texels =
+            canvas.rgb.iter().map(|c| widen(u32::from_le_bytes([to_u8(c[0]), to_u8(c[1]), to_u8(c[2]), 0]))).collect();
         Texture { width, height, texels }
     }
 }
@@ -218,11 +215,8 @@ impl Canvas {
         let gw = (self.width as f32 / wavelength).ceil() as usize + 2;
         let gh = (self.height as f32 / wavelength).ceil() as usize + 2;
         let lattice: Vec<f32> = (0..gw * gh).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let tint = [
-            1.0 + rng.random_range(-0.4..0.4),
-            1.0 + rng.random_range(-0.4..0.4),
-            1.0 + rng.random_range(-0.4..0.4),
-        ];
+        let tint =
+            [1.0 + rng.random_range(-0.4..0.4), 1.0 + rng.random_range(-0.4..0.4), 1.0 + rng.random_range(-0.4..0.4)];
         let phase_x: f32 = rng.random();
         let phase_y: f32 = rng.random();
         let columns: Vec<(usize, f32)> = (0..self.width)
@@ -292,9 +286,7 @@ impl Canvas {
         let alpha = rng.random_range(SHAPE_ALPHA);
         let bbox = (cx - size - 1.0, cy - size - 1.0, cx + size + 1.0, cy + size + 1.0);
         match rng.random_range(0..4) {
-            0 => self.stamp(bbox, alpha, |x, y| {
-                Some((((x - cx).powi(2) + (y - cy).powi(2)).sqrt() - size, colour))
-            }),
+            0 => self.stamp(bbox, alpha, |x, y| Some((((x - cx).powi(2) + (y - cy).powi(2)).sqrt() - size, colour))),
             1 => {
                 let half_width = rng.random_range(0.6..(0.3 * size).max(0.7));
                 self.stamp(bbox, alpha, |x, y| {

@@ -68,7 +68,9 @@ impl View {
 fn planar_pixel(view: &View, scene: &Scene, u: f64, v: f64) -> bool {
     const RELATIVE: f64 = 1e-6;
     let iz = |du: f64, dv: f64| view.ray_cast(scene, u + du, v + dv).map(|z| 1.0 / z);
-    let (Some(c), Some(a), Some(b), Some(d), Some(e)) = (iz(0.0, 0.0), iz(-0.5, -0.5), iz(0.5, 0.5), iz(0.5, -0.5), iz(-0.5, 0.5)) else {
+    let (Some(c), Some(a), Some(b), Some(d), Some(e)) =
+        (iz(0.0, 0.0), iz(-0.5, -0.5), iz(0.5, 0.5), iz(0.5, -0.5), iz(-0.5, 0.5))
+    else {
         return false;
     };
     (0.5 * (a + b) - c).abs() < RELATIVE * c && (0.5 * (d + e) - c).abs() < RELATIVE * c
@@ -137,7 +139,8 @@ fn views_agree_through_depth_within_half_a_pixel() {
             let q_a = a_from_b * back_project(&b.k, ub, vb, zb);
             let (ua, va) = project(&a.k, &q_a).expect("in front of A");
             round_trip.push((ua - u as f64).hypot(va - v as f64));
-            let truth_b = b_from_a * back_project(&a.k, u as f64, v as f64, a.ray_cast(&scene, u as f64, v as f64).expect("hit"));
+            let truth_b =
+                b_from_a * back_project(&a.k, u as f64, v as f64, a.ray_cast(&scene, u as f64, v as f64).expect("hit"));
             let (tu, tv) = project(&b.k, &truth_b).expect("in front of B");
             against_truth.push((tu - ub).hypot(tv - vb));
         }

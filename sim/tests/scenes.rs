@@ -1,8 +1,8 @@
 //! Built-in scenes: full depth coverage and range at the default viewpoint, determinism by seed,
 //! texture richness, argument checks and PNG round trips.
 
-use acr_sim::{default_intrinsics, read_png_rgb, write_png_depth16, write_png_rgb, Renderer, Scene, SimError};
 use acr_protocol::DepthImage;
+use acr_sim::{default_intrinsics, read_png_rgb, write_png_depth16, write_png_rgb, Renderer, Scene, SimError};
 
 fn render(scene: &Scene, width: u32, height: u32) -> acr_sim::RenderedFrame {
     let k = default_intrinsics(width, height);
@@ -52,18 +52,13 @@ fn textures_have_no_flat_regions() {
     const MIN_STD: f64 = 2.0;
     for name in Scene::NAMES {
         let frame = render(&Scene::builtin(name, 2).expect("scene"), 640, 480);
-        let grey: Vec<f64> = frame
-            .rgb
-            .data
-            .chunks(3)
-            .map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64)
-            .collect();
+        let grey: Vec<f64> =
+            frame.rgb.data.chunks(3).map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64).collect();
         let mut weakest = f64::MAX;
         for by in 0..480 / BLOCK {
             for bx in 0..640 / BLOCK {
-                let values: Vec<f64> = (0..BLOCK * BLOCK)
-                    .map(|i| grey[(by * BLOCK + i / BLOCK) * 640 + bx * BLOCK + i % BLOCK])
-                    .collect();
+                let values: Vec<f64> =
+                    (0..BLOCK * BLOCK).map(|i| grey[(by * BLOCK + i / BLOCK) * 640 + bx * BLOCK + i % BLOCK]).collect();
                 let mean = values.iter().sum::<f64>() / values.len() as f64;
                 let var = values.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / values.len() as f64;
                 weakest = weakest.min(var.sqrt());

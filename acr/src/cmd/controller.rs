@@ -33,7 +33,8 @@ pub async fn run(zenoh: &ZenohArgs, args: &ControllerArgs) -> anyhow::Result<Exi
     let session = zenoh.open().await?;
     let mut rigs = tokio::task::JoinSet::new();
     for rig in &args.rigs {
-        let (session, rig, profile_dir, wait) = (session.clone(), rig.clone(), args.profile_dir.clone(), args.estimator_wait);
+        let (session, rig, profile_dir, wait) =
+            (session.clone(), rig.clone(), args.profile_dir.clone(), args.estimator_wait);
         rigs.spawn(async move { serve_jobs(&session, &rig, profile_dir, wait).await });
     }
     tokio::select! {
@@ -44,7 +45,12 @@ pub async fn run(zenoh: &ZenohArgs, args: &ControllerArgs) -> anyhow::Result<Exi
     Ok(ExitCode::SUCCESS)
 }
 
-async fn serve_jobs(session: &Session, rig: &str, profile_dir: Option<PathBuf>, estimator_wait: u64) -> anyhow::Result<()> {
+async fn serve_jobs(
+    session: &Session,
+    rig: &str,
+    profile_dir: Option<PathBuf>,
+    estimator_wait: u64,
+) -> anyhow::Result<()> {
     let key = keys::controller_job(rig)?;
     let jobs = session.declare_queryable(key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _alive = acr_protocol::net::declare_alive(session, "controller", rig).await?;
@@ -53,7 +59,11 @@ async fn serve_jobs(session: &Session, rig: &str, profile_dir: Option<PathBuf>, 
         let req = match request::<JobRequest>(&query) {
             Ok(r) if r.rig == rig => r,
             Ok(r) => {
-                reply_err(&query, &AgentError::new(format!("job for rig {:?} sent to the controller of {rig:?}", r.rig))).await?;
+                reply_err(
+                    &query,
+                    &AgentError::new(format!("job for rig {:?} sent to the controller of {rig:?}", r.rig)),
+                )
+                .await?;
                 continue;
             }
             Err(e) => {
@@ -71,7 +81,9 @@ async fn serve_jobs(session: &Session, rig: &str, profile_dir: Option<PathBuf>, 
             profile_dir: profile_dir.clone(),
         };
         info!(rig, strategy = %req.strategy, "job started");
-        let outcome = relocalize(session, rig, req.reference, req.reference_intrinsics, &job, &Watch::default(), Profiles::Use).await;
+        let outcome =
+            relocalize(session, rig, req.reference, req.reference_intrinsics, &job, &Watch::default(), Profiles::Use)
+                .await;
         match outcome {
             Ok(o) => {
                 let r = &o.report;

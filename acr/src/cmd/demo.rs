@@ -66,7 +66,10 @@ impl Lab {
     pub async fn episode(&self, rig: &str, config: RigConfig, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
         let session = self.session.clone();
         let id = rig.to_string();
-        let sim = tokio::spawn(async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await });
+        let sim =
+            tokio::spawn(
+                async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await },
+            );
         let outcome = run_episode(&self.session, rig, plan).await;
         // Wait until the rig's services are really gone, so the next episode cannot meet them.
         sim.abort();
@@ -104,7 +107,10 @@ async fn run_episode(session: &Session, rig: &str, plan: &EpisodePlan<'_>) -> an
         anyhow::bail!("the perturbation was refused: {}", moved.reason);
     }
     if watch.progress {
-        println!("rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}", p.rotate_deg, p.axis, p.translate_mm, job.strategy);
+        println!(
+            "rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}",
+            p.rotate_deg, p.axis, p.translate_mm, job.strategy
+        );
     }
     relocalize(session, rig, reference.rgb, reference.intrinsics, job, watch, profiles).await
 }

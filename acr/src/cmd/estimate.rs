@@ -45,15 +45,7 @@ pub struct EstimateArgs {
 }
 
 fn camera(k: [f64; 4], width: u32, height: u32, distortion: &[f64]) -> Intrinsics {
-    Intrinsics {
-        fx: k[0],
-        fy: k[1],
-        cx: k[2],
-        cy: k[3],
-        width,
-        height,
-        distortion: distortion.to_vec(),
-    }
+    Intrinsics { fx: k[0], fy: k[1], cx: k[2], cy: k[3], width, height, distortion: distortion.to_vec() }
 }
 
 fn path_str(p: &Path) -> String {
@@ -70,32 +62,13 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
         );
     }
     if !args.depth.is_empty() && args.depth.len() != args.rgb.len() {
-        bail!(
-            "give one --depth per --rgb or none ({} rgb, {} depth)",
-            args.rgb.len(),
-            args.depth.len()
-        );
+        bail!("give one --depth per --rgb or none ({} rgb, {} depth)", args.rgb.len(), args.depth.len());
     }
-    let config = if args.fast {
-        EstimatorConfig::fast()
-    } else {
-        EstimatorConfig::default()
-    };
-    let reference_rgb = load_rgb(&args.reference)
-        .with_context(|| format!("reference {}", args.reference.display()))?;
+    let config = if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() };
+    let reference_rgb = load_rgb(&args.reference).with_context(|| format!("reference {}", args.reference.display()))?;
     let reference_k = match args.reference_intrinsics {
-        Some(k) => camera(
-            k,
-            reference_rgb.width,
-            reference_rgb.height,
-            &args.reference_distortion,
-        ),
-        None => camera(
-            args.intrinsics,
-            reference_rgb.width,
-            reference_rgb.height,
-            &args.distortion,
-        ),
+        Some(k) => camera(k, reference_rgb.width, reference_rgb.height, &args.reference_distortion),
+        None => camera(args.intrinsics, reference_rgb.width, reference_rgb.height, &args.distortion),
     };
     let reference = ReferenceFeatures::compute(&config, &reference_k, &reference_rgb)
         .map_err(|e| anyhow::anyhow!("reference {}: {e}", args.reference.display()))?;
@@ -104,10 +77,7 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
     for (i, rgb_path) in args.rgb.iter().enumerate() {
         let rgb = load_rgb(rgb_path).with_context(|| format!("rgb {}", rgb_path.display()))?;
         let depth = match args.depth.get(i) {
-            Some(p) => Some(
-                load_depth(p, args.depth_scale)
-                    .with_context(|| format!("depth {}", p.display()))?,
-            ),
+            Some(p) => Some(load_depth(p, args.depth_scale).with_context(|| format!("depth {}", p.display()))?),
             None => None,
         };
         let frame = Frame {
@@ -145,9 +115,5 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
         };
         println!("{line}");
     }
-    Ok(if failed {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(if failed { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }

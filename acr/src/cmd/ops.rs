@@ -52,7 +52,10 @@ pub fn run(args: &OpsArgs) -> anyhow::Result<ExitCode> {
         Some(l) => l.clone(),
         None => match s.router_hosts[0].parse::<std::net::IpAddr>() {
             Ok(a) => a.to_string(),
-            Err(_) => anyhow::bail!("--router-host {:?} is a name: give the address to listen on with --listen", s.router_hosts[0]),
+            Err(_) => anyhow::bail!(
+                "--router-host {:?} is a name: give the address to listen on with --listen",
+                s.router_hosts[0]
+            ),
         },
     };
     std::fs::create_dir_all(&s.out)?;
@@ -74,6 +77,10 @@ pub fn run(args: &OpsArgs) -> anyhow::Result<ExitCode> {
     for f in &written {
         println!("  {}", f.display());
     }
-    println!("router: zenohd -c {}/router.json5; each agent: acr ... -c {}/IDENTITY.json5", plan.install_dir.display(), plan.install_dir.display());
+    println!(
+        "router: zenohd -c {}/router.json5; each agent: acr ... -c {}/IDENTITY.json5",
+        plan.install_dir.display(),
+        plan.install_dir.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

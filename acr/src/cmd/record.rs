@@ -34,9 +34,12 @@ pub async fn run(zenoh: &ZenohArgs, args: &RecordArgs) -> anyhow::Result<ExitCod
             .callback(move |sample| {
                 let expr = sample.key_expr().as_str();
                 match Key::parse(expr).ok().as_ref().and_then(publication_type) {
-                    Some(type_name) => {
-                        recorder.raw(expr.to_string(), Role::Publication, type_name, sample.payload().to_bytes().into_owned())
-                    }
+                    Some(type_name) => recorder.raw(
+                        expr.to_string(),
+                        Role::Publication,
+                        type_name,
+                        sample.payload().to_bytes().into_owned(),
+                    ),
                     None => tracing::debug!(key = expr, "not a publication of the protocol; not recorded"),
                 }
             })

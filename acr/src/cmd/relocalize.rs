@@ -5,11 +5,13 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use acr_controller::{load_profile, run_job, save_profile, strategy_by_name, AcrDx, JobConfig, JobReport, Strategy, StrategyConfig};
+use acr_controller::{
+    load_profile, run_job, save_profile, strategy_by_name, AcrDx, JobConfig, JobReport, Strategy, StrategyConfig,
+};
 use acr_protocol::net::ZenohArgs;
 use acr_protocol::{
-    keys, reference_hash, ControllerStatus, Intrinsics, JobState, Pose, ReferenceRegistered, ReferenceRegistration, RgbImage,
-    PROTOCOL_VERSION,
+    keys, reference_hash, ControllerStatus, Intrinsics, JobState, Pose, ReferenceRegistered, ReferenceRegistration,
+    RgbImage, PROTOCOL_VERSION,
 };
 use clap::Args;
 use zenoh::Session;
@@ -47,7 +49,12 @@ pub struct RelocalizeArgs {
 /// How long a daemon's job may take before `--via-controller` gives up waiting.
 const DAEMON_JOB_TIMEOUT: Duration = Duration::from_secs(30 * 60);
 
-async fn via_controller(session: &Session, args: &RelocalizeArgs, reference: RgbImage, intrinsics: Intrinsics) -> anyhow::Result<ExitCode> {
+async fn via_controller(
+    session: &Session,
+    args: &RelocalizeArgs,
+    reference: RgbImage,
+    intrinsics: Intrinsics,
+) -> anyhow::Result<ExitCode> {
     let req = acr_protocol::JobRequest {
         v: PROTOCOL_VERSION,
         rig: args.rig.clone(),
@@ -59,7 +66,14 @@ async fn via_controller(session: &Session, args: &RelocalizeArgs, reference: Rgb
     };
     let key = keys::controller_job(&args.rig)?;
     println!("job handed to the controller of rig {}", args.rig);
-    let result = match acr_protocol::net::query::<_, acr_protocol::JobResult, acr_protocol::AgentError>(session, &key, &req, DAEMON_JOB_TIMEOUT).await? {
+    let result = match acr_protocol::net::query::<_, acr_protocol::JobResult, acr_protocol::AgentError>(
+        session,
+        &key,
+        &req,
+        DAEMON_JOB_TIMEOUT,
+    )
+    .await?
+    {
         Ok(r) => r,
         Err(e) => anyhow::bail!("controller of rig {}: {e}", args.rig),
     };
@@ -105,7 +119,11 @@ pub enum Profiles {
 
 impl JobArgs {
     pub fn strategy_config(&self) -> StrategyConfig {
-        StrategyConfig { afd_threshold_px: self.afd_threshold, max_iterations: self.max_iterations, ..StrategyConfig::default() }
+        StrategyConfig {
+            afd_threshold_px: self.afd_threshold,
+            max_iterations: self.max_iterations,
+            ..StrategyConfig::default()
+        }
     }
 
     /// The rig's hand-eye profile file.
@@ -204,7 +222,8 @@ pub async fn relocalize(
     let _alive = acr_protocol::net::declare_alive(session, "controller", rig).await?;
     let timeouts = Timeouts::default();
     let hash = reference_hash(&intrinsics, &reference);
-    let registration = ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: reference.clone() };
+    let registration =
+        ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics, image: reference.clone() };
     let reference_key = keys::estimator_reference(&hash)?;
     if let Some(recorder) = &watch.recorder {
         recorder.message(&reference_key, Role::Request, &registration);
@@ -234,7 +253,13 @@ pub async fn relocalize(
     Ok(Outcome { report, path, reference, initial: io.first_frame, last: io.last_frame, estimates: io.estimates })
 }
 
-async fn wait_for_estimator(session: &Session, io: &mut impl RigIo, rig: &str, strategy: &str, wait: Duration) -> anyhow::Result<()> {
+async fn wait_for_estimator(
+    session: &Session,
+    io: &mut impl RigIo,
+    rig: &str,
+    strategy: &str,
+    wait: Duration,
+) -> anyhow::Result<()> {
     let deadline = Instant::now() + wait;
     let mut said = false;
     while !acr_protocol::net::any_alive(session, "estimator", Duration::from_millis(500)).await? {
@@ -278,7 +303,11 @@ pub fn print_summary(r: &JobReport) {
         print!("learned hand-eye: {x}");
         if let Some(truth) = &r.true_hand_from_camera {
             let err = truth.to_isometry().inverse() * x.hand_from_camera.to_isometry();
-            print!("; off the hidden one by {:.2} deg, {:.1} mm", err.rotation.angle().to_degrees(), err.translation.vector.norm() * 1e3);
+            print!(
+                "; off the hidden one by {:.2} deg, {:.1} mm",
+                err.rotation.angle().to_degrees(),
+                err.translation.vector.norm() * 1e3
+            );
         }
         println!();
     }

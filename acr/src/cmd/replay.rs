@@ -58,7 +58,8 @@ pub async fn run(zenoh: &ZenohArgs, args: &ReplayArgs) -> anyhow::Result<ExitCod
     }
     let wait = Duration::try_from_secs_f64(args.wait).map_err(|e| anyhow::anyhow!("--wait {}: {e}", args.wait))?;
     // What agents said; requests (commands to a live rig) and error replies stay in the file.
-    let messages: Vec<_> = contents.protocol.iter().filter(|m| matches!(m.role, Role::Publication | Role::Reply)).collect();
+    let messages: Vec<_> =
+        contents.protocol.iter().filter(|m| matches!(m.role, Role::Publication | Role::Reply)).collect();
     let Some(first) = messages.first() else {
         anyhow::bail!("{} holds no protocol messages to replay", args.file.display());
     };
@@ -109,6 +110,11 @@ pub async fn run(zenoh: &ZenohArgs, args: &ReplayArgs) -> anyhow::Result<ExitCod
         publisher.undeclare().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    println!("replayed {} messages from {} in {:.1} s", messages.len(), args.file.display(), start.elapsed().as_secs_f64());
+    println!(
+        "replayed {} messages from {} in {:.1} s",
+        messages.len(),
+        args.file.display(),
+        start.elapsed().as_secs_f64()
+    );
     Ok(ExitCode::SUCCESS)
 }

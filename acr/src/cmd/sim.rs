@@ -71,11 +71,8 @@ impl RigArgs {
             cfg.noise = NoiseConfig::none();
         }
         let default = cfg.hand_from_camera;
-        let (default_axis, default_angle) = default
-            .rotation
-            .axis_angle()
-            .map(|(a, angle)| (a.into_inner(), angle))
-            .unwrap_or((Vector3::z(), 0.0));
+        let (default_axis, default_angle) =
+            default.rotation.axis_angle().map(|(a, angle)| (a.into_inner(), angle)).unwrap_or((Vector3::z(), 0.0));
         let axis = self.hand_eye_axis.map(Vector3::from).unwrap_or(default_axis);
         let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| anyhow::anyhow!("hand-eye axis must not be zero"))?;
         let angle = self.hand_eye_deg.map(f64::to_radians).unwrap_or(default_angle);
@@ -127,7 +124,20 @@ mod tests {
 
     #[test]
     fn cli_args_build_the_same_rig() {
-        let args = ["x", "--scene", "wall", "--seed", "9", "--no-noise", "--hand-eye-deg", "20", "--hand-eye-axis", "1,-2,0.5", "--hand-eye-mm", "-10,0,30"];
+        let args = [
+            "x",
+            "--scene",
+            "wall",
+            "--seed",
+            "9",
+            "--no-noise",
+            "--hand-eye-deg",
+            "20",
+            "--hand-eye-axis",
+            "1,-2,0.5",
+            "--hand-eye-mm",
+            "-10,0,30",
+        ];
         let rig = Wrapper::parse_from(args).rig;
         let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;
         assert_eq!(rig.config(0).unwrap(), again.config(0).unwrap());

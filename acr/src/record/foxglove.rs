@@ -46,7 +46,8 @@ impl ViewKind {
                 names.iter().map(|n| (n.to_string(), json!({ "type": "number" }))).collect();
             json!({ "type": "object", "properties": props })
         };
-        let numbers = |n: usize| json!({ "type": "array", "items": { "type": "number" }, "minItems": n, "maxItems": n });
+        let numbers =
+            |n: usize| json!({ "type": "array", "items": { "type": "number" }, "minItems": n, "maxItems": n });
         let number_or_null = json!({ "type": ["number", "null"] });
         let (title, properties) = match self {
             ViewKind::RawImage => (

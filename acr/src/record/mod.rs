@@ -154,9 +154,8 @@ impl Recording {
             .library(concat!("acr ", env!("CARGO_PKG_VERSION")));
         let writer = options.create(BufWriter::new(file)).context("writing the MCAP header")?;
         let (tx, rx) = mpsc::sync_channel(QUEUE);
-        let thread = std::thread::Builder::new()
-            .name("mcap-writer".into())
-            .spawn(move || Writer::new(writer).run(rx))?;
+        let thread =
+            std::thread::Builder::new().name("mcap-writer".into()).spawn(move || Writer::new(writer).run(rx))?;
         Ok(Recording { recorder: Recorder { tx }, thread, path: path.to_path_buf() })
     }
 
@@ -304,7 +303,12 @@ impl Writer {
                 slot.insert((id, 0))
             }
         };
-        let header = mcap::records::MessageHeader { channel_id: *channel_id, sequence: *sequence, log_time, publish_time: log_time };
+        let header = mcap::records::MessageHeader {
+            channel_id: *channel_id,
+            sequence: *sequence,
+            log_time,
+            publish_time: log_time,
+        };
         *sequence = sequence.wrapping_add(1);
         self.mcap.write_to_known_channel(&header, data)?;
         self.messages += 1;

@@ -4,8 +4,8 @@
 
 use acr_controller::{EstimateFailure, IoError, RigIo};
 use acr_protocol::{
-    keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Method, MotionCommand, MotionResult, Pose, RgbImage,
-    PROTOCOL_VERSION,
+    keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Method, MotionCommand, MotionResult, Pose,
+    RgbImage, PROTOCOL_VERSION,
 };
 
 use super::{Recorder, Role};

@@ -196,7 +196,9 @@ async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, Strin
             return Ok(acked);
         }
         if !acks.can_advance() {
-            return Err(format!("motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"));
+            return Err(format!(
+                "motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"
+            ));
         }
         if Instant::now() >= deadline {
             return Err(format!("motion {wanted} not acknowledged by the platform (last is {acked})"));

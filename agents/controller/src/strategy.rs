@@ -431,7 +431,8 @@ impl AcrB {
     pub fn new(cfg: StrategyConfig) -> Self {
         // Bisection reciprocates by design: every overshoot raises the AFD before the halved step
         // brings it down, so a run of rises is its normal course, not divergence.
-        let rules_cfg = StrategyConfig { divergence_window: cfg.divergence_window * ACR_B_DIVERGENCE_FACTOR, ..cfg.clone() };
+        let rules_cfg =
+            StrategyConfig { divergence_window: cfg.divergence_window * ACR_B_DIVERGENCE_FACTOR, ..cfg.clone() };
         AcrB {
             rules: StopRules::new(&rules_cfg),
             step_m: cfg.initial_step_m,

@@ -4,10 +4,10 @@
 
 use std::path::Path;
 
+use acr_estimator::config::Matcher;
 use acr_estimator::features::detect;
 use acr_estimator::geometry::{solve_pnp, PnpSettings};
 use acr_estimator::io::{load_depth, load_rgb, resize_depth, resize_rgb};
-use acr_estimator::config::Matcher;
 use acr_estimator::matching::{descriptor_pair, match_descriptors};
 use acr_estimator::{estimate, estimate_with_inliers, EstimatorConfig, ReferenceFeatures};
 use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
@@ -48,21 +48,14 @@ fn bench(c: &mut Criterion) {
             rgb: resize_rgb(&rgb, width, height).expect("resize"),
             depth: Some(resize_depth(&depth, width, height).expect("resize")),
         };
-        for (name, config) in [
-            ("sift", EstimatorConfig::default()),
-            ("orb", EstimatorConfig::fast()),
-        ] {
+        for (name, config) in [("sift", EstimatorConfig::default()), ("orb", EstimatorConfig::fast())] {
             let id = |stage: &str| format!("{name}/{width}x{height}/{stage}");
-            let reference =
-                ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
+            let reference = ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
             let current = detect(&reference.settings, &frame.rgb).expect("detect");
-            let (_, inliers) =
-                estimate_with_inliers(&config, &reference, &frame, Method::Epnp).expect("estimate");
+            let (_, inliers) = estimate_with_inliers(&config, &reference, &frame, Method::Epnp).expect("estimate");
             let points: Vec<[f64; 3]> = inliers.current_points.iter().flatten().copied().collect();
             let pnp = PnpSettings::from(&config);
-            c.bench_function(&id("detect"), |b| {
-                b.iter(|| detect(&reference.settings, &frame.rgb).expect("detect"))
-            });
+            c.bench_function(&id("detect"), |b| b.iter(|| detect(&reference.settings, &frame.rgb).expect("detect")));
             c.bench_function(&id("match"), |b| {
                 b.iter(|| {
                     match_descriptors(
@@ -83,8 +76,7 @@ fn bench(c: &mut Criterion) {
             });
             c.bench_function(&id("estimate recomputing reference"), |b| {
                 b.iter(|| {
-                    let r =
-                        ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
+                    let r = ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("reference");
                     estimate(&config, &r, &frame, Method::Epnp).expect("estimate")
                 })
             });

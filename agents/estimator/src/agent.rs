@@ -58,14 +58,9 @@ enum Job {
 
 /// Serve until the session closes.
 pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Result<()> {
-    config
-        .estimator
-        .validate()
-        .map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
+    config.estimator.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
     let workers = match config.workers {
-        0 => std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
+        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         n => n,
     };
     if let Some(n) = config.opencv_threads {
@@ -79,22 +74,14 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     let handles: Vec<_> = (0..workers)
         .map(|i| {
             let (rx, cache, estimator) = (rx.clone(), cache.clone(), estimator.clone());
-            std::thread::Builder::new()
-                .name(format!("estimator-{i}"))
-                .spawn(move || worker(&rx, &cache, &estimator))
+            std::thread::Builder::new().name(format!("estimator-{i}")).spawn(move || worker(&rx, &cache, &estimator))
         })
         .collect::<Result<_, _>>()?;
 
     let reference_keys = format!("{}/estimator/reference/*", keys::ROOT);
     let estimate_key = keys::estimator_estimate().expr();
-    let references = session
-        .declare_queryable(&reference_keys)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let estimates = session
-        .declare_queryable(&estimate_key)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_protocol::net::declare_alive(session, "estimator", &config.id).await?;
     let opencv_threads = opencv::core::get_num_threads()?;
     info!(id = %config.id, workers, queue = config.queue, opencv_threads, "estimator serving");
@@ -124,23 +111,13 @@ fn registration_job(query: Query) -> Option<Job> {
     let reg = match request::<ReferenceRegistration>(&query) {
         Ok(r) => r,
         Err(e) => {
-            return refuse(
-                query,
-                EstimateErrorCode::InvalidFrame,
-                format!("malformed ReferenceRegistration: {e}"),
-            )
+            return refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed ReferenceRegistration: {e}"))
         }
     };
     match keys::Key::parse(query.key_expr().as_str()) {
-        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => {
-            Some(Job::Register(query, reg))
-        }
+        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => Some(Job::Register(query, reg)),
         _ => {
-            let msg = format!(
-                "registration key {} does not carry the image's hash {}",
-                query.key_expr(),
-                reg.hash
-            );
+            let msg = format!("registration key {} does not carry the image's hash {}", query.key_expr(), reg.hash);
             refuse(query, EstimateErrorCode::InvalidFrame, msg)
         }
     }
@@ -149,11 +126,7 @@ fn registration_job(query: Query) -> Option<Job> {
 fn estimate_job(query: Query) -> Option<Job> {
     match request::<EstimateRequest>(&query) {
         Ok(r) => Some(Job::Estimate(query, r)),
-        Err(e) => refuse(
-            query,
-            EstimateErrorCode::InvalidFrame,
-            format!("malformed EstimateRequest: {e}"),
-        ),
+        Err(e) => refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed EstimateRequest: {e}")),
     }
 }
 
@@ -170,13 +143,7 @@ fn submit(tx: &SyncSender<Job>, job: Job) {
             let query = match &job {
                 Job::Register(q, _) | Job::Estimate(q, _) => q,
             };
-            reply_err(
-                query,
-                &EstimateError::new(
-                    EstimateErrorCode::Busy,
-                    "estimator queue is full; retry later",
-                ),
-            );
+            reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, "estimator queue is full; retry later"));
         }
     }
 }
@@ -191,13 +158,11 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
             Job::Register(query, reg) => {
                 let answer = match cache.get(&reg.hash) {
                     Some(f) => Ok(f),
-                    None => {
-                        ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
-                            let f = Arc::new(f);
-                            cache.insert(f.clone());
-                            f
-                        })
-                    }
+                    None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
+                        let f = Arc::new(f);
+                        cache.insert(f.clone());
+                        f
+                    }),
                 };
                 match answer {
                     Ok(f) => {
@@ -217,10 +182,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
                     Some(reference) => estimate(config, &reference, &req.frame, req.method),
                     None => Err(EstimateError::new(
                         EstimateErrorCode::UnknownReference,
-                        format!(
-                            "reference {} is not registered here; register it again",
-                            req.reference
-                        ),
+                        format!("reference {} is not registered here; register it again", req.reference),
                     )),
                 };
                 match answer {

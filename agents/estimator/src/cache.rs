@@ -28,10 +28,7 @@ pub struct ReferenceCache {
 impl ReferenceCache {
     /// A cache for `capacity` references (at least one).
     pub fn new(capacity: usize) -> Self {
-        ReferenceCache {
-            capacity: capacity.max(1),
-            inner: Mutex::new(Inner::default()),
-        }
+        ReferenceCache { capacity: capacity.max(1), inner: Mutex::new(Inner::default()) }
     }
 
     pub fn capacity(&self) -> usize {
@@ -41,9 +38,7 @@ impl ReferenceCache {
     // A panic while holding the lock cannot leave the map inconsistent (every update is a single
     // insert or remove), so a poisoned lock is still safe to use.
     fn lock(&self) -> MutexGuard<'_, Inner> {
-        self.inner
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// The features for `hash`, marking them most recently used.
@@ -65,23 +60,13 @@ impl ReferenceCache {
         let now = inner.clock;
         let mut evicted = None;
         if !inner.entries.contains_key(&features.hash) && inner.entries.len() >= self.capacity {
-            let oldest = inner
-                .entries
-                .iter()
-                .min_by_key(|(_, e)| e.last_used)
-                .map(|(k, _)| k.clone());
+            let oldest = inner.entries.iter().min_by_key(|(_, e)| e.last_used).map(|(k, _)| k.clone());
             if let Some(key) = oldest {
                 inner.entries.remove(&key);
                 evicted = Some(key);
             }
         }
-        inner.entries.insert(
-            features.hash.clone(),
-            Entry {
-                last_used: now,
-                features,
-            },
-        );
+        inner.entries.insert(features.hash.clone(), Entry { last_used: now, features });
         evicted
     }
 

@@ -15,9 +15,7 @@ pub enum Detector {
 
 impl Default for Detector {
     fn default() -> Self {
-        Detector::Sift {
-            features: DEFAULT_SIFT_FEATURES,
-        }
+        Detector::Sift { features: DEFAULT_SIFT_FEATURES }
     }
 }
 
@@ -139,9 +137,7 @@ impl EstimatorConfig {
     /// default's time (see the crate docs for the benchmark).
     pub fn fast() -> Self {
         EstimatorConfig {
-            detector: Detector::Orb {
-                features: FAST_ORB_FEATURES,
-            },
+            detector: Detector::Orb { features: FAST_ORB_FEATURES },
             mutual_check: false,
             ..Self::default()
         }
@@ -154,9 +150,7 @@ impl EstimatorConfig {
     /// 100 mm, none wrong; neighbouring settings of ratio and inlier minimum give 18-21).
     pub fn low_texture() -> Self {
         EstimatorConfig {
-            detector: Detector::Orb {
-                features: LOW_TEXTURE_ORB_FEATURES,
-            },
+            detector: Detector::Orb { features: LOW_TEXTURE_ORB_FEATURES },
             orb_fast_threshold: 3,
             ratio: 0.85,
             mutual_check: false,
@@ -186,16 +180,10 @@ impl EstimatorConfig {
             return Err(format!("ratio = {} must be at most 1", self.ratio));
         }
         if !(self.ransac_confidence > 0.0 && self.ransac_confidence < 1.0) {
-            return Err(format!(
-                "ransac_confidence = {} must be in (0, 1)",
-                self.ransac_confidence
-            ));
+            return Err(format!("ransac_confidence = {} must be in (0, 1)", self.ransac_confidence));
         }
         if !(self.min_depth_m >= 0.0 && self.min_depth_m < self.max_depth_m) {
-            return Err(format!(
-                "depth range [{}, {}] is empty",
-                self.min_depth_m, self.max_depth_m
-            ));
+            return Err(format!("depth range [{}, {}] is empty", self.min_depth_m, self.max_depth_m));
         }
         if let Matcher::Flann { trees, checks, .. } = self.matcher {
             if !(1..=64).contains(&trees) || checks == 0 || checks > 1 << 20 {
@@ -203,9 +191,7 @@ impl EstimatorConfig {
             }
         }
         if self.ransac_iterations == 0 || self.sift_octave_layers == 0 || self.orb_levels == 0 {
-            return Err(
-                "ransac_iterations, sift_octave_layers and orb_levels must be non-zero".into(),
-            );
+            return Err("ransac_iterations, sift_octave_layers and orb_levels must be non-zero".into());
         }
         Ok(())
     }

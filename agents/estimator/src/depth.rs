@@ -33,12 +33,9 @@ pub fn sample(depth: &DepthImage, u: f64, v: f64, s: &DepthSampling) -> Option<f
     let mut plain = 0.0;
     let mut count = 0u32;
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for (dx, dy, wgt) in [
-        (0, 0, (1.0 - ax) * (1.0 - ay)),
-        (1, 0, ax * (1.0 - ay)),
-        (0, 1, (1.0 - ax) * ay),
-        (1, 1, ax * ay),
-    ] {
+    for (dx, dy, wgt) in
+        [(0, 0, (1.0 - ax) * (1.0 - ay)), (1, 0, ax * (1.0 - ay)), (0, 1, (1.0 - ax) * ay), (1, 1, ax * ay)]
+    {
         let (x, y) = (x0 + dx, y0 + dy);
         if x < 0 || y < 0 || x >= w || y >= h {
             continue;
@@ -60,23 +57,14 @@ pub fn sample(depth: &DepthImage, u: f64, v: f64, s: &DepthSampling) -> Option<f
     if count == 0 || hi - lo > s.edge_ratio * lo {
         return None;
     }
-    Some(if weight > MIN_BILINEAR_WEIGHT {
-        sum / weight
-    } else {
-        plain / count as f64
-    })
+    Some(if weight > MIN_BILINEAR_WEIGHT { sum / weight } else { plain / count as f64 })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const S: DepthSampling = DepthSampling {
-        edge_ratio: 0.03,
-        min_m: 0.1,
-        max_m: 10.0,
-        correction: 1.0,
-    };
+    const S: DepthSampling = DepthSampling { edge_ratio: 0.03, min_m: 0.1, max_m: 10.0, correction: 1.0 };
 
     fn img(values: &[u16]) -> DepthImage {
         DepthImage::from_values(2, 2, 1000.0, values)

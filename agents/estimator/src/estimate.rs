@@ -4,8 +4,7 @@
 use std::time::Instant;
 
 use acr_protocol::{
-    DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Method, Pose, StageTimings,
-    PROTOCOL_VERSION,
+    DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Method, Pose, StageTimings, PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Matrix2, Matrix3, Point3, Vector3};
 
@@ -50,34 +49,21 @@ pub fn estimate_with_inliers(
     method: Method,
 ) -> Result<(Estimate, Inliers), EstimateError> {
     let start = Instant::now();
-    config
-        .validate()
-        .map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
+    config.validate().map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
     check_frame(frame)?;
     check_intrinsics(&reference.intrinsics)?;
     let depth = match method {
         Method::Epnp | Method::Homography => Some(frame.depth.as_ref().ok_or_else(|| {
-            EstimateError::new(
-                EstimateErrorCode::NoDepth,
-                format!("{} needs a depth image", method.as_str()),
-            )
+            EstimateError::new(EstimateErrorCode::NoDepth, format!("{} needs a depth image", method.as_str()))
         })?),
         Method::FivePoint => None,
     };
 
     let stage = Instant::now();
     let current = detect(&reference.settings, &frame.rgb).map_err(internal("detection"))?;
-    for (what, n) in [
-        ("current keypoints", current.len()),
-        ("reference keypoints", reference.features.len()),
-    ] {
+    for (what, n) in [("current keypoints", current.len()), ("reference keypoints", reference.features.len())] {
         if n < config.min_features {
-            return Err(EstimateError::counted(
-                EstimateErrorCode::TooFewFeatures,
-                config.min_features,
-                n,
-                what,
-            ));
+            return Err(EstimateError::counted(EstimateErrorCode::TooFewFeatures, config.min_features, n, what));
         }
     }
     let detect_ms = ms(stage);
@@ -110,33 +96,18 @@ pub fn estimate_with_inliers(
 
     let inliers = solved.inliers.len();
     if inliers < config.min_inliers {
-        return Err(EstimateError::counted(
-            EstimateErrorCode::TooFewInliers,
-            config.min_inliers,
-            inliers,
-            "inliers",
-        ));
+        return Err(EstimateError::counted(EstimateErrorCode::TooFewInliers, config.min_inliers, inliers, "inliers"));
     }
     let ref_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.reference[i]).collect();
     if spread(&ref_inliers) < config.min_inlier_spread_px {
-        return Err(EstimateError::new(
-            EstimateErrorCode::Degenerate,
-            "inliers are collinear or clustered",
-        ));
+        return Err(EstimateError::new(EstimateErrorCode::Degenerate, "inliers are collinear or clustered"));
     }
     let cur_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.current[i]).collect();
-    let afd_px = cur_inliers
-        .iter()
-        .zip(&ref_inliers)
-        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
-        .sum::<f64>()
+    let afd_px = cur_inliers.iter().zip(&ref_inliers).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f64>()
         / inliers as f64;
     let ref_from_cur = Pose::from_isometry(&solved.ref_from_cur);
     if !(afd_px.is_finite() && solved.rms_px.is_finite()) || ref_from_cur.validate().is_err() {
-        return Err(EstimateError::new(
-            EstimateErrorCode::Degenerate,
-            "non-finite result",
-        ));
+        return Err(EstimateError::new(EstimateErrorCode::Degenerate, "non-finite result"));
     }
     let estimate = Estimate {
         v: PROTOCOL_VERSION,
@@ -161,11 +132,7 @@ pub fn estimate_with_inliers(
     };
     let points = solved.points;
     let detail = Inliers {
-        current_points: solved
-            .inliers
-            .iter()
-            .map(|&i| points.get(i).copied().flatten())
-            .collect(),
+        current_points: solved.inliers.iter().map(|&i| points.get(i).copied().flatten()).collect(),
         current_px: cur_inliers,
         reference_px: ref_inliers,
     };
@@ -182,17 +149,9 @@ impl Pairs {
     fn new(current: &Features, reference: &Features, matches: &[Match]) -> Self {
         let (cur, refp) = matches
             .iter()
-            .filter_map(|m| {
-                Some((
-                    *current.keypoints.get(m.current)?,
-                    *reference.keypoints.get(m.reference)?,
-                ))
-            })
+            .filter_map(|m| Some((*current.keypoints.get(m.current)?, *reference.keypoints.get(m.reference)?)))
             .unzip();
-        Pairs {
-            current: cur,
-            reference: refp,
-        }
+        Pairs { current: cur, reference: refp }
     }
 
     fn len(&self) -> usize {
@@ -228,8 +187,7 @@ fn back_project(
     depth: &DepthImage,
     pixels: &[[f64; 2]],
 ) -> Result<Vec<Option<[f64; 3]>>, EstimateError> {
-    let normalised =
-        geometry::normalise(pixels, &frame.intrinsics).map_err(degenerate("undistortion"))?;
+    let normalised = geometry::normalise(pixels, &frame.intrinsics).map_err(degenerate("undistortion"))?;
     let s = sampling(config);
     Ok(pixels
         .iter()
@@ -244,12 +202,9 @@ fn need_depth(depth: Option<&DepthImage>) -> Result<&DepthImage, EstimateError> 
 
 fn geometry_error(e: GeometryError) -> EstimateError {
     match e {
-        GeometryError::TooFewInliers { required, found } => EstimateError::counted(
-            EstimateErrorCode::TooFewInliers,
-            required,
-            found,
-            "RANSAC inliers",
-        ),
+        GeometryError::TooFewInliers { required, found } => {
+            EstimateError::counted(EstimateErrorCode::TooFewInliers, required, found, "RANSAC inliers")
+        }
         other => EstimateError::new(EstimateErrorCode::Degenerate, other.to_string()),
     }
 }
@@ -277,15 +232,10 @@ fn solve_epnp(
     let img: Vec<[f64; 2]> = with_depth.iter().map(|&i| pairs.reference[i]).collect();
     let back_project_ms = ms(stage);
     let settings = PnpSettings::from(config);
-    let pnp = geometry::solve_pnp(&obj, &img, &reference.intrinsics, &settings)
-        .map_err(geometry_error)?;
-    let in_ref: Vec<[f64; 3]> = pnp
-        .inliers
-        .iter()
-        .map(|&i| (pnp.ref_from_cur * Point3::from(obj[i])).coords.into())
-        .collect();
-    let projected =
-        geometry::project(&in_ref, &reference.intrinsics).map_err(degenerate("projection"))?;
+    let pnp = geometry::solve_pnp(&obj, &img, &reference.intrinsics, &settings).map_err(geometry_error)?;
+    let in_ref: Vec<[f64; 3]> =
+        pnp.inliers.iter().map(|&i| (pnp.ref_from_cur * Point3::from(obj[i])).coords.into()).collect();
+    let projected = geometry::project(&in_ref, &reference.intrinsics).map_err(degenerate("projection"))?;
     let rms_px = rms(projected.iter().zip(pnp.inliers.iter().map(|&i| &img[i])));
     Ok(Solved {
         ref_from_cur: pnp.ref_from_cur,
@@ -307,10 +257,8 @@ fn normalised_pairs(
     frame: &Frame,
     pairs: &Pairs,
 ) -> Result<NormalisedPairs, EstimateError> {
-    let cur = geometry::normalise(&pairs.current, &frame.intrinsics)
-        .map_err(degenerate("undistortion"))?;
-    let refn = geometry::normalise(&pairs.reference, &reference.intrinsics)
-        .map_err(degenerate("undistortion"))?;
+    let cur = geometry::normalise(&pairs.current, &frame.intrinsics).map_err(degenerate("undistortion"))?;
+    let refn = geometry::normalise(&pairs.reference, &reference.intrinsics).map_err(degenerate("undistortion"))?;
     let settings = TwoViewSettings {
         threshold: config.two_view_threshold_px / mean_focal(&reference.intrinsics),
         min_inliers: config.min_inliers,
@@ -371,20 +319,12 @@ fn solve_homography(
     let stage = Instant::now();
     let points = back_project(config, frame, need_depth(depth)?, &pairs.current)?;
     if points.iter().all(Option::is_none) {
-        return Err(EstimateError::counted(
-            EstimateErrorCode::NoDepth,
-            1,
-            0,
-            "matches with depth",
-        ));
+        return Err(EstimateError::counted(EstimateErrorCode::NoDepth, 1, 0, "matches with depth"));
     }
     let (cur, refn, settings) = normalised_pairs(config, reference, frame, pairs)?;
     let (sol, h) = geometry::homography(&cur, &refn, &points, &settings).map_err(geometry_error)?;
     let k = &reference.intrinsics;
-    let errs = sol
-        .inliers
-        .iter()
-        .map(|&i| transfer_error_px(&h, cur[i], refn[i], k));
+    let errs = sol.inliers.iter().map(|&i| transfer_error_px(&h, cur[i], refn[i], k));
     let rms_px = rms_of(errs);
     Ok(Solved {
         ref_from_cur: sol.ref_from_cur,
@@ -397,12 +337,7 @@ fn solve_homography(
 }
 
 /// |H x_cur - x_ref| in undistorted reference pixels.
-fn transfer_error_px(
-    h: &Matrix3<f64>,
-    cur: [f64; 2],
-    refn: [f64; 2],
-    k: &acr_protocol::Intrinsics,
-) -> f64 {
+fn transfer_error_px(h: &Matrix3<f64>, cur: [f64; 2], refn: [f64; 2], k: &acr_protocol::Intrinsics) -> f64 {
     let p = h * Vector3::new(cur[0], cur[1], 1.0);
     if p.z.abs() < f64::EPSILON {
         return f64::INFINITY;
@@ -429,9 +364,7 @@ fn spread(points: &[[f64; 2]]) -> f64 {
         return 0.0;
     }
     let n = points.len() as f64;
-    let (mx, my) = points
-        .iter()
-        .fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
+    let (mx, my) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
     let c = points.iter().fold(Matrix2::zeros(), |c, p| {
         let d = nalgebra::Vector2::new(p[0] - mx, p[1] - my);
         c + d * d.transpose() / n
@@ -451,9 +384,7 @@ mod tests {
     fn spread_detects_collinear_points() {
         let line: Vec<[f64; 2]> = (0..50).map(|i| [i as f64 * 3.0, i as f64 * 2.0]).collect();
         assert!(spread(&line) < 1e-6);
-        let grid: Vec<[f64; 2]> = (0..50)
-            .map(|i| [(i % 7) as f64 * 20.0, (i / 7) as f64 * 20.0])
-            .collect();
+        let grid: Vec<[f64; 2]> = (0..50).map(|i| [(i % 7) as f64 * 20.0, (i / 7) as f64 * 20.0]).collect();
         assert!(spread(&grid) > 30.0);
     }
 }

@@ -65,18 +65,11 @@ impl Descriptors {
     }
 
     /// A Mat view over the rows (no copy) handed to `f`.
-    pub(crate) fn with_mat<R>(
-        &self,
-        f: impl FnOnce(&BoxedRef<'_, Mat>) -> opencv::Result<R>,
-    ) -> opencv::Result<R> {
+    pub(crate) fn with_mat<R>(&self, f: impl FnOnce(&BoxedRef<'_, Mat>) -> opencv::Result<R>) -> opencv::Result<R> {
         let rows = self.rows() as i32;
         match self {
-            Descriptors::Float { cols, data } => {
-                f(&Mat::new_rows_cols_with_data(rows, *cols as i32, data)?)
-            }
-            Descriptors::Binary { cols, data } => {
-                f(&Mat::new_rows_cols_with_data(rows, *cols as i32, data)?)
-            }
+            Descriptors::Float { cols, data } => f(&Mat::new_rows_cols_with_data(rows, *cols as i32, data)?),
+            Descriptors::Binary { cols, data } => f(&Mat::new_rows_cols_with_data(rows, *cols as i32, data)?),
         }
     }
 }
@@ -131,47 +124,24 @@ pub fn detect(settings: &DetectorSettings, image: &RgbImage) -> opencv::Result<F
             orb.detect_and_compute(&gray, &no_array(), &mut keypoints, &mut descriptors, false)?;
         }
     }
-    let keypoints: Vec<[f64; 2]> = keypoints
-        .iter()
-        .map(|k| [k.pt().x as f64, k.pt().y as f64])
-        .collect();
+    let keypoints: Vec<[f64; 2]> = keypoints.iter().map(|k| [k.pt().x as f64, k.pt().y as f64]).collect();
     let descriptors = copy_descriptors(settings.detector, &descriptors, keypoints.len())?;
-    Ok(Features {
-        keypoints,
-        descriptors,
-    })
+    Ok(Features { keypoints, descriptors })
 }
 
 fn copy_descriptors(detector: Detector, mat: &Mat, rows: usize) -> opencv::Result<Descriptors> {
-    let cols = if rows == 0 {
-        0
-    } else {
-        mat.cols().max(0) as usize
-    };
-    let mismatch = || {
-        opencv::Error::new(
-            opencv::core::StsError,
-            "descriptor rows differ from keypoints",
-        )
-    };
+    let cols = if rows == 0 { 0 } else { mat.cols().max(0) as usize };
+    let mismatch = || opencv::Error::new(opencv::core::StsError, "descriptor rows differ from keypoints");
     if rows > 0 && mat.rows() as usize != rows {
         return Err(mismatch());
     }
     Ok(match detector {
         Detector::Sift { .. } => {
-            let data = if rows == 0 {
-                Vec::new()
-            } else {
-                mat.data_typed::<f32>()?.to_vec()
-            };
+            let data = if rows == 0 { Vec::new() } else { mat.data_typed::<f32>()?.to_vec() };
             Descriptors::Float { cols, data }
         }
         Detector::Orb { .. } => {
-            let data = if rows == 0 {
-                Vec::new()
-            } else {
-                mat.data_typed::<u8>()?.to_vec()
-            };
+            let data = if rows == 0 { Vec::new() } else { mat.data_typed::<u8>()?.to_vec() };
             Descriptors::Binary { cols, data }
         }
     })
@@ -188,8 +158,7 @@ fn grayscale(image: &RgbImage) -> Vec<u8> {
         .data
         .chunks_exact(RgbImage::CHANNELS)
         .map(|p| {
-            let y =
-                LUMA_Q14[0] * p[0] as u32 + LUMA_Q14[1] * p[1] as u32 + LUMA_Q14[2] * p[2] as u32;
+            let y = LUMA_Q14[0] * p[0] as u32 + LUMA_Q14[1] * p[1] as u32 + LUMA_Q14[2] * p[2] as u32;
             ((y + round) >> LUMA_SHIFT) as u8
         })
         .collect()
@@ -216,16 +185,11 @@ impl ReferenceFeatures {
         intrinsics: &Intrinsics,
         image: &RgbImage,
     ) -> Result<ReferenceFeatures, EstimateError> {
-        config
-            .validate()
-            .map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
+        config.validate().map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
         check_intrinsics(intrinsics)?;
-        image.validate().map_err(|e| {
-            EstimateError::new(
-                EstimateErrorCode::InvalidFrame,
-                format!("reference image: {e}"),
-            )
-        })?;
+        image
+            .validate()
+            .map_err(|e| EstimateError::new(EstimateErrorCode::InvalidFrame, format!("reference image: {e}")))?;
         if (image.width, image.height) != (intrinsics.width, intrinsics.height) {
             return Err(EstimateError::new(
                 EstimateErrorCode::InvalidFrame,
@@ -269,11 +233,7 @@ mod tests {
 
     #[test]
     fn grayscale_matches_opencv_weights() {
-        let img = RgbImage {
-            width: 3,
-            height: 1,
-            data: vec![255, 0, 0, 0, 255, 0, 0, 0, 255],
-        };
+        let img = RgbImage { width: 3, height: 1, data: vec![255, 0, 0, 0, 255, 0, 0, 0, 255] };
         assert_eq!(grayscale(&img), vec![76, 150, 29]);
     }
 }

@@ -8,8 +8,7 @@ use acr_protocol::Intrinsics;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use opencv::calib3d;
 use opencv::core::{
-    no_array, Mat, Point2d, Point3d, Rect, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS,
-    Vector, CV_64F,
+    no_array, Mat, Point2d, Point3d, Rect, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS, Vector, CV_64F,
 };
 use opencv::prelude::*;
 use thiserror::Error;
@@ -83,20 +82,13 @@ fn points3(p: &[[f64; 3]]) -> Vector<Point3d> {
 /// Pixel positions to undistorted normalised image coordinates (x/z, y/z).
 pub fn normalise(pixels: &[[f64; 2]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 2]>> {
     if !k.has_distortion() {
-        return Ok(pixels
-            .iter()
-            .map(|p| [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy])
-            .collect());
+        return Ok(pixels.iter().map(|p| [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy]).collect());
     }
     if pixels.is_empty() {
         return Ok(Vec::new());
     }
     let mut out = Vector::<Point2d>::new();
-    let criteria = TermCriteria::new(
-        TermCriteria_COUNT + TermCriteria_EPS,
-        UNDISTORT_ITERATIONS,
-        UNDISTORT_EPSILON,
-    )?;
+    let criteria = TermCriteria::new(TermCriteria_COUNT + TermCriteria_EPS, UNDISTORT_ITERATIONS, UNDISTORT_EPSILON)?;
     calib3d::undistort_points_iter(
         &points2(pixels),
         &mut out,
@@ -116,23 +108,12 @@ pub fn project(points: &[[f64; 3]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 
     }
     let zero = mat_f64(3, 1, &[0.0; 3])?;
     let mut out = Vector::<Point2d>::new();
-    calib3d::project_points_def(
-        &points3(points),
-        &zero,
-        &zero,
-        &camera_matrix(k)?,
-        &distortion(k)?,
-        &mut out,
-    )?;
+    calib3d::project_points_def(&points3(points), &zero, &zero, &camera_matrix(k)?, &distortion(k)?, &mut out)?;
     Ok(out.iter().map(|p| [p.x, p.y]).collect())
 }
 
 fn vec3(m: &Mat) -> opencv::Result<Vector3<f64>> {
-    Ok(Vector3::new(
-        *m.at::<f64>(0)?,
-        *m.at::<f64>(1)?,
-        *m.at::<f64>(2)?,
-    ))
+    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
 }
 
 fn mat3(m: &Mat) -> opencv::Result<Matrix3<f64>> {
@@ -145,22 +126,12 @@ fn mat3(m: &Mat) -> opencv::Result<Matrix3<f64>> {
     Ok(r)
 }
 
-fn isometry(
-    rotation: &Matrix3<f64>,
-    translation: Vector3<f64>,
-) -> Result<Isometry3<f64>, GeometryError> {
-    if !rotation
-        .iter()
-        .chain(translation.iter())
-        .all(|v| v.is_finite())
-    {
+fn isometry(rotation: &Matrix3<f64>, translation: Vector3<f64>) -> Result<Isometry3<f64>, GeometryError> {
+    if !rotation.iter().chain(translation.iter()).all(|v| v.is_finite()) {
         return Err(GeometryError::NonFinite);
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(rotation));
-    Ok(Isometry3::from_parts(
-        Translation3::from(translation),
-        rotation,
-    ))
+    Ok(Isometry3::from_parts(Translation3::from(translation), rotation))
 }
 
 /// RANSAC and refinement settings for [`solve_pnp`].
@@ -214,36 +185,26 @@ pub fn solve_pnp(
         &mut ransac_inliers,
         calib3d::SOLVEPNP_AP3P,
     )?;
-    let mut inliers: Vec<usize> = ransac_inliers
-        .iter()
-        .filter_map(|i| usize::try_from(i).ok())
-        .filter(|&i| i < cur_points.len())
-        .collect();
+    let mut inliers: Vec<usize> =
+        ransac_inliers.iter().filter_map(|i| usize::try_from(i).ok()).filter(|&i| i < cur_points.len()).collect();
     if !found || inliers.len() < s.min_inliers.max(4) {
-        return Err(GeometryError::TooFewInliers {
-            required: s.min_inliers.max(4),
-            found: inliers.len(),
-        });
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers.max(4), found: inliers.len() });
     }
     let solve_ms = ms(start);
     let start = Instant::now();
     for round in 0..s.refine_rounds.max(1) {
-        let obj: Vector<Point3d> = inliers
-            .iter()
-            .map(|&i| object.get(i))
-            .collect::<opencv::Result<_>>()?;
-        let img: Vector<Point2d> = inliers
-            .iter()
-            .map(|&i| image.get(i))
-            .collect::<opencv::Result<_>>()?;
+        let obj: Vector<Point3d> = inliers.iter().map(|&i| object.get(i)).collect::<opencv::Result<_>>()?;
+        let img: Vector<Point2d> = inliers.iter().map(|&i| image.get(i)).collect::<opencv::Result<_>>()?;
         calib3d::solve_pnp_refine_lm_def(&obj, &img, &k, &dist, &mut rvec, &mut tvec)?;
         if round + 1 == s.refine_rounds.max(1) {
             break;
         }
         let mut projected = Vector::<Point2d>::new();
         calib3d::project_points_def(&object, &rvec, &tvec, &k, &dist, &mut projected)?;
-        let residuals: Vec<f64> = projected.iter().zip(image.iter()).map(|(p, q)| (p.x - q.x).hypot(p.y - q.y)).collect();
-        let threshold = adaptive_threshold(&inliers.iter().map(|&i| residuals[i]).collect::<Vec<_>>(), s.refine_threshold_px);
+        let residuals: Vec<f64> =
+            projected.iter().zip(image.iter()).map(|(p, q)| (p.x - q.x).hypot(p.y - q.y)).collect();
+        let threshold =
+            adaptive_threshold(&inliers.iter().map(|&i| residuals[i]).collect::<Vec<_>>(), s.refine_threshold_px);
         let reselected: Vec<usize> =
             residuals.iter().enumerate().filter(|(_, r)| **r < threshold).map(|(i, _)| i).collect();
         if reselected.len() < s.min_inliers.max(4) || reselected == inliers {
@@ -253,12 +214,7 @@ pub fn solve_pnp(
     }
     let rotation = Rotation3::from_scaled_axis(vec3(&rvec)?);
     let ref_from_cur = isometry(rotation.matrix(), vec3(&tvec)?)?;
-    Ok(PnpSolution {
-        ref_from_cur,
-        inliers,
-        solve_ms,
-        refine_ms: ms(start),
-    })
+    Ok(PnpSolution { ref_from_cur, inliers, solve_ms, refine_ms: ms(start) })
 }
 
 /// Inlier re-selection threshold: `ADAPTIVE_SIGMAS` robust standard deviations (1.4826 x the
@@ -295,13 +251,7 @@ fn mask_indices(mask: &Mat, n: usize) -> opencv::Result<Vec<usize>> {
         return Ok(Vec::new());
     }
     let bytes = mask.data_bytes()?;
-    Ok(bytes
-        .iter()
-        .take(n)
-        .enumerate()
-        .filter(|(_, &b)| b != 0)
-        .map(|(i, _)| i)
-        .collect())
+    Ok(bytes.iter().take(n).enumerate().filter(|(_, &b)| b != 0).map(|(i, _)| i).collect())
 }
 
 /// Five-point essential matrix (RANSAC) and cheirality check on normalised points.
@@ -364,9 +314,7 @@ pub fn five_point(
     // its degeneracy handling finds no usable model, and RANSAC's answer is the one there is.
     // Near convergence the translation vanishes; every E = [t]x R then fits and the five-point
     // samples are degenerate. A homography that is a rotation identifies that case first.
-    pure_rotation(&p1, &p2, cur.len(), s)
-        .or_else(|_| solve(calib3d::USAC_ACCURATE))
-        .or_else(|_| solve(calib3d::RANSAC))
+    pure_rotation(&p1, &p2, cur.len(), s).or_else(|_| solve(calib3d::USAC_ACCURATE)).or_else(|_| solve(calib3d::RANSAC))
 }
 
 /// Two views related by the infinite homography, H = R in normalised coordinates, within
@@ -443,10 +391,7 @@ pub fn choose_homography(
         .enumerate()
         .filter(|(_, c)| visible(c))
         .filter_map(|(i, c)| {
-            let mut d: Vec<f64> = cur_points
-                .iter()
-                .map(|p| c.normal.dot(&Point3::from(*p).coords))
-                .collect();
+            let mut d: Vec<f64> = cur_points.iter().map(|p| c.normal.dot(&Point3::from(*p).coords)).collect();
             let med = median(&mut d)?;
             if med.is_nan() || med <= 0.0 {
                 return None;
@@ -482,21 +427,12 @@ pub fn homography(
     }
     let inliers = mask_indices(&mask, cur.len())?;
     if inliers.len() < s.min_inliers {
-        return Err(GeometryError::TooFewInliers {
-            required: s.min_inliers,
-            found: inliers.len(),
-        });
+        return Err(GeometryError::TooFewInliers { required: s.min_inliers, found: inliers.len() });
     }
     let mut rotations = Vector::<Mat>::new();
     let mut translations = Vector::<Mat>::new();
     let mut normals = Vector::<Mat>::new();
-    calib3d::decompose_homography_mat(
-        &h,
-        &identity()?,
-        &mut rotations,
-        &mut translations,
-        &mut normals,
-    )?;
+    calib3d::decompose_homography_mat(&h, &identity()?, &mut rotations, &mut translations, &mut normals)?;
     let mut candidates = Vec::with_capacity(rotations.len());
     for i in 0..rotations.len() {
         candidates.push(HomographyCandidate {
@@ -505,27 +441,13 @@ pub fn homography(
             normal: vec3(&normals.get(i)?)?,
         });
     }
-    let pick = |v: &[[f64; 2]]| {
-        inliers
-            .iter()
-            .filter_map(|&i| v.get(i).copied())
-            .collect::<Vec<_>>()
-    };
-    let inlier_points: Vec<[f64; 3]> = inliers
-        .iter()
-        .filter_map(|&i| cur_points.get(i).copied().flatten())
-        .collect();
+    let pick = |v: &[[f64; 2]]| inliers.iter().filter_map(|&i| v.get(i).copied()).collect::<Vec<_>>();
+    let inlier_points: Vec<[f64; 3]> = inliers.iter().filter_map(|&i| cur_points.get(i).copied().flatten()).collect();
     let (best, d) = choose_homography(&candidates, &pick(cur), &pick(reference), &inlier_points)
         .ok_or(GeometryError::NoValidDecomposition)?;
     let c = candidates[best];
     let pose = isometry(&c.rotation, c.t_over_d * d)?;
-    Ok((
-        TwoViewSolution {
-            ref_from_cur: pose,
-            inliers,
-        },
-        mat3(&h)?,
-    ))
+    Ok((TwoViewSolution { ref_from_cur: pose, inliers }, mat3(&h)?))
 }
 
 /// Median (the upper one for an even count), `None` for no values. Reorders `values`.
@@ -551,7 +473,8 @@ mod tests {
     /// against, and must still be chosen rather than reported as degenerate.
     #[test]
     fn a_pure_rotation_decomposition_is_chosen() {
-        let pure = HomographyCandidate { rotation: Matrix3::identity(), t_over_d: Vector3::zeros(), normal: Vector3::zeros() };
+        let pure =
+            HomographyCandidate { rotation: Matrix3::identity(), t_over_d: Vector3::zeros(), normal: Vector3::zeros() };
         let px = [[0.1, 0.2], [-0.1, 0.05], [0.0, -0.2]];
         let pts = [[0.2, 0.4, 2.0], [-0.2, 0.1, 2.0], [0.0, -0.4, 2.0]];
         assert_eq!(choose_homography(&[pure], &px, &px, &pts), Some((0, 1.0)));

@@ -13,10 +13,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ImageError {
     #[error("{path}: {source}")]
-    OpenCv {
-        path: PathBuf,
-        source: opencv::Error,
-    },
+    OpenCv { path: PathBuf, source: opencv::Error },
     #[error("{path}: cannot be read or decoded")]
     Unreadable { path: PathBuf },
     #[error("{path}: {what}")]
@@ -26,18 +23,13 @@ pub enum ImageError {
 }
 
 fn cv(path: &Path) -> impl Fn(opencv::Error) -> ImageError + '_ {
-    move |source| ImageError::OpenCv {
-        path: path.to_path_buf(),
-        source,
-    }
+    move |source| ImageError::OpenCv { path: path.to_path_buf(), source }
 }
 
 fn read(path: &Path, flags: i32) -> Result<Mat, ImageError> {
     let mat = imread(path, flags).map_err(cv(path))?;
     if mat.empty() {
-        return Err(ImageError::Unreadable {
-            path: path.to_path_buf(),
-        });
+        return Err(ImageError::Unreadable { path: path.to_path_buf() });
     }
     Ok(mat)
 }
@@ -57,28 +49,15 @@ pub fn load_depth(path: &Path, scale: f64) -> Result<DepthImage, ImageError> {
             what: "depth must be a 16-bit single-channel image".into(),
         });
     }
-    let mat = if mat.is_continuous() {
-        mat
-    } else {
-        mat.try_clone()?
-    };
+    let mat = if mat.is_continuous() { mat } else { mat.try_clone()? };
     let values = mat.data_typed::<u16>()?;
-    Ok(DepthImage::from_values(
-        mat.cols() as u32,
-        mat.rows() as u32,
-        scale,
-        values,
-    ))
+    Ok(DepthImage::from_values(mat.cols() as u32, mat.rows() as u32, scale, values))
 }
 
 /// An 8-bit 3-channel Mat (BGR when `bgr`, else RGB) as an RgbImage.
 fn mat_to_rgb(mat: &Mat, bgr: bool) -> Result<RgbImage, ImageError> {
     if mat.typ() != CV_8UC3 {
-        return Err(opencv::Error::new(
-            opencv::core::StsBadArg,
-            "expected an 8-bit 3-channel image",
-        )
-        .into());
+        return Err(opencv::Error::new(opencv::core::StsBadArg, "expected an 8-bit 3-channel image").into());
     }
     let mut rgb = Mat::default();
     if bgr {
@@ -86,25 +65,14 @@ fn mat_to_rgb(mat: &Mat, bgr: bool) -> Result<RgbImage, ImageError> {
     } else {
         rgb = mat.try_clone()?;
     }
-    let rgb = if rgb.is_continuous() {
-        rgb
-    } else {
-        rgb.try_clone()?
-    };
-    Ok(RgbImage {
-        width: rgb.cols() as u32,
-        height: rgb.rows() as u32,
-        data: rgb.data_bytes()?.to_vec(),
-    })
+    let rgb = if rgb.is_continuous() { rgb } else { rgb.try_clone()? };
+    Ok(RgbImage { width: rgb.cols() as u32, height: rgb.rows() as u32, data: rgb.data_bytes()?.to_vec() })
 }
 
 /// An RGB image as an owned 8-bit 3-channel Mat (channel order kept).
 pub fn rgb_to_mat(image: &RgbImage) -> Result<Mat, ImageError> {
-    image
-        .validate()
-        .map_err(|e| opencv::Error::new(opencv::core::StsBadArg, e.to_string()))?;
-    let flat =
-        Mat::new_rows_cols_with_data(image.height as i32, (image.width * 3) as i32, &image.data)?;
+    image.validate().map_err(|e| opencv::Error::new(opencv::core::StsBadArg, e.to_string()))?;
+    let flat = Mat::new_rows_cols_with_data(image.height as i32, (image.width * 3) as i32, &image.data)?;
     Ok(flat.reshape(3, image.height as i32)?.try_clone()?)
 }
 
@@ -112,37 +80,16 @@ pub fn rgb_to_mat(image: &RgbImage) -> Result<Mat, ImageError> {
 pub fn resize_rgb(image: &RgbImage, width: u32, height: u32) -> Result<RgbImage, ImageError> {
     let src = rgb_to_mat(image)?;
     let mut dst = Mat::default();
-    resize(
-        &src,
-        &mut dst,
-        Size::new(width as i32, height as i32),
-        0.0,
-        0.0,
-        INTER_LINEAR,
-    )?;
+    resize(&src, &mut dst, Size::new(width as i32, height as i32), 0.0, 0.0, INTER_LINEAR)?;
     mat_to_rgb(&dst, false)
 }
 
 /// Resizes a depth image with nearest neighbour (interpolating would invent depths across edges).
 pub fn resize_depth(depth: &DepthImage, width: u32, height: u32) -> Result<DepthImage, ImageError> {
-    depth
-        .validate()
-        .map_err(|e| opencv::Error::new(opencv::core::StsBadArg, e.to_string()))?;
+    depth.validate().map_err(|e| opencv::Error::new(opencv::core::StsBadArg, e.to_string()))?;
     let values = depth.values();
     let src = Mat::new_rows_cols_with_data(depth.height as i32, depth.width as i32, &values)?;
     let mut dst = Mat::default();
-    resize(
-        &src,
-        &mut dst,
-        Size::new(width as i32, height as i32),
-        0.0,
-        0.0,
-        INTER_NEAREST,
-    )?;
-    Ok(DepthImage::from_values(
-        width,
-        height,
-        depth.scale,
-        dst.data_typed::<u16>()?,
-    ))
+    resize(&src, &mut dst, Size::new(width as i32, height as i32), 0.0, 0.0, INTER_NEAREST)?;
+    Ok(DepthImage::from_values(width, height, depth.scale, dst.data_typed::<u16>()?))
 }

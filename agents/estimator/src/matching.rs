@@ -35,12 +35,7 @@ pub fn match_descriptors(
     let norm = match (current, reference) {
         (Descriptors::Float { .. }, Descriptors::Float { .. }) => NORM_L2,
         (Descriptors::Binary { .. }, Descriptors::Binary { .. }) => NORM_HAMMING,
-        _ => {
-            return Err(opencv::Error::new(
-                opencv::core::StsBadArg,
-                "descriptor kinds differ",
-            ))
-        }
+        _ => return Err(opencv::Error::new(opencv::core::StsBadArg, "descriptor kinds differ")),
     };
     if current.rows() == 0 || reference.rows() == 0 {
         return Ok(Vec::new());
@@ -58,8 +53,7 @@ pub fn match_descriptors(
     };
     let mut knn = Vector::<Vector<DMatch>>::new();
     current.with_mat(|cur| {
-        reference
-            .with_mat(|refm| matcher.knn_train_match(cur, refm, &mut knn, 2, &no_array(), false))
+        reference.with_mat(|refm| matcher.knn_train_match(cur, refm, &mut knn, 2, &no_array(), false))
     })?;
     let mut matches: Vec<Match> = knn
         .iter()
@@ -76,9 +70,7 @@ pub fn match_descriptors(
         .collect();
     if mutual_check {
         let mut back = Vector::<DMatch>::new();
-        reference.with_mat(|refm| {
-            current.with_mat(|cur| matcher.train_match(refm, cur, &mut back, &no_array()))
-        })?;
+        reference.with_mat(|refm| current.with_mat(|cur| matcher.train_match(refm, cur, &mut back, &no_array())))?;
         let mut best_current = vec![usize::MAX; reference.rows()];
         for m in back.iter() {
             if let (Ok(r), Ok(c)) = (usize::try_from(m.query_idx), usize::try_from(m.train_idx)) {

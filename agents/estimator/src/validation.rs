@@ -5,12 +5,9 @@ use acr_protocol::{EstimateError, EstimateErrorCode, Frame, Intrinsics, Message,
 
 /// Intrinsics problems are reported as `MissingIntrinsics`: the camera model is unusable.
 pub(crate) fn check_intrinsics(intrinsics: &Intrinsics) -> Result<(), EstimateError> {
-    intrinsics.validate().map_err(|e| {
-        EstimateError::new(
-            EstimateErrorCode::MissingIntrinsics,
-            format!("intrinsics: {e}"),
-        )
-    })
+    intrinsics
+        .validate()
+        .map_err(|e| EstimateError::new(EstimateErrorCode::MissingIntrinsics, format!("intrinsics: {e}")))
 }
 
 /// Validates a frame: intrinsics errors become `MissingIntrinsics`, anything else `InvalidFrame`.

@@ -25,7 +25,8 @@ fn error_after(scene: &str, seed: u64, noise: NoiseConfig, motion: Isometry3<f64
     let intrinsics = rig.intrinsics().clone();
     let config = EstimatorConfig::default();
     let features = ReferenceFeatures::compute(&config, &intrinsics, &reference).unwrap();
-    let frame = Frame { v: PROTOCOL_VERSION, rig: "s".into(), seq: 2, stamp_ns: 0, after_motion: 1, intrinsics, rgb, depth };
+    let frame =
+        Frame { v: PROTOCOL_VERSION, rig: "s".into(), seq: 2, stamp_ns: 0, after_motion: 1, intrinsics, rgb, depth };
     let e = estimate(&config, &features, &frame, Method::Epnp).unwrap_or_else(|e| panic!("{scene}: {e}"));
     let err = truth.inverse() * e.ref_from_cur.to_isometry();
     (err.rotation.angle().to_degrees(), err.translation.vector.norm() * 1e3)

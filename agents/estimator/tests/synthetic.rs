@@ -6,9 +6,7 @@ use std::sync::Arc;
 
 use acr_estimator::geometry::{self, TwoViewSettings};
 use acr_estimator::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
-use acr_protocol::{
-    DepthImage, EstimateErrorCode, Frame, Intrinsics, Method, RgbImage, PROTOCOL_VERSION,
-};
+use acr_protocol::{DepthImage, EstimateErrorCode, Frame, Intrinsics, Method, RgbImage, PROTOCOL_VERSION};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 const W: u32 = 640;
@@ -41,15 +39,7 @@ impl Rng {
 }
 
 fn intrinsics() -> Intrinsics {
-    Intrinsics {
-        fx: 525.0,
-        fy: 525.0,
-        cx: 319.5,
-        cy: 239.5,
-        width: W,
-        height: H,
-        distortion: vec![],
-    }
+    Intrinsics { fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, width: W, height: H, distortion: vec![] }
 }
 
 /// Random grey rectangles on a grey background: corners and blobs at every scale.
@@ -57,10 +47,7 @@ fn texture(seed: u64) -> RgbImage {
     let mut rng = Rng(seed);
     let mut g = vec![128u8; (W * H) as usize];
     for _ in 0..600 {
-        let (x0, y0) = (
-            rng.range(0.0, W as f64) as u32,
-            rng.range(0.0, H as f64) as u32,
-        );
+        let (x0, y0) = (rng.range(0.0, W as f64) as u32, rng.range(0.0, H as f64) as u32);
         let (w, h) = (rng.range(4.0, 60.0) as u32, rng.range(4.0, 60.0) as u32);
         let v = rng.range(0.0, 255.0) as u8;
         for y in y0..(y0 + h).min(H) {
@@ -69,11 +56,7 @@ fn texture(seed: u64) -> RgbImage {
             }
         }
     }
-    RgbImage {
-        width: W,
-        height: H,
-        data: g.iter().flat_map(|&v| [v, v, v]).collect(),
-    }
+    RgbImage { width: W, height: H, data: g.iter().flat_map(|&v| [v, v, v]).collect() }
 }
 
 /// `image` moved left by `dx` pixels (the right edge repeats): a fronto-parallel plane seen by
@@ -85,11 +68,7 @@ fn shifted(image: &RgbImage, dx: u32) -> RgbImage {
             data.extend_from_slice(&image.pixel((x + dx).min(W - 1), y));
         }
     }
-    RgbImage {
-        width: W,
-        height: H,
-        data,
-    }
+    RgbImage { width: W, height: H, data }
 }
 
 fn flat_depth(z_m: f64) -> DepthImage {
@@ -115,17 +94,11 @@ fn reference(config: &EstimatorConfig, seed: u64) -> ReferenceFeatures {
 }
 
 fn known_pose() -> Isometry3<f64> {
-    Isometry3::new(
-        Vector3::new(0.12, -0.05, 0.08),
-        Vector3::new(0.05, -0.1, 0.03),
-    )
+    Isometry3::new(Vector3::new(0.12, -0.05, 0.08), Vector3::new(0.05, -0.1, 0.03))
 }
 
 /// Normalised projections of `points` (current camera) in the current and reference cameras.
-fn project_pair(
-    points: &[Point3<f64>],
-    ref_from_cur: &Isometry3<f64>,
-) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+fn project_pair(points: &[Point3<f64>], ref_from_cur: &Isometry3<f64>) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
     points
         .iter()
         .map(|p| {
@@ -136,47 +109,22 @@ fn project_pair(
 }
 
 fn two_view_settings() -> TwoViewSettings {
-    TwoViewSettings {
-        threshold: 1.0 / 525.0,
-        min_inliers: 20,
-        confidence: 0.999,
-        iterations: 2000,
-    }
+    TwoViewSettings { threshold: 1.0 / 525.0, min_inliers: 20, confidence: 0.999, iterations: 2000 }
 }
 
 #[test]
 fn five_point_returns_ref_from_cur_with_the_right_direction() {
     let mut rng = Rng(42);
-    let points: Vec<Point3<f64>> = (0..200)
-        .map(|_| {
-            Point3::new(
-                rng.range(-1.0, 1.0),
-                rng.range(-0.8, 0.8),
-                rng.range(1.5, 4.0),
-            )
-        })
-        .collect();
+    let points: Vec<Point3<f64>> =
+        (0..200).map(|_| Point3::new(rng.range(-1.0, 1.0), rng.range(-0.8, 0.8), rng.range(1.5, 4.0))).collect();
     let truth = known_pose();
     let (cur, refn) = project_pair(&points, &truth);
     let sol = geometry::five_point(&cur, &refn, &two_view_settings()).expect("five-point");
-    let rot = (truth.rotation.inverse() * sol.ref_from_cur.rotation)
-        .angle()
-        .to_degrees();
-    let dir = sol
-        .ref_from_cur
-        .translation
-        .vector
-        .angle(&truth.translation.vector)
-        .to_degrees();
+    let rot = (truth.rotation.inverse() * sol.ref_from_cur.rotation).angle().to_degrees();
+    let dir = sol.ref_from_cur.translation.vector.angle(&truth.translation.vector).to_degrees();
     assert!(rot < FIVE_POINT_DEG, "rotation off by {rot} deg");
-    assert!(
-        dir < FIVE_POINT_DIRECTION_DEG,
-        "direction off by {dir} deg (a sign error would be ~180)"
-    );
-    assert!(
-        (sol.ref_from_cur.translation.vector.norm() - 1.0).abs() < 1e-9,
-        "unit translation"
-    );
+    assert!(dir < FIVE_POINT_DIRECTION_DEG, "direction off by {dir} deg (a sign error would be ~180)");
+    assert!((sol.ref_from_cur.translation.vector.norm() - 1.0).abs() < 1e-9, "unit translation");
 }
 
 #[test]
@@ -195,11 +143,8 @@ fn homography_picks_the_physical_decomposition_and_metric_scale() {
     let truth = known_pose();
     let (cur, refn) = project_pair(&points, &truth);
     let with_depth: Vec<Option<[f64; 3]>> = points.iter().map(|p| Some([p.x, p.y, p.z])).collect();
-    let (sol, _) =
-        geometry::homography(&cur, &refn, &with_depth, &two_view_settings()).expect("homography");
-    let rot = (truth.rotation.inverse() * sol.ref_from_cur.rotation)
-        .angle()
-        .to_degrees();
+    let (sol, _) = geometry::homography(&cur, &refn, &with_depth, &two_view_settings()).expect("homography");
+    let rot = (truth.rotation.inverse() * sol.ref_from_cur.rotation).angle().to_degrees();
     let t_err = (sol.ref_from_cur.translation.vector - truth.translation.vector).norm();
     assert!(rot < EXACT_DEG, "rotation off by {rot} deg");
     assert!(t_err < 1e-3, "translation off by {t_err} m");
@@ -228,15 +173,10 @@ fn epnp_recovers_a_known_shift_with_metric_translation() {
     assert!(t.total_ms >= t.detect_ms + t.match_ms + t.solve_ms + t.refine_ms - 1e-6);
 
     let h = estimate(&config, &reference, &current, Method::Homography).expect("homography");
-    assert!(
-        (h.ref_from_cur.translation[0] - expected).abs() < 5e-3,
-        "homography {:?}",
-        h.ref_from_cur.translation
-    );
+    assert!((h.ref_from_cur.translation[0] - expected).abs() < 5e-3, "homography {:?}", h.ref_from_cur.translation);
     let fast = estimate(
         &EstimatorConfig::fast(),
-        &ReferenceFeatures::compute(&EstimatorConfig::fast(), &intrinsics(), &texture(1))
-            .expect("orb reference"),
+        &ReferenceFeatures::compute(&EstimatorConfig::fast(), &intrinsics(), &texture(1)).expect("orb reference"),
         &current,
         Method::Epnp,
     )
@@ -257,61 +197,26 @@ fn typed_errors_instead_of_poses() {
     let reference = reference(&config, 1);
     let good = frame(shifted(&texture(1), 5), Some(flat_depth(PLANE_Z_M)));
 
-    let no_depth = Frame {
-        depth: None,
-        ..good.clone()
-    };
-    assert_eq!(
-        code(estimate(&config, &reference, &no_depth, Method::Epnp)),
-        EstimateErrorCode::NoDepth
-    );
-    assert_eq!(
-        code(estimate(&config, &reference, &no_depth, Method::Homography)),
-        EstimateErrorCode::NoDepth
-    );
+    let no_depth = Frame { depth: None, ..good.clone() };
+    assert_eq!(code(estimate(&config, &reference, &no_depth, Method::Epnp)), EstimateErrorCode::NoDepth);
+    assert_eq!(code(estimate(&config, &reference, &no_depth, Method::Homography)), EstimateErrorCode::NoDepth);
     let fp = estimate(&config, &reference, &no_depth, Method::FivePoint);
     assert!(fp.is_ok(), "five-point needs no depth: {fp:?}");
-    let zero_depth = Frame {
-        depth: Some(DepthImage::from_values(
-            W,
-            H,
-            DEPTH_SCALE,
-            &vec![0; (W * H) as usize],
-        )),
-        ..good.clone()
-    };
-    assert_eq!(
-        code(estimate(&config, &reference, &zero_depth, Method::Epnp)),
-        EstimateErrorCode::NoDepth
-    );
+    let zero_depth =
+        Frame { depth: Some(DepthImage::from_values(W, H, DEPTH_SCALE, &vec![0; (W * H) as usize])), ..good.clone() };
+    assert_eq!(code(estimate(&config, &reference, &zero_depth, Method::Epnp)), EstimateErrorCode::NoDepth);
 
-    let blank = frame(
-        RgbImage {
-            width: W,
-            height: H,
-            data: vec![90; (W * H * 3) as usize],
-        },
-        Some(flat_depth(1.0)),
-    );
-    assert_eq!(
-        code(estimate(&config, &reference, &blank, Method::Epnp)),
-        EstimateErrorCode::TooFewFeatures
-    );
+    let blank = frame(RgbImage { width: W, height: H, data: vec![90; (W * H * 3) as usize] }, Some(flat_depth(1.0)));
+    assert_eq!(code(estimate(&config, &reference, &blank, Method::Epnp)), EstimateErrorCode::TooFewFeatures);
     let blank_ref = ReferenceFeatures::compute(&config, &intrinsics(), &blank.rgb);
-    assert_eq!(
-        blank_ref.map(|_| ()).map_err(|e| e.code),
-        Err(EstimateErrorCode::TooFewFeatures)
-    );
+    assert_eq!(blank_ref.map(|_| ()).map_err(|e| e.code), Err(EstimateErrorCode::TooFewFeatures));
 
     for seed in [2, 3, 4] {
         let unrelated = frame(texture(seed), Some(flat_depth(PLANE_Z_M)));
         for method in [Method::Epnp, Method::FivePoint, Method::Homography] {
             let c = code(estimate(&config, &reference, &unrelated, method));
             assert!(
-                matches!(
-                    c,
-                    EstimateErrorCode::TooFewMatches | EstimateErrorCode::TooFewInliers
-                ),
+                matches!(c, EstimateErrorCode::TooFewMatches | EstimateErrorCode::TooFewInliers),
                 "unrelated image {seed} with {method:?}: {c:?}"
             );
         }
@@ -345,37 +250,21 @@ fn malformed_frames_are_rejected_without_panicking() {
     }
     cases.push((f, EstimateErrorCode::InvalidFrame));
     let mut f = good.clone();
-    f.rgb = RgbImage {
-        width: 0,
-        height: 0,
-        data: vec![],
-    };
+    f.rgb = RgbImage { width: 0, height: 0, data: vec![] };
     cases.push((f, EstimateErrorCode::InvalidFrame));
     for (i, (f, expected)) in cases.into_iter().enumerate() {
         for method in [Method::Epnp, Method::FivePoint, Method::Homography] {
-            assert_eq!(
-                code(estimate(&config, &reference, &f, method)),
-                expected,
-                "case {i} {method:?}"
-            );
+            assert_eq!(code(estimate(&config, &reference, &f, method)), expected, "case {i} {method:?}");
         }
     }
     let mut bad_ref = intrinsics();
     bad_ref.fy = -1.0;
     assert_eq!(
-        ReferenceFeatures::compute(&config, &bad_ref, &texture(1))
-            .map(|_| ())
-            .map_err(|e| e.code),
+        ReferenceFeatures::compute(&config, &bad_ref, &texture(1)).map(|_| ()).map_err(|e| e.code),
         Err(EstimateErrorCode::MissingIntrinsics)
     );
-    let bad_config = EstimatorConfig {
-        ratio: f64::NAN,
-        ..config.clone()
-    };
-    assert_eq!(
-        code(estimate(&bad_config, &reference, &good, Method::Epnp)),
-        EstimateErrorCode::Internal
-    );
+    let bad_config = EstimatorConfig { ratio: f64::NAN, ..config.clone() };
+    assert_eq!(code(estimate(&bad_config, &reference, &good, Method::Epnp)), EstimateErrorCode::Internal);
 }
 
 #[test]
@@ -383,19 +272,12 @@ fn cache_evicts_least_recently_used_and_shares_across_threads() {
     let config = EstimatorConfig::fast();
     let cache = ReferenceCache::new(2);
     let refs: Vec<Arc<ReferenceFeatures>> = (1..=3)
-        .map(|s| {
-            Arc::new(
-                ReferenceFeatures::compute(&config, &intrinsics(), &texture(s)).expect("features"),
-            )
-        })
+        .map(|s| Arc::new(ReferenceFeatures::compute(&config, &intrinsics(), &texture(s)).expect("features")))
         .collect();
     assert!(cache.insert(Arc::clone(&refs[0])).is_none());
     assert!(cache.insert(Arc::clone(&refs[1])).is_none());
     assert!(cache.get(&refs[0].hash).is_some()); // refs[1] is now the least recently used
-    assert_eq!(
-        cache.insert(Arc::clone(&refs[2])),
-        Some(refs[1].hash.clone())
-    );
+    assert_eq!(cache.insert(Arc::clone(&refs[2])), Some(refs[1].hash.clone()));
     assert_eq!(cache.len(), 2);
     assert!(cache.get(&refs[1].hash).is_none());
     let current = frame(shifted(&texture(3), 10), Some(flat_depth(PLANE_Z_M)));
@@ -403,8 +285,7 @@ fn cache_evicts_least_recently_used_and_shares_across_threads() {
         for _ in 0..2 {
             s.spawn(|| {
                 let r = cache.get(&refs[2].hash).expect("cached");
-                estimate(&config, &r, &current, Method::Epnp)
-                    .expect("estimate from a shared reference");
+                estimate(&config, &r, &current, Method::Epnp).expect("estimate from a shared reference");
             });
         }
     });

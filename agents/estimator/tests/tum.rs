@@ -4,9 +4,7 @@
 
 mod common;
 
-use acr_estimator::{
-    estimate, estimate_with_inliers, geometry, EstimatorConfig, ReferenceFeatures,
-};
+use acr_estimator::{estimate, estimate_with_inliers, geometry, EstimatorConfig, ReferenceFeatures};
 use acr_protocol::{Estimate, Method};
 use nalgebra::{Isometry3, Point3};
 
@@ -28,11 +26,7 @@ fn max(v: &[f64]) -> f64 {
 }
 
 /// RMS reprojection (reference pixels) of an estimate's inliers through `pose`.
-fn inlier_rms(
-    pose: &Isometry3<f64>,
-    inliers: &acr_estimator::Inliers,
-    reference: &ReferenceFeatures,
-) -> f64 {
+fn inlier_rms(pose: &Isometry3<f64>, inliers: &acr_estimator::Inliers, reference: &ReferenceFeatures) -> f64 {
     let (pts, px): (Vec<[f64; 3]>, Vec<[f64; 2]>) = inliers
         .current_points
         .iter()
@@ -45,11 +39,7 @@ fn inlier_rms(
         })
         .unzip();
     let proj = geometry::project(&pts, &reference.intrinsics).expect("projection");
-    let sum: f64 = proj
-        .iter()
-        .zip(&px)
-        .map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2))
-        .sum();
+    let sum: f64 = proj.iter().zip(&px).map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sum();
     (sum / proj.len() as f64).sqrt()
 }
 
@@ -61,19 +51,13 @@ struct Run {
 
 /// Frame 0 as the reference, 1..8 as current; prints one line per pair.
 fn run_fr1(config: &EstimatorConfig, frames: &[TumFrame], label: &str) -> Run {
-    let reference =
-        ReferenceFeatures::compute(config, &frames[0].frame.intrinsics, &frames[0].frame.rgb)
-            .expect("reference features");
-    let mut run = Run {
-        deg: Vec::new(),
-        mm: Vec::new(),
-        total_ms: 0.0,
-    };
+    let reference = ReferenceFeatures::compute(config, &frames[0].frame.intrinsics, &frames[0].frame.rgb)
+        .expect("reference features");
+    let mut run = Run { deg: Vec::new(), mm: Vec::new(), total_ms: 0.0 };
     for (k, current) in frames.iter().enumerate().skip(1) {
         let gt = truth(&frames[0], current);
-        let (e, inliers): (Estimate, _) =
-            estimate_with_inliers(config, &reference, &current.frame, Method::Epnp)
-                .unwrap_or_else(|e| panic!("{label} 0->{k}: {e}"));
+        let (e, inliers): (Estimate, _) = estimate_with_inliers(config, &reference, &current.frame, Method::Epnp)
+            .unwrap_or_else(|e| panic!("{label} 0->{k}: {e}"));
         let (deg, mm) = pose_error(&e.ref_from_cur.to_isometry(), &gt);
         // The data's own limit: how well the ground truth itself explains the same inliers.
         let gt_rms = inlier_rms(&gt, &inliers, &reference);
@@ -104,38 +88,16 @@ fn fr1_desk_epnp_meets_accuracy_targets() {
     let frames = fr1_desk(&root, &fr1_intrinsics());
     let run = run_fr1(&EstimatorConfig::default(), &frames, "sift");
     assert_eq!(run.deg.len(), 8, "every pair estimated");
-    assert!(
-        median(&run.deg) <= 0.6,
-        "median rotation {:.2} deg",
-        median(&run.deg)
-    );
-    assert!(
-        median(&run.mm) <= 8.0,
-        "median translation {:.1} mm",
-        median(&run.mm)
-    );
-    assert!(
-        max(&run.deg) <= 1.5,
-        "worst rotation {:.2} deg",
-        max(&run.deg)
-    );
-    assert!(
-        max(&run.mm) <= 25.0,
-        "worst translation {:.1} mm",
-        max(&run.mm)
-    );
+    assert!(median(&run.deg) <= 0.6, "median rotation {:.2} deg", median(&run.deg));
+    assert!(median(&run.mm) <= 8.0, "median translation {:.1} mm", median(&run.mm));
+    assert!(max(&run.deg) <= 1.5, "worst rotation {:.2} deg", max(&run.deg));
+    assert!(max(&run.mm) <= 25.0, "worst translation {:.1} mm", max(&run.mm));
 
     let fast = run_fr1(&EstimatorConfig::fast(), &frames, "fast");
-    assert!(
-        median(&fast.deg) <= 1.0 && median(&fast.mm) <= 15.0,
-        "fast setting median out of bounds"
-    );
+    assert!(median(&fast.deg) <= 1.0 && median(&fast.mm) <= 15.0, "fast setting median out of bounds");
     let ratio = fast.total_ms / run.total_ms;
     println!("fast / default time: {ratio:.2}");
-    assert!(
-        ratio <= 0.25,
-        "fast setting takes {ratio:.2} of the default's time"
-    );
+    assert!(ratio <= 0.25, "fast setting takes {ratio:.2} of the default's time");
 }
 
 /// The baselines on the same pairs: five-point gives the rotation and the translation direction,
@@ -145,36 +107,25 @@ fn fr1_desk_baselines() {
     let Some(root) = data_root() else { return };
     let frames = fr1_desk(&root, &fr1_intrinsics());
     let config = EstimatorConfig::default();
-    let reference =
-        ReferenceFeatures::compute(&config, &frames[0].frame.intrinsics, &frames[0].frame.rgb)
-            .expect("reference features");
+    let reference = ReferenceFeatures::compute(&config, &frames[0].frame.intrinsics, &frames[0].frame.rgb)
+        .expect("reference features");
     for (k, current) in frames.iter().enumerate().skip(1) {
         let gt = truth(&frames[0], current);
-        let five =
-            estimate(&config, &reference, &current.frame, Method::FivePoint).expect("five-point");
+        let five = estimate(&config, &reference, &current.frame, Method::FivePoint).expect("five-point");
         assert!(!five.metric);
         let iso = five.ref_from_cur.to_isometry();
         let (deg, _) = pose_error(&iso, &gt);
-        let dir = iso
-            .translation
-            .vector
-            .angle(&gt.translation.vector)
-            .to_degrees();
-        let homography =
-            estimate(&config, &reference, &current.frame, Method::Homography).expect("homography");
+        let dir = iso.translation.vector.angle(&gt.translation.vector).to_degrees();
+        let homography = estimate(&config, &reference, &current.frame, Method::Homography).expect("homography");
         let (hdeg, hmm) = pose_error(&homography.ref_from_cur.to_isometry(), &gt);
-        println!("0->{k}: five-point {deg:.2} deg, direction off by {dir:.1} deg | homography {hdeg:.2} deg {hmm:.1} mm");
+        println!(
+            "0->{k}: five-point {deg:.2} deg, direction off by {dir:.1} deg | homography {hdeg:.2} deg {hmm:.1} mm"
+        );
         assert!(deg < FIVE_POINT_MAX_DEG, "five-point rotation {deg:.2} deg");
         if gt.translation.vector.norm() >= DIRECTION_MIN_BASELINE_M {
-            assert!(
-                dir < FIVE_POINT_MAX_DIRECTION_DEG,
-                "five-point direction {dir:.1} deg"
-            );
+            assert!(dir < FIVE_POINT_MAX_DIRECTION_DEG, "five-point direction {dir:.1} deg");
         }
-        assert!(
-            hdeg < HOMOGRAPHY_MAX_DEG && hmm < HOMOGRAPHY_MAX_MM,
-            "homography {hdeg:.2} deg {hmm:.1} mm"
-        );
+        assert!(hdeg < HOMOGRAPHY_MAX_DEG && hmm < HOMOGRAPHY_MAX_MM, "homography {hdeg:.2} deg {hmm:.1} mm");
     }
 }
 
@@ -205,17 +156,8 @@ fn fr3_cabinet_consecutive_pairs() {
         match outcome {
             Ok(e) => {
                 let (deg, mm) = pose_error(&e.ref_from_cur.to_isometry(), &truth(r, c));
-                println!(
-                    "{i}->{}: {deg:.2} deg {mm:.1} mm ({} inliers of {})",
-                    i + 1,
-                    e.inliers,
-                    e.matches
-                );
-                assert!(
-                    deg <= 5.0 && mm <= 100.0,
-                    "{i}->{}: wrong pose {deg:.2} deg {mm:.1} mm",
-                    i + 1
-                );
+                println!("{i}->{}: {deg:.2} deg {mm:.1} mm ({} inliers of {})", i + 1, e.inliers, e.matches);
+                assert!(deg <= 5.0 && mm <= 100.0, "{i}->{}: wrong pose {deg:.2} deg {mm:.1} mm", i + 1);
                 within += 1;
             }
             Err(e) => println!("{i}->{}: {e}", i + 1),

@@ -154,7 +154,9 @@ pub enum Refusal {
     OutsideWorkspace { distance_mm: f64, angle_deg: f64 },
     #[error("motion would leave the workspace box: {axis} = {position_mm:.1} mm from home, the box ends at ±{half_extent_mm:.1} mm")]
     OutsideBox { axis: char, position_mm: f64, half_extent_mm: f64 },
-    #[error("motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms")]
+    #[error(
+        "motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms"
+    )]
     RateExceeded { since_ms: f64, min_ms: f64, max_rate_hz: f64 },
     #[error("{0}")]
     Driver(String),
@@ -256,7 +258,11 @@ impl<D: PlatformDriver> Platform<D> {
             for (i, axis) in ['x', 'y', 'z'].into_iter().enumerate() {
                 let position = after.translation.vector[i];
                 if position.abs() > half[i] {
-                    return Err(Refusal::OutsideBox { axis, position_mm: position * 1e3, half_extent_mm: half[i] * 1e3 });
+                    return Err(Refusal::OutsideBox {
+                        axis,
+                        position_mm: position * 1e3,
+                        half_extent_mm: half[i] * 1e3,
+                    });
                 }
             }
         }
@@ -466,7 +472,11 @@ mod tests {
         assert_eq!(p.handle_at(&cmd(1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
         assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
         assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
-        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(500)).outcome, MotionOutcome::Executed, "the refused id may be sent again");
+        assert_eq!(
+            p.handle_at(&cmd(2, 1.0, 1.0), at(500)).outcome,
+            MotionOutcome::Executed,
+            "the refused id may be sent again"
+        );
         assert_eq!(p.handle_at(&cmd(3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
         assert_eq!(p.driver().0.len(), 2);
     }
@@ -503,7 +513,11 @@ mod tests {
         assert_eq!(out.refusal, Some(RefusalCode::OutsideWorkspace));
         assert!(out.reason.contains("x = 60.0 mm") && out.reason.contains("50.0 mm"), "{}", out.reason);
         assert_eq!(p.handle_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
-        assert_eq!(p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal, Some(RefusalCode::OutsideWorkspace), "-110 mm on y");
+        assert_eq!(
+            p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal,
+            Some(RefusalCode::OutsideWorkspace),
+            "-110 mm on y"
+        );
         assert_eq!(p.state().hand_pose.translation, [0.03, 0.06, 0.0]);
     }
 
@@ -522,7 +536,10 @@ mod tests {
         assert_eq!(limits.workspace_box_m, Some([0.02, 0.03, 0.04]));
         assert_eq!(limits.min_interval(), Duration::from_millis(250));
         let d = PlatformLimits::default();
-        assert_eq!((limits.workspace_radius_m, limits.workspace_angle_rad), (d.workspace_radius_m, d.workspace_angle_rad));
+        assert_eq!(
+            (limits.workspace_radius_m, limits.workspace_angle_rad),
+            (d.workspace_radius_m, d.workspace_angle_rad)
+        );
         assert_eq!(LimitsConfig::default().limits().unwrap(), d, "an empty section keeps the defaults");
     }
 
@@ -540,6 +557,9 @@ mod tests {
             assert_eq!(cfg.limits().unwrap_err().field, field);
         }
         let zero_rate = PlatformLimits { max_rate_hz: 0.0, ..PlatformLimits::default() };
-        assert!(Platform::new("r1", Recorder::default(), zero_rate).is_err(), "a platform never runs with a broken limit");
+        assert!(
+            Platform::new("r1", Recorder::default(), zero_rate).is_err(),
+            "a platform never runs with a broken limit"
+        );
     }
 }

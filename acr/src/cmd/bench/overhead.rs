@@ -7,7 +7,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use acr_controller::{run_job, strategy_by_name, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StrategyConfig};
+use acr_controller::{
+    run_job, strategy_by_name, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StrategyConfig,
+};
 use acr_estimator::EstimatorConfig;
 use acr_platform::PlatformLimits;
 use acr_protocol::{
@@ -130,11 +132,23 @@ struct Episode {
 }
 
 impl Episode {
-    fn new(mode: Mode, episode: u32, reference: String, report: &JobReport, iteration_ms: Vec<f64>, render: Option<&[f64]>) -> Self {
+    fn new(
+        mode: Mode,
+        episode: u32,
+        reference: String,
+        report: &JobReport,
+        iteration_ms: Vec<f64>,
+        render: Option<&[f64]>,
+    ) -> Self {
         let moved: Vec<_> = report.history.iter().filter(|h| h.motion_id.is_some()).collect();
         // Camera frames are numbered from 1, the reference being frame 1.
         let render_ms = render
-            .map(|r| moved.iter().filter_map(|h| (h.frame_seq as usize).checked_sub(1).and_then(|i| r.get(i)).copied()).collect())
+            .map(|r| {
+                moved
+                    .iter()
+                    .filter_map(|h| (h.frame_seq as usize).checked_sub(1).and_then(|i| r.get(i)).copied())
+                    .collect()
+            })
             .unwrap_or_default();
         Episode {
             mode,
@@ -170,17 +184,15 @@ struct ModeSummary {
 
 impl ModeSummary {
     fn of(episodes: &[&Episode]) -> Self {
-        let all = |f: &dyn Fn(&Episode) -> &Vec<f64>| episodes.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f64>>();
+        let all = |f: &dyn Fn(&Episode) -> &Vec<f64>| {
+            episodes.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f64>>()
+        };
         let render = all(&|e| &e.render_ms);
         let estimate = all(&|e| &e.estimate_ms);
-        let compute: Vec<f64> = episodes
-            .iter()
-            .flat_map(|e| e.render_ms.iter().zip(&e.estimate_ms).map(|(r, s)| r + s))
-            .collect();
-        let outside: Vec<f64> = episodes
-            .iter()
-            .flat_map(|e| e.iteration_ms.iter().zip(&e.estimate_ms).map(|(w, s)| w - s))
-            .collect();
+        let compute: Vec<f64> =
+            episodes.iter().flat_map(|e| e.render_ms.iter().zip(&e.estimate_ms).map(|(r, s)| r + s)).collect();
+        let outside: Vec<f64> =
+            episodes.iter().flat_map(|e| e.iteration_ms.iter().zip(&e.estimate_ms).map(|(w, s)| w - s)).collect();
         let some = |v: Vec<f64>| (!v.is_empty()).then(|| median(v));
         ModeSummary {
             iterations: episodes.iter().map(|e| e.iterations).collect(),
@@ -197,7 +209,10 @@ impl ModeSummary {
 }
 
 pub async fn run(zenoh: &acr_protocol::net::ZenohArgs, args: &OverheadArgs) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(zenoh.connect.is_empty(), "bench overhead starts its own zenohd and agents; -e is for `bench rigs`");
+    anyhow::ensure!(
+        zenoh.connect.is_empty(),
+        "bench overhead starts its own zenohd and agents; -e is for `bench rigs`"
+    );
     strategy_by_name(&args.strategy, &strategy_config(args))?;
     let zenohd = find_zenohd(args.zenohd.as_deref())?;
     let mut children = Children::default();
@@ -211,7 +226,12 @@ pub async fn run(zenoh: &acr_protocol::net::ZenohArgs, args: &OverheadArgs) -> a
         episodes.push(local_episode(args, k).await?);
         episodes.push(distributed_episode(&session, &mut children, &router, args, k).await?);
         for e in &episodes[episodes.len() - 2..] {
-            eprintln!("episode {k} {:?}: {} iterations, final AFD {:.3} px", e.mode, e.iterations, e.final_afd_px.unwrap_or(f64::NAN));
+            eprintln!(
+                "episode {k} {:?}: {} iterations, final AFD {:.3} px",
+                e.mode,
+                e.iterations,
+                e.final_afd_px.unwrap_or(f64::NAN)
+            );
         }
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -219,9 +239,10 @@ pub async fn run(zenoh: &acr_protocol::net::ZenohArgs, args: &OverheadArgs) -> a
 
     let of = |mode| episodes.iter().filter(|e| e.mode == mode).collect::<Vec<_>>();
     let (local, distributed) = (of(Mode::Local), of(Mode::Distributed));
-    let same_episode = local.iter().zip(&distributed).all(|(l, d)| {
-        l.reference == d.reference && l.iterations == d.iterations && l.final_afd_px == d.final_afd_px
-    });
+    let same_episode = local
+        .iter()
+        .zip(&distributed)
+        .all(|(l, d)| l.reference == d.reference && l.iterations == d.iterations && l.final_afd_px == d.final_afd_px);
     // The same iteration of the same episode in both modes, where both ran the same iterations.
     let paired: Vec<f64> = local
         .iter()
@@ -238,16 +259,29 @@ pub async fn run(zenoh: &acr_protocol::net::ZenohArgs, args: &OverheadArgs) -> a
     // is left outside it is render plus, in the distributed mode, the transport.
     let outside_ms = d.outside_estimate_ms_median - l.outside_estimate_ms_median;
 
-    println!("transport overhead: {} episode(s) per mode, interleaved; {} seed {}, {}; {} cores", args.episodes, args.rig.scene, args.rig.seed, args.strategy, cores());
+    println!(
+        "transport overhead: {} episode(s) per mode, interleaved; {} seed {}, {}; {} cores",
+        args.episodes,
+        args.rig.scene,
+        args.rig.seed,
+        args.strategy,
+        cores()
+    );
     println!("  {:<34} {:>12} {:>12}", "", "local", "distributed");
     let list = |v: &[u32]| v.iter().map(u32::to_string).collect::<Vec<_>>().join(",");
     println!("  {:<34} {:>12} {:>12}", "iterations per episode", list(&l.iterations), list(&d.iterations));
     println!("  {:<34} {:>12} {:>12}", "iterations timed", l.samples, d.samples);
-    println!("  {:<34} {:>12.1} {:>12.1}", "iteration wall time, median (ms)", l.iteration_ms_median, d.iteration_ms_median);
+    println!(
+        "  {:<34} {:>12.1} {:>12.1}",
+        "iteration wall time, median (ms)", l.iteration_ms_median, d.iteration_ms_median
+    );
     println!("  {:<34} {:>12.1} {:>12}", "  render, median (ms)", l.render_ms_median.unwrap_or(f64::NAN), "in sim");
     println!("  {:<34} {:>12.1} {:>12.1}", "  estimate, median (ms)", l.estimate_ms_median, d.estimate_ms_median);
     println!("  {:<34} {:>12.1}", "  compute (render + estimate) (ms)", compute);
-    println!("  {:<34} {:>12.1} {:>12.1}", "  wall minus estimate (ms)", l.outside_estimate_ms_median, d.outside_estimate_ms_median);
+    println!(
+        "  {:<34} {:>12.1} {:>12.1}",
+        "  wall minus estimate (ms)", l.outside_estimate_ms_median, d.outside_estimate_ms_median
+    );
     println!("overhead: {overhead_ms:.1} ms per iteration = {overhead_pct:.1}% of the compute (target < 5%)");
     println!("paired (same episode and iteration): median {paired_ms:.1} ms over {} iterations", paired.len());
     println!(
@@ -323,8 +357,12 @@ async fn distributed_episode(
         let moved = send_motion(session, &id, &motion, &timeouts).await?;
         anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "the perturbation was refused: {}", moved.reason);
         let hash = reference_hash(&reference.intrinsics, &reference.rgb);
-        let registration =
-            ReferenceRegistration { v: PROTOCOL_VERSION, hash: hash.clone(), intrinsics: reference.intrinsics, image: reference.rgb };
+        let registration = ReferenceRegistration {
+            v: PROTOCOL_VERSION,
+            hash: hash.clone(),
+            intrinsics: reference.intrinsics,
+            image: reference.rgb,
+        };
         let mut rig = ZenohRig::new(session.clone(), &id, registration, timeouts).await?;
         // Truth only at the end: a `sim/truth` query per frame is not part of an iteration.
         rig.truth_per_frame = false;

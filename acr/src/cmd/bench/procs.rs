@@ -133,7 +133,8 @@ pub fn find_zenohd(given: Option<&Path>) -> anyhow::Result<PathBuf> {
         anyhow::ensure!(path.exists(), "--zenohd {}: no such file", path.display());
         return Ok(path.to_path_buf());
     }
-    let on_path = std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
+    let on_path =
+        std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
     let cargo_home = std::env::var_os("CARGO_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cargo")));
@@ -170,7 +171,8 @@ pub fn cpu_time(pid: u32) -> Option<Duration> {
 /// Busy and total time of all cores so far, in the kernel's ticks (/proc/stat); None elsewhere.
 pub fn machine_ticks() -> Option<(u64, u64)> {
     let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let ticks: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).map(|t| t.parse().ok()).collect::<Option<_>>()?;
+    let ticks: Vec<u64> =
+        stat.lines().next()?.split_whitespace().skip(1).map(|t| t.parse().ok()).collect::<Option<_>>()?;
     // user nice system idle iowait irq softirq steal ...: idle and iowait are not busy.
     let total: u64 = ticks.iter().take(8).sum();
     let idle = ticks.get(3)? + ticks.get(4)?;
@@ -205,7 +207,8 @@ impl CpuMeter {
 
     pub fn stop(&self) -> CpuUse {
         let wall = self.start.elapsed().as_secs_f64();
-        let cores = |before: Duration, after: Option<Duration>| after.map(|a| a.saturating_sub(before).as_secs_f64() / wall);
+        let cores =
+            |before: Duration, after: Option<Duration>| after.map(|a| a.saturating_sub(before).as_secs_f64() / wall);
         let machine = self.machine.zip(machine_ticks()).and_then(|((b0, t0), (b1, t1))| {
             (t1 > t0).then(|| (b1 - b0) as f64 / (t1 - t0) as f64 * super::cores() as f64)
         });

@@ -191,10 +191,22 @@ pub async fn run(zenoh: &ZenohArgs, args: &RigsArgs) -> anyhow::Result<ExitCode>
     for r in &runs {
         let ratio = r.throughput_vs_one_rig.map(|x| format!("{x:.2}x")).unwrap_or_else(|| "-".into());
         let per_rig = r.per_rig.iter().map(u64::to_string).collect::<Vec<_>>().join(" ");
-        let cpu = format!("{}/{}/{}", show(r.cpu.machine_busy_cores), show(r.cpu.child_cores), show(r.cpu.this_process_cores));
+        let cpu = format!(
+            "{}/{}/{}",
+            show(r.cpu.machine_busy_cores),
+            show(r.cpu.child_cores),
+            show(r.cpu.this_process_cores)
+        );
         println!(
             "  {:>4} {:>9} {:>8.2} {:>9} {:>10.2} {:>6} {:>6} {:>11.1} {cpu:>22}  {per_rig}",
-            r.rigs, r.completed, r.requests_per_s, ratio, r.min_share_over_mean, r.busy, r.errors + r.no_reply, r.latency_ms_median
+            r.rigs,
+            r.completed,
+            r.requests_per_s,
+            ratio,
+            r.min_share_over_mean,
+            r.busy,
+            r.errors + r.no_reply,
+            r.latency_ms_median
         );
     }
     println!("targets: with 2+ rigs at least 1.7x the single-rig throughput; min share at least 0.67 of the mean");
@@ -214,23 +226,34 @@ pub async fn run(zenoh: &ZenohArgs, args: &RigsArgs) -> anyhow::Result<ExitCode>
 
 /// Rig `i`: its reference, one perturbation, one frame with depth.
 fn prepare(i: usize) -> anyhow::Result<Prepared> {
-    let config = RigConfig { scene: Scene::NAMES[i % Scene::NAMES.len()].to_string(), seed: SEED_BASE + i as u64, ..RigConfig::default() };
+    let config = RigConfig {
+        scene: Scene::NAMES[i % Scene::NAMES.len()].to_string(),
+        seed: SEED_BASE + i as u64,
+        ..RigConfig::default()
+    };
     let mut rig = LocalRig::new(&format!("rig{i}"), config, PlatformLimits::default(), EstimatorConfig::default())?;
     let reference = rig.frame(false)?;
-    let moved = rig.move_hand(&crate::cmd::motion::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?);
+    let moved =
+        rig.move_hand(&crate::cmd::motion::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?);
     anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "rig {i}: perturbation refused: {}", moved.reason);
     let frame = rig.frame(true)?;
     let hash = reference_hash(&reference.intrinsics, &reference.rgb);
     let request = EstimateRequest { v: PROTOCOL_VERSION, reference: hash.clone(), method: Method::Epnp, frame };
     Ok(Prepared {
-        registration: ReferenceRegistration { v: PROTOCOL_VERSION, hash, intrinsics: reference.intrinsics, image: reference.rgb },
+        registration: ReferenceRegistration {
+            v: PROTOCOL_VERSION,
+            hash,
+            intrinsics: reference.intrinsics,
+            image: reference.rgb,
+        },
         payload: ZBytes::from(encode(&request)),
     })
 }
 
 async fn register(session: &Session, registration: &ReferenceRegistration) -> anyhow::Result<()> {
     let key = keys::estimator_reference(&registration.hash)?;
-    let answers = query_all::<_, ReferenceRegistered, EstimateError>(session, &key, registration, REQUEST_TIMEOUT).await?;
+    let answers =
+        query_all::<_, ReferenceRegistered, EstimateError>(session, &key, registration, REQUEST_TIMEOUT).await?;
     match answers.into_iter().find(Result::is_ok) {
         Some(_) => Ok(()),
         None => anyhow::bail!("no estimator registered the reference"),
@@ -278,7 +301,9 @@ async fn measure(session: &Session, rigs: &[Prepared], args: &RigsArgs) -> anyho
     let mut results = Vec::new();
     let limit = Duration::from_secs_f64(args.seconds) + REQUEST_TIMEOUT * 2;
     for c in clients {
-        results.push(tokio::time::timeout(limit, c).await.map_err(|_| anyhow::anyhow!("a rig client hung past {limit:?}"))??);
+        results.push(
+            tokio::time::timeout(limit, c).await.map_err(|_| anyhow::anyhow!("a rig client hung past {limit:?}"))??,
+        );
     }
     // The window ends at the deadline, or earlier when the budget ran out: at the last completion.
     let last = results.iter().flat_map(|r| r.done.iter().map(|d| d.0)).max();

@@ -139,7 +139,13 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
             let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
             let watch = Watch::default();
-            let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch, profiles: Profiles::Ignore };
+            let plan = EpisodePlan {
+                perturbation: &p,
+                job: &job,
+                reference_out: None,
+                watch: &watch,
+                profiles: Profiles::Ignore,
+            };
             let o = lab.episode(&format!("bench{}", episodes.len()), rig.config(0)?, &plan).await?;
             bar.inc(1);
             let r = &o.report;
@@ -156,7 +162,8 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
                 final_error_deg: r.final_error_deg,
                 path_length_mm: o.path.map(|p| p.0),
                 path_length_deg: o.path.map(|p| p.1),
-                compute_ms_per_iteration: (!compute.is_empty()).then(|| compute.iter().sum::<f64>() / compute.len() as f64),
+                compute_ms_per_iteration: (!compute.is_empty())
+                    .then(|| compute.iter().sum::<f64>() / compute.len() as f64),
             });
         }
     }
@@ -168,7 +175,11 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
         if let Some(dir) = &args.out {
             let points: Vec<EpisodePoint> = of_strategy
                 .iter()
-                .map(|e| EpisodePoint { iterations: e.iterations, final_error_mm: e.final_error_mm, converged: e.converged })
+                .map(|e| EpisodePoint {
+                    iterations: e.iterations,
+                    final_error_mm: e.final_error_mm,
+                    converged: e.converged,
+                })
                 .collect();
             let path = dir.join(format!("bench_{strategy}.png"));
             write_bench_plot(&path, strategy, &points)?;

@@ -22,10 +22,7 @@ pub fn data_root() -> Option<PathBuf> {
         return Some(root);
     }
     if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!(
-            "TUM data folder {} is missing (CI=true: failing instead of skipping)",
-            root.display()
-        );
+        panic!("TUM data folder {} is missing (CI=true: failing instead of skipping)", root.display());
     }
     eprintln!("skipping: TUM data folder {} is missing", root.display());
     None
@@ -45,22 +42,12 @@ pub fn fr1_intrinsics() -> Intrinsics {
 }
 
 pub fn fr3_intrinsics() -> Intrinsics {
-    Intrinsics {
-        fx: 535.4,
-        fy: 539.2,
-        cx: 320.1,
-        cy: 247.6,
-        width: WIDTH,
-        height: HEIGHT,
-        distortion: vec![],
-    }
+    Intrinsics { fx: 535.4, fy: 539.2, cx: 320.1, cy: 247.6, width: WIDTH, height: HEIGHT, distortion: vec![] }
 }
 
 /// `tx ty tz qx qy qz qw` as T_world_from_camera.
 pub fn parse_pose(fields: &[f64]) -> Isometry3<f64> {
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(
-        fields[6], fields[3], fields[4], fields[5],
-    ));
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(fields[6], fields[3], fields[4], fields[5]));
     Isometry3::from_parts(Translation3::new(fields[0], fields[1], fields[2]), q)
 }
 
@@ -85,9 +72,7 @@ fn frame(rgb: &Path, depth: &Path, intrinsics: Intrinsics, seq: u64) -> Frame {
 }
 
 fn numbers(line: &str) -> Vec<f64> {
-    line.split_whitespace()
-        .filter_map(|w| w.parse().ok())
-        .collect()
+    line.split_whitespace().filter_map(|w| w.parse().ok()).collect()
 }
 
 /// The 9 fr1_desk frames: associations.txt for the files, frames_gt.txt for the poses.
@@ -95,12 +80,8 @@ pub fn fr1_desk(root: &Path, intrinsics: &Intrinsics) -> Vec<TumFrame> {
     let dir = root.join("fr1_desk");
     let assoc = std::fs::read_to_string(dir.join("associations.txt")).expect("associations.txt");
     let gt = std::fs::read_to_string(dir.join("frames_gt.txt")).expect("frames_gt.txt");
-    let poses: Vec<Vec<f64>> = gt
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(numbers)
-        .filter(|v| v.len() == 8)
-        .collect();
+    let poses: Vec<Vec<f64>> =
+        gt.lines().filter(|l| !l.starts_with('#')).map(numbers).filter(|v| v.len() == 8).collect();
     assoc
         .lines()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
@@ -122,8 +103,7 @@ pub fn fr1_desk(root: &Path, intrinsics: &Intrinsics) -> Vec<TumFrame> {
 /// truth_cam_poses.txt row k (stamp then pose).
 pub fn fr3_cabinet(root: &Path, count: usize) -> Vec<TumFrame> {
     let dir = root.join("fr3_cabinet_keyframes");
-    let truth =
-        std::fs::read_to_string(dir.join("truth_cam_poses.txt")).expect("truth_cam_poses.txt");
+    let truth = std::fs::read_to_string(dir.join("truth_cam_poses.txt")).expect("truth_cam_poses.txt");
     truth
         .lines()
         .map(numbers)
@@ -150,8 +130,5 @@ pub fn truth(reference: &TumFrame, current: &TumFrame) -> Isometry3<f64> {
 /// Rotation (degrees) and translation (millimetres) error of an estimate against the truth.
 pub fn pose_error(estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     let d = truth.inverse() * estimate;
-    (
-        d.rotation.angle().to_degrees(),
-        (estimate.translation.vector - truth.translation.vector).norm() * 1e3,
-    )
+    (d.rotation.angle().to_degrees(), (estimate.translation.vector - truth.translation.vector).norm() * 1e3)
 }
