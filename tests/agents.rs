@@ -18,8 +18,8 @@ const MAX_FINAL_ERROR_MM: f64 = 2.0;
 const MAX_FINAL_ERROR_DEG: f64 = 0.1;
 
 fn state(client: &Client, rig: &str) -> PlatformState {
-    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig.into() };
-    client.ask(&keys::platform_state(rig).unwrap(), &req, ANSWER).expect("a platform state")
+    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig_id(rig) };
+    client.ask(&keys::platform_state(&rig_id(rig)), &req, ANSWER).expect("a platform state")
 }
 
 /// The listen arguments of an agent other processes connect to directly (no router).
@@ -69,8 +69,8 @@ fn split_sim_camera_and_platform_relocalize_through_zenohd() {
     assert_eq!(st.motions_executed, 1 + iterations, "each motion id executed once: {st:?}");
     assert_eq!(st.last_motion, 1 + iterations, "{st:?}");
     // The platform owns the true pose: the odometry plus every motion's execution error.
-    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: "s1".into() };
-    let hand: SimHand = client.ask(&keys::sim_hand("s1").unwrap(), &req, ANSWER).expect("sim/hand");
+    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: rig_id("s1") };
+    let hand: SimHand = client.ask(&keys::sim_hand(&rig_id("s1")), &req, ANSWER).expect("sim/hand");
     assert_eq!(hand.last_motion, st.last_motion);
     let slip = st.hand_pose.to_isometry().inverse() * hand.home_from_hand.to_isometry();
     assert!(slip.translation.vector.norm() > 0.0, "motion noise is on: the true pose is not the odometry");
@@ -84,16 +84,10 @@ fn split_sim_camera_and_platform_relocalize_through_zenohd() {
     }
 }
 
-/// Frames of one rig in a recording, in recorded order (capture replies, read with the mcap crate).
+/// Frames of one rig in a recording, in recorded order (read with the project's reader).
 fn recorded_frames(file: &str, rig: &str) -> Vec<Frame> {
-    let bytes = std::fs::read(file).unwrap();
-    let topic = keys::camera_capture(rig).unwrap().expr();
-    mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| m.expect("a readable recording"))
-        .filter(|m| m.channel.topic == topic)
-        .map(|m| decode::<Frame>(&m.data).expect("a recorded frame"))
-        .collect()
+    let contents = acr_record::read(std::path::Path::new(file)).expect("a readable recording");
+    acr_record::camera_frames(&contents, &rig_id(rig)).expect("recorded frames")
 }
 
 /// A demo recording served by `acr camera --driver replay --no-platform`: each capture gets the
@@ -114,9 +108,9 @@ fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
     let camera = args(&["camera", "--rig", "demo", "--driver", "replay", "--recording", &file, "--no-platform"]);
     let _camera = Agent::start(&[camera, listen(port)].concat());
     let client = Client::connect(port);
-    let key = keys::camera_capture("demo").unwrap();
+    let key = keys::camera_capture(&rig_id("demo"));
     let capture = |after_motion| {
-        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: "demo".into(), after_motion, with_depth: true };
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("demo"), after_motion, with_depth: true };
         client.ask::<_, Frame>(&key, &req, ANSWER)
     };
 
@@ -142,13 +136,13 @@ fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
     let _camera = Agent::start(&[camera, z].concat());
     let client = Client::connect(port);
     let capture = |after_motion| {
-        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: "demo".into(), after_motion, with_depth: true };
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("demo"), after_motion, with_depth: true };
         client.ask::<_, Frame>(&key, &req, ANSWER).expect("a replayed frame")
     };
     let first = capture(0);
     assert_eq!((first.after_motion, &first.rgb), (0, &recorded[0].rgb));
-    let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: "demo".into(), id: 1, hand_motion: Pose::IDENTITY };
-    let moved: MotionResult = client.ask(&keys::platform_move("demo").unwrap(), &cmd, ANSWER).expect("a motion result");
+    let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: rig_id("demo"), id: 1, hand_motion: Pose::IDENTITY };
+    let moved: MotionResult = client.ask(&keys::platform_move(&rig_id("demo")), &cmd, ANSWER).expect("a motion result");
     assert_eq!(moved.outcome, MotionOutcome::Executed);
     let second = capture(1);
     assert_eq!((second.seq, second.after_motion, &second.rgb), (2, 1, &recorded[1].rgb));

@@ -127,7 +127,7 @@ fn a_motion_past_the_limits_is_refused_and_nothing_moves() {
 /// serving: a valid request after them is answered with an estimate.
 #[test]
 fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
-    use acr_protocol::net::{query, ZenohArgs};
+    use acr_net::{query, ZenohArgs};
     use acr_protocol::*;
 
     let port = free_port();
@@ -169,7 +169,7 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
         // A frame against a reference that was never registered.
         let frame = Frame {
             v: PROTOCOL_VERSION,
-            rig: "x".into(),
+            rig: rig_id("x"),
             seq: 1,
             stamp_ns: 0,
             after_motion: 0,

@@ -2,6 +2,7 @@
 //! A demo recording is read back by acr's own reader (`acr replay --info`) and by the Python
 //! `mcap` package; recorders are killed mid-run; a replay's frames give an estimator the inputs of
 //! the recorded estimates, bit for bit, and so the same estimates.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 mod support;
 
@@ -10,7 +11,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use acr_protocol::net::{query, ZenohArgs};
+use acr_net::{query, ZenohArgs};
 use acr_protocol::*;
 use support::*;
 
@@ -59,16 +60,10 @@ fn counts(info: &serde_json::Value) -> HashMap<String, u64> {
     channels.iter().map(|c| (c["topic"].as_str().unwrap().to_string(), c["messages"].as_u64().unwrap())).collect()
 }
 
-/// Protocol messages of one type (`Frame`) in a recording, read with the mcap crate.
+/// Protocol messages of one type (`Frame`) in a recording, read with the project's reader.
 fn recorded(file: &str, type_name: &str) -> Vec<Vec<u8>> {
-    let bytes = std::fs::read(file).unwrap();
-    let schema = format!("acr.v1.{type_name}");
-    mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| m.expect("a readable recording"))
-        .filter(|m| m.channel.schema.as_ref().is_some_and(|s| s.name == schema))
-        .map(|m| m.data.into_owned())
-        .collect()
+    let contents = acr_record::read(Path::new(file)).expect("a readable recording");
+    contents.protocol.into_iter().filter(|m| m.message_type == type_name).map(|m| m.bytes).collect()
 }
 
 /// The Python reader: the summary's channels (topic, schema, encoding, count) and chunk count,
@@ -278,7 +273,7 @@ fn replayed_frames_give_the_recorded_estimates() {
         let key = keys::estimator_reference(&registration.hash).unwrap();
         let r = query::<_, ReferenceRegistered, EstimateError>(&session, &key, &registration, timeout).await.unwrap();
         r.expect("the recorded reference registers");
-        let subscriber = session.declare_subscriber(keys::rig_pattern(DEMO_RIG).unwrap()).await.unwrap();
+        let subscriber = session.declare_subscriber(keys::rig_pattern(&rig_id(DEMO_RIG))).await.unwrap();
 
         let _replay = Agent::start(&[args(&["replay", &file, "--rate", "4"]), connect(listen_port)].concat());
         let mut replayed = Vec::new();

@@ -4,13 +4,14 @@
 //! A denied query is not answered by anyone: the router drops it, so the asker sees "no agent
 //! answered" after its timeout. DENIED_WAIT is that timeout; every denial is paired with the same
 //! request from the right identity, answered, so a slow machine cannot fake a denial.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 mod support;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use acr_protocol::net::{query, QueryError, ZenohArgs};
+use acr_net::{query, QueryError, ZenohArgs};
 use acr_protocol::{
     keys, AgentError, MotionCommand, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION,
 };
@@ -73,9 +74,9 @@ fn runtime() -> tokio::runtime::Runtime {
 }
 
 async fn state(session: &zenoh::Session, rig: &str, wait: Duration) -> Result<PlatformState, QueryError> {
-    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig.into() };
+    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig_id(rig) };
     let answer =
-        query::<_, PlatformState, AgentError>(session, &keys::platform_state(rig).unwrap(), &req, wait).await?;
+        query::<_, PlatformState, AgentError>(session, &keys::platform_state(&rig_id(rig)), &req, wait).await?;
     Ok(answer.expect("a state, not an error"))
 }
 
@@ -88,11 +89,11 @@ async fn jog(
 ) -> Result<MotionResult, QueryError> {
     let cmd = MotionCommand {
         v: PROTOCOL_VERSION,
-        rig: rig.into(),
+        rig: rig_id(rig),
         id,
         hand_motion: Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3),
     };
-    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig).unwrap(), &cmd, wait).await?;
+    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(&rig_id(rig)), &cmd, wait).await?;
     Ok(answer.expect("a motion result, not an error"))
 }
 
@@ -211,10 +212,10 @@ fn identities_stay_on_their_own_keys() {
         denied("r1's controller moving r2", jog(&r1c, "r2", 1, 10.0, DENIED_WAIT).await);
         denied("r1's controller asking r2's state", state(&r1c, "r2", DENIED_WAIT).await);
         let capture =
-            acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: "r2".into(), after_motion: 0, with_depth: false };
+            acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("r2"), after_motion: 0, with_depth: false };
         let frame = query::<_, acr_protocol::Frame, AgentError>(
             &r1c,
-            &keys::camera_capture("r2").unwrap(),
+            &keys::camera_capture(&rig_id("r2")),
             &capture,
             DENIED_WAIT,
         )
@@ -226,10 +227,10 @@ fn identities_stay_on_their_own_keys() {
 
         // The monitor hears r1's platform state when r1's controller moves it, but what it
         // publishes itself on r1's keys reaches nobody.
-        let heard = monitor.declare_subscriber(keys::rig_pattern("r1").unwrap()).await.unwrap();
-        let listener = r1c.declare_subscriber(keys::rig_pattern("r1").unwrap()).await.unwrap();
+        let heard = monitor.declare_subscriber(keys::rig_pattern(&rig_id("r1"))).await.unwrap();
+        let listener = r1c.declare_subscriber(keys::rig_pattern(&rig_id("r1"))).await.unwrap();
         tokio::time::sleep(Duration::from_millis(500)).await; // subscriptions reach the router
-        let garbage = keys::platform_state("r1").unwrap().expr();
+        let garbage = keys::platform_state(&rig_id("r1")).expr();
         for _ in 0..5 {
             monitor.put(&garbage, vec![0xffu8; 16]).await.unwrap();
         }

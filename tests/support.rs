@@ -1,11 +1,17 @@
 #![allow(dead_code)] // each test binary uses a different part of the support code
 //! Test support: `acr` child processes that are killed when dropped, free loopback ports, and
 //! commands run with a deadline.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+/// A rig id the test writes as a literal (a bad literal fails the test at once).
+pub fn rig_id(s: &str) -> acr_protocol::RigId {
+    acr_protocol::RigId::new(s).unwrap()
+}
 
 pub fn acr() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_acr"));
@@ -415,7 +421,7 @@ impl Client {
     pub fn connect(port: u16) -> Client {
         wait_listening(port, "the agent or router to connect to");
         let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
-        let zenoh = acr_protocol::net::ZenohArgs {
+        let zenoh = acr_net::ZenohArgs {
             mode: Some("client".into()),
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             no_multicast_scouting: true,
@@ -435,7 +441,7 @@ impl Client {
     ) -> Result<R, acr_protocol::AgentError> {
         let session = self.session.as_ref().expect("open");
         self.runtime
-            .block_on(acr_protocol::net::query::<_, R, acr_protocol::AgentError>(session, key, request, timeout))
+            .block_on(acr_net::query::<_, R, acr_protocol::AgentError>(session, key, request, timeout))
             .unwrap_or_else(|e| panic!("{}: {e}", key.expr()))
     }
 }

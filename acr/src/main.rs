@@ -1,19 +1,12 @@
 //! `acr`: one command line for every agent and tool. Parsing and logging here; each subcommand
-//! lives in `cmd/` as `Args` + `run`.
+//! lives in `cmd/` as `Args` + `run`, over the libraries that do the work.
 
 mod cmd;
-#[cfg(feature = "estimator")]
-mod local_rig;
-mod record;
-mod report;
-mod rig_config;
-mod rig_io;
-mod secure;
 
 use clap::Parser;
 
 const AGENT_LOG: &str =
-    "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info,acr_controller=info";
+    "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info,acr_controller=info,acr_jobs=info";
 
 fn main() -> std::process::ExitCode {
     let cli = cmd::Cli::parse();

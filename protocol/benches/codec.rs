@@ -1,5 +1,6 @@
 //! Encode and decode of a 640x480 RGB8 + u16 depth Frame against a plain copy of the same bytes.
 //! Run: `cargo bench -p acr-protocol --bench codec`.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 use acr_protocol::*;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -10,7 +11,7 @@ fn frame() -> Frame {
     let n = (w * h) as usize;
     Frame {
         v: PROTOCOL_VERSION,
-        rig: "r1".into(),
+        rig: RigId::from_static("r1"),
         seq: 1,
         stamp_ns: now_ns(),
         after_motion: 0,

@@ -14,17 +14,25 @@ pub const MAX_IMAGE_SIDE: u32 = 8192;
 /// empty means an ideal pinhole.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
+    /// Focal length along x, pixels.
     pub fx: f64,
+    /// Focal length along y, pixels.
     pub fy: f64,
+    /// Principal point x, pixels.
     pub cx: f64,
+    /// Principal point y, pixels.
     pub cy: f64,
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// OpenCV distortion coefficients (see the type docs).
     #[serde(default)]
     pub distortion: Vec<f64>,
 }
 
 impl Intrinsics {
+    /// Check the content (sizes, lengths, finite values).
     pub fn validate(&self) -> Result<(), ValidationError> {
         validate_size(self.width, self.height)?;
         for (name, v) in [("fx", self.fx), ("fy", self.fy)] {
@@ -46,6 +54,7 @@ impl Intrinsics {
         Ok(())
     }
 
+    /// Whether any distortion coefficient is non-zero.
     pub fn has_distortion(&self) -> bool {
         self.distortion.iter().any(|&d| d != 0.0)
     }
@@ -62,20 +71,26 @@ pub fn validate_size(width: u32, height: u32) -> Result<(), ValidationError> {
 /// An 8-bit RGB image, row-major, no padding: `data.len() == width * height * 3`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RgbImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// The pixels, row-major, no padding.
     #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
 }
 
 impl RgbImage {
+    /// Bytes per pixel.
     pub const CHANNELS: usize = 3;
 
+    /// Check the content (sizes, lengths, finite values).
     pub fn validate(&self) -> Result<(), ValidationError> {
         validate_size(self.width, self.height)?;
         check_len("rgb", self.width, self.height, Self::CHANNELS, self.data.len())
     }
 
+    /// The pixel at (x, y); panics outside the image.
     pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
         let i = (y as usize * self.width as usize + x as usize) * 3;
         [self.data[i], self.data[i + 1], self.data[i + 2]]
@@ -86,14 +101,19 @@ impl RgbImage {
 /// (metres = value / scale; 5000 for TUM, 1000 for millimetres); 0 means no reading.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DepthImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Depth units per metre.
     pub scale: f64,
+    /// The pixels, row-major, no padding.
     #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
 }
 
 impl DepthImage {
+    /// A depth image from raw values, row-major.
     pub fn from_values(width: u32, height: u32, scale: f64, values: &[u16]) -> Self {
         let mut data = Vec::with_capacity(values.len() * 2);
         for v in values {
@@ -116,10 +136,12 @@ impl DepthImage {
         }
     }
 
+    /// Every raw value, row-major.
     pub fn values(&self) -> Vec<u16> {
         self.data.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect()
     }
 
+    /// Check the content (sizes, lengths, finite values).
     pub fn validate(&self) -> Result<(), ValidationError> {
         validate_size(self.width, self.height)?;
         if !self.scale.is_finite() || self.scale <= 0.0 {

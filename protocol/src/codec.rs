@@ -13,20 +13,45 @@ use crate::{ValidationError, PROTOCOL_VERSION};
 /// Nesting deeper than this is refused before serde sees it (our messages nest at most 4 levels).
 const MAX_NESTING: usize = 16;
 
+/// Why a payload is not a valid message.
 #[derive(Debug, Error, PartialEq)]
 pub enum DecodeError {
+    /// Nothing at all.
     #[error("empty payload")]
     Empty,
+    /// A protocol version this build does not speak.
     #[error("protocol version {found} is not supported (this build speaks {supported})")]
-    UnknownVersion { found: u64, supported: u16 },
+    UnknownVersion {
+        /// The version of the payload.
+        found: u64,
+        /// The version this build speaks.
+        supported: u16,
+    },
+    /// The payload ends in the middle of the message.
     #[error("payload truncated: the message ends early")]
     Truncated,
+    /// Bytes after the end of the message.
     #[error("{count} trailing bytes after the message")]
-    TrailingBytes { count: usize },
+    TrailingBytes {
+        /// How many.
+        count: usize,
+    },
+    /// Not the message's structure (a field missing or of the wrong type, not CBOR).
     #[error("not a valid {message}: {detail}")]
-    Malformed { message: &'static str, detail: String },
+    Malformed {
+        /// The message type expected.
+        message: &'static str,
+        /// What was wrong.
+        detail: String,
+    },
+    /// The message's structure, with content its validation refuses.
     #[error("invalid {message}: {source}")]
-    Invalid { message: &'static str, source: ValidationError },
+    Invalid {
+        /// The message type.
+        message: &'static str,
+        /// What validation refused.
+        source: ValidationError,
+    },
 }
 
 /// Encode a message. Infallible for our types (serialising into a `Vec` cannot fail).
@@ -59,7 +84,9 @@ pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, DecodeError> {
 }
 
 enum Peek {
+    /// Nothing at all.
     Empty,
+    /// The payload ends in the middle of the message.
     Truncated,
     NoVersion(String),
 }

@@ -1,39 +1,135 @@
 //! Every Zenoh key expression of acr, built and parsed here and nowhere else.
-//! All keys live under `acr/v1/`; a rig id is `[a-z0-9_-]{1,64}` so it can never add a chunk,
-//! a wildcard (`*`) or a verbatim marker (`$`) to a key.
+//! All keys live under `acr/v1/`. Ids ([`RigId`], [`AgentId`]) are `[a-z0-9_-]{1,64}`, checked
+//! once when they are made, so an id can never add a chunk, a wildcard (`*`) or a verbatim
+//! marker (`$`) to a key and the key builders below cannot fail.
 
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Prefix of every key; the `v1` is the key layout version (see docs/protocol.md).
 pub const ROOT: &str = "acr/v1";
-pub const MAX_RIG_ID_LEN: usize = 64;
+/// Longest rig or agent id, in bytes.
+pub const MAX_ID_LEN: usize = 64;
 
+/// A key, id or hash that cannot be part of an acr key.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum KeyError {
+    /// Not a valid [`RigId`].
     #[error("rig id {0:?} is not 1-64 characters of [a-z0-9_-]")]
     BadRigId(String),
+    /// Not a valid [`AgentId`].
+    #[error("agent id {0:?} is not 1-64 characters of [a-z0-9_-]")]
+    BadAgentId(String),
+    /// Not a reference hash.
     #[error("reference hash {0:?} is not 64 lowercase hex digits")]
     BadHash(String),
-    #[error("role or agent id {0:?} is not 1-64 characters of [a-z0-9_-]")]
-    BadId(String),
+    /// A well-formed key expression that is not one of acr's.
     #[error("{0:?} is not an acr key")]
     Unknown(String),
 }
 
 fn valid_id(s: &str) -> bool {
     !s.is_empty()
-        && s.len() <= MAX_RIG_ID_LEN
+        && s.len() <= MAX_ID_LEN
         && s.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
 }
 
-pub fn validate_rig_id(rig: &str) -> Result<(), KeyError> {
-    if valid_id(rig) {
-        Ok(())
-    } else {
-        Err(KeyError::BadRigId(rig.to_string()))
+macro_rules! id_type {
+    ($(#[$doc:meta])* $name:ident, $error:ident) => {
+        $(#[$doc])*
+        #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+        #[serde(try_from = "String", into = "String")]
+        pub struct $name(String);
+
+        impl $name {
+            /// The id, if `s` is 1-64 characters of `[a-z0-9_-]`.
+            pub fn new(s: impl Into<String>) -> Result<Self, KeyError> {
+                let s = s.into();
+                if valid_id(&s) { Ok($name(s)) } else { Err(KeyError::$error(s)) }
+            }
+
+            /// An id from a literal in the code. Panics if the literal is not a valid id, which is
+            /// a bug in the program, never a condition of its input.
+            pub fn from_static(s: &'static str) -> Self {
+                match Self::new(s) {
+                    Ok(id) => id,
+                    Err(e) => panic!("{e}"),
+                }
+            }
+
+            /// The id as text.
+            pub fn as_str(&self) -> &str {
+                &self.0
+            }
+        }
+
+        impl TryFrom<String> for $name {
+            type Error = KeyError;
+            fn try_from(s: String) -> Result<Self, KeyError> {
+                Self::new(s)
+            }
+        }
+
+        impl From<$name> for String {
+            fn from(id: $name) -> String {
+                id.0
+            }
+        }
+
+        impl FromStr for $name {
+            type Err = KeyError;
+            fn from_str(s: &str) -> Result<Self, KeyError> {
+                Self::new(s)
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(&self.0)
+            }
+        }
+
+        impl AsRef<str> for $name {
+            fn as_ref(&self) -> &str {
+                &self.0
+            }
+        }
+
+        impl PartialEq<str> for $name {
+            fn eq(&self, other: &str) -> bool {
+                self.0 == other
+            }
+        }
+
+        impl PartialEq<&str> for $name {
+            fn eq(&self, other: &&str) -> bool {
+                self.0 == *other
+            }
+        }
+    };
+}
+
+id_type! {
+    /// The id of a rig (a camera on a platform): the `{rig}` chunk of every rig key.
+    RigId, BadRigId
+}
+
+id_type! {
+    /// The id an agent announces in its liveliness token: its rig's id for the agents of a rig,
+    /// a name of its own for an estimator.
+    AgentId, BadAgentId
+}
+
+impl From<&RigId> for AgentId {
+    fn from(rig: &RigId) -> AgentId {
+        AgentId(rig.0.clone())
     }
 }
 
+/// Check that `hash` is 64 lowercase hex digits (a [`crate::reference_hash`]).
 pub fn validate_hash(hash: &str) -> Result<(), KeyError> {
     if hash.len() == 64 && hash.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
         Ok(())
@@ -42,25 +138,109 @@ pub fn validate_hash(hash: &str) -> Result<(), KeyError> {
     }
 }
 
+/// What an agent is, in its liveliness token `acr/v1/alive/{role}/{id}`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum AgentRole {
+    /// Serves `sim/truth` (and, for `acr sim`, the camera and the platform too).
+    Sim,
+    /// Serves `camera/capture`.
+    Camera,
+    /// Serves `platform/move` and `platform/state`.
+    Platform,
+    /// Serves the estimator keys.
+    Estimator,
+    /// Runs a rig's jobs (`acr relocalize` while a job runs, or the `acr controller` daemon).
+    Controller,
+}
+
+impl AgentRole {
+    /// Every role, in the order tools list them.
+    pub const ALL: [AgentRole; 5] =
+        [AgentRole::Sim, AgentRole::Camera, AgentRole::Platform, AgentRole::Estimator, AgentRole::Controller];
+
+    /// The role's chunk in liveliness keys.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AgentRole::Sim => "sim",
+            AgentRole::Camera => "camera",
+            AgentRole::Platform => "platform",
+            AgentRole::Estimator => "estimator",
+            AgentRole::Controller => "controller",
+        }
+    }
+
+    fn parse(s: &str) -> Option<AgentRole> {
+        AgentRole::ALL.into_iter().find(|r| r.as_str() == s)
+    }
+}
+
+impl fmt::Display for AgentRole {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// A parsed acr key.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Key {
-    CameraCapture { rig: String },
-    CameraFrame { rig: String },
-    PlatformMove { rig: String },
-    PlatformState { rig: String },
-    ControllerStatus { rig: String },
-    ControllerJob { rig: String },
-    SimTruth { rig: String },
-    SimHand { rig: String },
-    EstimatorReference { hash: String },
+    /// See [`camera_capture`].
+    CameraCapture {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`camera_frame`].
+    CameraFrame {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`platform_move`].
+    PlatformMove {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`platform_state`].
+    PlatformState {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`controller_status`].
+    ControllerStatus {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`controller_job`].
+    ControllerJob {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`sim_truth`].
+    SimTruth {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`sim_hand`].
+    SimHand {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`estimator_reference`].
+    EstimatorReference {
+        /// The reference's content hash.
+        hash: String,
+    },
+    /// See [`estimator_estimate`].
     EstimatorEstimate,
-    Alive { role: String, id: String },
+    /// See [`alive`].
+    Alive {
+        /// What the agent is.
+        role: AgentRole,
+        /// Its id.
+        id: AgentId,
+    },
 }
 
 impl Key {
-    /// The key expression string. Ids are validated when the `Key` is made by [`Key::parse`]
-    /// or the constructor functions below.
+    /// The key expression string.
     pub fn expr(&self) -> String {
         match self {
             Key::CameraCapture { rig } => format!("{ROOT}/rig/{rig}/camera/capture"),
@@ -77,11 +257,12 @@ impl Key {
         }
     }
 
+    /// The key an expression names, if it is one of acr's.
     pub fn parse(expr: &str) -> Result<Key, KeyError> {
         let unknown = || KeyError::Unknown(expr.to_string());
         let rest = expr.strip_prefix(ROOT).and_then(|r| r.strip_prefix('/')).ok_or_else(unknown)?;
         let parts: Vec<&str> = rest.split('/').collect();
-        let rig = |r: &str| validate_rig_id(r).map(|_| r.to_string());
+        let rig = |r: &str| RigId::new(r);
         match parts.as_slice() {
             ["rig", r, "camera", "capture"] => Ok(Key::CameraCapture { rig: rig(r)? }),
             ["rig", r, "camera", "frame"] => Ok(Key::CameraFrame { rig: rig(r)? }),
@@ -91,13 +272,25 @@ impl Key {
             ["rig", r, "controller", "job"] => Ok(Key::ControllerJob { rig: rig(r)? }),
             ["rig", r, "sim", "truth"] => Ok(Key::SimTruth { rig: rig(r)? }),
             ["rig", r, "sim", "hand"] => Ok(Key::SimHand { rig: rig(r)? }),
-            ["estimator", "reference", h] => {
-                validate_hash(h)?;
-                Ok(Key::EstimatorReference { hash: h.to_string() })
-            }
+            ["estimator", "reference", h] => estimator_reference(h),
             ["estimator", "estimate"] => Ok(Key::EstimatorEstimate),
-            ["alive", role, id] => Ok(alive(role, id)?),
+            ["alive", role, id] => Ok(alive(AgentRole::parse(role).ok_or_else(unknown)?, &AgentId::new(*id)?)),
             _ => Err(unknown()),
+        }
+    }
+
+    /// The rig a rig key belongs to.
+    pub fn rig(&self) -> Option<&RigId> {
+        match self {
+            Key::CameraCapture { rig }
+            | Key::CameraFrame { rig }
+            | Key::PlatformMove { rig }
+            | Key::PlatformState { rig }
+            | Key::ControllerStatus { rig }
+            | Key::ControllerJob { rig }
+            | Key::SimTruth { rig }
+            | Key::SimHand { rig } => Some(rig),
+            Key::EstimatorReference { .. } | Key::EstimatorEstimate | Key::Alive { .. } => None,
         }
     }
 }
@@ -105,9 +298,8 @@ impl Key {
 macro_rules! rig_key {
     ($($(#[$doc:meta])+ $fn:ident => $variant:ident),* $(,)?) => {$(
         $(#[$doc])+
-        pub fn $fn(rig: &str) -> Result<Key, KeyError> {
-            validate_rig_id(rig)?;
-            Ok(Key::$variant { rig: rig.to_string() })
+        pub fn $fn(rig: &RigId) -> Key {
+            Key::$variant { rig: rig.clone() }
         }
     )*};
 }
@@ -145,41 +337,49 @@ pub fn estimator_estimate() -> Key {
     Key::EstimatorEstimate
 }
 
-/// Liveliness token of an agent: `role` is `sim` (serves `sim/truth`), `camera`, `platform`,
-/// `estimator`, `controller`.
-pub fn alive(role: &str, id: &str) -> Result<Key, KeyError> {
-    for s in [role, id] {
-        if !valid_id(s) {
-            return Err(KeyError::BadId(s.to_string()));
-        }
-    }
-    Ok(Key::Alive { role: role.to_string(), id: id.to_string() })
+/// Liveliness token of an agent.
+pub fn alive(role: AgentRole, id: &AgentId) -> Key {
+    Key::Alive { role, id: id.clone() }
 }
 
 /// Wildcard over the liveliness tokens of one role.
-pub fn alive_role_pattern(role: &str) -> Result<String, KeyError> {
-    if !valid_id(role) {
-        return Err(KeyError::BadId(role.to_string()));
-    }
-    Ok(format!("{ROOT}/alive/{role}/*"))
+pub fn alive_role_pattern(role: AgentRole) -> String {
+    format!("{ROOT}/alive/{role}/*")
 }
 
 /// Wildcard over every key of one rig (recorders, monitors).
-pub fn rig_pattern(rig: &str) -> Result<String, KeyError> {
-    validate_rig_id(rig)?;
-    Ok(format!("{ROOT}/rig/{rig}/**"))
+pub fn rig_pattern(rig: &RigId) -> String {
+    format!("{ROOT}/rig/{rig}/**")
 }
 
-/// The agents that own a part of a rig's keys: `acr/v1/rig/{rig}/{part}/...`.
-pub const RIG_PARTS: [&str; 4] = ["camera", "platform", "controller", "sim"];
+/// The parts of a rig's keys, each owned by one agent: `acr/v1/rig/{rig}/{part}/...`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RigPart {
+    /// `camera/...`: the camera agent.
+    Camera,
+    /// `platform/...`: the platform agent.
+    Platform,
+    /// `controller/...`: the controller.
+    Controller,
+    /// `sim/...`: the simulator.
+    Sim,
+}
+
+impl RigPart {
+    /// The part's chunk in rig keys.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RigPart::Camera => "camera",
+            RigPart::Platform => "platform",
+            RigPart::Controller => "controller",
+            RigPart::Sim => "sim",
+        }
+    }
+}
 
 /// `acr/v1/rig/{rig}/{part}/**`: one agent's share of a rig's keys (used by access control).
-pub fn rig_part_pattern(rig: &str, part: &str) -> Result<String, KeyError> {
-    validate_rig_id(rig)?;
-    if !RIG_PARTS.contains(&part) {
-        return Err(KeyError::Unknown(format!("{ROOT}/rig/{rig}/{part}")));
-    }
-    Ok(format!("{ROOT}/rig/{rig}/{part}/**"))
+pub fn rig_part_pattern(rig: &RigId, part: RigPart) -> String {
+    format!("{ROOT}/rig/{rig}/{}/**", part.as_str())
 }
 
 /// `acr/v1/estimator/**`: every estimator key.

@@ -25,8 +25,10 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// No motion.
     pub const IDENTITY: Pose = Pose { translation: [0.0; 3], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] };
 
+    /// The pose of a nalgebra isometry.
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let q = iso.rotation.quaternion();
         let t = iso.translation.vector;
@@ -58,6 +60,7 @@ impl Pose {
         Vector3::from(self.translation).norm()
     }
 
+    /// Finite numbers and a unit quaternion.
     pub fn validate(&self) -> Result<(), ValidationError> {
         if !self.translation.iter().chain(&self.rotation_xyzw).all(|v| v.is_finite()) {
             return Err(ValidationError::NonFinite { field: "pose" });

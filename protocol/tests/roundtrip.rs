@@ -1,10 +1,11 @@
 //! Round trips of every message through the codec (proptest), and the codec's rejections.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 use acr_protocol::*;
 use proptest::prelude::*;
 
-fn rig() -> impl Strategy<Value = String> {
-    "[a-z0-9_-]{1,16}"
+fn rig() -> impl Strategy<Value = RigId> {
+    "[a-z0-9_-]{1,16}".prop_map(|s| RigId::new(s).unwrap())
 }
 
 fn pose() -> impl Strategy<Value = Pose> {

@@ -5,7 +5,7 @@ use acr_protocol::*;
 fn small_frame() -> Frame {
     Frame {
         v: PROTOCOL_VERSION,
-        rig: "r1".into(),
+        rig: RigId::from_static("r1"),
         seq: 7,
         stamp_ns: 1_000_000_000,
         after_motion: 3,
@@ -18,7 +18,7 @@ fn small_frame() -> Frame {
 fn motion() -> MotionCommand {
     MotionCommand {
         v: PROTOCOL_VERSION,
-        rig: "r1".into(),
+        rig: RigId::from_static("r1"),
         id: 42,
         hand_motion: Pose { translation: [0.1, -0.05, 0.25], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
     }
@@ -141,14 +141,33 @@ fn non_unit_quaternion_is_refused() {
     assert_eq!(invalid(&m), ValidationError::NonFinite { field: "pose" });
 }
 
+/// A MotionCommand as a client in another language could write it, rig id unchecked.
+#[derive(serde::Serialize)]
+struct LooseMotionCommand {
+    v: u16,
+    rig: String,
+    id: u64,
+    hand_motion: Pose,
+}
+
 #[test]
 fn rig_ids_that_would_break_a_key_are_refused() {
     for bad in ["", "R1", "a/b", "a*", "$*", "a b", "ü", &"x".repeat(65)] {
-        let mut m = motion();
-        m.rig = bad.to_string();
-        assert_eq!(invalid(&m), ValidationError::BadRigId { rig: bad.to_string() }, "{bad:?}");
-        assert!(keys::platform_move(bad).is_err());
+        let loose =
+            LooseMotionCommand { v: PROTOCOL_VERSION, rig: bad.to_string(), id: 1, hand_motion: Pose::IDENTITY };
+        let mut bytes = Vec::new();
+        ciborium::into_writer(&loose, &mut bytes).unwrap();
+        match decode::<MotionCommand>(&bytes) {
+            Err(DecodeError::Malformed { detail, .. }) => assert!(detail.contains("rig id"), "{bad:?}: {detail}"),
+            other => panic!("{bad:?} decoded as {other:?}"),
+        }
+        assert!(RigId::new(bad).is_err(), "{bad:?}");
     }
+    // The same command with a good id decodes: only the id was wrong.
+    let good = LooseMotionCommand { v: PROTOCOL_VERSION, rig: "r1".into(), id: 1, hand_motion: Pose::IDENTITY };
+    let mut bytes = Vec::new();
+    ciborium::into_writer(&good, &mut bytes).unwrap();
+    assert_eq!(decode::<MotionCommand>(&bytes).unwrap().rig, "r1");
 }
 
 #[test]
@@ -175,23 +194,24 @@ fn reference_hash_must_match_content() {
 #[test]
 fn keys_build_and_parse_back() {
     let hash = "0f".repeat(32);
+    let r1 = RigId::from_static("r1");
     let all = [
-        keys::camera_capture("r1").unwrap(),
-        keys::camera_frame("r1").unwrap(),
-        keys::platform_move("r-2").unwrap(),
-        keys::platform_state("r_3").unwrap(),
-        keys::controller_status("r1").unwrap(),
-        keys::controller_job("r1").unwrap(),
-        keys::sim_truth("r1").unwrap(),
-        keys::sim_hand("r1").unwrap(),
+        keys::camera_capture(&r1),
+        keys::camera_frame(&r1),
+        keys::platform_move(&RigId::from_static("r-2")),
+        keys::platform_state(&RigId::from_static("r_3")),
+        keys::controller_status(&r1),
+        keys::controller_job(&r1),
+        keys::sim_truth(&r1),
+        keys::sim_hand(&r1),
         keys::estimator_reference(&hash).unwrap(),
         keys::estimator_estimate(),
-        keys::alive("estimator", "e1").unwrap(),
+        keys::alive(keys::AgentRole::Estimator, &AgentId::from_static("e1")),
     ];
     for key in all {
         assert_eq!(keys::Key::parse(&key.expr()).unwrap(), key);
     }
-    assert_eq!(keys::camera_capture("r1").unwrap().expr(), "acr/v1/rig/r1/camera/capture");
+    assert_eq!(keys::camera_capture(&r1).expr(), "acr/v1/rig/r1/camera/capture");
     assert!(keys::Key::parse("acr/v1/rig/R1/camera/capture").is_err());
     assert!(keys::Key::parse("acr/v2/estimator/estimate").is_err());
     assert!(keys::estimator_reference("abc").is_err());

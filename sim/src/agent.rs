@@ -10,10 +10,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
+use acr_net::{query, reply, reply_err, request};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
-use acr_protocol::net::{query, reply, reply_err, request};
+use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    keys, reference_hash, AgentError, Pose, SimHand, SimHandRequest, Truth, TruthRequest, PROTOCOL_VERSION,
+    keys, reference_hash, AgentError, AgentId, Pose, RigId, SimHand, SimHandRequest, Truth, TruthRequest,
+    PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use tracing::info;
@@ -36,7 +38,7 @@ impl SimRig {
     }
 
     /// Ground truth relative to the pose a served frame (named by its hash) was taken from.
-    pub fn truth(&self, rig_id: &str, reference: &str) -> Result<Truth, AgentError> {
+    pub fn truth(&self, rig_id: &RigId, reference: &str) -> Result<Truth, AgentError> {
         self.truth_at(rig_id, reference, &self.rig.home_from_hand())
     }
 
@@ -44,7 +46,7 @@ impl SimRig {
     /// platform where the hand is now).
     pub fn truth_at(
         &self,
-        rig_id: &str,
+        rig_id: &RigId,
         reference: &str,
         home_from_hand: &Isometry3<f64>,
     ) -> Result<Truth, AgentError> {
@@ -56,7 +58,7 @@ impl SimRig {
             .ok_or_else(|| AgentError::new(format!("no frame with hash {reference} was captured by this sim")))?;
         Ok(Truth {
             v: PROTOCOL_VERSION,
-            rig: rig_id.to_string(),
+            rig: rig_id.clone(),
             ref_from_cur: Pose::from_isometry(
                 &(world_from_ref.inverse() * self.rig.world_from_camera_at(home_from_hand)),
             ),
@@ -94,19 +96,19 @@ impl PlatformDriver for SimDriver {
 /// acknowledged motions from the platform in this process.
 pub async fn serve_rig(
     session: &zenoh::Session,
-    rig_id: &str,
+    rig_id: &RigId,
     config: RigConfig,
     limits: PlatformLimits,
 ) -> anyhow::Result<()> {
     let rig = Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig_id}: {e}"))?;
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
     let driver = SimDriver(shared.clone());
-    let camera = Arc::new(Mutex::new(Camera::new(rig_id, driver.clone())?));
+    let camera = Arc::new(Mutex::new(Camera::new(rig_id, driver.clone())));
     let platform = Arc::new(Mutex::new(Platform::new(rig_id, driver, limits)?));
     let last_motion = Arc::new(AtomicU64::new(0));
     let acked = last_motion.clone();
-    let _token = acr_protocol::net::declare_alive(session, "sim", rig_id).await?;
-    info!(rig = rig_id, "sim rig up");
+    let _token = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    info!(rig = %rig_id, "sim rig up");
     tokio::try_join!(
         acr_camera::serve(session, camera, last_motion),
         acr_platform::serve(session, platform, move |id| acked.store(id, Ordering::SeqCst)),
@@ -120,26 +122,26 @@ pub async fn serve_rig(
 /// [`serve_rig`]); the rig's scene and camera are not used here.
 pub async fn serve_platform(
     session: &zenoh::Session,
-    rig_id: &str,
+    rig_id: &RigId,
     rig: Rig,
     limits: PlatformLimits,
 ) -> anyhow::Result<()> {
     let platform =
         Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
-    let hand_key = keys::sim_hand(rig_id)?;
+    let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let _token = acr_protocol::net::declare_alive(session, "platform", rig_id).await?;
-    info!(rig = rig_id, "sim platform up");
+    let _token = acr_net::declare_alive(session, AgentRole::Platform, &AgentId::from(rig_id)).await?;
+    info!(rig = %rig_id, "sim platform up");
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
             let answer = match request::<SimHandRequest>(&query) {
-                Ok(req) if req.rig == rig_id => {
+                Ok(req) if &req.rig == rig_id => {
                     // Under the platform's lock no motion is mid-way: id and pose belong together.
                     let p = lock(&platform);
                     let home_from_hand = lock(&p.driver().0).rig.home_from_hand();
                     Ok(SimHand {
                         v: PROTOCOL_VERSION,
-                        rig: rig_id.to_string(),
+                        rig: rig_id.clone(),
                         last_motion: p.last_motion(),
                         home_from_hand: Pose::from_isometry(&home_from_hand),
                     })
@@ -160,14 +162,14 @@ pub async fn serve_platform(
 
 /// Serve the camera of a sim rig alone, and its `sim/truth`: frames are rendered at the true hand
 /// pose the rig's sim platform gives on `sim/hand`, which also says which motions it has executed.
-pub async fn serve_camera(session: &zenoh::Session, rig_id: &str, rig: Rig) -> anyhow::Result<()> {
+pub async fn serve_camera(session: &zenoh::Session, rig_id: &RigId, rig: Rig) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
-    let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))?));
-    let acks = SimHandAcks { session: session.clone(), rig: rig_id.to_string(), sim: shared.clone() };
-    let _camera = acr_protocol::net::declare_alive(session, "camera", rig_id).await?;
+    let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))));
+    let acks = SimHandAcks { session: session.clone(), rig: rig_id.clone(), sim: shared.clone() };
+    let _camera = acr_net::declare_alive(session, AgentRole::Camera, &AgentId::from(rig_id)).await?;
     // `sim` is the role that answers `sim/truth`: controllers look for it to report true errors.
-    let _sim = acr_protocol::net::declare_alive(session, "sim", rig_id).await?;
-    info!(rig = rig_id, "sim camera up");
+    let _sim = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    info!(rig = %rig_id, "sim camera up");
     tokio::try_join!(
         acr_camera::serve(session, camera, acks),
         serve_truth(session, rig_id, shared, Hand::AskPlatform),
@@ -176,9 +178,9 @@ pub async fn serve_camera(session: &zenoh::Session, rig_id: &str, rig: Rig) -> a
 }
 
 /// The true hand pose and last executed motion of a sim rig's platform, from `sim/hand`.
-pub async fn sim_hand(session: &zenoh::Session, rig_id: &str, timeout: Duration) -> Result<SimHand, AckError> {
-    let key = keys::sim_hand(rig_id).map_err(|e| AckError(e.to_string()))?;
-    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: rig_id.to_string() };
+pub async fn sim_hand(session: &zenoh::Session, rig_id: &RigId, timeout: Duration) -> Result<SimHand, AckError> {
+    let key = keys::sim_hand(rig_id);
+    let req = SimHandRequest { v: PROTOCOL_VERSION, rig: rig_id.clone() };
     match query::<_, SimHand, AgentError>(session, &key, &req, timeout).await {
         Ok(Ok(hand)) => Ok(hand),
         Ok(Err(e)) => Err(AckError(format!("the sim platform refused: {e}"))),
@@ -190,7 +192,7 @@ pub async fn sim_hand(session: &zenoh::Session, rig_id: &str, timeout: Duration)
 /// at the true hand pose, so the next capture renders where the acknowledged motion left it.
 struct SimHandAcks {
     session: zenoh::Session,
-    rig: String,
+    rig: RigId,
     sim: Arc<Mutex<SimRig>>,
 }
 
@@ -217,11 +219,11 @@ const HAND_WAIT: Duration = Duration::from_secs(2);
 
 async fn serve_truth(
     session: &zenoh::Session,
-    rig_id: &str,
+    rig_id: &RigId,
     sim: Arc<Mutex<SimRig>>,
     hand: Hand,
 ) -> anyhow::Result<()> {
-    let truth_key = keys::sim_truth(rig_id)?;
+    let truth_key = keys::sim_truth(rig_id);
     let queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(query) = queryable.recv_async().await {
         let answer = match request::<TruthRequest>(&query) {

@@ -4,6 +4,8 @@
 
 #[cfg(feature = "agent")]
 pub mod agent;
+#[cfg(feature = "agent")]
+pub mod args;
 pub mod camera;
 pub mod io;
 pub mod noise;

@@ -22,13 +22,13 @@ pub struct EstimateArgs {
     #[arg(long)]
     pub depth: Vec<PathBuf>,
     /// Current camera intrinsics `fx,fy,cx,cy` in pixels.
-    #[arg(long, value_parser = super::parse_list::<4>)]
+    #[arg(long, value_parser = acr_net::parse_list::<4>)]
     pub intrinsics: [f64; 4],
     /// Current camera distortion `k1,k2,p1,p2[,k3]`.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub distortion: Vec<f64>,
     /// Reference camera intrinsics `fx,fy,cx,cy` (default: the current camera's).
-    #[arg(long, value_parser = super::parse_list::<4>)]
+    #[arg(long, value_parser = acr_net::parse_list::<4>)]
     pub reference_intrinsics: Option<[f64; 4]>,
     /// Reference camera distortion (default: the current camera's when --reference-intrinsics is absent).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
@@ -82,7 +82,7 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
         };
         let frame = Frame {
             v: PROTOCOL_VERSION,
-            rig: "offline".into(),
+            rig: acr_protocol::RigId::from_static("offline"),
             seq: i as u64 + 1,
             stamp_ns: 0,
             after_motion: 0,

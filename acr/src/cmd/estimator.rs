@@ -4,14 +4,15 @@ use std::process::ExitCode;
 
 use acr_estimator::agent::{serve, AgentConfig};
 use acr_estimator::EstimatorConfig;
-use acr_protocol::net::ZenohArgs;
+use acr_net::ZenohArgs;
+use acr_protocol::AgentId;
 use clap::Args;
 
 #[derive(Args, Debug)]
 pub struct EstimatorArgs {
     /// Liveliness id of this estimator (several may serve the same keys).
     #[arg(long, default_value = "e1")]
-    pub id: String,
+    pub id: AgentId,
     /// Worker threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub workers: usize,
@@ -29,9 +30,11 @@ pub struct EstimatorArgs {
     /// ORB instead of SIFT: the documented fast setting.
     #[arg(long)]
     pub fast: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
-pub async fn run(zenoh: &ZenohArgs, args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
+pub async fn run(args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
     let config = AgentConfig {
         id: args.id.clone(),
         workers: args.workers,
@@ -40,11 +43,6 @@ pub async fn run(zenoh: &ZenohArgs, args: &EstimatorArgs) -> anyhow::Result<Exit
         opencv_threads: args.opencv_threads.map(|n| n as usize),
         estimator: if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() },
     };
-    let session = zenoh.open().await?;
-    tokio::select! {
-        _ = super::shutdown_signal() => {}
-        r = serve(&session, config) => r?,
-    }
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(ExitCode::SUCCESS)
+    let session = args.zenoh.open().await?;
+    super::serve_until_signal(session.clone(), serve(&session, config)).await
 }

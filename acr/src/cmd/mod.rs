@@ -1,4 +1,5 @@
-//! The subcommands. Each module holds one subcommand's `Args` and its `run`.
+//! The subcommands. Each module holds one subcommand's `Args` and its `run`: parse, call the
+//! library that does the work, print.
 
 #[cfg(feature = "estimator")]
 mod bench;
@@ -19,17 +20,16 @@ mod relocalize;
 mod replay;
 mod sim;
 
-use acr_protocol::net::ZenohArgs;
-use clap::{Parser, Subcommand};
+use std::future::Future;
 use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
 
 /// Active camera relocalization: move an RGB-D camera on a 6-DoF platform back to the pose of
 /// one reference image, without hand-eye calibration (ACR-D).
 #[derive(Parser, Debug)]
 #[command(name = "acr", version, about)]
 pub struct Cli {
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -89,42 +89,38 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     runtime.block_on(async move {
         match cli.command {
-            Command::Sim(args) => sim::run(&cli.zenoh, &args).await,
-            Command::Camera(args) => camera::run(&cli.zenoh, &args).await,
-            Command::Platform(args) => platform::run(&cli.zenoh, &args).await,
+            Command::Sim(args) => sim::run(&args).await,
+            Command::Camera(args) => camera::run(&args).await,
+            Command::Platform(args) => platform::run(&args).await,
             #[cfg(feature = "estimator")]
-            Command::Estimator(args) => estimator::run(&cli.zenoh, &args).await,
+            Command::Estimator(args) => estimator::run(&args).await,
             // Offline and CPU-bound: no session.
             #[cfg(feature = "estimator")]
             Command::Estimate(args) => estimate::run(&args),
-            Command::Capture(args) => capture::run(&cli.zenoh, &args).await,
-            Command::Controller(args) => controller::run(&cli.zenoh, &args).await,
-            Command::Move(args) => motion::run(&cli.zenoh, &args).await,
-            Command::Relocalize(args) => relocalize::run(&cli.zenoh, &args).await,
+            Command::Capture(args) => capture::run(&args).await,
+            Command::Controller(args) => controller::run(&args).await,
+            Command::Move(args) => motion::run(&args).await,
+            Command::Relocalize(args) => relocalize::run(&args).await,
             #[cfg(feature = "estimator")]
             Command::Demo(args) => demo::run(&args).await,
             #[cfg(feature = "estimator")]
-            Command::Bench(args) => bench::run(&cli.zenoh, &args).await,
-            Command::Record(args) => record::run(&cli.zenoh, &args).await,
-            Command::Replay(args) => replay::run(&cli.zenoh, &args).await,
+            Command::Bench(args) => bench::run(&args).await,
+            Command::Record(args) => record::run(&args).await,
+            Command::Replay(args) => replay::run(&args).await,
             Command::Ops(args) => ops::run(&args),
         }
     })
 }
 
-/// Parse "a,b,c" into numbers.
-pub fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
-    let v: Vec<f64> =
-        s.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}"))).collect::<Result<_, _>>()?;
-    v.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))
-}
-
-/// Wait for Ctrl-C (or SIGTERM).
-pub async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term.recv() => {},
-    }
+/// An agent's life: `serve` on `session` until it ends or Ctrl-C / SIGTERM, then close the session.
+async fn serve_until_signal(
+    session: zenoh::Session,
+    serve: impl Future<Output = anyhow::Result<()>>,
+) -> anyhow::Result<ExitCode> {
+    let served = tokio::select! {
+        _ = acr_net::shutdown_signal() => Ok(()),
+        done = serve => done,
+    };
+    session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
+    served.map(|()| ExitCode::SUCCESS)
 }

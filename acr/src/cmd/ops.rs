@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
 
-use crate::secure::{generate, Auth, Plan};
+use acr_ops::secure::{generate, Auth, Plan};
+use acr_protocol::RigId;
 
 #[derive(Args, Debug)]
 pub struct OpsArgs {
@@ -23,7 +24,7 @@ pub enum OpsCommand {
 pub struct SecureArgs {
     /// The rigs, comma-separated (each gets camera, platform, sim and controller identities).
     #[arg(long, value_delimiter = ',', required = true)]
-    pub rigs: Vec<String>,
+    pub rigs: Vec<RigId>,
     /// An empty or new folder to write into.
     #[arg(long)]
     pub out: PathBuf,

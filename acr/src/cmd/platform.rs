@@ -5,11 +5,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use acr_protocol::net::ZenohArgs;
+use acr_net::ZenohArgs;
+use acr_protocol::RigId;
+use acr_sim::args::RigArgs;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
 
-use super::sim::RigArgs;
+use super::serve_until_signal;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum PlatformDriverKind {
@@ -20,7 +22,7 @@ pub enum PlatformDriverKind {
 #[derive(Args, Debug)]
 pub struct PlatformArgs {
     #[arg(long)]
-    pub rig: String,
+    pub rig: RigId,
     #[arg(long, value_enum)]
     pub driver: PlatformDriverKind,
     /// Rig configuration (TOML) with the platform's `[limits]`; defaults without it.
@@ -29,18 +31,14 @@ pub struct PlatformArgs {
     /// How the simulated rig is built (`--driver sim`); give its camera the same.
     #[command(flatten)]
     pub sim: RigArgs,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
-pub async fn run(zenoh: &ZenohArgs, args: &PlatformArgs) -> anyhow::Result<ExitCode> {
-    acr_protocol::keys::validate_rig_id(&args.rig)?;
-    let limits = crate::rig_config::limits(args.rig_config.as_deref())?;
+pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
+    let limits = acr_ops::rig_config::limits(args.rig_config.as_deref())?;
     let PlatformDriverKind::Sim = args.driver;
     let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
-    let session = zenoh.open().await?;
-    tokio::select! {
-        _ = super::shutdown_signal() => {}
-        done = acr_sim::agent::serve_platform(&session, &args.rig, rig, limits) => done?,
-    }
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(ExitCode::SUCCESS)
+    let session = args.zenoh.open().await?;
+    serve_until_signal(session.clone(), acr_sim::agent::serve_platform(&session, &args.rig, rig, limits)).await
 }

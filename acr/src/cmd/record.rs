@@ -6,11 +6,12 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use acr_net::ZenohArgs;
 use acr_protocol::keys::{self, Key};
-use acr_protocol::net::ZenohArgs;
 use clap::Args;
 
-use crate::record::{publication_type, Recording, Role};
+use acr_protocol::RigId;
+use acr_record::{publication_type, Recording, Role};
 
 #[derive(Args, Debug)]
 pub struct RecordArgs {
@@ -19,13 +20,15 @@ pub struct RecordArgs {
     pub out: PathBuf,
     /// Rigs to record (repeatable, or comma-separated).
     #[arg(long = "rig", required = true, value_delimiter = ',')]
-    pub rigs: Vec<String>,
+    pub rigs: Vec<RigId>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
-pub async fn run(zenoh: &ZenohArgs, args: &RecordArgs) -> anyhow::Result<ExitCode> {
-    let patterns = args.rigs.iter().map(|r| keys::rig_pattern(r)).collect::<Result<Vec<_>, _>>()?;
+pub async fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
+    let patterns: Vec<String> = args.rigs.iter().map(keys::rig_pattern).collect();
     let recording = Recording::create(&args.out)?;
-    let session = zenoh.open().await?;
+    let session = args.zenoh.open().await?;
     let mut subscribers = Vec::new();
     for pattern in &patterns {
         let recorder = recording.recorder();
@@ -49,7 +52,7 @@ pub async fn run(zenoh: &ZenohArgs, args: &RecordArgs) -> anyhow::Result<ExitCod
     }
     println!("recording {} to {} (Ctrl-C to stop)", patterns.join(" "), args.out.display());
     std::io::stdout().flush()?;
-    super::shutdown_signal().await;
+    acr_net::shutdown_signal().await;
     for subscriber in subscribers {
         subscriber.undeclare().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     }

@@ -7,12 +7,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use acr_protocol::net::ZenohArgs;
+use acr_net::ZenohArgs;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::qos::CongestionControl;
 
-use crate::record::{self, Role};
+use acr_record::{self as record, Role};
 
 /// Pause between checks for a subscriber before the replay starts.
 const MATCH_POLL: Duration = Duration::from_millis(100);
@@ -33,9 +33,11 @@ pub struct ReplayArgs {
     /// Print the file's channels, schemas and message counts as JSON, and exit.
     #[arg(long)]
     pub info: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
-pub async fn run(zenoh: &ZenohArgs, args: &ReplayArgs) -> anyhow::Result<ExitCode> {
+pub async fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let contents = record::read(&args.file)?;
     if let Some(reason) = &contents.truncated {
         tracing::warn!(file = %args.file.display(), reason, "the recording ends early");
@@ -65,7 +67,7 @@ pub async fn run(zenoh: &ZenohArgs, args: &ReplayArgs) -> anyhow::Result<ExitCod
     };
     let t0 = first.log_time;
 
-    let session = zenoh.open().await?;
+    let session = args.zenoh.open().await?;
     let mut publishers = HashMap::new();
     for m in &messages {
         if !publishers.contains_key(m.key.as_str()) {

@@ -5,14 +5,16 @@
 //! Where acknowledgements come from is a [`MotionAcks`]: the platform in the same process, the
 //! platform's `platform/state` over the network, or none at all.
 
+pub mod replay;
+
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_protocol::net::{query, reply, reply_err, request, Feed};
+use acr_net::{query, reply, reply_err, request, Feed};
 use acr_protocol::{
-    keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, StateRequest,
+    keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, RigId, StateRequest,
     PROTOCOL_VERSION,
 };
 use thiserror::Error;
@@ -84,9 +86,9 @@ pub struct PlatformStateAcks {
 }
 
 impl PlatformStateAcks {
-    pub fn new(session: zenoh::Session, rig: &str) -> Result<Self, keys::KeyError> {
-        let key = keys::platform_state(rig)?;
-        Ok(PlatformStateAcks { session, key, request: StateRequest { v: PROTOCOL_VERSION, rig: rig.to_string() } })
+    pub fn new(session: zenoh::Session, rig: &RigId) -> Self {
+        let key = keys::platform_state(rig);
+        PlatformStateAcks { session, key, request: StateRequest { v: PROTOCOL_VERSION, rig: rig.clone() } }
     }
 }
 
@@ -102,18 +104,17 @@ impl MotionAcks for PlatformStateAcks {
 
 /// Numbers frames and stamps them with the motion they follow.
 pub struct Camera<D> {
-    rig: String,
+    rig: RigId,
     driver: D,
     seq: u64,
 }
 
 impl<D: CameraDriver> Camera<D> {
-    pub fn new(rig: &str, driver: D) -> anyhow::Result<Self> {
-        keys::validate_rig_id(rig)?;
-        Ok(Camera { rig: rig.to_string(), driver, seq: 0 })
+    pub fn new(rig: &RigId, driver: D) -> Self {
+        Camera { rig: rig.clone(), driver, seq: 0 }
     }
 
-    pub fn rig(&self) -> &str {
+    pub fn rig(&self) -> &RigId {
         &self.rig
     }
 
@@ -146,9 +147,9 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     acks: A,
 ) -> anyhow::Result<()> {
     let rig = lock(&camera).rig.clone();
-    let capture_key = keys::camera_capture(&rig)?;
+    let capture_key = keys::camera_capture(&rig);
     // Frames go to monitors and recorders only while one subscribes.
-    let frames = Feed::declare(session, &keys::camera_frame(&rig)?).await?;
+    let frames = Feed::declare(session, &keys::camera_frame(&rig)).await?;
     let queryable = session.declare_queryable(capture_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     info!(rig = %rig, key = %capture_key.expr(), "camera serving");
     while let Ok(query) = queryable.recv_async().await {

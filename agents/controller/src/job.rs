@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use acr_protocol::{
     now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Message, Method,
-    MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, StageTimings, PROTOCOL_VERSION,
+    MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, RigId, StageTimings, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -115,7 +115,7 @@ pub struct IterationRecord {
 /// The outcome of [`run_job`], for people and benchmarks.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JobReport {
-    pub rig: String,
+    pub rig: RigId,
     pub strategy: String,
     pub converged: bool,
     pub stop_reason: StopReason,
@@ -137,7 +137,7 @@ pub struct JobReport {
 
 /// Runs one relocalization job to its end; never panics on rig input and never sends a motion
 /// except in answer to an estimate of a frame taken after the previous motion's acknowledgement.
-pub async fn run_job<I: RigIo>(io: &mut I, rig: &str, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
+pub async fn run_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
     let mut job = Job::new(io, rig, strategy.name(), cfg);
     job.status(JobState::Starting, "job started".into()).await;
     let reason = job.drive(strategy).await;
@@ -149,7 +149,7 @@ pub async fn run_job<I: RigIo>(io: &mut I, rig: &str, strategy: &mut dyn Strateg
 struct Job<'a, I> {
     io: &'a mut I,
     cfg: &'a JobConfig,
-    rig: String,
+    rig: RigId,
     strategy: &'static str,
     history: Vec<IterationRecord>,
     /// Motions acknowledged.
@@ -164,11 +164,11 @@ struct Job<'a, I> {
 }
 
 impl<'a, I: RigIo> Job<'a, I> {
-    fn new(io: &'a mut I, rig: &str, strategy: &'static str, cfg: &'a JobConfig) -> Self {
+    fn new(io: &'a mut I, rig: &RigId, strategy: &'static str, cfg: &'a JobConfig) -> Self {
         Job {
             io,
             cfg,
-            rig: rig.to_string(),
+            rig: rig.clone(),
             strategy,
             history: Vec::new(),
             iterations: 0,

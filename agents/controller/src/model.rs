@@ -4,7 +4,7 @@
 
 use acr_protocol::{
     now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Method,
-    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, StageTimings, PROTOCOL_VERSION,
+    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, RigId, StageTimings, PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -205,7 +205,7 @@ pub struct ModelRig {
     pub statuses: Vec<ControllerStatus>,
     /// Every motion command received, including repeats.
     pub commands: Vec<MotionCommand>,
-    rig: String,
+    rig: RigId,
     seq: u64,
     last_motion: u64,
     motions_executed: u64,
@@ -215,12 +215,12 @@ pub struct ModelRig {
 }
 
 impl ModelRig {
-    pub fn new(rig: &str, model: GeometryModel) -> Self {
+    pub fn new(rig: &RigId, model: GeometryModel) -> Self {
         ModelRig {
             model,
             statuses: Vec::new(),
             commands: Vec::new(),
-            rig: rig.to_string(),
+            rig: rig.clone(),
             seq: 0,
             last_motion: 0,
             motions_executed: 0,

@@ -13,7 +13,9 @@ use acr_protocol::{
     MotionOutcome, MotionResult,
 };
 
-const RIG: &str = "model";
+fn rig_id() -> acr_protocol::RigId {
+    acr_protocol::RigId::from_static("model")
+}
 
 /// Faults to inject, consumed in order.
 #[derive(Default)]
@@ -51,7 +53,7 @@ impl FaultyRig {
     fn new(faults: Faults) -> Self {
         let model = GeometryModel::new(ModelConfig::new(hand_eye(15.0, 11), 11), random_start(12));
         FaultyRig {
-            inner: ModelRig::new(RIG, model),
+            inner: ModelRig::new(&rig_id(), model),
             faults,
             captures: 0,
             fresh_estimate_pending: false,
@@ -140,7 +142,7 @@ fn job_config() -> JobConfig {
 fn run(rig: &mut FaultyRig, cfg: &JobConfig) -> JobReport {
     let mut strategy = AcrD::new(StrategyConfig::default());
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
-    runtime.block_on(run_job(rig, RIG, &mut strategy, cfg))
+    runtime.block_on(run_job(rig, &rig_id(), &mut strategy, cfg))
 }
 
 fn estimator_error(code: EstimateErrorCode) -> EstimateFailure {
@@ -307,7 +309,8 @@ fn the_job_future_is_send_for_a_send_rig() {
     let mut rig = FaultyRig::new(Faults::default());
     let mut strategy = AcrD::new(StrategyConfig::default());
     let cfg = job_config();
-    let job = run_job(&mut rig, RIG, &mut strategy, &cfg);
+    let rig_id = rig_id();
+    let job = run_job(&mut rig, &rig_id, &mut strategy, &cfg);
     assert_send(&job);
 }
 
@@ -320,6 +323,6 @@ async fn runs_under_a_tokio_current_thread_runtime() {
     let mut strategy = AcrD::new(StrategyConfig::default());
     // A real (short) retry delay goes through tokio's timer.
     let cfg = JobConfig { retry_delay_ms: 5, ..JobConfig::after(0) };
-    let report = run_job(&mut rig, RIG, &mut strategy, &cfg).await;
+    let report = run_job(&mut rig, &rig_id(), &mut strategy, &cfg).await;
     assert!(report.converged && report.failed_attempts == 1);
 }

@@ -21,11 +21,12 @@ fn episode(strategy: &str, hand_eye_deg: f64, seed: u64, cfg: &StrategyConfig) -
         random_start(seed + START_SEED_OFFSET),
     );
     let initial_error_mm = model.error_mm();
-    let mut rig = ModelRig::new("model", model);
+    let mut rig = ModelRig::new(&acr_protocol::RigId::from_static("model"), model);
     let mut strategy = strategy_by_name(strategy, cfg).expect("known strategy");
     let job = JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) };
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
-    let mut report = runtime.block_on(run_job(&mut rig, "model", strategy.as_mut(), &job));
+    let mut report =
+        runtime.block_on(run_job(&mut rig, &acr_protocol::RigId::from_static("model"), strategy.as_mut(), &job));
     rig.fill_truth(&mut report);
     Episode { report, initial_error_mm }
 }
@@ -179,11 +180,13 @@ fn noise_free_acr_d_lands_on_the_reference() {
     // Exact estimates with an identity hand-eye: the first motion is exactly inverse(P_A).
     let mut model_cfg = ModelConfig::new(Isometry3::identity(), 4);
     model_cfg.epnp_noise = Noise::NONE;
-    let mut rig = ModelRig::new("model", GeometryModel::new(model_cfg, random_start(5)));
+    let mut rig =
+        ModelRig::new(&acr_protocol::RigId::from_static("model"), GeometryModel::new(model_cfg, random_start(5)));
     let mut strategy = strategy_by_name("acr-d", &StrategyConfig::default()).expect("known");
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
     let job = JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) };
-    let report = runtime.block_on(run_job(&mut rig, "model", strategy.as_mut(), &job));
+    let report =
+        runtime.block_on(run_job(&mut rig, &acr_protocol::RigId::from_static("model"), strategy.as_mut(), &job));
     assert!(report.converged && report.iterations == 1, "{report:?}");
     assert!(rig.model.error_mm() < 1e-9 && rig.model.error_deg() < 1e-9);
 }

@@ -40,7 +40,7 @@ fn bench(c: &mut Criterion) {
         let reference_rgb = resize_rgb(&reference_rgb, width, height).expect("resize");
         let frame = Frame {
             v: PROTOCOL_VERSION,
-            rig: "bench".into(),
+            rig: acr_protocol::RigId::from_static("bench"),
             seq: 1,
             stamp_ns: 0,
             after_motion: 0,

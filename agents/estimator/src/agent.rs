@@ -6,9 +6,9 @@
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
-use acr_protocol::net::request;
+use acr_net::request;
 use acr_protocol::{
-    encode, keys, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered,
+    encode, keys, AgentId, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered,
     ReferenceRegistration, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
@@ -22,7 +22,7 @@ use crate::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AgentConfig {
     /// Liveliness id (`acr/v1/alive/estimator/{id}`).
-    pub id: String,
+    pub id: AgentId,
     /// Worker threads; 0 means one per core.
     pub workers: usize,
     /// Requests waiting beyond those being worked on; one more is answered `Busy`.
@@ -41,7 +41,7 @@ pub struct AgentConfig {
 impl Default for AgentConfig {
     fn default() -> Self {
         AgentConfig {
-            id: "e1".into(),
+            id: AgentId::from_static("e1"),
             workers: 0,
             queue: 8,
             cache_capacity: 64,
@@ -82,7 +82,7 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     let estimate_key = keys::estimator_estimate().expr();
     let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let _token = acr_protocol::net::declare_alive(session, "estimator", &config.id).await?;
+    let _token = acr_net::declare_alive(session, acr_protocol::keys::AgentRole::Estimator, &config.id).await?;
     let opencv_threads = opencv::core::get_num_threads()?;
     info!(id = %config.id, workers, queue = config.queue, opencv_threads, "estimator serving");
     loop {

@@ -3,6 +3,7 @@
 //! (2x2 supersampling, < 0.5 px), averaged over hundreds of inliers: 0.05 deg and 0.5 mm. With the
 //! default noise (image sigma 1.5, depth sigma 1 mm at 1 m growing with z^2, dropout), the error
 //! grows with the depth noise over ~1-2 m scenes: 0.2 deg and 2 mm.
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 use acr_estimator::{estimate, EstimatorConfig, ReferenceFeatures};
 use acr_protocol::{Frame, Method, PROTOCOL_VERSION};
@@ -25,8 +26,16 @@ fn error_after(scene: &str, seed: u64, noise: NoiseConfig, motion: Isometry3<f64
     let intrinsics = rig.intrinsics().clone();
     let config = EstimatorConfig::default();
     let features = ReferenceFeatures::compute(&config, &intrinsics, &reference).unwrap();
-    let frame =
-        Frame { v: PROTOCOL_VERSION, rig: "s".into(), seq: 2, stamp_ns: 0, after_motion: 1, intrinsics, rgb, depth };
+    let frame = Frame {
+        v: PROTOCOL_VERSION,
+        rig: acr_protocol::RigId::from_static("s"),
+        seq: 2,
+        stamp_ns: 0,
+        after_motion: 1,
+        intrinsics,
+        rgb,
+        depth,
+    };
     let e = estimate(&config, &features, &frame, Method::Epnp).unwrap_or_else(|e| panic!("{scene}: {e}"));
     let err = truth.inverse() * e.ref_from_cur.to_isometry();
     (err.rotation.angle().to_degrees(), err.translation.vector.norm() * 1e3)

@@ -79,7 +79,7 @@ fn flat_depth(z_m: f64) -> DepthImage {
 fn frame(rgb: RgbImage, depth: Option<DepthImage>) -> Frame {
     Frame {
         v: PROTOCOL_VERSION,
-        rig: "synthetic".into(),
+        rig: acr_protocol::RigId::from_static("synthetic"),
         seq: 7,
         stamp_ns: 0,
         after_motion: 3,

@@ -3,23 +3,24 @@
 //! the controller asks) with a typed [`RefusalCode`], and publishes `platform/state`. The hardware (or the simulator) sits behind [`PlatformDriver`].
 
 use std::collections::BTreeSet;
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use acr_protocol::net::{publish, reply, reply_err, request};
 use acr_protocol::{
-    keys, AgentError, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, StateRequest,
-    PROTOCOL_VERSION,
+    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, RigId, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
-use tracing::{info, warn};
 
 /// How many executed ids are remembered for duplicate detection; older ids are refused as stale.
 const REMEMBERED_IDS: usize = 1024;
 
 /// A motion platform: moves the hand by `before_from_after` in its own frame and settles.
+pub mod agent;
+mod limits;
+
+pub use agent::serve;
+pub use limits::{LimitsConfig, LimitsError, PlatformLimits, DEFAULT_MAX_RATE_HZ};
+
 pub trait PlatformDriver: Send {
     fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), DriverError>;
 }
@@ -27,121 +28,6 @@ pub trait PlatformDriver: Send {
 #[derive(Debug, Error)]
 #[error("platform driver: {0}")]
 pub struct DriverError(pub String);
-
-/// Limits the platform enforces on every command. Defaults suit a bench-top 6-DoF stage.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PlatformLimits {
-    /// Largest rotation of one command, radians.
-    pub max_step_rad: f64,
-    /// Largest translation of one command, metres.
-    pub max_step_m: f64,
-    /// Workspace: the hand must stay within this distance of home, metres ...
-    pub workspace_radius_m: f64,
-    /// ... and within this rotation of home, radians ...
-    pub workspace_angle_rad: f64,
-    /// ... and, if set, inside this box: half extents along home's x, y, z, metres.
-    pub workspace_box_m: Option<[f64; 3]>,
-    /// Executed motions per second at most: one that comes sooner than `1 / max_rate_hz` after
-    /// the previous executed one is refused.
-    pub max_rate_hz: f64,
-}
-
-/// Default rate limit. An ACR iteration (capture, estimate, decide) takes well over 100 ms, so
-/// 10 Hz never slows a job; it stops a runaway client from streaming commands.
-pub const DEFAULT_MAX_RATE_HZ: f64 = 10.0;
-
-impl Default for PlatformLimits {
-    fn default() -> Self {
-        PlatformLimits {
-            max_step_rad: 45f64.to_radians(),
-            max_step_m: 0.5,
-            workspace_radius_m: 1.0,
-            workspace_angle_rad: 90f64.to_radians(),
-            workspace_box_m: None,
-            max_rate_hz: DEFAULT_MAX_RATE_HZ,
-        }
-    }
-}
-
-/// A limit that cannot be enforced: every limit must be a finite number above zero.
-#[derive(Debug, Error, PartialEq)]
-#[error("platform limit {field} = {value} must be a finite number above zero")]
-pub struct LimitsError {
-    pub field: &'static str,
-    pub value: f64,
-}
-
-impl PlatformLimits {
-    pub fn validate(&self) -> Result<(), LimitsError> {
-        let box_m = self.workspace_box_m.unwrap_or([1.0; 3]);
-        for (field, value) in [
-            ("max_step_rad", self.max_step_rad),
-            ("max_step_m", self.max_step_m),
-            ("workspace_radius_m", self.workspace_radius_m),
-            ("workspace_angle_rad", self.workspace_angle_rad),
-            ("workspace_box_m[x]", box_m[0]),
-            ("workspace_box_m[y]", box_m[1]),
-            ("workspace_box_m[z]", box_m[2]),
-            ("max_rate_hz", self.max_rate_hz),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(LimitsError { field, value });
-            }
-        }
-        Ok(())
-    }
-
-    /// Shortest time between two executed motions.
-    pub fn min_interval(&self) -> Duration {
-        Duration::from_secs_f64(1.0 / self.max_rate_hz)
-    }
-}
-
-/// The `[limits]` section of a rig configuration file, in people's units (degrees, millimetres,
-/// hertz). Absent fields keep the [`PlatformLimits`] defaults.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LimitsConfig {
-    pub max_step_deg: Option<f64>,
-    pub max_step_mm: Option<f64>,
-    pub workspace_radius_mm: Option<f64>,
-    pub workspace_angle_deg: Option<f64>,
-    /// Half extents of the workspace box along home's x, y, z, millimetres.
-    pub workspace_box_mm: Option<[f64; 3]>,
-    pub max_rate_hz: Option<f64>,
-}
-
-impl LimitsConfig {
-    /// The limits in wire units, checked.
-    pub fn limits(&self) -> Result<PlatformLimits, LimitsError> {
-        // Checked in the file's own units first, so that the error names the field as written.
-        for (field, value) in [
-            ("max_step_deg", self.max_step_deg),
-            ("max_step_mm", self.max_step_mm),
-            ("workspace_radius_mm", self.workspace_radius_mm),
-            ("workspace_angle_deg", self.workspace_angle_deg),
-            ("workspace_box_mm[x]", self.workspace_box_mm.map(|b| b[0])),
-            ("workspace_box_mm[y]", self.workspace_box_mm.map(|b| b[1])),
-            ("workspace_box_mm[z]", self.workspace_box_mm.map(|b| b[2])),
-            ("max_rate_hz", self.max_rate_hz),
-        ] {
-            if let Some(value) = value.filter(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(LimitsError { field, value });
-            }
-        }
-        let d = PlatformLimits::default();
-        let limits = PlatformLimits {
-            max_step_rad: self.max_step_deg.map_or(d.max_step_rad, f64::to_radians),
-            max_step_m: self.max_step_mm.map_or(d.max_step_m, |mm| mm * 1e-3),
-            workspace_radius_m: self.workspace_radius_mm.map_or(d.workspace_radius_m, |mm| mm * 1e-3),
-            workspace_angle_rad: self.workspace_angle_deg.map_or(d.workspace_angle_rad, f64::to_radians),
-            workspace_box_m: self.workspace_box_mm.map(|b| b.map(|mm| mm * 1e-3)),
-            max_rate_hz: self.max_rate_hz.unwrap_or(d.max_rate_hz),
-        };
-        limits.validate()?;
-        Ok(limits)
-    }
-}
 
 /// Why a command was refused. Nothing moves on a refusal.
 #[derive(Debug, Error, PartialEq)]
@@ -178,7 +64,7 @@ impl Refusal {
 /// The platform's state machine, independent of the transport and of the clock (every command is
 /// handled at an [`Instant`] the caller gives).
 pub struct Platform<D> {
-    rig: String,
+    rig: RigId,
     driver: D,
     limits: PlatformLimits,
     /// `home_from_hand` as commanded (the platform's odometry).
@@ -191,11 +77,10 @@ pub struct Platform<D> {
 }
 
 impl<D: PlatformDriver> Platform<D> {
-    pub fn new(rig: &str, driver: D, limits: PlatformLimits) -> anyhow::Result<Self> {
-        keys::validate_rig_id(rig)?;
+    pub fn new(rig: &RigId, driver: D, limits: PlatformLimits) -> Result<Self, LimitsError> {
         limits.validate()?;
         Ok(Platform {
-            rig: rig.to_string(),
+            rig: rig.clone(),
             driver,
             limits,
             odometry: Isometry3::identity(),
@@ -206,7 +91,7 @@ impl<D: PlatformDriver> Platform<D> {
         })
     }
 
-    pub fn rig(&self) -> &str {
+    pub fn rig(&self) -> &RigId {
         &self.rig
     }
 
@@ -319,73 +204,11 @@ impl<D: PlatformDriver> Platform<D> {
     }
 }
 
-/// Serve `platform/move` and `platform/state` (queryable and publisher) until the session closes.
-/// `on_executed` is told each newly executed motion id (the camera uses it for freshness).
-pub async fn serve<D: PlatformDriver + 'static>(
-    session: &zenoh::Session,
-    platform: Arc<Mutex<Platform<D>>>,
-    on_executed: impl Fn(u64) + Send + 'static,
-) -> anyhow::Result<()> {
-    let rig = lock(&platform).rig.clone();
-    let move_key = keys::platform_move(&rig)?;
-    let state_key = keys::platform_state(&rig)?;
-    let moves = session.declare_queryable(move_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let states = session.declare_queryable(state_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    info!(rig = %rig, key = %move_key.expr(), "platform serving");
-    loop {
-        let query = tokio::select! {
-            q = moves.recv_async() => match q { Ok(q) => q, Err(_) => break },
-            q = states.recv_async() => match q {
-                Ok(q) => {
-                    match request::<StateRequest>(&q) {
-                        Ok(_) => { let s = lock(&platform).state(); reply(&q, &s).await? }
-                        Err(e) => reply_err(&q, &AgentError::new(format!("malformed StateRequest: {e}"))).await?,
-                    }
-                    continue;
-                }
-                Err(_) => break,
-            },
-        };
-        let cmd: MotionCommand = match request(&query) {
-            Ok(cmd) => cmd,
-            Err(e) => {
-                warn!(rig = %rig, error = %e, "malformed motion command");
-                reply_err(&query, &AgentError::new(format!("malformed MotionCommand: {e}"))).await?;
-                continue;
-            }
-        };
-        if cmd.rig != rig {
-            reply_err(&query, &AgentError::new(format!("command for rig {:?} sent to rig {rig:?}", cmd.rig))).await?;
-            continue;
-        }
-        let platform = platform.clone();
-        let result = tokio::task::spawn_blocking(move || lock(&platform).handle(&cmd)).await?;
-        match result.outcome {
-            MotionOutcome::Executed => {
-                info!(rig = %rig, id = result.id, "motion executed");
-                on_executed(result.id);
-            }
-            MotionOutcome::AlreadyExecuted => info!(rig = %rig, id = result.id, "repeated motion id: not moved again"),
-            MotionOutcome::Refused => {
-                let code = result.refusal.map_or("", RefusalCode::as_str);
-                warn!(rig = %rig, id = result.id, code, reason = %result.reason, "motion refused")
-            }
-        }
-        reply(&query, &result).await?;
-        publish(session, &state_key, &result.state).await?;
-    }
-    Ok(())
-}
-
-/// A poisoned lock means a driver panicked mid-motion; the state is still the last consistent one.
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::Vector3;
+    use std::time::Duration;
 
     #[derive(Default)]
     struct Recorder(Vec<Isometry3<f64>>);
@@ -400,7 +223,7 @@ mod tests {
     fn cmd(id: u64, rot_deg: f64, mm: f64) -> MotionCommand {
         MotionCommand {
             v: PROTOCOL_VERSION,
-            rig: "r1".into(),
+            rig: RigId::from_static("r1"),
             id,
             hand_motion: Pose::from_axis_angle(Vector3::z() * rot_deg.to_radians(), Vector3::x() * mm * 1e-3),
         }
@@ -408,7 +231,7 @@ mod tests {
 
     #[test]
     fn a_repeated_id_moves_once() {
-        let mut p = Platform::new("r1", Recorder::default(), PlatformLimits::default()).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), PlatformLimits::default()).unwrap();
         let t = Instant::now();
         assert_eq!(p.handle_at(&cmd(1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
         // Repeated at once: a repeat is acknowledged, not rate-limited (it does not move).
@@ -423,7 +246,7 @@ mod tests {
     #[test]
     fn every_refusal_has_its_code_and_nothing_moves() {
         let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.05, 0.05]), ..PlatformLimits::default() };
-        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
         let t0 = Instant::now();
         let first = p.handle_at(&cmd(5, 1.0, 1.0), t0);
         assert_eq!((first.outcome, first.refusal, first.reason.as_str()), (MotionOutcome::Executed, None, ""));
@@ -454,7 +277,7 @@ mod tests {
                 Err(DriverError("axis 3 fault".into()))
             }
         }
-        let mut p = Platform::new("r1", Broken, PlatformLimits::default()).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Broken, PlatformLimits::default()).unwrap();
         let r = p.handle(&cmd(1, 1.0, 1.0));
         assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
         assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
@@ -466,7 +289,7 @@ mod tests {
     #[test]
     fn rate_limit_counts_from_the_last_executed_motion() {
         let limits = PlatformLimits { max_rate_hz: 2.0, ..PlatformLimits::default() };
-        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
         let t0 = Instant::now();
         let at = |ms| t0 + Duration::from_millis(ms);
         assert_eq!(p.handle_at(&cmd(1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
@@ -483,7 +306,7 @@ mod tests {
 
     #[test]
     fn workspace_is_enforced_on_the_accumulated_pose() {
-        let mut p = Platform::new("r1", Recorder::default(), PlatformLimits::default()).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), PlatformLimits::default()).unwrap();
         let t0 = Instant::now();
         for id in 1..=2 {
             let at = t0 + Duration::from_secs(id);
@@ -499,11 +322,11 @@ mod tests {
     #[test]
     fn workspace_box_is_enforced_per_axis_on_the_accumulated_pose() {
         let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.1, 0.1]), ..PlatformLimits::default() };
-        let mut p = Platform::new("r1", Recorder::default(), limits).unwrap();
+        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
         let t0 = Instant::now();
         let step = |id: u64, v: Vector3<f64>| MotionCommand {
             v: PROTOCOL_VERSION,
-            rig: "r1".into(),
+            rig: RigId::from_static("r1"),
             id,
             hand_motion: Pose::from_axis_angle(Vector3::zeros(), v),
         };
@@ -558,7 +381,7 @@ mod tests {
         }
         let zero_rate = PlatformLimits { max_rate_hz: 0.0, ..PlatformLimits::default() };
         assert!(
-            Platform::new("r1", Recorder::default(), zero_rate).is_err(),
+            Platform::new(&RigId::from_static("r1"), Recorder::default(), zero_rate).is_err(),
             "a platform never runs with a broken limit"
         );
     }

@@ -61,7 +61,7 @@ pub struct TumFrame {
 fn frame(rgb: &Path, depth: &Path, intrinsics: Intrinsics, seq: u64) -> Frame {
     Frame {
         v: PROTOCOL_VERSION,
-        rig: "tum".into(),
+        rig: acr_protocol::RigId::from_static("tum"),
         seq,
         stamp_ns: 0,
         after_motion: seq,

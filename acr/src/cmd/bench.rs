@@ -1,0 +1,33 @@
+//! `acr bench`: the strategy suite (no subcommand), and the benchmarks of distributed runs:
+//! `overhead` (one process versus agents through `zenohd`) and `rigs` (one estimator, many rigs).
+//! The benchmarks live in `acr-bench`; docs/bench.md has what each measures and the figures.
+
+use std::process::ExitCode;
+
+use acr_bench::{overhead, procs, rigs, suite};
+use clap::{Args, Subcommand};
+
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub command: Option<BenchCommand>,
+    #[command(flatten)]
+    pub suite: suite::SuiteArgs,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// The same episode in one process (no transport) and through zenohd, interleaved.
+    Overhead(overhead::OverheadArgs),
+    /// One estimator, 1..N rigs as closed-loop clients: requests per second and fairness.
+    Rigs(rigs::RigsArgs),
+}
+
+pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
+    match &args.command {
+        None => suite::run(&args.suite).await,
+        Some(BenchCommand::Overhead(a)) => procs::interruptible(overhead::run(a)).await,
+        Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
+    }
+}

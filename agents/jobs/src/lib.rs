@@ -1,0 +1,13 @@
+//! Relocalization jobs over Zenoh: the controller's view of a rig ([`rig_io::ZenohRig`], a
+//! [`acr_controller::RigIo`]), one [`relocalize`] that `acr relocalize`, `acr demo` and the
+//! benchmarks call with a [`JobSpec`], and the controller daemon that runs the same for jobs
+//! requested on `controller/job` ([`daemon`]).
+
+pub mod daemon;
+mod reference;
+pub mod rig_io;
+mod runner;
+
+pub use reference::{hand_motion, intrinsics_path, read_reference, write_reference};
+pub use rig_io::{capture_frame, error_of, platform_state, send_motion, Timeouts, ZenohRig};
+pub use runner::{relocalize, write_json, HandEyeProfile, JobSettings, JobSpec, Outcome, Watch};

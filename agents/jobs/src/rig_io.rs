@@ -1,0 +1,340 @@
+//! The controller's view of a rig over Zenoh: camera, platform and estimator queries with
+//! timeouts, reference (re-)registration, status publishing, and ground truth where the rig is
+//! simulated (recorded per frame for reports; never used to steer). A query that goes unanswered
+//! for a while is said out loud ("waiting: no reply from ...") and on `controller/status`.
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
+use acr_net::{publish, query, query_all, QueryError};
+use acr_protocol::keys::AgentRole;
+use acr_protocol::{
+    keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
+    Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, RigId,
+    Truth, TruthRequest, PROTOCOL_VERSION,
+};
+use zenoh::Session;
+
+/// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
+/// estimate includes feature extraction on the workstation; a motion includes settling.
+#[derive(Clone, Debug)]
+pub struct Timeouts {
+    pub capture: Duration,
+    pub estimate: Duration,
+    pub motion: Duration,
+    pub truth: Duration,
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Timeouts {
+            capture: Duration::from_secs(10),
+            estimate: Duration::from_secs(20),
+            motion: Duration::from_secs(30),
+            truth: Duration::from_secs(2),
+        }
+    }
+}
+
+/// A query unanswered for this long is reported as a pause, and again after each further period;
+/// longer than a capture or a motion takes over a slow link, far shorter than their deadlines.
+pub const STALL_NOTICE: Duration = Duration::from_secs(2);
+
+pub struct ZenohRig {
+    session: Session,
+    rig: RigId,
+    reference: ReferenceRegistration,
+    timeouts: Timeouts,
+    /// Whether the rig answers `sim/truth` (checked once, at the start).
+    simulated: bool,
+    /// Truth at each captured frame, by frame seq.
+    truth: HashMap<u64, Truth>,
+    /// Record the truth at every frame (an extra `sim/truth` query per capture) for reports.
+    pub truth_per_frame: bool,
+    /// The last status reported, republished with a "waiting" message while a query stalls.
+    last_status: Option<ControllerStatus>,
+    /// Print a progress line per iteration.
+    pub progress: bool,
+}
+
+fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {
+    move |e| match e {
+        QueryError::NoReply { timeout, .. } => IoError::Timeout { operation, after_ms: timeout.as_millis() as u64 },
+        other => IoError::Transport { operation, detail: other.to_string() },
+    }
+}
+
+fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
+    move |e| IoError::Transport { operation, detail: e.message }
+}
+
+impl ZenohRig {
+    pub async fn new(session: Session, rig: &RigId, reference: ReferenceRegistration, timeouts: Timeouts) -> Self {
+        let simulated = acr_net::any_alive(&session, AgentRole::Sim, Duration::from_millis(500)).await.unwrap_or(false);
+        ZenohRig {
+            session,
+            rig: rig.clone(),
+            reference,
+            timeouts,
+            simulated,
+            truth: HashMap::new(),
+            truth_per_frame: true,
+            last_status: None,
+            progress: false,
+        }
+    }
+
+    /// Await `reply` (a query to `whom` with deadline `limit`); each [`STALL_NOTICE`] without an
+    /// answer, say that the job is waiting, and say when it resumes.
+    async fn patiently<T>(&mut self, whom: &str, limit: Duration, reply: impl Future<Output = T>) -> T {
+        let start = Instant::now();
+        let mut reply = std::pin::pin!(reply);
+        let mut stalled = false;
+        loop {
+            tokio::select! {
+                out = &mut reply => {
+                    if stalled && self.progress {
+                        println!("resumed: {whom} answered after {:.1} s", start.elapsed().as_secs_f64());
+                    }
+                    return out;
+                }
+                _ = tokio::time::sleep(STALL_NOTICE) => {
+                    stalled = true;
+                    let message = format!(
+                        "waiting: no reply from {whom} for {:.0} s; still waiting (gives up after {} s)",
+                        start.elapsed().as_secs_f64(),
+                        limit.as_secs()
+                    );
+                    self.say_waiting(message).await;
+                }
+            }
+        }
+    }
+
+    /// Print `message` and publish it as the job's status (the last state, with this message).
+    async fn say_waiting(&mut self, message: String) {
+        if self.progress {
+            println!("{message}");
+        }
+        tracing::info!(rig = %self.rig, %message, "job paused");
+        if let Some(mut status) = self.last_status.clone() {
+            status.stamp_ns = acr_protocol::now_ns();
+            status.message = message;
+            let _ = publish(&self.session, &keys::controller_status(&self.rig), &status).await;
+        }
+    }
+
+    /// Register the job's reference with every estimator alive, so that whichever answers the
+    /// next request knows it; returns the feature count (the first success).
+    pub async fn register(&self) -> Result<u32, EstimateFailure> {
+        let key = keys::estimator_reference(&self.reference.hash).map_err(|e| {
+            EstimateFailure::Estimator(EstimateError::new(EstimateErrorCode::InvalidFrame, e.to_string()))
+        })?;
+        let answers = query_all::<_, ReferenceRegistered, EstimateError>(
+            &self.session,
+            &key,
+            &self.reference,
+            self.timeouts.estimate,
+        )
+        .await
+        .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
+        let mut failure = None;
+        for answer in answers {
+            match answer {
+                Ok(r) => return Ok(r.features),
+                Err(e) => failure = Some(e),
+            }
+        }
+        Err(EstimateFailure::Estimator(failure.unwrap_or_else(|| {
+            EstimateError::new(EstimateErrorCode::Internal, "no estimator answered the registration")
+        })))
+    }
+
+    /// Ground truth relative to the reference, if the rig is simulated.
+    pub async fn truth(&self) -> Option<Truth> {
+        if !self.simulated {
+            return None;
+        }
+        let key = keys::sim_truth(&self.rig);
+        let req = TruthRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), reference: self.reference.hash.clone() };
+        match query::<_, Truth, AgentError>(&self.session, &key, &req, self.timeouts.truth).await {
+            Ok(Ok(t)) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// Length of the camera's true path over the job: millimetres and degrees, summed over the
+    /// steps between the frames captured (and the final pose).
+    pub async fn true_path(&self) -> Option<(f64, f64)> {
+        let mut seqs: Vec<_> = self.truth.keys().copied().collect();
+        seqs.sort_unstable();
+        let mut poses: Vec<_> = seqs.iter().map(|s| self.truth[s].ref_from_cur.to_isometry()).collect();
+        poses.push(self.truth().await?.ref_from_cur.to_isometry());
+        let steps = poses.windows(2).map(|w| w[0].inverse() * w[1]);
+        Some(steps.fold((0.0, 0.0), |(mm, deg), s| {
+            (mm + s.translation.vector.norm() * 1e3, deg + s.rotation.angle().to_degrees())
+        }))
+    }
+
+    /// Fill the report's true errors from the truth recorded at each frame and now.
+    pub async fn annotate(&self, report: &mut JobReport) {
+        for record in &mut report.history {
+            if let Some(t) = self.truth.get(&record.frame_seq) {
+                let (mm, deg) = error_of(&t.ref_from_cur);
+                record.true_error_mm = Some(mm);
+                record.true_error_deg = Some(deg);
+            }
+        }
+        if let Some(t) = self.truth().await {
+            let (mm, deg) = error_of(&t.ref_from_cur);
+            report.final_error_mm = Some(mm);
+            report.final_error_deg = Some(deg);
+            report.true_hand_from_camera = Some(t.hand_from_camera);
+        }
+    }
+}
+
+/// Translation (mm) and rotation (deg) of a pose that should be the identity.
+pub fn error_of(p: &acr_protocol::Pose) -> (f64, f64) {
+    (p.distance() * 1e3, p.angle().to_degrees())
+}
+
+/// The platform's latest state (its `platform/state` queryable), for the last motion id.
+pub async fn platform_state(session: &Session, rig: &RigId, timeout: Duration) -> anyhow::Result<PlatformState> {
+    let key = keys::platform_state(rig);
+    let req = acr_protocol::StateRequest { v: PROTOCOL_VERSION, rig: rig.clone() };
+    match query::<_, PlatformState, AgentError>(session, &key, &req, timeout).await? {
+        Ok(s) => Ok(s),
+        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
+    }
+}
+
+impl RigIo for ZenohRig {
+    async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
+        let key = keys::camera_capture(&self.rig);
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), after_motion, with_depth: true };
+        let (session, limit) = (self.session.clone(), self.timeouts.capture);
+        let whom = format!("rig {} camera", self.rig);
+        let frame = self
+            .patiently(&whom, limit, query::<_, Frame, AgentError>(&session, &key, &req, limit))
+            .await
+            .map_err(transport("capture"))?
+            .map_err(refused("capture"))?;
+        if self.truth_per_frame {
+            if let Some(t) = self.truth().await {
+                self.truth.insert(frame.seq, t);
+            }
+        }
+        Ok(frame)
+    }
+
+    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+        let key = keys::estimator_estimate();
+        let req = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: self.reference.hash.clone(),
+            method,
+            frame: frame.clone(),
+        };
+        let mut registered_again = false;
+        let (session, limit) = (self.session.clone(), self.timeouts.estimate);
+        loop {
+            let answer = self
+                .patiently("the estimator", limit, query::<_, Estimate, EstimateError>(&session, &key, &req, limit))
+                .await
+                .map_err(|e| EstimateFailure::Io(transport("estimate")(e)))?;
+            match answer {
+                Ok(e) => return Ok(e),
+                // The estimator restarted or a standby took over: register again, once.
+                Err(e) if e.code == EstimateErrorCode::UnknownReference && !registered_again => {
+                    tracing::info!(rig = %self.rig, "estimator lost the reference; registering again");
+                    registered_again = true;
+                    self.register().await?;
+                }
+                Err(e) => return Err(EstimateFailure::Estimator(e)),
+            }
+        }
+    }
+
+    async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
+        let key = keys::platform_move(&self.rig);
+        let (session, limit) = (self.session.clone(), self.timeouts.motion);
+        let whom = format!("rig {} platform", self.rig);
+        self.patiently(&whom, limit, query::<_, MotionResult, AgentError>(&session, &key, &command, limit))
+            .await
+            .map_err(transport("motion"))?
+            .map_err(refused("motion"))
+    }
+
+    async fn report(&mut self, status: &ControllerStatus) {
+        self.last_status = Some(status.clone());
+        if self.progress {
+            print_progress(status);
+        }
+        if let Err(e) = publish(&self.session, &keys::controller_status(&self.rig), status).await {
+            tracing::warn!(rig = %self.rig, error = %e, "status not published");
+        }
+    }
+}
+
+/// One frame from the rig's camera, taken after the platform's last acknowledged motion.
+pub async fn capture_frame(
+    session: &Session,
+    rig: &RigId,
+    with_depth: bool,
+    timeouts: &Timeouts,
+) -> anyhow::Result<Frame> {
+    let after_motion = platform_state(session, rig, timeouts.motion).await?.last_motion;
+    let key = keys::camera_capture(rig);
+    let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig.clone(), after_motion, with_depth };
+    match query::<_, Frame, AgentError>(session, &key, &req, timeouts.capture).await? {
+        Ok(f) => Ok(f),
+        Err(e) => anyhow::bail!("camera of rig {rig}: {e}"),
+    }
+}
+
+/// Send one hand motion (`before_from_after`) with the next free motion id.
+pub async fn send_motion(
+    session: &Session,
+    rig: &RigId,
+    hand_motion: &nalgebra::Isometry3<f64>,
+    timeouts: &Timeouts,
+) -> anyhow::Result<MotionResult> {
+    let id = platform_state(session, rig, timeouts.motion).await?.last_motion + 1;
+    let cmd = MotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: rig.clone(),
+        id,
+        hand_motion: acr_protocol::Pose::from_isometry(hand_motion),
+    };
+    match query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await? {
+        Ok(r) => Ok(r),
+        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
+    }
+}
+
+/// One line per iteration for people: AFD, the estimate, the bounds and the motion sent.
+fn print_progress(s: &ControllerStatus) {
+    use acr_protocol::JobState;
+    let pose = |p: &Option<acr_protocol::Pose>| match p {
+        Some(p) => format!("{:6.3} deg {:7.2} mm", p.angle().to_degrees(), p.distance() * 1e3),
+        None => "-".into(),
+    };
+    match s.state {
+        JobState::Moving => println!(
+            "iter {:2}  AFD {:8.3} px  estimate {}  bounds {:.3} deg {:.2} mm  motion {}",
+            s.iteration,
+            s.afd_px.unwrap_or(f64::NAN),
+            pose(&s.estimate),
+            s.rotation_bound_rad.unwrap_or(f64::NAN).to_degrees(),
+            s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
+            pose(&s.motion),
+        ),
+        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => {
+            println!("{:?}: {}", s.state, s.message)
+        }
+        _ => {}
+    }
+}

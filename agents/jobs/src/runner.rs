@@ -1,0 +1,209 @@
+//! One relocalization job on one rig: register the reference with every estimator, run the
+//! strategy's loop over [`ZenohRig`] (recorded when a recorder is given), fill in the truth of
+//! simulated rigs, keep the rig's hand-eye profile.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use acr_controller::{
+    load_profile, save_profile, strategy_by_name, write_atomic, AcrDx, JobConfig, JobReport, RigIo, Strategy,
+    StrategyConfig,
+};
+use acr_protocol::keys::{self, AgentId, AgentRole};
+use acr_protocol::{
+    reference_hash, ControllerStatus, Intrinsics, JobState, Pose, ReferenceRegistered, ReferenceRegistration, RgbImage,
+    RigId, PROTOCOL_VERSION,
+};
+use acr_record::report::{write_job_pictures, JobPictures};
+use acr_record::tap::Tap;
+use acr_record::{Recorder, Role};
+use zenoh::Session;
+
+use crate::rig_io::{platform_state, Timeouts, ZenohRig};
+
+/// What a job is: which rig, where to (the reference), and how ([`JobSettings`]).
+#[derive(Clone, Debug)]
+pub struct JobSpec {
+    /// The rig to move.
+    pub rig: RigId,
+    /// The reference image and the intrinsics of the camera that took it.
+    pub reference: RgbImage,
+    pub intrinsics: Intrinsics,
+    pub settings: JobSettings,
+}
+
+/// How a job runs, whatever its rig and reference.
+#[derive(Clone, Debug)]
+pub struct JobSettings {
+    /// One of [`acr_controller::STRATEGY_NAMES`].
+    pub strategy: String,
+    pub config: StrategyConfig,
+    /// How long to wait for an estimator to come up.
+    pub estimator_wait: Duration,
+    /// The rig's hand-eye profile (acr-dx).
+    pub profile: HandEyeProfile,
+}
+
+/// Whether a job reads and writes the rig's hand-eye profile.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum HandEyeProfile {
+    /// Save what the job learns at `path`; warm-start acr-dx from it unless `warm_start` is false.
+    Use { path: PathBuf, warm_start: bool },
+    /// Neither load nor save: benchmark episodes and demos stay independent.
+    Ignore,
+}
+
+impl JobSettings {
+    /// The job's strategy; acr-dx starts from the rig's saved hand-eye transform when there is one.
+    fn strategy(&self, progress: bool) -> anyhow::Result<Box<dyn Strategy>> {
+        let cfg = self.config.clone();
+        let path = match &self.profile {
+            HandEyeProfile::Use { path, warm_start: true } if self.strategy == AcrDx::NAME => path,
+            _ => return Ok(strategy_by_name(&self.strategy, &cfg)?),
+        };
+        Ok(match load_profile(path)? {
+            Some(x) => {
+                if progress {
+                    println!("hand-eye warm start from {} ({x})", path.display());
+                }
+                Box::new(AcrDx::with_hand_eye(cfg, x))
+            }
+            None => Box::new(AcrDx::new(cfg)),
+        })
+    }
+}
+
+/// How a job is watched: a progress line per iteration, and a recording.
+#[derive(Clone, Default)]
+pub struct Watch {
+    pub progress: bool,
+    pub recorder: Option<Recorder>,
+}
+
+/// A finished job: the controller's report (with truth for sim rigs), for sim rigs the camera's
+/// true path length (mm, degrees), and what the report pictures are drawn from.
+pub struct Outcome {
+    pub report: JobReport,
+    pub path: Option<(f64, f64)>,
+    pub reference: RgbImage,
+    /// The job's first frame (before its first motion) and its last.
+    pub initial: Option<RgbImage>,
+    pub last: Option<RgbImage>,
+    /// `ref_from_cur` of each estimate acted on.
+    pub estimates: Vec<Pose>,
+}
+
+impl Outcome {
+    /// Write summary.json and the pictures into `dir`; a picture that cannot be drawn (no font)
+    /// is reported and the rest still written.
+    pub fn write_report(&self, dir: &Path) -> anyhow::Result<()> {
+        write_json(&dir.join("summary.json"), &self.report)?;
+        let pictures = JobPictures {
+            reference: &self.reference,
+            initial: self.initial.as_ref(),
+            last: self.last.as_ref(),
+            report: &self.report,
+            estimates: &self.estimates,
+        };
+        match write_job_pictures(dir, &pictures) {
+            Ok(files) => println!("report: summary.json and {} pictures in {}", files.len(), dir.display()),
+            Err(e) => eprintln!("acr: warning: report pictures incomplete: {e:#}"),
+        }
+        Ok(())
+    }
+}
+
+/// Write `value` as pretty JSON, creating the folder; atomically, so a crash never leaves half
+/// a summary.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let mut text = serde_json::to_vec_pretty(value)?;
+    text.push(b'\n');
+    write_atomic(path, &text).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
+}
+
+/// Run one job to its end.
+pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyhow::Result<Outcome> {
+    let settings = &spec.settings;
+    let mut strategy = settings.strategy(watch.progress)?;
+    let rig = &spec.rig;
+    // Others see that this rig has a controller at work (undeclared when the job ends).
+    let _alive = acr_net::declare_alive(session, AgentRole::Controller, &AgentId::from(rig)).await?;
+    let timeouts = Timeouts::default();
+    let hash = reference_hash(&spec.intrinsics, &spec.reference);
+    let registration = ReferenceRegistration {
+        v: PROTOCOL_VERSION,
+        hash: hash.clone(),
+        intrinsics: spec.intrinsics.clone(),
+        image: spec.reference.clone(),
+    };
+    let reference_key = keys::estimator_reference(&hash)?;
+    if let Some(recorder) = &watch.recorder {
+        recorder.message(&reference_key, Role::Request, &registration);
+    }
+    let mut zenoh_rig = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await;
+    zenoh_rig.progress = watch.progress;
+    let mut io = Tap::new(zenoh_rig, rig, watch.recorder.clone());
+    wait_for_estimator(session, &mut io, rig, &settings.strategy, settings.estimator_wait).await?;
+    let features = io.inner.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
+    if let Some(recorder) = &watch.recorder {
+        recorder.message(&reference_key, Role::Reply, &ReferenceRegistered { v: PROTOCOL_VERSION, hash, features });
+    }
+    if watch.progress {
+        println!("reference registered: {features} features");
+    }
+    let state = platform_state(session, rig, timeouts.motion).await?;
+    let mut report =
+        acr_controller::run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
+    io.inner.annotate(&mut report).await;
+    if let (Some(x), HandEyeProfile::Use { path, .. }) = (&report.hand_eye, &settings.profile) {
+        save_profile(path, x)?;
+        if watch.progress {
+            println!("hand-eye profile saved to {} ({x})", path.display());
+        }
+    }
+    let path = io.inner.true_path().await;
+    Ok(Outcome {
+        report,
+        path,
+        reference: spec.reference,
+        initial: io.first_frame,
+        last: io.last_frame,
+        estimates: io.estimates,
+    })
+}
+
+async fn wait_for_estimator(
+    session: &Session,
+    io: &mut impl RigIo,
+    rig: &RigId,
+    strategy: &str,
+    wait: Duration,
+) -> anyhow::Result<()> {
+    let deadline = Instant::now() + wait;
+    let mut said = false;
+    while !acr_net::any_alive(session, AgentRole::Estimator, Duration::from_millis(500)).await? {
+        if Instant::now() > deadline {
+            anyhow::bail!("no estimator alive after {wait:?}");
+        }
+        if !said {
+            said = true;
+            io.report(&ControllerStatus {
+                v: PROTOCOL_VERSION,
+                rig: rig.clone(),
+                stamp_ns: acr_protocol::now_ns(),
+                strategy: strategy.to_string(),
+                state: JobState::WaitingForEstimator,
+                iteration: 0,
+                afd_px: None,
+                estimate: None,
+                rotation_bound_rad: None,
+                translation_bound_m: None,
+                motion: None,
+                message: "no estimator is alive; waiting".into(),
+            })
+            .await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! The lab: simulated relocalization episodes in one process (`acr demo`, the strategy suite) on a
+//! session of its own with an estimator agent in it; each episode gets a fresh sim rig, captures a
+//! reference, moves the rig away by a [`Perturbation`] and relocalizes.
+
+use std::path::Path;
+
+use acr_estimator::agent::AgentConfig;
+use acr_jobs::{capture_frame, relocalize, send_motion, JobSettings, JobSpec, Outcome, Timeouts, Watch};
+use acr_net::ZenohArgs;
+use acr_platform::PlatformLimits;
+use acr_protocol::{MotionOutcome, RigId};
+use acr_sim::RigConfig;
+use clap::Args;
+use nalgebra::Isometry3;
+use zenoh::Session;
+
+/// The hand motion that takes the rig away from the reference pose.
+#[derive(Args, Debug, Clone, serde::Deserialize)]
+pub struct Perturbation {
+    /// Perturbation: rotation angle (degrees) about --axis ...
+    #[arg(long, default_value_t = 12.0, allow_hyphen_values = true)]
+    pub rotate_deg: f64,
+    #[arg(long, value_parser = acr_net::parse_list::<3>, default_value = "1,2,0", allow_hyphen_values = true)]
+    pub axis: [f64; 3],
+    /// ... and translation "x,y,z" in millimetres, both in the hand frame.
+    #[arg(long, value_parser = acr_net::parse_list::<3>, default_value = "80,-40,60", allow_hyphen_values = true)]
+    pub translate_mm: [f64; 3],
+}
+
+impl Perturbation {
+    /// The hand motion `before_from_after`.
+    pub fn hand_motion(&self) -> anyhow::Result<Isometry3<f64>> {
+        acr_jobs::hand_motion(self.rotate_deg, self.axis, self.translate_mm)
+    }
+}
+
+/// A session with an estimator agent running in it; agents stop when it is dropped.
+pub struct Lab {
+    pub session: Session,
+    estimator: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+impl Lab {
+    pub async fn start() -> anyhow::Result<Lab> {
+        let session = ZenohArgs::isolated().open().await?;
+        let s = session.clone();
+        let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, AgentConfig::default()).await });
+        Ok(Lab { session, estimator })
+    }
+
+    /// One episode on a fresh sim rig: reference, perturbation, relocalization.
+    pub async fn episode(&self, rig: &RigId, config: RigConfig, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
+        let session = self.session.clone();
+        let id = rig.clone();
+        let sim =
+            tokio::spawn(
+                async move { acr_sim::agent::serve_rig(&session, &id, config, PlatformLimits::default()).await },
+            );
+        let outcome = run_episode(&self.session, rig, plan).await;
+        // Wait until the rig's services are really gone, so the next episode cannot meet them.
+        sim.abort();
+        let _ = sim.await;
+        outcome
+    }
+
+    pub async fn close(self) -> anyhow::Result<()> {
+        self.estimator.abort();
+        self.session.close().await.map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+/// What one episode does once its rig is up.
+pub struct EpisodePlan<'a> {
+    pub perturbation: &'a Perturbation,
+    pub job: &'a JobSettings,
+    /// Where to save the reference image (and its intrinsics beside it), if anywhere.
+    pub reference_out: Option<&'a Path>,
+    pub watch: &'a Watch,
+}
+
+async fn run_episode(session: &Session, rig: &RigId, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
+    let EpisodePlan { perturbation: p, job, reference_out, watch } = *plan;
+    let timeouts = Timeouts::default();
+    let reference = capture_frame(session, rig, false, &timeouts).await?;
+    if let Some(path) = reference_out {
+        acr_jobs::write_reference(path, &reference.rgb, &reference.intrinsics)?;
+    }
+    let moved = send_motion(session, rig, &p.hand_motion()?, &timeouts).await?;
+    if moved.outcome == MotionOutcome::Refused {
+        anyhow::bail!("the perturbation was refused: {}", moved.reason);
+    }
+    if watch.progress {
+        println!(
+            "rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}",
+            p.rotate_deg, p.axis, p.translate_mm, job.strategy
+        );
+    }
+    let spec =
+        JobSpec { rig: rig.clone(), reference: reference.rgb, intrinsics: reference.intrinsics, settings: job.clone() };
+    relocalize(session, spec, watch).await
+}

@@ -1,0 +1,109 @@
+//! A rig with no transport: a simulated rig's camera and platform (the same state machines the
+//! sim agent serves) and the estimator library, all called in-process: no Zenoh, no codec. The
+//! baseline against which `acr bench overhead` measures what the transport adds.
+
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use acr_camera::Camera;
+use acr_controller::{EstimateFailure, IoError, RigIo};
+use acr_estimator::{estimate, EstimatorConfig, ReferenceFeatures};
+use acr_platform::{Platform, PlatformLimits};
+use acr_protocol::{
+    reference_hash, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, Method, MotionCommand,
+    MotionResult, Pose, RigId, Truth, PROTOCOL_VERSION,
+};
+use acr_sim::agent::{SimDriver, SimRig};
+use acr_sim::{Rig, RigConfig};
+use nalgebra::Isometry3;
+
+/// One simulated rig and an estimator in this process. The estimator runs on the caller's thread.
+pub struct LocalRig {
+    rig: RigId,
+    sim: Arc<Mutex<SimRig>>,
+    camera: Camera<SimDriver>,
+    platform: Platform<SimDriver>,
+    estimator: EstimatorConfig,
+    /// The registered reference and its hash.
+    reference: Option<(String, ReferenceFeatures)>,
+    /// Wall time of each capture (render, noise, frame checks), milliseconds.
+    render_ms: Vec<f64>,
+}
+
+impl LocalRig {
+    pub fn new(
+        rig: &RigId,
+        config: RigConfig,
+        limits: PlatformLimits,
+        estimator: EstimatorConfig,
+    ) -> anyhow::Result<Self> {
+        let sim = Arc::new(Mutex::new(SimRig::new(Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig}: {e}"))?)));
+        let camera = Camera::new(rig, SimDriver(sim.clone()));
+        let platform = Platform::new(rig, SimDriver(sim.clone()), limits)?;
+        Ok(LocalRig { rig: rig.clone(), sim, camera, platform, estimator, reference: None, render_ms: Vec::new() })
+    }
+
+    /// A frame after the platform's last motion, as `camera/capture` would serve it.
+    pub fn frame(&mut self, with_depth: bool) -> anyhow::Result<Frame> {
+        let start = Instant::now();
+        let frame = self.camera.capture(self.platform.last_motion(), with_depth)?;
+        self.render_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        Ok(frame)
+    }
+
+    /// Register `frame`'s image as the job's reference; returns its hash and feature count.
+    pub fn register(&mut self, frame: &Frame) -> Result<(String, usize), EstimateError> {
+        let features = ReferenceFeatures::compute(&self.estimator, &frame.intrinsics, &frame.rgb)?;
+        let hash = reference_hash(&frame.intrinsics, &frame.rgb);
+        let count = features.features.len();
+        self.reference = Some((hash.clone(), features));
+        Ok((hash, count))
+    }
+
+    /// Move the hand by `hand_motion` (`before_from_after`) with the next motion id.
+    pub fn move_hand(&mut self, hand_motion: &Isometry3<f64>) -> MotionResult {
+        let command = MotionCommand {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            id: self.platform.last_motion() + 1,
+            hand_motion: Pose::from_isometry(hand_motion),
+        };
+        self.platform.handle(&command)
+    }
+
+    /// Ground truth relative to the registered reference, as `sim/truth` would answer it.
+    pub fn truth(&self) -> Option<Truth> {
+        let (hash, _) = self.reference.as_ref()?;
+        self.sim.lock().unwrap_or_else(|p| p.into_inner()).truth(&self.rig, hash).ok()
+    }
+
+    /// Wall time of every capture so far, milliseconds.
+    pub fn render_ms(&self) -> &[f64] {
+        &self.render_ms
+    }
+}
+
+impl RigIo for LocalRig {
+    async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
+        let acked = self.platform.last_motion();
+        if acked < after_motion {
+            let detail = format!("motion {after_motion} not acknowledged by the platform (last is {acked})");
+            return Err(IoError::Transport { operation: "capture", detail });
+        }
+        self.frame(true).map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })
+    }
+
+    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+        let Some((_, reference)) = &self.reference else {
+            let e = EstimateError::new(EstimateErrorCode::UnknownReference, "no reference registered");
+            return Err(EstimateFailure::Estimator(e));
+        };
+        estimate(&self.estimator, reference, frame, method).map_err(EstimateFailure::Estimator)
+    }
+
+    async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
+        Ok(self.platform.handle(&command))
+    }
+
+    async fn report(&mut self, _status: &ControllerStatus) {}
+}

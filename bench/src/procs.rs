@@ -1,0 +1,228 @@
+//! The processes of a distributed benchmark: a `zenohd` on loopback and `acr` agents as its
+//! clients (this same binary), owned by a guard that kills and reaps them all when dropped: on
+//! success, on an error, on a panic, and on Ctrl-C or SIGTERM (see [`interruptible`]).
+
+use std::future::Future;
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use acr_net::ZenohArgs;
+use acr_protocol::keys::AgentRole;
+use acr_protocol::AgentId;
+use anyhow::Context;
+use zenoh::Session;
+
+/// How long a spawned router or agent may take to come up.
+pub const START_LIMIT: Duration = Duration::from_secs(30);
+const POLL: Duration = Duration::from_millis(50);
+/// Children log only warnings, so that the benchmark's table stays readable.
+const CHILD_LOG: &str = "warn";
+
+/// Run a benchmark; Ctrl-C or SIGTERM drops it (and with it its [`Children`]) and fails.
+pub async fn interruptible(bench: impl Future<Output = anyhow::Result<ExitCode>>) -> anyhow::Result<ExitCode> {
+    tokio::select! {
+        r = bench => r,
+        _ = acr_net::shutdown_signal() => anyhow::bail!("interrupted; child processes stopped"),
+    }
+}
+
+/// Named child processes, killed and reaped on drop.
+#[derive(Default)]
+pub struct Children(Vec<(String, Child)>);
+
+impl Children {
+    fn spawn(&mut self, name: &str, mut command: Command) -> anyhow::Result<()> {
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting {name}"))?;
+        self.0.push((name.to_string(), child));
+        Ok(())
+    }
+
+    /// Start this binary as `acr ARGS` plus the client arguments of `router`.
+    pub fn acr(&mut self, name: &str, args: &[String], router: &Router) -> anyhow::Result<()> {
+        let mut command = Command::new(std::env::current_exe().context("locating the acr binary")?);
+        command.args(args).args(router.client_args()).env("ACR_LOG", CHILD_LOG);
+        self.spawn(name, command)
+    }
+
+    /// Stop one child by name.
+    pub fn stop(&mut self, name: &str) {
+        if let Some(i) = self.0.iter().position(|(n, _)| n == name) {
+            let (_, mut child) = self.0.remove(i);
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+
+    /// The process id of the child `name`.
+    pub fn pid(&self, name: &str) -> Option<u32> {
+        self.0.iter().find(|(n, _)| n == name).map(|(_, c)| c.id())
+    }
+
+    /// Fail if any child has exited (it was meant to serve until stopped).
+    pub fn check(&mut self) -> anyhow::Result<()> {
+        for (name, child) in &mut self.0 {
+            if let Some(status) = child.try_wait()? {
+                anyhow::bail!("{name} exited early ({status})");
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            let _ = child.kill();
+        }
+        for (_, child) in &mut self.0 {
+            let _ = child.wait();
+        }
+    }
+}
+
+/// A `zenohd` listening on 127.0.0.1 with multicast scouting off.
+pub struct Router {
+    pub endpoint: String,
+}
+
+impl Router {
+    /// Start `zenohd` on a free loopback port and wait until it accepts connections.
+    pub fn start(children: &mut Children, zenohd: &Path) -> anyhow::Result<Router> {
+        let port = TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut command = Command::new(zenohd);
+        command.args(["-l", &endpoint, "--no-multicast-scouting"]).env("RUST_LOG", CHILD_LOG);
+        children.spawn("zenohd", command)?;
+        let deadline = Instant::now() + START_LIMIT;
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            children.check()?;
+            if Instant::now() > deadline {
+                anyhow::bail!("zenohd did not listen on {endpoint} within {START_LIMIT:?}");
+            }
+            std::thread::sleep(POLL);
+        }
+        Ok(Router { endpoint })
+    }
+
+    /// The Zenoh arguments of a client of this router.
+    pub fn client_args(&self) -> Vec<String> {
+        ["-m", "client", "-e", &self.endpoint, "--no-multicast-scouting"].map(String::from).to_vec()
+    }
+
+    /// A client session of this router.
+    pub async fn session(&self) -> anyhow::Result<Session> {
+        let args = ZenohArgs {
+            mode: Some("client".into()),
+            connect: vec![self.endpoint.clone()],
+            no_multicast_scouting: true,
+            ..ZenohArgs::default()
+        };
+        args.open().await
+    }
+}
+
+/// `zenohd`: the path given, else the first on PATH, else `$CARGO_HOME/bin` (or `~/.cargo/bin`,
+/// where `cargo install` and `ops/setup.sh --tests` put it).
+pub fn find_zenohd(given: Option<&Path>) -> anyhow::Result<PathBuf> {
+    if let Some(path) = given {
+        anyhow::ensure!(path.exists(), "--zenohd {}: no such file", path.display());
+        return Ok(path.to_path_buf());
+    }
+    let on_path =
+        std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.exists()));
+    let cargo_home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cargo")));
+    on_path
+        .or_else(|| cargo_home.map(|h| h.join("bin/zenohd")).filter(|f| f.exists()))
+        .ok_or_else(|| anyhow::anyhow!("zenohd not found on PATH nor in ~/.cargo/bin: pass --zenohd PATH"))
+}
+
+/// Wait until agent `role`/`id` has declared its liveliness token, failing early if a child died.
+pub async fn wait_alive(
+    session: &Session,
+    children: &mut Children,
+    role: AgentRole,
+    id: &AgentId,
+) -> anyhow::Result<()> {
+    let deadline = Instant::now() + START_LIMIT;
+    loop {
+        children.check()?;
+        if acr_net::is_alive(session, role, id, Duration::from_millis(500)).await? {
+            return Ok(());
+        }
+        if Instant::now() > deadline {
+            anyhow::bail!("{role} {id} not alive within {START_LIMIT:?}");
+        }
+        tokio::time::sleep(POLL).await;
+    }
+}
+
+/// CPU time of process `pid` so far (all its live threads), from Linux's schedstat; None elsewhere.
+pub fn cpu_time(pid: u32) -> Option<Duration> {
+    let mut ns = 0u64;
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).ok()?.flatten() {
+        let stat = std::fs::read_to_string(task.path().join("schedstat")).ok()?;
+        ns += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(Duration::from_nanos(ns))
+}
+
+/// Busy and total time of all cores so far, in the kernel's ticks (/proc/stat); None elsewhere.
+pub fn machine_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks: Vec<u64> =
+        stat.lines().next()?.split_whitespace().skip(1).map(|t| t.parse().ok()).collect::<Option<_>>()?;
+    // user nice system idle iowait irq softirq steal ...: idle and iowait are not busy.
+    let total: u64 = ticks.iter().take(8).sum();
+    let idle = ticks.get(3)? + ticks.get(4)?;
+    Some((total - idle, total))
+}
+
+/// Where the cores went over a stretch of time: the machine as a whole, a child and this process.
+pub struct CpuMeter {
+    start: Instant,
+    machine: Option<(u64, u64)>,
+    child: Option<(u32, Duration)>,
+    this: Option<Duration>,
+}
+
+/// Cores used on average (1.0 = one core all the time).
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct CpuUse {
+    pub machine_busy_cores: Option<f64>,
+    pub child_cores: Option<f64>,
+    pub this_process_cores: Option<f64>,
+}
+
+impl CpuMeter {
+    pub fn start(child: Option<u32>) -> CpuMeter {
+        CpuMeter {
+            start: Instant::now(),
+            machine: machine_ticks(),
+            child: child.and_then(|pid| Some((pid, cpu_time(pid)?))),
+            this: cpu_time(std::process::id()),
+        }
+    }
+
+    pub fn stop(&self) -> CpuUse {
+        let wall = self.start.elapsed().as_secs_f64();
+        let cores =
+            |before: Duration, after: Option<Duration>| after.map(|a| a.saturating_sub(before).as_secs_f64() / wall);
+        let machine = self.machine.zip(machine_ticks()).and_then(|((b0, t0), (b1, t1))| {
+            (t1 > t0).then(|| (b1 - b0) as f64 / (t1 - t0) as f64 * crate::cores() as f64)
+        });
+        CpuUse {
+            machine_busy_cores: machine,
+            child_cores: self.child.and_then(|(pid, before)| cores(before, cpu_time(pid))),
+            this_process_cores: self.this.and_then(|before| cores(before, cpu_time(std::process::id()))),
+        }
+    }
+}

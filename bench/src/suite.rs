@@ -1,0 +1,218 @@
+//! `acr bench` (no subcommand): relocalization episodes in the sim for each strategy, with a table
+//! per strategy (iterations, final AFD, true final error, camera path, compute per iteration) and
+//! `--json`. Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+
+use crate::lab::{EpisodePlan, Lab, Perturbation};
+use crate::median;
+use acr_controller::{StopReason, StrategyConfig};
+use acr_jobs::{write_json, HandEyeProfile, JobSettings, Watch};
+use acr_protocol::RigId;
+use acr_record::report::{write_bench_plot, EpisodePoint};
+use acr_sim::args::RigArgs;
+
+/// How long an episode waits for the lab's estimator to come up.
+const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
+/// Progress over the suite's episodes (drawn on a terminal only).
+const PROGRESS_TEMPLATE: &str = "{bar:40} {pos}/{len} episodes [{elapsed}<{eta}] {msg}";
+
+#[derive(Args, Debug)]
+pub struct SuiteArgs {
+    /// `standard` (3 scenes x 3 perturbations) or a suite TOML file.
+    #[arg(long, default_value = "standard")]
+    pub suite: String,
+    /// Comma-separated strategies to run on every scenario.
+    #[arg(long, default_value = "acr-d,acr-b,acr-h", value_delimiter = ',')]
+    pub strategies: Vec<String>,
+    #[arg(long, default_value_t = 30)]
+    pub max_iterations: u32,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write a comparison plot per strategy (bench_STRATEGY.png) into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// One scenario of a suite.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub scene: String,
+    pub seed: u64,
+    #[serde(default)]
+    pub hand_eye_deg: Option<f64>,
+    #[serde(default)]
+    pub hand_eye_axis: Option<[f64; 3]>,
+    #[serde(default)]
+    pub hand_eye_mm: Option<[f64; 3]>,
+    pub rotate_deg: f64,
+    pub axis: [f64; 3],
+    pub translate_mm: [f64; 3],
+    #[serde(default = "yes")]
+    pub noise: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Deserialize)]
+struct SuiteFile {
+    scenario: Vec<Scenario>,
+}
+
+/// The standard suite: the three scenes x three start perturbations (5-15 degrees, 50-200 mm),
+/// hidden X of 15 degrees and (50, 50, 50) mm, noise on.
+pub fn standard_suite() -> Vec<Scenario> {
+    let perturbations = [
+        (5.0, [0.0, 1.0, 0.3], [30.0, -20.0, 35.0]),
+        (10.0, [1.0, 2.0, 0.0], [80.0, -40.0, 60.0]),
+        (15.0, [-1.0, 1.0, 1.0], [120.0, 100.0, -110.0]),
+    ];
+    let mut out = Vec::new();
+    for (i, scene) in ["desk", "shelf", "wall"].iter().enumerate() {
+        for (j, (deg, axis, mm)) in perturbations.iter().enumerate() {
+            out.push(Scenario {
+                scene: scene.to_string(),
+                seed: 1 + (i * 3 + j) as u64,
+                hand_eye_deg: None,
+                hand_eye_axis: None,
+                hand_eye_mm: None,
+                rotate_deg: *deg,
+                axis: *axis,
+                translate_mm: *mm,
+                noise: true,
+            });
+        }
+    }
+    out
+}
+
+#[derive(Serialize)]
+struct Episode {
+    scene: String,
+    seed: u64,
+    strategy: String,
+    converged: bool,
+    stop_reason: StopReason,
+    iterations: u32,
+    final_afd_px: Option<f64>,
+    final_error_mm: Option<f64>,
+    final_error_deg: Option<f64>,
+    path_length_mm: Option<f64>,
+    path_length_deg: Option<f64>,
+    compute_ms_per_iteration: Option<f64>,
+}
+
+pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
+    let suite = match args.suite.as_str() {
+        "standard" => standard_suite(),
+        path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
+    };
+    let lab = Lab::start().await?;
+    let mut episodes = Vec::new();
+    let total = suite.len() * args.strategies.len();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
+    for sc in &suite {
+        for strategy in &args.strategies {
+            let rig = RigArgs {
+                scene: sc.scene.clone(),
+                seed: sc.seed,
+                no_noise: !sc.noise,
+                hand_eye_deg: sc.hand_eye_deg,
+                hand_eye_axis: sc.hand_eye_axis,
+                hand_eye_mm: sc.hand_eye_mm,
+                width: 640,
+                height: 480,
+            };
+            let job = JobSettings {
+                strategy: strategy.clone(),
+                config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
+                estimator_wait: ESTIMATOR_WAIT,
+                profile: HandEyeProfile::Ignore,
+            };
+            let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
+            bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
+            let watch = Watch::default();
+            let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
+            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, rig.config(0)?, &plan).await?;
+            bar.inc(1);
+            let r = &o.report;
+            let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
+            episodes.push(Episode {
+                scene: sc.scene.clone(),
+                seed: sc.seed,
+                strategy: strategy.clone(),
+                converged: r.converged,
+                stop_reason: r.stop_reason.clone(),
+                iterations: r.iterations,
+                final_afd_px: r.final_afd_px,
+                final_error_mm: r.final_error_mm,
+                final_error_deg: r.final_error_deg,
+                path_length_mm: o.path.map(|p| p.0),
+                path_length_deg: o.path.map(|p| p.1),
+                compute_ms_per_iteration: (!compute.is_empty())
+                    .then(|| compute.iter().sum::<f64>() / compute.len() as f64),
+            });
+        }
+    }
+    bar.finish_and_clear();
+    lab.close().await?;
+    for strategy in &args.strategies {
+        let of_strategy: Vec<&Episode> = episodes.iter().filter(|e| &e.strategy == strategy).collect();
+        print_table(strategy, &of_strategy);
+        if let Some(dir) = &args.out {
+            let points: Vec<EpisodePoint> = of_strategy
+                .iter()
+                .map(|e| EpisodePoint {
+                    iterations: e.iterations,
+                    final_error_mm: e.final_error_mm,
+                    converged: e.converged,
+                })
+                .collect();
+            let path = dir.join(format!("bench_{strategy}.png"));
+            write_bench_plot(&path, strategy, &points)?;
+            println!("plot {}", path.display());
+        }
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &serde_json::json!({ "episodes": episodes }))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::NAN, f64::max)
+}
+
+fn print_table(strategy: &str, eps: &[&Episode]) {
+    let col = |f: &dyn Fn(&Episode) -> Option<f64>| eps.iter().filter_map(|e| f(e)).collect::<Vec<f64>>();
+    let iters = col(&|e| Some(e.iterations as f64));
+    let afd = col(&|e| e.final_afd_px);
+    let mm = col(&|e| e.final_error_mm);
+    let deg = col(&|e| e.final_error_deg);
+    let path_mm = col(&|e| e.path_length_mm);
+    let path_deg = col(&|e| e.path_length_deg);
+    let compute = col(&|e| e.compute_ms_per_iteration);
+    let converged = eps.iter().filter(|e| e.converged).count();
+    println!("\n{strategy}: {converged}/{} converged", eps.len());
+    println!("  {:<28} {:>10} {:>10}", "", "median", "max");
+    for (name, v) in [
+        ("iterations", &iters),
+        ("final AFD (px)", &afd),
+        ("final error (mm)", &mm),
+        ("final error (deg)", &deg),
+        ("camera path (mm)", &path_mm),
+        ("camera path (deg)", &path_deg),
+        ("compute per iteration (ms)", &compute),
+    ] {
+        println!("  {name:<28} {:>10.3} {:>10.3}", median(v.clone()), max(v));
+    }
+}

@@ -1,0 +1,449 @@
+//! Zenoh plumbing shared by every agent and tool: the common command-line arguments, opening a
+//! session with deliberate defaults (and refusing one that would expose the platform), typed
+//! queries with timeouts, typed replies, feeds, liveliness, and the shutdown signal.
+//!
+//! Defaults chosen against Zenoh's traps: peers listen on loopback only (not every interface)
+//! unless `-l` says otherwise; multicast scouting stays on the loopback interface; a query with no
+//! queryable yet (declarations still propagating after start) is retried until its deadline.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use thiserror::Error;
+use zenoh::query::{ConsolidationMode, Query, QueryTarget};
+use zenoh::Session;
+
+use acr_protocol::keys::{self, AgentId, AgentRole, Key};
+use acr_protocol::{decode, encode, DecodeError, Message};
+
+/// Listening endpoint when none is given: loopback, a port the OS picks.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
+/// Pause between attempts of a query that found no queryable.
+const RETRY_PAUSE: Duration = Duration::from_millis(100);
+
+/// The Zenoh arguments every `acr` subcommand takes.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct ZenohArgs {
+    /// A Zenoh JSON5 configuration file; the flags below override it.
+    #[arg(short = 'c', long = "config")]
+    pub config: Option<std::path::PathBuf>,
+    /// Zenoh mode: peer, client or router.
+    #[arg(short = 'm', long = "mode", value_parser = ["peer", "client", "router"])]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(short = 'e', long = "connect")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on (repeatable); default tcp/127.0.0.1:0 for peers.
+    #[arg(short = 'l', long = "listen")]
+    pub listen: Vec<String>,
+    /// Disable multicast scouting (peers then meet only through -e or a router).
+    #[arg(long = "no-multicast-scouting")]
+    pub no_multicast_scouting: bool,
+    /// Allow listening beyond loopback without authentication (anyone who reaches the port could
+    /// then command the platform): refused unless given.
+    #[arg(long = "insecure")]
+    pub insecure: bool,
+}
+
+impl ZenohArgs {
+    /// Arguments for a process-local session used by tests and `acr demo`: loopback only, no
+    /// scouting, so nothing leaves the machine and nothing from outside joins.
+    pub fn isolated() -> Self {
+        ZenohArgs { no_multicast_scouting: true, ..Default::default() }
+    }
+
+    /// The Zenoh configuration these arguments describe.
+    pub fn to_config(&self) -> anyhow::Result<zenoh::Config> {
+        let mut config = match &self.config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("{e}"))
+                .with_context(|| format!("reading Zenoh config {}", path.display()))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |config: &mut zenoh::Config, key: &str, value: String| {
+            config.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("Zenoh config {key}: {e}"))
+        };
+        if let Some(mode) = &self.mode {
+            set(&mut config, "mode", serde_json::to_string(mode)?)?;
+        }
+        let mode = self.mode.clone().unwrap_or_else(|| "peer".into());
+        if !self.listen.is_empty() {
+            set(&mut config, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
+        } else if self.config.is_none() && mode != "client" {
+            set(&mut config, "listen/endpoints", serde_json::to_string(&[DEFAULT_LISTEN])?)?;
+        }
+        if !self.connect.is_empty() {
+            set(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?)?;
+        }
+        if self.no_multicast_scouting {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        } else if self.config.is_none() {
+            set(&mut config, "scouting/multicast/interface", "\"lo\"".into())?;
+        }
+        Ok(config)
+    }
+
+    pub async fn open(&self) -> anyhow::Result<Session> {
+        let config = self.to_config()?;
+        if !self.insecure {
+            check_exposure(&config)?;
+        }
+        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening Zenoh session: {e}"))
+    }
+}
+
+/// A configuration that would let strangers in.
+#[derive(Debug, Error, PartialEq)]
+pub enum Exposure {
+    #[error(
+        "refusing to listen on {endpoints:?} without authentication: anyone who reaches it could command the \
+         platform. Listen on loopback, use a secure deployment (`acr ops secure`, docs/security.md), or pass \
+         --insecure on a network you trust"
+    )]
+    Unauthenticated { endpoints: Vec<String> },
+    #[error("Zenoh config {key}: {message}")]
+    Unreadable { key: &'static str, message: String },
+}
+
+/// Refuse a configuration that listens beyond loopback unless every such listener authenticates
+/// whoever connects: a user/password dictionary, or TLS/QUIC with client certificates (mTLS).
+pub fn check_exposure(config: &zenoh::Config) -> Result<(), Exposure> {
+    let get = |key: &'static str| -> Result<serde_json::Value, Exposure> {
+        let text = config.get_json(key).map_err(|e| Exposure::Unreadable { key, message: e.to_string() })?;
+        serde_json::from_str(&text).map_err(|e| Exposure::Unreadable { key, message: e.to_string() })
+    };
+    let mode = get("mode")?.as_str().unwrap_or("peer").to_string();
+    let endpoints = match get("listen/endpoints")? {
+        serde_json::Value::Object(per_mode) => per_mode.get(&mode).cloned().unwrap_or_default(),
+        other => other,
+    };
+    let endpoints: Vec<String> = endpoints
+        .as_array()
+        .map(|a| a.iter().filter_map(|e| e.as_str().map(String::from)).collect())
+        .unwrap_or_default();
+    let exposed: Vec<String> = endpoints.into_iter().filter(|e| !is_loopback_endpoint(e)).collect();
+    if exposed.is_empty() || !get("transport/auth/usrpwd/dictionary_file")?.is_null() {
+        return Ok(());
+    }
+    let mtls = get("transport/link/tls/enable_mtls")?.as_bool().unwrap_or(false);
+    let unauthenticated: Vec<String> =
+        exposed.into_iter().filter(|e| !(mtls && (e.starts_with("tls/") || e.starts_with("quic/")))).collect();
+    if unauthenticated.is_empty() {
+        Ok(())
+    } else {
+        Err(Exposure::Unauthenticated { endpoints: unauthenticated })
+    }
+}
+
+/// Whether a Zenoh endpoint (`proto/address[?metadata][#config]`) can only be reached from this
+/// machine: a loopback address, `localhost`, or a Unix socket or pipe.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let locator = endpoint.split(['?', '#']).next().unwrap_or(endpoint);
+    let Some((proto, address)) = locator.split_once('/') else { return false };
+    if matches!(proto, "unixsock-stream" | "unixpipe") {
+        return true;
+    }
+    let host = match address.rsplit_once(':') {
+        Some((host, port)) if port.chars().all(|c| c.is_ascii_digit()) => host,
+        _ => address,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+/// A query that got no usable answer.
+#[derive(Debug, Error)]
+pub enum QueryError {
+    #[error("no agent answered on {key} within {timeout:?}")]
+    NoReply { key: String, timeout: Duration },
+    #[error("reply on {key} could not be decoded: {source}")]
+    Decode { key: String, source: DecodeError },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Send `request` on `key` and wait for the first reply, retrying while nobody answers, until
+/// `timeout`. `Ok(Ok(r))` is a reply, `Ok(Err(e))` a typed error reply.
+pub async fn query<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+) -> Result<Result<R, E>, QueryError> {
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true).await?;
+    Ok(answers.remove(0))
+}
+
+/// Send `request` on `key` to every queryable that matches (e.g. every estimator, so that any of
+/// them can serve the next request) and collect all their answers until each has replied or
+/// `timeout` passes. Retries while nobody answers at all, like [`query`].
+pub async fn query_all<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+) -> Result<Vec<Result<R, E>>, QueryError> {
+    gather(session, key, request, timeout, QueryTarget::All, false).await
+}
+
+/// The answers to one query (at least one: without any it is sent again until `timeout`), only
+/// the first when `first_only`.
+async fn gather<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+    target: QueryTarget,
+    first_only: bool,
+) -> Result<Vec<Result<R, E>>, QueryError> {
+    let expr = key.expr();
+    let payload = encode(request);
+    let deadline = Instant::now() + timeout;
+    loop {
+        let remaining = deadline.saturating_duration_since(Instant::now());
+        if remaining.is_zero() {
+            return Err(QueryError::NoReply { key: expr, timeout });
+        }
+        let replies = session
+            .get(&expr)
+            .payload(payload.clone())
+            .target(target)
+            .consolidation(ConsolidationMode::None)
+            .timeout(remaining)
+            .await
+            .map_err(|e| QueryError::Zenoh(e.to_string()))?;
+        let mut answers = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
+            answers.push(match reply.result() {
+                Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),
+                Err(err) => Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?),
+            });
+            if first_only {
+                return Ok(answers);
+            }
+        }
+        if !answers.is_empty() {
+            return Ok(answers);
+        }
+        tokio::time::sleep(RETRY_PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
+    }
+}
+
+/// Decode a query's payload as `Q`.
+pub fn request<Q: Message>(query: &Query) -> Result<Q, DecodeError> {
+    match query.payload() {
+        Some(p) => decode::<Q>(&p.to_bytes()),
+        None => Err(DecodeError::Empty),
+    }
+}
+
+/// Reply to `query` with a message on the query's own key.
+pub async fn reply<R: Message>(query: &Query, msg: &R) -> anyhow::Result<()> {
+    query
+        .reply(query.key_expr().clone(), encode(msg))
+        .await
+        .map_err(|e| anyhow::anyhow!("reply on {}: {e}", query.key_expr()))
+}
+
+/// Reply to `query` with a typed error message.
+pub async fn reply_err<E: Message>(query: &Query, msg: &E) -> anyhow::Result<()> {
+    query.reply_err(encode(msg)).await.map_err(|e| anyhow::anyhow!("error reply on {}: {e}", query.key_expr()))
+}
+
+/// Publish `msg` on `key` (best effort: monitors want the latest, not a backlog).
+pub async fn publish<M: Message>(session: &Session, key: &Key, msg: &M) -> anyhow::Result<()> {
+    session
+        .put(key.expr(), encode(msg))
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .await
+        .map_err(|e| anyhow::anyhow!("publish on {}: {e}", key.expr()))
+}
+
+/// A publisher of one key that encodes and sends a message only while somebody subscribes to it:
+/// a 1.5 MB frame that nobody watches costs nothing (measured: sending it anyway added 6 ms of
+/// transport and slowed the estimate beside it, `acr bench overhead`). Best effort, like
+/// [`publish`]: a subscriber that has just appeared may miss a message.
+pub struct Feed {
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Feed {
+    pub async fn declare(session: &Session, key: &Key) -> anyhow::Result<Feed> {
+        let publisher = session
+            .declare_publisher(key.expr())
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .await
+            .map_err(|e| anyhow::anyhow!("publisher on {}: {e}", key.expr()))?;
+        Ok(Feed { publisher })
+    }
+
+    /// Publish `msg` if anybody subscribes; whether it was sent.
+    pub async fn publish<M: Message>(&self, msg: &M) -> anyhow::Result<bool> {
+        let key = self.publisher.key_expr();
+        let status = self.publisher.matching_status().await.map_err(|e| anyhow::anyhow!("matching on {key}: {e}"))?;
+        if !status.matching() {
+            return Ok(false);
+        }
+        self.publisher.put(encode(msg)).await.map_err(|e| anyhow::anyhow!("publish on {key}: {e}"))?;
+        Ok(true)
+    }
+}
+
+/// Declare this agent's liveliness token; keep the returned token alive for as long as the agent.
+pub async fn declare_alive(
+    session: &Session,
+    role: AgentRole,
+    id: &AgentId,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    let key = keys::alive(role, id);
+    session
+        .liveliness()
+        .declare_token(key.expr())
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness token {}: {e}", key.expr()))
+}
+
+/// Whether at least one agent of `role` is alive.
+pub async fn any_alive(session: &Session, role: AgentRole, timeout: Duration) -> anyhow::Result<bool> {
+    alive_on(session, &keys::alive_role_pattern(role), timeout).await
+}
+
+/// Whether agent `role`/`id` is alive.
+pub async fn is_alive(session: &Session, role: AgentRole, id: &AgentId, timeout: Duration) -> anyhow::Result<bool> {
+    alive_on(session, &keys::alive(role, id).expr(), timeout).await
+}
+
+/// Whether a liveliness token matches `pattern`, waiting at most `timeout` for one.
+async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> anyhow::Result<bool> {
+    let replies = session
+        .liveliness()
+        .get(pattern)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;
+    Ok(replies.recv_async().await.is_ok())
+}
+
+/// Parse "a,b,c" into `N` numbers (a clap value parser for vectors, poses and lists).
+pub fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> =
+        s.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}"))).collect::<Result<_, _>>()?;
+    v.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))
+}
+
+/// Wait for Ctrl-C or SIGTERM. If the SIGTERM handler cannot be installed, Ctrl-C alone.
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = ctrl_c => {},
+                _ = term.recv() => {},
+            }
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "no SIGTERM handler; stopping on Ctrl-C only");
+            let _ = ctrl_c.await;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(listen: &[&str]) -> ZenohArgs {
+        ZenohArgs { listen: listen.iter().map(|s| s.to_string()).collect(), ..ZenohArgs::isolated() }
+    }
+
+    #[test]
+    fn loopback_endpoints_are_recognised() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.3.2.1:0",
+            "tcp/[::1]:7447",
+            "tls/localhost:7447",
+            "unixsock-stream//tmp/z.sock",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
+            assert!(is_loopback_endpoint(e), "{e}");
+        }
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:0",
+            "tcp/10.77.0.2:7447",
+            "tls/router.example:7447",
+            "udp/192.168.1.2:7447",
+            "serial//dev/ttyUSB0",
+            "garbage",
+        ] {
+            assert!(!is_loopback_endpoint(e), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_defaults_and_loopback_listeners_start() {
+        check_exposure(&ZenohArgs::isolated().to_config().unwrap()).unwrap();
+        check_exposure(&args(&["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]).to_config().unwrap()).unwrap();
+        let client = ZenohArgs {
+            mode: Some("client".into()),
+            connect: vec!["tcp/10.0.0.5:7447".into()],
+            ..ZenohArgs::isolated()
+        };
+        check_exposure(&client.to_config().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn an_unauthenticated_listener_beyond_loopback_is_refused() {
+        let err = check_exposure(&args(&["tcp/127.0.0.1:1", "tcp/0.0.0.0:7447"]).to_config().unwrap()).unwrap_err();
+        assert_eq!(err, Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7447".into()] });
+        assert!(err.to_string().contains("--insecure"));
+        // A config file without listen endpoints gets Zenoh's default: every interface.
+        let dir = std::env::temp_dir().join(format!("acr-net-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("peer.json5");
+        std::fs::write(&file, "{ mode: \"peer\" }").unwrap();
+        let from_file = ZenohArgs { config: Some(file), ..ZenohArgs::default() };
+        assert!(matches!(check_exposure(&from_file.to_config().unwrap()), Err(Exposure::Unauthenticated { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn authenticated_listeners_beyond_loopback_start() {
+        let mut mtls = args(&["tls/0.0.0.0:7447"]).to_config().unwrap();
+        mtls.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        check_exposure(&mtls).unwrap();
+        // mTLS covers TLS listeners only: a plain TCP one next to it is still refused.
+        let mut mixed = args(&["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"]).to_config().unwrap();
+        mixed.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        assert_eq!(
+            check_exposure(&mixed),
+            Err(Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7448".into()] })
+        );
+        let mut password = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
+        password.insert_json5("transport/auth/usrpwd/dictionary_file", "\"/etc/acr/users.txt\"").unwrap();
+        check_exposure(&password).unwrap();
+    }
+
+    /// A feed sends only while a subscriber matches: nothing before one exists, the message once
+    /// one does (within the bound the declaration takes to be seen, here in one session).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_feed_sends_only_while_somebody_subscribes() {
+        let session = ZenohArgs::isolated().open().await.unwrap();
+        let rig = acr_protocol::RigId::from_static("feed-test");
+        let key = keys::platform_state(&rig);
+        let feed = Feed::declare(&session, &key).await.unwrap();
+        let msg = acr_protocol::StateRequest { v: acr_protocol::PROTOCOL_VERSION, rig };
+        assert!(!feed.publish(&msg).await.unwrap(), "nobody subscribes yet");
+        let subscriber = session.declare_subscriber(key.expr()).await.unwrap();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while !feed.publish(&msg).await.unwrap() {
+            assert!(Instant::now() < deadline, "the subscriber was never matched");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let sample = tokio::time::timeout(Duration::from_secs(5), subscriber.recv_async()).await.unwrap().unwrap();
+        assert_eq!(decode::<acr_protocol::StateRequest>(&sample.payload().to_bytes()).unwrap(), msg);
+        session.close().await.unwrap();
+    }
+}

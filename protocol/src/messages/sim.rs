@@ -1,0 +1,69 @@
+//! `rig/{rig}/sim/...`: what only the simulator knows (ground truth, the true hand pose).
+
+use serde::{Deserialize, Serialize};
+
+use super::message;
+use crate::keys::RigId;
+use crate::pose::Pose;
+
+/// Ask the simulator for ground truth. Only the sim serves this; controllers use it for reports,
+/// never to steer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TruthRequest {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+    /// Hash ([`crate::reference_hash`]) of a frame the sim served: the pose it was taken from is the
+    /// reference pose the truth is relative to.
+    pub reference: String,
+}
+
+message!(TruthRequest, "TruthRequest", |self| { Ok(()) });
+
+/// Ground truth from the simulator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+    /// The true current camera pose in the reference camera frame.
+    pub ref_from_cur: Pose,
+    /// The hidden hand-eye transform: the camera's pose in the hand frame.
+    pub hand_from_camera: Pose,
+}
+
+message!(Truth, "Truth", |self| {
+    self.ref_from_cur.validate()?;
+    self.hand_from_camera.validate()
+});
+
+/// Ask a simulated platform where its hand truly is (sim only: the camera of a split sim rig
+/// renders from it, as a real camera bolted to the hand would see from there).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimHandRequest {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+}
+
+message!(SimHandRequest, "SimHandRequest", |self| { Ok(()) });
+
+/// The simulated platform's true hand pose and the motion it follows, read together (no motion
+/// can execute between the two). Secret like [`Truth`]: never used to steer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimHand {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+    /// Id of the last executed motion (0 = none yet).
+    pub last_motion: u64,
+    /// True `home_from_hand`: the hand's pose in the platform's home frame, every executed
+    /// motion with its execution error (the odometry in [`PlatformState`] has no error).
+    pub home_from_hand: Pose,
+}
+
+message!(SimHand, "SimHand", |self| { self.home_from_hand.validate() });

@@ -1,0 +1,79 @@
+//! A [`RigIo`] that passes everything through to another one and watches the job go by: each
+//! request and answer is recorded when a [`Recorder`] is given, and the first and latest frames
+//! and the estimates acted on are kept for the report pictures.
+
+use acr_controller::{EstimateFailure, IoError, RigIo};
+use acr_protocol::{
+    keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Method, MotionCommand, MotionResult, Pose,
+    RgbImage, RigId, PROTOCOL_VERSION,
+};
+
+use crate::{Recorder, Role};
+
+pub struct Tap<I> {
+    pub inner: I,
+    rig: RigId,
+    recorder: Option<Recorder>,
+    /// The job's first and latest frames.
+    pub first_frame: Option<RgbImage>,
+    pub last_frame: Option<RgbImage>,
+    /// `ref_from_cur` of each estimate the strategy acted on, in order.
+    pub estimates: Vec<Pose>,
+}
+
+impl<I: RigIo + Send> Tap<I> {
+    pub fn new(inner: I, rig: &RigId, recorder: Option<Recorder>) -> Self {
+        Tap { inner, rig: rig.clone(), recorder, first_frame: None, last_frame: None, estimates: Vec::new() }
+    }
+
+    fn record<M: acr_protocol::Message>(&self, key: keys::Key, role: Role, msg: &M) {
+        if let Some(recorder) = &self.recorder {
+            recorder.message(&key, role, msg);
+        }
+    }
+}
+
+impl<I: RigIo + Send> RigIo for Tap<I> {
+    async fn capture(&mut self, after_motion: u64) -> Result<Frame, IoError> {
+        let key = || keys::camera_capture(&self.rig);
+        let request = CaptureRequest { v: PROTOCOL_VERSION, rig: self.rig.clone(), after_motion, with_depth: true };
+        self.record(key(), Role::Request, &request);
+        let frame = self.inner.capture(after_motion).await?;
+        self.record(key(), Role::Reply, &frame);
+        if self.first_frame.is_none() {
+            self.first_frame = Some(frame.rgb.clone());
+        }
+        self.last_frame = Some(frame.rgb.clone());
+        Ok(frame)
+    }
+
+    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+        // The request is the frame just recorded plus the reference hash and the method, which the
+        // reply repeats: it is not recorded a second time.
+        let answer = self.inner.estimate(frame, method).await;
+        match &answer {
+            Ok(estimate) => self.record(keys::estimator_estimate(), Role::Reply, estimate),
+            Err(EstimateFailure::Estimator(error)) => self.record(keys::estimator_estimate(), Role::Error, error),
+            Err(EstimateFailure::Io(_)) => {}
+        }
+        answer
+    }
+
+    async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
+        let key = || keys::platform_move(&self.rig);
+        self.record(key(), Role::Request, &command);
+        let result = self.inner.execute(command).await?;
+        self.record(key(), Role::Reply, &result);
+        Ok(result)
+    }
+
+    async fn report(&mut self, status: &ControllerStatus) {
+        self.record(keys::controller_status(&self.rig), Role::Publication, status);
+        if let (JobState::Moving | JobState::Converged, Some(pose)) = (status.state, status.estimate) {
+            if self.estimates.last() != Some(&pose) {
+                self.estimates.push(pose);
+            }
+        }
+        self.inner.report(status).await
+    }
+}
