@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what acr builds against (OpenCV 4.6 with clang for the bindings) and, with --tests,
-# what its tests run against too (the Zenoh router zenohd at the zenoh crate's version, the Python
-# MCAP reader and the font of the report plots).
+# what its tests run against too (the Zenoh router zenohd at the zenoh crate's version, built with
+# shared memory like the agents so that frames between processes on one host are not copied, the
+# Python MCAP reader and the font of the report plots).
 # Idempotent and quick when everything is there: it checks before touching apt or cargo.
 set -euo pipefail
 ZENOHD_VERSION=1.10.2
@@ -28,10 +29,19 @@ if [ ${#missing[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 if [ $with_tests -eq 1 ]; then
-  zenohd="${CARGO_HOME:-$HOME/.cargo}/bin/zenohd"
-  if ! "$zenohd" --version 2>/dev/null | grep -q "v$ZENOHD_VERSION"; then
-    echo "ops/setup.sh: installing zenohd $ZENOHD_VERSION (about 7 minutes on two cores)" >&2
-    cargo install zenohd --version "$ZENOHD_VERSION" --locked --quiet
+  cargo_home="${CARGO_HOME:-$HOME/.cargo}"
+  zenohd="$cargo_home/bin/zenohd"
+  # cargo records the features of what it installed; a zenohd without shared memory still works
+  # (the agents fall back to copying through it) but is replaced.
+  with_shm() {
+    python3 -c 'import json, sys
+d = json.load(open(sys.argv[1]))["installs"]
+sys.exit(0 if any(k.startswith("zenohd " + sys.argv[2] + " ") and "shared-memory" in v["features"] for k, v in d.items()) else 1)' \
+      "$cargo_home/.crates2.json" "$ZENOHD_VERSION" 2>/dev/null
+  }
+  if ! "$zenohd" --version 2>/dev/null | grep -q "v$ZENOHD_VERSION" || ! with_shm; then
+    echo "ops/setup.sh: installing zenohd $ZENOHD_VERSION with shared memory (about 8 minutes on two cores)" >&2
+    cargo install zenohd --version "$ZENOHD_VERSION" --locked --features shared-memory --quiet --force
   fi
   if ! python3 -c "import mcap" 2>/dev/null; then
     echo "ops/setup.sh: installing the Python mcap reader $PYTHON_MCAP_VERSION" >&2

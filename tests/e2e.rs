@@ -182,6 +182,7 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
             reference: "0".repeat(64),
             method: Method::Epnp,
             frame: frame.clone(),
+            prediction: None,
         };
         let r = query::<_, Estimate, EstimateError>(&session, &estimate_key, &unknown, timeout).await.unwrap();
         assert_eq!(r.unwrap_err().code, EstimateErrorCode::UnknownReference);
@@ -203,13 +204,25 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
             reference: hash.clone(),
             method: Method::Epnp,
             frame: frame.clone(),
+            prediction: None,
         };
         let r = query::<_, Estimate, EstimateError>(&session, &estimate_key, &no_depth, timeout).await.unwrap();
         assert_eq!(r.unwrap_err().code, EstimateErrorCode::NoDepth);
 
         // Still serving: a proper RGB-D frame gets an estimate.
         let good = Frame { seq: 2, rgb: cur_rgb, depth: cur_depth, ..frame };
-        let ok = EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: Method::Epnp, frame: good };
+        // A prediction made for another reference is refused, typed, whatever the frame.
+        let foreign = Prediction { reference: "1".repeat(64), ref_from_cur: acr_protocol::Pose::IDENTITY };
+        let ok = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: hash,
+            method: Method::Epnp,
+            frame: good,
+            prediction: None,
+        };
+        let mismatched = EstimateRequest { prediction: Some(foreign), ..ok.clone() };
+        let r = query::<_, Estimate, EstimateError>(&session, &estimate_key, &mismatched, timeout).await.unwrap();
+        assert_eq!(r.unwrap_err().code, EstimateErrorCode::PredictionMismatch);
         let e = query::<_, Estimate, EstimateError>(&session, &estimate_key, &ok, timeout)
             .await
             .unwrap()

@@ -250,6 +250,26 @@ fn replayed_frames_give_the_recorded_estimates() {
         .map(|b| decode::<Estimate>(b).expect("a recorded estimate"))
         .map(|e| (e.frame_seq, e))
         .collect();
+    // The job sent each frame after a motion with a prediction: the estimate before the motion
+    // composed with it (the demo's acr-d guesses the hand-eye transform as the identity). Both
+    // are recorded, so the replay sends the same hint and must get the same guided estimate.
+    let motions: HashMap<u64, MotionCommand> = recorded(&file, "MotionCommand")
+        .iter()
+        .map(|b| decode::<MotionCommand>(b).expect("a recorded motion"))
+        .map(|m| (m.id, m))
+        .collect();
+    let acted_on =
+        |after_motion: u64| estimates.values().filter(|e| e.after_motion == after_motion).max_by_key(|e| e.frame_seq);
+    let prediction = |frame: &Frame| {
+        let motion = motions.get(&frame.after_motion)?;
+        let before = acted_on(frame.after_motion.checked_sub(1)?)?;
+        acr_controller::predict(before, &motion.hand_motion.to_isometry(), &nalgebra::Isometry3::identity())
+    };
+    assert!(
+        estimates.values().any(|e| e.path == Some(EstimatePath::Guided)),
+        "the demo's later estimates are guided: {:?}",
+        estimates.values().map(|e| e.path).collect::<Vec<_>>()
+    );
     let registrations = recorded(&file, "ReferenceRegistration");
     assert_eq!(registrations.len(), 1, "the reference registration is recorded");
     let registration: ReferenceRegistration = decode(&registrations[0]).unwrap();
@@ -295,6 +315,7 @@ fn replayed_frames_give_the_recorded_estimates() {
                 v: PROTOCOL_VERSION,
                 reference: registration.hash.clone(),
                 method: recorded.method,
+                prediction: prediction(&frame),
                 frame,
             };
             let again = query::<_, Estimate, EstimateError>(&session, &keys::estimator_estimate(), &request, timeout)
@@ -305,6 +326,7 @@ fn replayed_frames_give_the_recorded_estimates() {
             assert_eq!((again.matches, again.inliers), (recorded.matches, recorded.inliers));
             assert_eq!(again.afd_px, recorded.afd_px);
             assert_eq!(again.reprojection_rms_px, recorded.reprojection_rms_px);
+            assert_eq!((again.path, again.profile), (recorded.path, recorded.profile));
         }
         session.close().await.unwrap();
     });

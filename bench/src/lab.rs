@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use acr_estimator::agent::AgentConfig;
+use acr_estimator::Pipeline;
 use acr_jobs::{capture_frame, relocalize, send_motion, JobSettings, JobSpec, Outcome, Timeouts, Watch};
 use acr_net::ZenohArgs;
 use acr_platform::PlatformLimits;
@@ -41,10 +42,17 @@ pub struct Lab {
 }
 
 impl Lab {
+    /// A lab whose estimator runs the default pipeline.
     pub async fn start() -> anyhow::Result<Lab> {
+        Self::with_pipeline(Pipeline::default()).await
+    }
+
+    /// A lab whose estimator runs `pipeline` (profile, guided matching).
+    pub async fn with_pipeline(pipeline: Pipeline) -> anyhow::Result<Lab> {
         let session = ZenohArgs::isolated().open().await?;
         let s = session.clone();
-        let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, AgentConfig::default()).await });
+        let config = AgentConfig { pipeline, ..AgentConfig::default() };
+        let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, config).await });
         Ok(Lab { session, estimator })
     }
 

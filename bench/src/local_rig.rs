@@ -7,11 +7,12 @@ use std::time::Instant;
 
 use acr_camera::Camera;
 use acr_controller::{EstimateFailure, IoError, RigIo};
-use acr_estimator::{estimate, EstimatorConfig, ReferenceFeatures};
+use acr_estimator::pipeline::estimate;
+use acr_estimator::{Pipeline, Reference};
 use acr_platform::{Platform, PlatformLimits};
 use acr_protocol::{
     reference_hash, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, Method, MotionCommand,
-    MotionResult, Pose, RigId, Truth, PROTOCOL_VERSION,
+    MotionResult, Pose, Prediction, RigId, Truth, PROTOCOL_VERSION,
 };
 use acr_sim::agent::{SimDriver, SimRig};
 use acr_sim::{Rig, RigConfig};
@@ -23,20 +24,15 @@ pub struct LocalRig {
     sim: Arc<Mutex<SimRig>>,
     camera: Camera<SimDriver>,
     platform: Platform<SimDriver>,
-    estimator: EstimatorConfig,
-    /// The registered reference and its hash.
-    reference: Option<(String, ReferenceFeatures)>,
+    estimator: Pipeline,
+    /// The registered reference.
+    reference: Option<Reference>,
     /// Wall time of each capture (render, noise, frame checks), milliseconds.
     render_ms: Vec<f64>,
 }
 
 impl LocalRig {
-    pub fn new(
-        rig: &RigId,
-        config: RigConfig,
-        limits: PlatformLimits,
-        estimator: EstimatorConfig,
-    ) -> anyhow::Result<Self> {
+    pub fn new(rig: &RigId, config: RigConfig, limits: PlatformLimits, estimator: Pipeline) -> anyhow::Result<Self> {
         let sim = Arc::new(Mutex::new(SimRig::new(Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig}: {e}"))?)));
         let camera = Camera::new(rig, SimDriver(sim.clone()));
         let platform = Platform::new(rig, SimDriver(sim.clone()), limits)?;
@@ -53,10 +49,9 @@ impl LocalRig {
 
     /// Register `frame`'s image as the job's reference; returns its hash and feature count.
     pub fn register(&mut self, frame: &Frame) -> Result<(String, usize), EstimateError> {
-        let features = ReferenceFeatures::compute(&self.estimator, &frame.intrinsics, &frame.rgb)?;
+        let (reference, count) = Reference::register(&self.estimator, &frame.intrinsics, &frame.rgb)?;
         let hash = reference_hash(&frame.intrinsics, &frame.rgb);
-        let count = features.features.len();
-        self.reference = Some((hash.clone(), features));
+        self.reference = Some(reference);
         Ok((hash, count))
     }
 
@@ -73,7 +68,7 @@ impl LocalRig {
 
     /// Ground truth relative to the registered reference, as `sim/truth` would answer it.
     pub fn truth(&self) -> Option<Truth> {
-        let (hash, _) = self.reference.as_ref()?;
+        let hash = &self.reference.as_ref()?.hash;
         self.sim.lock().unwrap_or_else(|p| p.into_inner()).truth(&self.rig, hash).ok()
     }
 
@@ -93,12 +88,17 @@ impl RigIo for LocalRig {
         self.frame(true).map_err(|e| IoError::Transport { operation: "capture", detail: e.to_string() })
     }
 
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
-        let Some((_, reference)) = &self.reference else {
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
+        let Some(reference) = &self.reference else {
             let e = EstimateError::new(EstimateErrorCode::UnknownReference, "no reference registered");
             return Err(EstimateFailure::Estimator(e));
         };
-        estimate(&self.estimator, reference, frame, method).map_err(EstimateFailure::Estimator)
+        estimate(&self.estimator, reference, frame, method, prediction).map_err(EstimateFailure::Estimator)
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {

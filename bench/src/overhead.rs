@@ -10,11 +10,11 @@ use std::time::Instant;
 use acr_controller::{
     run_job, strategy_by_name, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StrategyConfig,
 };
-use acr_estimator::EstimatorConfig;
+use acr_estimator::Pipeline;
 use acr_platform::PlatformLimits;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    reference_hash, ControllerStatus, Estimate, Frame, Method, MotionCommand, MotionOutcome, MotionResult,
+    reference_hash, ControllerStatus, Estimate, Frame, Method, MotionCommand, MotionOutcome, MotionResult, Prediction,
     ReferenceRegistration, PROTOCOL_VERSION,
 };
 use acr_protocol::{AgentId, RigId};
@@ -85,8 +85,13 @@ impl<I: RigIo + Send> RigIo for Timed<I> {
         self.inner.capture(after_motion).await
     }
 
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
-        self.inner.estimate(frame, method).await
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
+        self.inner.estimate(frame, method, prediction).await
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
@@ -323,7 +328,7 @@ fn rig_id(k: u32) -> anyhow::Result<RigId> {
 /// Reference, perturbation and job with no transport at all.
 async fn local_episode(args: &OverheadArgs, k: u32) -> anyhow::Result<Episode> {
     let id = rig_id(k)?;
-    let mut rig = LocalRig::new(&id, args.rig.config(0)?, PlatformLimits::default(), EstimatorConfig::default())?;
+    let mut rig = LocalRig::new(&id, args.rig.config(0)?, PlatformLimits::default(), Pipeline::default())?;
     let reference = rig.frame(false)?;
     let (hash, _) = rig.register(&reference).map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
     let p = &args.perturbation;

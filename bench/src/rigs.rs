@@ -1,7 +1,10 @@
 //! `acr bench rigs`: one estimator serving 1, 2, 4, 8 ... rigs at once. Each rig is a closed-loop
 //! client here (one request outstanding, the next sent when the answer comes back) replaying one
 //! pre-rendered, pre-encoded frame of its own scene, so the client side costs next to nothing.
-//! Per rig count: completed requests per second, per-rig counts, the smallest share, busy answers.
+//! By default the request carries a prediction off the true pose by 1 degree and 10 mm, as a
+//! servoing rig's requests after its first motion do (guided matching); `--no-prediction` sends
+//! the frame alone (the full path, as a first frame). Per rig count: completed requests per second,
+//! per-rig counts, the smallest share, busy answers, and how many answers were guided.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,17 +12,18 @@ use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use acr_estimator::EstimatorConfig;
+use acr_estimator::Pipeline;
 use acr_net::{query_all, ZenohArgs};
 use acr_platform::PlatformLimits;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    decode, encode, keys, reference_hash, Estimate, EstimateError, EstimateErrorCode, EstimateRequest, Method,
-    MotionOutcome, ReferenceRegistered, ReferenceRegistration, PROTOCOL_VERSION,
+    decode, encode, keys, Estimate, EstimateError, EstimateErrorCode, EstimatePath, EstimateRequest, Method,
+    MotionOutcome, Pose, Prediction, ReferenceRegistered, ReferenceRegistration, PROTOCOL_VERSION,
 };
 use acr_protocol::{AgentId, RigId};
 use acr_sim::{RigConfig, Scene};
 use clap::Args;
+use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
 use zenoh::bytes::ZBytes;
 use zenoh::query::{ConsolidationMode, QueryTarget};
@@ -73,10 +77,22 @@ pub struct RigsArgs {
     pub zenohd: Option<PathBuf>,
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Send frames without a prediction: every estimate takes the full path.
+    #[arg(long)]
+    pub no_prediction: bool,
+    /// Arguments passed on to the estimator started here (e.g. `--estimator-args=--no-guided`).
+    #[arg(long, allow_hyphen_values = true, value_delimiter = ' ')]
+    pub estimator_args: Vec<String>,
     /// An existing deployment to measure (`-e` to its router); default: a zenohd started here.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
+
+/// The prediction a rig sends: its true pose off by this rotation (about the camera's x axis)
+/// and translation (along x), about what a servo loop's prediction is off by after one motion
+/// with a 15 degree hand-eye rotation it does not know.
+const PREDICTION_ERROR_DEG: f64 = 1.0;
+const PREDICTION_ERROR_MM: f64 = 10.0;
 
 /// One rig's reference registration and its pre-encoded estimate request.
 struct Prepared {
@@ -87,8 +103,8 @@ struct Prepared {
 /// What one rig saw in one run.
 #[derive(Default)]
 struct RigRun {
-    /// Completion time and latency (ms) of each estimate.
-    done: Vec<(Instant, f64)>,
+    /// Completion time, latency (ms) and whether it was guided, of each estimate.
+    done: Vec<(Instant, f64, bool)>,
     busy: u64,
     errors: u64,
     no_reply: u64,
@@ -110,12 +126,17 @@ struct Run {
     errors: u64,
     no_reply: u64,
     latency_ms_median: f64,
+    /// Completed estimates the guided path produced.
+    guided: u64,
     /// Cores busy over the run: the whole machine, the estimator started here, this process.
     cpu: CpuUse,
 }
 
 enum Answer {
-    Estimate,
+    /// Whether the guided path produced it.
+    Estimate {
+        guided: bool,
+    },
     Busy,
     Error(String),
     NoReply,
@@ -124,7 +145,7 @@ enum Answer {
 pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.seconds > 0.0 && args.seconds.is_finite(), "--seconds must be positive");
     let most = *args.rigs.iter().max().ok_or_else(|| anyhow::anyhow!("--rigs is empty"))? as usize;
-    let rigs = (0..most).map(prepare).collect::<anyhow::Result<Vec<_>>>()?;
+    let rigs = (0..most).map(|i| prepare(i, !args.no_prediction)).collect::<anyhow::Result<Vec<_>>>()?;
 
     let mut children = Children::default();
     let (session, router) = if args.zenoh.connect.is_empty() {
@@ -136,6 +157,7 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
         if let Some(n) = args.opencv_threads {
             estimator.extend(["--opencv-threads".to_string(), n.to_string()]);
         }
+        estimator.extend(args.estimator_args.iter().filter(|a| !a.is_empty()).cloned());
         children.acr("estimator", &estimator, &router)?;
         let session = router.session().await?;
         wait_alive(&session, &mut children, AgentRole::Estimator, &AgentId::from_static(ESTIMATOR_ID)).await?;
@@ -151,20 +173,26 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
     };
     let estimator = match &router {
         Some(_) => format!(
-            "estimator started here: workers {} (0 = one per core), queue {}, OpenCV threads per request {}",
+            "estimator started here: workers {} (0 = one per core), queue {}, OpenCV threads per request {}{}",
             args.workers,
             args.queue,
-            args.opencv_threads.map(|n| n.to_string()).unwrap_or_else(|| "default (one per core)".into())
+            args.opencv_threads.map(|n| n.to_string()).unwrap_or_else(|| "default (one per core)".into()),
+            if args.estimator_args.is_empty() { String::new() } else { format!(", {}", args.estimator_args.join(" ")) }
         ),
         None => format!("estimator of the deployment at {}", args.zenoh.connect.join(",")),
     };
-    println!("rigs: {} cores on this machine; {estimator}", cores());
+    let requests = if args.no_prediction {
+        "requests without a prediction (full path)".to_string()
+    } else {
+        format!("requests with a prediction {PREDICTION_ERROR_DEG} deg / {PREDICTION_ERROR_MM} mm off the truth")
+    };
+    println!("rigs: {} cores on this machine; {estimator}; {requests}", cores());
 
     // Register every reference and check each rig's frame is estimated, before any timing.
     for (i, rig) in rigs.iter().enumerate() {
         register(&session, &rig.registration).await.map_err(|e| anyhow::anyhow!("rig {i}: {e}"))?;
         match ask(&session, rig.payload.clone()).await {
-            Answer::Estimate => {}
+            Answer::Estimate { .. } => {}
             Answer::Busy => anyhow::bail!("rig {i}: the idle estimator answered busy"),
             Answer::Error(e) => anyhow::bail!("rig {i}: its frame is not estimated: {e}"),
             Answer::NoReply => anyhow::bail!("rig {i}: no estimate within {REQUEST_TIMEOUT:?}"),
@@ -189,8 +217,17 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
     drop(children);
 
     println!(
-        "  {:>4} {:>9} {:>8} {:>9} {:>10} {:>6} {:>6} {:>11} {:>22}  per rig",
-        "rigs", "completed", "req/s", "vs 1 rig", "min share", "busy", "errors", "latency ms", "cores: all/estim./here"
+        "  {:>4} {:>9} {:>8} {:>9} {:>10} {:>6} {:>6} {:>11} {:>22} {:>7}  per rig",
+        "rigs",
+        "completed",
+        "req/s",
+        "vs 1 rig",
+        "min share",
+        "busy",
+        "errors",
+        "latency ms",
+        "cores: all/estim./here",
+        "guided"
     );
     let show = |c: Option<f64>| c.map(|c| format!("{c:.2}")).unwrap_or_else(|| "-".into());
     for r in &runs {
@@ -203,7 +240,7 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
             show(r.cpu.this_process_cores)
         );
         println!(
-            "  {:>4} {:>9} {:>8.2} {:>9} {:>10.2} {:>6} {:>6} {:>11.1} {cpu:>22}  {per_rig}",
+            "  {:>4} {:>9} {:>8.2} {:>9} {:>10.2} {:>6} {:>6} {:>11.1} {cpu:>22} {:>7}  {per_rig}",
             r.rigs,
             r.completed,
             r.requests_per_s,
@@ -211,7 +248,8 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
             r.min_share_over_mean,
             r.busy,
             r.errors + r.no_reply,
-            r.latency_ms_median
+            r.latency_ms_median,
+            r.guided
         );
     }
     println!("targets: with 2+ rigs at least 1.7x the single-rig throughput; min share at least 0.67 of the mean");
@@ -229,21 +267,34 @@ pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Rig `i`: its reference, one perturbation, one frame with depth.
-fn prepare(i: usize) -> anyhow::Result<Prepared> {
+/// Rig `i`: its reference, one perturbation, one frame with depth, and (`predict`) a prediction
+/// off the frame's true pose by [`PREDICTION_ERROR_DEG`] / [`PREDICTION_ERROR_MM`].
+fn prepare(i: usize, predict: bool) -> anyhow::Result<Prepared> {
     let config = RigConfig {
         scene: Scene::NAMES[i % Scene::NAMES.len()].to_string(),
         seed: SEED_BASE + i as u64,
         ..RigConfig::default()
     };
     let mut rig =
-        LocalRig::new(&RigId::new(format!("rig{i}"))?, config, PlatformLimits::default(), EstimatorConfig::default())?;
+        LocalRig::new(&RigId::new(format!("rig{i}"))?, config, PlatformLimits::default(), Pipeline::default())?;
     let reference = rig.frame(false)?;
+    let (hash, _) = rig.register(&reference).map_err(|e| anyhow::anyhow!("rig {i}: reference: {e}"))?;
     let moved = rig.move_hand(&acr_jobs::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?);
     anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "rig {i}: perturbation refused: {}", moved.reason);
     let frame = rig.frame(true)?;
-    let hash = reference_hash(&reference.intrinsics, &reference.rgb);
-    let request = EstimateRequest { v: PROTOCOL_VERSION, reference: hash.clone(), method: Method::Epnp, frame };
+    let prediction = match predict {
+        true => {
+            let truth = rig.truth().ok_or_else(|| anyhow::anyhow!("rig {i}: no truth"))?.ref_from_cur.to_isometry();
+            let off = Isometry3::new(
+                Vector3::new(PREDICTION_ERROR_MM * 1e-3, 0.0, 0.0),
+                Vector3::new(PREDICTION_ERROR_DEG.to_radians(), 0.0, 0.0),
+            );
+            Some(Prediction { reference: hash.clone(), ref_from_cur: Pose::from_isometry(&(truth * off)) })
+        }
+        false => None,
+    };
+    let request =
+        EstimateRequest { v: PROTOCOL_VERSION, reference: hash.clone(), method: Method::Epnp, frame, prediction };
     Ok(Prepared {
         registration: ReferenceRegistration {
             v: PROTOCOL_VERSION,
@@ -282,7 +333,7 @@ async fn ask(session: &Session, payload: ZBytes) -> Answer {
     let Ok(reply) = replies.recv_async().await else { return Answer::NoReply };
     match reply.result() {
         Ok(sample) => match decode::<Estimate>(&sample.payload().to_bytes()) {
-            Ok(_) => Answer::Estimate,
+            Ok(e) => Answer::Estimate { guided: e.path == Some(EstimatePath::Guided) },
             Err(e) => Answer::Error(format!("undecodable estimate: {e}")),
         },
         Err(err) => match decode::<EstimateError>(&err.payload().to_bytes()) {
@@ -335,6 +386,7 @@ async fn measure(session: &Session, rigs: &[Prepared], args: &RigsArgs) -> anyho
         errors: results.iter().map(|r| r.errors).sum(),
         no_reply: results.iter().map(|r| r.no_reply).sum(),
         latency_ms_median: median(results.iter().flat_map(|r| r.done.iter().map(|d| d.1)).collect()),
+        guided: results.iter().map(|r| r.done.iter().filter(|d| d.0 <= end && d.2).count() as u64).sum(),
         cpu: CpuUse { machine_busy_cores: None, child_cores: None, this_process_cores: None },
     })
 }
@@ -349,7 +401,7 @@ async fn client(session: Session, payload: ZBytes, deadline: Instant, budget: Ar
         }
         let sent = Instant::now();
         match ask(&session, payload.clone()).await {
-            Answer::Estimate => run.done.push((Instant::now(), sent.elapsed().as_secs_f64() * 1e3)),
+            Answer::Estimate { guided } => run.done.push((Instant::now(), sent.elapsed().as_secs_f64() * 1e3, guided)),
             Answer::Error(e) => {
                 run.errors += 1;
                 run.last_error = Some(e);

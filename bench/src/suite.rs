@@ -1,6 +1,9 @@
 //! `acr bench` (no subcommand): relocalization episodes in the sim for each strategy, with a table
-//! per strategy (iterations, final AFD, true final error, camera path, compute per iteration) and
-//! `--json`. Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot.
+//! per strategy (iterations, final AFD, true final error, camera path, compute per iteration and
+//! its split by stage over every estimate) and `--json`. Suites are built in (`standard`) or TOML
+//! files (docs/bench.md); `--out` adds a plot. `--estimator-profile` and `--no-guided` choose the
+//! lab estimator's pipeline (`--estimator-profile default --no-guided`: the pipeline before guided
+//! matching).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,9 +14,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::lab::{EpisodePlan, Lab, Perturbation};
 use crate::median;
-use acr_controller::{StopReason, StrategyConfig};
+use acr_controller::{IterationRecord, StopReason, StrategyConfig};
+use acr_estimator::{GuidedConfig, Pipeline, Profile};
 use acr_jobs::{write_json, HandEyeProfile, JobSettings, Watch};
 use acr_protocol::RigId;
+use acr_protocol::{EstimatePath, EstimatorProfile, StageTimings};
 use acr_record::report::{write_bench_plot, EpisodePoint};
 use acr_sim::args::RigArgs;
 
@@ -37,6 +42,17 @@ pub struct SuiteArgs {
     /// Write a comparison plot per strategy (bench_STRATEGY.png) into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The lab estimator's settings (`acr estimator --profile`).
+    #[arg(long, default_value_t = Profile::Auto)]
+    pub estimator_profile: Profile,
+    /// The lab estimator ignores predictions: every frame takes the full path.
+    #[arg(long)]
+    pub no_guided: bool,
+    /// Also run every scenario with the pipeline before guided matching (profile default,
+    /// guided matching off), right after the same scenario with the pipeline asked for, and
+    /// compare their compute.
+    #[arg(long)]
+    pub baseline: bool,
 }
 
 /// One scenario of a suite.
@@ -99,6 +115,8 @@ struct Episode {
     scene: String,
     seed: u64,
     strategy: String,
+    /// `estimator` (the pipeline asked for) or `baseline` (with `--baseline`).
+    estimator: &'static str,
     converged: bool,
     stop_reason: StopReason,
     iterations: u32,
@@ -108,6 +126,29 @@ struct Episode {
     path_length_mm: Option<f64>,
     path_length_deg: Option<f64>,
     compute_ms_per_iteration: Option<f64>,
+    /// Every estimate of the episode: the stage timings, the settings and path that produced it,
+    /// and whether its request carried a prediction.
+    estimates: Vec<EstimateTiming>,
+}
+
+#[derive(Clone, Serialize)]
+struct EstimateTiming {
+    timings: StageTimings,
+    profile: Option<EstimatorProfile>,
+    path: Option<EstimatePath>,
+    predicted: bool,
+}
+
+impl From<&IterationRecord> for EstimateTiming {
+    fn from(h: &IterationRecord) -> Self {
+        EstimateTiming { timings: h.timings, profile: h.profile, path: h.path, predicted: h.predicted }
+    }
+}
+
+/// One estimator pipeline of a run, with its lab.
+struct Arm {
+    name: &'static str,
+    lab: Lab,
 }
 
 pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
@@ -115,77 +156,133 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
         "standard" => standard_suite(),
         path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
     };
-    let lab = Lab::start().await?;
+    let pipeline = Pipeline {
+        profile: args.estimator_profile,
+        guided: GuidedConfig { enabled: !args.no_guided, ..GuidedConfig::default() },
+    };
+    println!(
+        "estimator: profile {}, guided matching {}{}",
+        args.estimator_profile,
+        if args.no_guided { "off (every frame the full path)" } else { "on" },
+        if args.baseline { "; side by side with the baseline (profile default, guided matching off)" } else { "" }
+    );
+    let mut arms = vec![Arm { name: ESTIMATOR, lab: Lab::with_pipeline(pipeline).await? }];
+    if args.baseline {
+        arms.push(Arm { name: BASELINE, lab: Lab::with_pipeline(Pipeline::full_default()).await? });
+    }
     let mut episodes = Vec::new();
-    let total = suite.len() * args.strategies.len();
+    let total = suite.len() * args.strategies.len() * arms.len();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
     for sc in &suite {
         for strategy in &args.strategies {
-            let rig = RigArgs {
-                scene: sc.scene.clone(),
-                seed: sc.seed,
-                no_noise: !sc.noise,
-                hand_eye_deg: sc.hand_eye_deg,
-                hand_eye_axis: sc.hand_eye_axis,
-                hand_eye_mm: sc.hand_eye_mm,
-                width: 640,
-                height: 480,
-            };
-            let job = JobSettings {
-                strategy: strategy.clone(),
-                config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
-                estimator_wait: ESTIMATOR_WAIT,
-                profile: HandEyeProfile::Ignore,
-            };
-            let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
-            bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
-            let watch = Watch::default();
-            let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
-            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, rig.config(0)?, &plan).await?;
-            bar.inc(1);
-            let r = &o.report;
-            let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
-            episodes.push(Episode {
-                scene: sc.scene.clone(),
-                seed: sc.seed,
-                strategy: strategy.clone(),
-                converged: r.converged,
-                stop_reason: r.stop_reason.clone(),
-                iterations: r.iterations,
-                final_afd_px: r.final_afd_px,
-                final_error_mm: r.final_error_mm,
-                final_error_deg: r.final_error_deg,
-                path_length_mm: o.path.map(|p| p.0),
-                path_length_deg: o.path.map(|p| p.1),
-                compute_ms_per_iteration: (!compute.is_empty())
-                    .then(|| compute.iter().sum::<f64>() / compute.len() as f64),
-            });
+            // The arms run each scenario one after the other, so they share the machine's load.
+            for arm in &arms {
+                bar.set_message(format!("{} seed {} {strategy} ({})", sc.scene, sc.seed, arm.name));
+                let id = RigId::new(format!("bench{}", episodes.len()))?;
+                episodes.push(episode(&arm.lab, arm.name, &id, sc, strategy, args).await?);
+                bar.inc(1);
+            }
         }
     }
     bar.finish_and_clear();
-    lab.close().await?;
+    for arm in arms {
+        arm.lab.close().await?;
+    }
+    let arms: Vec<&str> = if args.baseline { vec![ESTIMATOR, BASELINE] } else { vec![ESTIMATOR] };
     for strategy in &args.strategies {
-        let of_strategy: Vec<&Episode> = episodes.iter().filter(|e| &e.strategy == strategy).collect();
-        print_table(strategy, &of_strategy);
-        if let Some(dir) = &args.out {
-            let points: Vec<EpisodePoint> = of_strategy
-                .iter()
-                .map(|e| EpisodePoint {
-                    iterations: e.iterations,
-                    final_error_mm: e.final_error_mm,
-                    converged: e.converged,
-                })
-                .collect();
-            let path = dir.join(format!("bench_{strategy}.png"));
-            write_bench_plot(&path, strategy, &points)?;
-            println!("plot {}", path.display());
+        for arm in &arms {
+            let of: Vec<&Episode> =
+                episodes.iter().filter(|e| &e.strategy == strategy && e.estimator == *arm).collect();
+            let title = if args.baseline { format!("{strategy} ({arm})") } else { strategy.clone() };
+            print_table(&title, &of);
+            if let (Some(dir), true) = (&args.out, *arm == ESTIMATOR) {
+                let points: Vec<EpisodePoint> = of
+                    .iter()
+                    .map(|e| EpisodePoint {
+                        iterations: e.iterations,
+                        final_error_mm: e.final_error_mm,
+                        converged: e.converged,
+                    })
+                    .collect();
+                let path = dir.join(format!("bench_{strategy}.png"));
+                write_bench_plot(&path, strategy, &points)?;
+                println!("plot {}", path.display());
+            }
+        }
+        if args.baseline {
+            let compute = |arm: &str| {
+                median(
+                    episodes
+                        .iter()
+                        .filter(|e| &e.strategy == strategy && e.estimator == arm)
+                        .flat_map(|e| e.estimates.iter().map(|t| t.timings.total_ms))
+                        .collect(),
+                )
+            };
+            let (new, old) = (compute(ESTIMATOR), compute(BASELINE));
+            println!(
+                "\n{strategy}: estimator compute per estimate, median: {new:.1} ms against {old:.1} ms for the baseline = {:.2}x",
+                new / old
+            );
         }
     }
     if let Some(path) = &args.json {
         write_json(path, &serde_json::json!({ "episodes": episodes }))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The arm names in the tables and the JSON: the pipeline asked for, and the baseline.
+const ESTIMATOR: &str = "estimator";
+const BASELINE: &str = "baseline";
+
+async fn episode(
+    lab: &Lab,
+    arm: &'static str,
+    id: &RigId,
+    sc: &Scenario,
+    strategy: &str,
+    args: &SuiteArgs,
+) -> anyhow::Result<Episode> {
+    let rig = RigArgs {
+        scene: sc.scene.clone(),
+        seed: sc.seed,
+        no_noise: !sc.noise,
+        hand_eye_deg: sc.hand_eye_deg,
+        hand_eye_axis: sc.hand_eye_axis,
+        hand_eye_mm: sc.hand_eye_mm,
+        width: 640,
+        height: 480,
+    };
+    let job = JobSettings {
+        strategy: strategy.to_string(),
+        config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
+        estimator_wait: ESTIMATOR_WAIT,
+        profile: HandEyeProfile::Ignore,
+    };
+    let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
+    let watch = Watch::default();
+    let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
+    let o = lab.episode(id, rig.config(0)?, &plan).await?;
+    let r = &o.report;
+    let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
+    Ok(Episode {
+        scene: sc.scene.clone(),
+        seed: sc.seed,
+        strategy: strategy.to_string(),
+        estimator: arm,
+        converged: r.converged,
+        stop_reason: r.stop_reason.clone(),
+        iterations: r.iterations,
+        final_afd_px: r.final_afd_px,
+        final_error_mm: r.final_error_mm,
+        final_error_deg: r.final_error_deg,
+        path_length_mm: o.path.map(|p| p.0),
+        path_length_deg: o.path.map(|p| p.1),
+        compute_ms_per_iteration: (!compute.is_empty()).then(|| compute.iter().sum::<f64>() / compute.len() as f64),
+        estimates: r.history.iter().map(EstimateTiming::from).collect(),
+    })
 }
 
 fn max(v: &[f64]) -> f64 {
@@ -203,7 +300,7 @@ fn print_table(strategy: &str, eps: &[&Episode]) {
     let compute = col(&|e| e.compute_ms_per_iteration);
     let converged = eps.iter().filter(|e| e.converged).count();
     println!("\n{strategy}: {converged}/{} converged", eps.len());
-    println!("  {:<28} {:>10} {:>10}", "", "median", "max");
+    println!("  {:<36} {:>10} {:>10}", "", "median", "max");
     for (name, v) in [
         ("iterations", &iters),
         ("final AFD (px)", &afd),
@@ -211,8 +308,30 @@ fn print_table(strategy: &str, eps: &[&Episode]) {
         ("final error (deg)", &deg),
         ("camera path (mm)", &path_mm),
         ("camera path (deg)", &path_deg),
-        ("compute per iteration (ms)", &compute),
+        ("compute per iteration, episode mean (ms)", &compute),
     ] {
-        println!("  {name:<28} {:>10.3} {:>10.3}", median(v.clone()), max(v));
+        println!("  {name:<36} {:>10.3} {:>10.3}", median(v.clone()), max(v));
+    }
+    let all: Vec<&EstimateTiming> = eps.iter().flat_map(|e| e.estimates.iter()).collect();
+    let guided = all.iter().filter(|t| t.path == Some(EstimatePath::Guided)).count();
+    let predicted = all.iter().filter(|t| t.predicted).count();
+    println!(
+        "  every estimate ({}: {guided} guided, {} full; {predicted} with a prediction), per stage (ms):",
+        all.len(),
+        all.len() - guided
+    );
+    for (name, f) in STAGES {
+        let v: Vec<f64> = all.iter().map(|t| f(&t.timings)).collect();
+        println!("    {name:<34} {:>10.3} {:>10.3}", median(v.clone()), max(&v));
     }
 }
+
+/// The stages of [`StageTimings`], as printed.
+const STAGES: [(&str, fn(&StageTimings) -> f64); 6] = [
+    ("detect", |t| t.detect_ms),
+    ("match", |t| t.match_ms),
+    ("track (guided)", |t| t.track_ms),
+    ("solve", |t| t.solve_ms),
+    ("refine", |t| t.refine_ms),
+    ("total", |t| t.total_ms),
+];

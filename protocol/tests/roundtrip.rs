@@ -74,6 +74,30 @@ fn refusal_code() -> impl Strategy<Value = RefusalCode> {
     ])
 }
 
+fn code() -> impl Strategy<Value = EstimateErrorCode> {
+    prop::sample::select(vec![
+        EstimateErrorCode::TooFewFeatures,
+        EstimateErrorCode::TooFewMatches,
+        EstimateErrorCode::TooFewInliers,
+        EstimateErrorCode::NoDepth,
+        EstimateErrorCode::Degenerate,
+        EstimateErrorCode::UnknownReference,
+        EstimateErrorCode::InvalidFrame,
+        EstimateErrorCode::MissingIntrinsics,
+        EstimateErrorCode::Busy,
+        EstimateErrorCode::Internal,
+        EstimateErrorCode::PredictionMismatch,
+    ])
+}
+
+fn profile() -> impl Strategy<Value = EstimatorProfile> {
+    prop::sample::select(vec![EstimatorProfile::Default, EstimatorProfile::LowTexture, EstimatorProfile::Fast])
+}
+
+fn path() -> impl Strategy<Value = EstimatePath> {
+    prop::sample::select(vec![EstimatePath::Full, EstimatePath::Guided])
+}
+
 fn finite() -> impl Strategy<Value = f64> {
     -1e6f64..1e6
 }
@@ -148,33 +172,38 @@ proptest! {
     }
 
     #[test]
-    fn estimate_request_round_trips(f in frame(), hash in "[0-9a-f]{64}", m in method()) {
-        round_trip(&EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: m, frame: f });
+    fn estimate_request_round_trips(
+        f in frame(), hash in "[0-9a-f]{64}", m in method(), predicted in prop::option::of(pose()),
+    ) {
+        let prediction = predicted.map(|ref_from_cur| Prediction { reference: hash.clone(), ref_from_cur });
+        round_trip(&EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: m, frame: f, prediction });
     }
 
     #[test]
     fn estimate_round_trips(
         p in pose(), m in method(), seq in any::<u64>(), after in any::<u64>(), metric in any::<bool>(),
         counts in (any::<u32>(), any::<u32>()), nums in prop::array::uniform4(finite()),
-        t in prop::array::uniform5(finite()),
+        t in prop::array::uniform6(finite()), profile in prop::option::of(profile()),
+        path in prop::option::of(path()), failed in prop::collection::vec((profile(), path(), code(), ".{0,40}"), 0..3),
     ) {
+        let failed_attempts = failed
+            .into_iter()
+            .map(|(profile, path, code, message)| FailedAttempt { profile, path, code, message })
+            .collect();
         round_trip(&Estimate {
             v: PROTOCOL_VERSION, reference: "ab".repeat(32), method: m, frame_seq: seq, after_motion: after,
             ref_from_cur: p, metric, matches: counts.0, inliers: counts.1, inlier_ratio: nums[0],
             reprojection_rms_px: nums[1], afd_px: nums[2],
-            timings: StageTimings { detect_ms: t[0], match_ms: t[1], solve_ms: t[2], refine_ms: t[3], total_ms: t[4] },
+            timings: StageTimings {
+                detect_ms: t[0], match_ms: t[1], solve_ms: t[2], refine_ms: t[3], total_ms: t[4], track_ms: t[5],
+            },
+            profile, path, failed_attempts,
         });
     }
 
     #[test]
     fn estimate_error_round_trips(
-        code in prop::sample::select(vec![
-            EstimateErrorCode::TooFewFeatures, EstimateErrorCode::TooFewMatches, EstimateErrorCode::TooFewInliers,
-            EstimateErrorCode::NoDepth, EstimateErrorCode::Degenerate, EstimateErrorCode::UnknownReference,
-            EstimateErrorCode::InvalidFrame, EstimateErrorCode::MissingIntrinsics, EstimateErrorCode::Busy,
-            EstimateErrorCode::Internal,
-        ]),
-        message in ".{0,60}", required in any::<Option<u32>>(), found in any::<Option<u32>>(),
+        code in code(), message in ".{0,60}", required in any::<Option<u32>>(), found in any::<Option<u32>>(),
     ) {
         round_trip(&EstimateError { v: PROTOCOL_VERSION, code, message, required, found });
     }

@@ -216,3 +216,154 @@ fn keys_build_and_parse_back() {
     assert!(keys::Key::parse("acr/v2/estimator/estimate").is_err());
     assert!(keys::estimator_reference("abc").is_err());
 }
+
+/// EstimateRequest and Estimate as peers written before predictions, profiles and guided
+/// matching encode them (docs/protocol.md, "Added within 1"): the fields they lack decode as
+/// absent, and what a newer peer adds is ignored by them.
+mod older_peers {
+    use super::*;
+
+    #[derive(serde::Serialize, serde::Deserialize)]
+    struct OldEstimateRequest {
+        v: u16,
+        reference: String,
+        method: Method,
+        frame: Frame,
+    }
+
+    #[derive(serde::Serialize, serde::Deserialize, Debug, PartialEq)]
+    struct OldTimings {
+        detect_ms: f64,
+        match_ms: f64,
+        solve_ms: f64,
+        refine_ms: f64,
+        total_ms: f64,
+    }
+
+    #[derive(serde::Serialize, serde::Deserialize)]
+    struct OldEstimate {
+        v: u16,
+        reference: String,
+        method: Method,
+        frame_seq: u64,
+        after_motion: u64,
+        ref_from_cur: Pose,
+        metric: bool,
+        matches: u32,
+        inliers: u32,
+        inlier_ratio: f64,
+        reprojection_rms_px: f64,
+        afd_px: f64,
+        timings: OldTimings,
+    }
+
+    fn cbor(value: &impl serde::Serialize) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        ciborium::into_writer(value, &mut bytes).unwrap();
+        bytes
+    }
+
+    fn estimate() -> Estimate {
+        Estimate {
+            v: PROTOCOL_VERSION,
+            reference: "ab".repeat(32),
+            method: Method::Epnp,
+            frame_seq: 4,
+            after_motion: 3,
+            ref_from_cur: Pose { translation: [0.01, 0.0, -0.02], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+            metric: true,
+            matches: 300,
+            inliers: 280,
+            inlier_ratio: 280.0 / 300.0,
+            reprojection_rms_px: 0.4,
+            afd_px: 1.5,
+            timings: StageTimings {
+                detect_ms: 1.0,
+                match_ms: 2.0,
+                solve_ms: 3.0,
+                refine_ms: 4.0,
+                total_ms: 12.0,
+                track_ms: 1.5,
+            },
+            profile: Some(EstimatorProfile::Default),
+            path: Some(EstimatePath::Guided),
+            failed_attempts: vec![FailedAttempt {
+                profile: EstimatorProfile::Default,
+                path: EstimatePath::Full,
+                code: EstimateErrorCode::TooFewInliers,
+                message: "inliers: found 3, need at least 20".into(),
+            }],
+        }
+    }
+
+    #[test]
+    fn an_old_request_decodes_without_a_prediction() {
+        let old = OldEstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: "ab".repeat(32),
+            method: Method::Epnp,
+            frame: small_frame(),
+        };
+        let new = decode::<EstimateRequest>(&cbor(&old)).unwrap();
+        assert_eq!(new.prediction, None);
+        assert_eq!(new.frame, small_frame());
+    }
+
+    #[test]
+    fn an_old_estimate_decodes_without_profile_path_or_tracking_time() {
+        let e = estimate();
+        let old = OldEstimate {
+            v: e.v,
+            reference: e.reference.clone(),
+            method: e.method,
+            frame_seq: e.frame_seq,
+            after_motion: e.after_motion,
+            ref_from_cur: e.ref_from_cur,
+            metric: e.metric,
+            matches: e.matches,
+            inliers: e.inliers,
+            inlier_ratio: e.inlier_ratio,
+            reprojection_rms_px: e.reprojection_rms_px,
+            afd_px: e.afd_px,
+            timings: OldTimings { detect_ms: 1.0, match_ms: 2.0, solve_ms: 3.0, refine_ms: 4.0, total_ms: 12.0 },
+        };
+        let new = decode::<Estimate>(&cbor(&old)).unwrap();
+        assert_eq!((new.profile, new.path, new.timings.track_ms), (None, None, 0.0));
+        assert!(new.failed_attempts.is_empty());
+        assert_eq!(new.ref_from_cur, e.ref_from_cur);
+    }
+
+    #[test]
+    fn new_messages_decode_in_an_old_peer() {
+        let prediction = Prediction { reference: "ab".repeat(32), ref_from_cur: Pose::IDENTITY };
+        let bytes = encode(&EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: "ab".repeat(32),
+            method: Method::Homography,
+            frame: small_frame(),
+            prediction: Some(prediction),
+        });
+        let request: OldEstimateRequest = ciborium::from_reader(bytes.as_slice()).unwrap();
+        assert_eq!((request.reference, request.method), ("ab".repeat(32), Method::Homography));
+        let old: OldEstimate = ciborium::from_reader(encode(&estimate()).as_slice()).unwrap();
+        assert_eq!(
+            old.timings,
+            OldTimings { detect_ms: 1.0, match_ms: 2.0, solve_ms: 3.0, refine_ms: 4.0, total_ms: 12.0 }
+        );
+        assert_eq!(old.inliers, 280);
+    }
+
+    #[test]
+    fn a_prediction_must_be_a_valid_pose() {
+        let mut prediction = Prediction { reference: "ab".repeat(32), ref_from_cur: Pose::IDENTITY };
+        prediction.ref_from_cur.rotation_xyzw = [0.0, 0.0, 0.0, 2.0];
+        let request = EstimateRequest {
+            v: PROTOCOL_VERSION,
+            reference: "ab".repeat(32),
+            method: Method::Epnp,
+            frame: small_frame(),
+            prediction: Some(prediction),
+        };
+        assert_eq!(invalid(&request), ValidationError::NonUnitQuaternion { norm: 2.0 });
+    }
+}

@@ -5,7 +5,7 @@
 use acr_controller::{EstimateFailure, IoError, RigIo};
 use acr_protocol::{
     keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Method, MotionCommand, MotionResult, Pose,
-    RgbImage, RigId, PROTOCOL_VERSION,
+    Prediction, RgbImage, RigId, PROTOCOL_VERSION,
 };
 
 use crate::{Recorder, Role};
@@ -47,10 +47,16 @@ impl<I: RigIo + Send> RigIo for Tap<I> {
         Ok(frame)
     }
 
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
         // The request is the frame just recorded plus the reference hash and the method, which the
-        // reply repeats: it is not recorded a second time.
-        let answer = self.inner.estimate(frame, method).await;
+        // reply repeats, and the prediction, which the previous estimate and the motion recorded
+        // since give again: it is not recorded a second time.
+        let answer = self.inner.estimate(frame, method, prediction).await;
         match &answer {
             Ok(estimate) => self.record(keys::estimator_estimate(), Role::Reply, estimate),
             Err(EstimateFailure::Estimator(error)) => self.record(keys::estimator_estimate(), Role::Error, error),

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use acr_estimator::io::{load_depth, load_rgb};
-use acr_estimator::{estimate, EstimatorConfig, ReferenceFeatures};
+use acr_estimator::pipeline::estimate;
+use acr_estimator::{GuidedConfig, Pipeline, Profile, Reference};
 use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
 use anyhow::{bail, Context};
 use serde_json::json;
@@ -39,9 +40,10 @@ pub struct EstimateArgs {
     /// epnp, five-point or homography.
     #[arg(long, default_value = "epnp")]
     pub method: Method,
-    /// ORB instead of SIFT (about a tenth of the time, somewhat less accurate).
-    #[arg(long)]
-    pub fast: bool,
+    /// Estimator settings: default (SIFT), low-texture, fast (ORB, about a tenth of the time,
+    /// somewhat less accurate) or auto (default, then low-texture when it finds too little).
+    #[arg(long, default_value_t = Profile::Auto)]
+    pub profile: Profile,
 }
 
 fn camera(k: [f64; 4], width: u32, height: u32, distortion: &[f64]) -> Intrinsics {
@@ -64,13 +66,14 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
     if !args.depth.is_empty() && args.depth.len() != args.rgb.len() {
         bail!("give one --depth per --rgb or none ({} rgb, {} depth)", args.rgb.len(), args.depth.len());
     }
-    let config = if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() };
+    // Frames here come without a prediction: every one takes the full path.
+    let pipeline = Pipeline { profile: args.profile, guided: GuidedConfig::default() };
     let reference_rgb = load_rgb(&args.reference).with_context(|| format!("reference {}", args.reference.display()))?;
     let reference_k = match args.reference_intrinsics {
         Some(k) => camera(k, reference_rgb.width, reference_rgb.height, &args.reference_distortion),
         None => camera(args.intrinsics, reference_rgb.width, reference_rgb.height, &args.distortion),
     };
-    let reference = ReferenceFeatures::compute(&config, &reference_k, &reference_rgb)
+    let (reference, _) = Reference::register(&pipeline, &reference_k, &reference_rgb)
         .map_err(|e| anyhow::anyhow!("reference {}: {e}", args.reference.display()))?;
 
     let mut failed = false;
@@ -90,10 +93,13 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
             rgb,
             depth,
         };
-        let line = match estimate(&config, &reference, &frame, args.method) {
+        let line = match estimate(&pipeline, &reference, &frame, args.method, None) {
             Ok(e) => json!({
                 "ok": true,
                 "rgb": path_str(rgb_path),
+                "profile": e.profile,
+                "path": e.path,
+                "failed_attempts": e.failed_attempts,
                 "ref_from_cur": { "translation": e.ref_from_cur.translation, "rotation_xyzw": e.ref_from_cur.rotation_xyzw },
                 "metric": e.metric,
                 "inliers": e.inliers,

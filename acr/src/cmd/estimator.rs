@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use acr_estimator::agent::{serve, AgentConfig};
-use acr_estimator::EstimatorConfig;
+use acr_estimator::{GuidedConfig, Pipeline, Profile};
 use acr_net::ZenohArgs;
 use acr_protocol::AgentId;
 use clap::Args;
@@ -27,9 +27,14 @@ pub struct EstimatorArgs {
     /// (docs/bench.md, `acr bench rigs`); the default gives one rig the shortest iterations.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
     pub opencv_threads: Option<u32>,
-    /// ORB instead of SIFT: the documented fast setting.
+    /// Estimator settings: default (SIFT), low-texture, fast (ORB) or auto (default, then
+    /// low-texture for a frame where it finds too little).
+    #[arg(long, default_value_t = Profile::Auto)]
+    pub profile: Profile,
+    /// Ignore requests' predictions: every frame takes the full path (the pipeline before guided
+    /// matching, for comparisons).
     #[arg(long)]
-    pub fast: bool,
+    pub no_guided: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -41,7 +46,10 @@ pub async fn run(args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
         queue: args.queue,
         cache_capacity: args.cache,
         opencv_threads: args.opencv_threads.map(|n| n as usize),
-        estimator: if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() },
+        pipeline: Pipeline {
+            profile: args.profile,
+            guided: GuidedConfig { enabled: !args.no_guided, ..GuidedConfig::default() },
+        },
     };
     let session = args.zenoh.open().await?;
     super::serve_until_signal(session.clone(), serve(&session, config)).await

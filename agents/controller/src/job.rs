@@ -6,9 +6,11 @@ use std::future::Future;
 use std::time::Duration;
 
 use acr_protocol::{
-    now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Message, Method,
-    MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, RigId, StageTimings, PROTOCOL_VERSION,
+    now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimatePath, EstimatorProfile, Frame,
+    JobState, Message, Method, MotionCommand, MotionOutcome, MotionResult, Pose, Prediction, RefusalCode, RigId,
+    StageTimings, PROTOCOL_VERSION,
 };
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use tracing::{info, warn};
@@ -47,11 +49,13 @@ pub enum EstimateFailure {
 pub trait RigIo {
     /// A frame taken after motion `after_motion` was acknowledged (0 = before any motion).
     fn capture(&mut self, after_motion: u64) -> impl Future<Output = Result<Frame, IoError>> + Send;
-    /// The pose of `frame` relative to the job's reference, by `method`.
+    /// The pose of `frame` relative to the job's reference, by `method`; `prediction`, where the
+    /// job expects the frame to be, goes to the estimator as a hint (guided matching).
     fn estimate(
         &mut self,
         frame: &Frame,
         method: Method,
+        prediction: Option<&Prediction>,
     ) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
     /// Send a hand motion and wait for the platform's answer (after it settled).
     fn execute(&mut self, command: MotionCommand) -> impl Future<Output = Result<MotionResult, IoError>> + Send;
@@ -73,11 +77,15 @@ pub struct JobConfig {
     pub max_retries: u32,
     /// Pause before a retry, so a `Busy` estimator is not hammered.
     pub retry_delay_ms: u64,
+    /// Send the estimator a prediction of each frame after a motion: the last metric estimate
+    /// composed with the motion through the strategy's hand-eye guess (guided matching). Only a
+    /// hint: the estimator checks what it finds, and the strategy sees only estimates.
+    pub predict: bool,
 }
 
 impl Default for JobConfig {
     fn default() -> Self {
-        JobConfig { after_motion: 0, first_motion_id: 1, max_retries: 4, retry_delay_ms: 200 }
+        JobConfig { after_motion: 0, first_motion_id: 1, max_retries: 4, retry_delay_ms: 200, predict: true }
     }
 }
 
@@ -107,6 +115,14 @@ pub struct IterationRecord {
     pub motion_angle_deg: Option<f64>,
     pub motion_length_mm: Option<f64>,
     pub timings: StageTimings,
+    /// The estimator settings and path that produced the estimate (absent from older estimators).
+    #[serde(default)]
+    pub profile: Option<EstimatorProfile>,
+    #[serde(default)]
+    pub path: Option<EstimatePath>,
+    /// Whether the request carried a prediction.
+    #[serde(default)]
+    pub predicted: bool,
     /// Ground truth at this frame, filled by callers that know it (simulated rigs).
     pub true_error_mm: Option<f64>,
     pub true_error_deg: Option<f64>,
@@ -161,6 +177,8 @@ struct Job<'a, I> {
     last_estimate: Option<Pose>,
     bounds: Option<(f64, f64)>,
     last_motion: Option<Pose>,
+    /// The hint for the next frame's estimate (after the motion it assumes was acknowledged).
+    prediction: Option<Prediction>,
 }
 
 impl<'a, I: RigIo> Job<'a, I> {
@@ -179,6 +197,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             last_estimate: None,
             bounds: None,
             last_motion: None,
+            prediction: None,
         }
     }
 
@@ -210,8 +229,15 @@ impl<'a, I: RigIo> Job<'a, I> {
                         hand_motion: Pose::from_isometry(&hand_motion),
                     };
                     self.last_motion = Some(command.hand_motion);
+                    let command_motion = command.hand_motion;
+                    self.prediction = None;
                     if let Err(reason) = self.execute(command).await {
                         return (false, reason);
+                    }
+                    if self.cfg.predict {
+                        // From the motion as sent, so that a recording of the job reproduces it.
+                        let sent = command_motion.to_isometry();
+                        self.prediction = predict(&estimate, &sent, &strategy.hand_from_camera_guess());
                     }
                 }
             }
@@ -247,7 +273,8 @@ impl<'a, I: RigIo> Job<'a, I> {
             }
             self.last_frame_seq = Some(frame.seq);
             self.status(JobState::Estimating, format!("estimating frame {} ({})", frame.seq, method.as_str())).await;
-            match self.io.estimate(&frame, method).await {
+            let prediction = self.prediction.clone().filter(|_| method != Method::FivePoint);
+            match self.io.estimate(&frame, method, prediction.as_ref()).await {
                 Ok(estimate) => match check_estimate(&frame, method, &estimate) {
                     Ok(()) => return Ok(estimate),
                     Err(e) => last_error = e,
@@ -339,6 +366,9 @@ impl<'a, I: RigIo> Job<'a, I> {
             motion_angle_deg: motion.map(|m| m.rotation.angle().to_degrees()),
             motion_length_mm: motion.map(|m| m.translation.vector.norm() * 1e3),
             timings: e.timings,
+            profile: e.profile,
+            path: e.path,
+            predicted: self.prediction.is_some() && e.method != Method::FivePoint,
             true_error_mm: None,
             true_error_deg: None,
         };
@@ -395,6 +425,23 @@ impl<'a, I: RigIo> Job<'a, I> {
             true_hand_from_camera: None,
         }
     }
+}
+
+/// Where the camera should be after `hand_motion` (`before_from_after`, hand frame), seen from
+/// the reference: `ref_from_cur · X⁻¹ M X` with `X = hand_from_camera`, since the camera moves by
+/// `X⁻¹ M X`. `None` for a non-metric estimate (a unit translation predicts nothing).
+pub fn predict(
+    estimate: &Estimate,
+    hand_motion: &Isometry3<f64>,
+    hand_from_camera: &Isometry3<f64>,
+) -> Option<Prediction> {
+    if !estimate.metric {
+        return None;
+    }
+    let camera_motion = hand_from_camera.inverse() * hand_motion * hand_from_camera;
+    let predicted = Pose::from_isometry(&(estimate.ref_from_cur.to_isometry() * camera_motion));
+    predicted.validate().ok()?;
+    Some(Prediction { reference: estimate.reference.clone(), ref_from_cur: predicted })
 }
 
 /// An estimate is usable when it is valid, by the method asked for, and of exactly this frame.

@@ -4,7 +4,8 @@
 
 use acr_protocol::{
     now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Method,
-    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, RigId, StageTimings, PROTOCOL_VERSION,
+    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, Prediction, RgbImage, RigId, StageTimings,
+    PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -290,7 +291,13 @@ impl RigIo for ModelRig {
     }
 
     /// Only the latest frame can be estimated: the model knows the present pose, not the past.
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+    /// The model estimates from geometry: a prediction changes nothing.
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        _prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
         if frame.seq != self.seq || frame.after_motion != self.last_motion {
             let message = format!("the model estimates only its latest frame {}", self.seq);
             return Err(EstimateFailure::Estimator(EstimateError::new(EstimateErrorCode::InvalidFrame, message)));
@@ -310,6 +317,9 @@ impl RigIo for ModelRig {
             reprojection_rms_px: 0.0,
             afd_px: obs.afd_px,
             timings: StageTimings::default(),
+            profile: None,
+            path: None,
+            failed_attempts: Vec::new(),
         })
     }
 

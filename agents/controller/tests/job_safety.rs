@@ -10,7 +10,7 @@ use acr_controller::{
 };
 use acr_protocol::{
     ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Method, MotionCommand,
-    MotionOutcome, MotionResult,
+    MotionOutcome, MotionResult, Prediction,
 };
 
 fn rig_id() -> acr_protocol::RigId {
@@ -74,12 +74,17 @@ impl RigIo for FaultyRig {
         Ok(frame)
     }
 
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
         self.fresh_estimate_pending = false;
         if let Some(e) = self.faults.always_fail.clone().or_else(|| self.faults.estimate_errors.pop_front()) {
             return Err(e);
         }
-        let mut estimate = self.inner.estimate(frame, method).await?;
+        let mut estimate = self.inner.estimate(frame, method, prediction).await?;
         if self.faults.stale_estimates > 0 {
             self.faults.stale_estimates -= 1;
             estimate.after_motion += 1;

@@ -1,6 +1,9 @@
 //! Per-stage and end-to-end timings on TUM fr1_desk 0->4 (TUM RGB-D benchmark, Sturm et al.,
-//! IROS 2012, CC BY) at 640x480 and upscaled to 1280x720, for SIFT (default) and ORB (fast);
-//! and brute force against FLANN matching of N x N SIFT-like descriptors, side by side.
+//! IROS 2012, CC BY) at 640x480 and upscaled to 1280x720, for SIFT (default) and ORB (fast: the
+//! speed claim of `EstimatorConfig::fast` is measured here, not in a test); brute force against
+//! FLANN matching of N x N SIFT-like descriptors, side by side; and on a simulator frame near its
+//! reference (as in a job's later iterations), the full path against guided matching, with the
+//! reference's k-d trees built per call (the pipeline before) and cached.
 
 use std::path::Path;
 
@@ -9,9 +12,13 @@ use acr_estimator::features::detect;
 use acr_estimator::geometry::{solve_pnp, PnpSettings};
 use acr_estimator::io::{load_depth, load_rgb, resize_depth, resize_rgb};
 use acr_estimator::matching::{descriptor_pair, match_descriptors};
-use acr_estimator::{estimate, estimate_with_inliers, EstimatorConfig, ReferenceFeatures};
-use acr_protocol::{Frame, Intrinsics, Method, PROTOCOL_VERSION};
+use acr_estimator::{
+    estimate, estimate_with_inliers, pipeline, EstimatorConfig, Pipeline, Reference, ReferenceFeatures,
+};
+use acr_protocol::{EstimatePath, Frame, Intrinsics, Method, Pose, Prediction, PROTOCOL_VERSION};
+use acr_sim::{Rig, RigConfig};
 use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{Isometry3, Vector3};
 
 const DATA: &str = "../../../shared/data/tum/fr1_desk";
 const REFERENCE: &str = "rgb/1305031453.359684.png";
@@ -98,5 +105,44 @@ fn matchers(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench, matchers);
+/// A desk frame after a 1 degree / 10 mm hand motion, with a prediction 0.5 degree / 5 mm off its
+/// true pose: the full path (the profile's settings, no prediction) against the guided path.
+fn sim_paths(c: &mut Criterion) {
+    let mut rig = Rig::new(RigConfig { scene: "desk".into(), seed: 3, ..RigConfig::default() }).expect("rig");
+    let world_from_ref = rig.world_from_camera();
+    let (reference_rgb, _) = rig.capture(false);
+    rig.execute(&Isometry3::new(Vector3::new(0.006, -0.004, 0.005), Vector3::new(0.01, 0.012, -0.004)));
+    let (rgb, depth) = rig.capture(true);
+    let truth = world_from_ref.inverse() * rig.world_from_camera();
+    let k = rig.intrinsics().clone();
+    let frame = Frame {
+        v: PROTOCOL_VERSION,
+        rig: acr_protocol::RigId::from_static("bench"),
+        seq: 2,
+        stamp_ns: 0,
+        after_motion: 1,
+        intrinsics: k.clone(),
+        rgb,
+        depth,
+    };
+    let default = Pipeline::default();
+    let (reference, _) = Reference::register(&default, &k, &reference_rgb).expect("reference");
+    let off = Isometry3::new(Vector3::new(0.004, -0.003, 0.0), Vector3::new(0.004, 0.007, 0.0));
+    let hint = Prediction { reference: reference.hash.clone(), ref_from_cur: Pose::from_isometry(&(truth * off)) };
+    let guided = pipeline::estimate(&default, &reference, &frame, Method::Epnp, Some(&hint)).expect("guided");
+    assert_eq!(guided.path, Some(EstimatePath::Guided), "{:?}", guided.failed_attempts);
+    let config = EstimatorConfig::default();
+    let features = ReferenceFeatures::compute(&config, &k, &reference_rgb).expect("features");
+    c.bench_function("sim desk/full, trees per call (the pipeline before)", |b| {
+        b.iter(|| estimate(&config, &features, &frame, Method::Epnp).expect("estimate"))
+    });
+    c.bench_function("sim desk/full, cached trees", |b| {
+        b.iter(|| pipeline::estimate(&default, &reference, &frame, Method::Epnp, None).expect("estimate"))
+    });
+    c.bench_function("sim desk/guided", |b| {
+        b.iter(|| pipeline::estimate(&default, &reference, &frame, Method::Epnp, Some(&hint)).expect("estimate"))
+    });
+}
+
+criterion_group!(benches, bench, matchers, sim_paths);
 criterion_main!(benches);

@@ -1,7 +1,8 @@
 //! The estimator agent: serves reference registration (`estimator/reference/{hash}`) and
-//! estimates (`estimator/estimate`) for every rig, on a pool of worker threads sized to the cores
-//! behind a bounded queue. A full queue answers `Busy` at once; an unknown reference answers
-//! `UnknownReference` (after a restart) so the controller registers again.
+//! estimates (`estimator/estimate`, [`crate::pipeline::estimate`]: guided when the request has a
+//! prediction, the profile's settings otherwise) for every rig, on a pool of worker threads sized
+//! to the cores behind a bounded queue. A full queue answers `Busy` at once; an unknown reference
+//! answers `UnknownReference` (after a restart) so the controller registers again.
 
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -16,7 +17,8 @@ use tracing::{info, warn};
 use zenoh::query::Query;
 use zenoh::Wait;
 
-use crate::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
+use crate::pipeline::estimate;
+use crate::{Pipeline, Reference, ReferenceCache};
 
 /// Agent settings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -35,7 +37,8 @@ pub struct AgentConfig {
     /// on its own worker's thread: the most requests per second when several rigs share it
     /// (docs/bench.md, `acr bench rigs`).
     pub opencv_threads: Option<usize>,
-    pub estimator: EstimatorConfig,
+    /// Profile and guided matching (`--profile`, `--no-guided`).
+    pub pipeline: Pipeline,
 }
 
 impl Default for AgentConfig {
@@ -46,7 +49,7 @@ impl Default for AgentConfig {
             queue: 8,
             cache_capacity: 64,
             opencv_threads: None,
-            estimator: EstimatorConfig::default(),
+            pipeline: Pipeline::default(),
         }
     }
 }
@@ -58,7 +61,7 @@ enum Job {
 
 /// Serve until the session closes.
 pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Result<()> {
-    config.estimator.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
+    config.pipeline.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
     let workers = match config.workers {
         0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         n => n,
@@ -68,7 +71,7 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
         opencv::core::set_num_threads(i32::try_from(n)?)?;
     }
     let cache = Arc::new(ReferenceCache::new(config.cache_capacity));
-    let estimator = Arc::new(config.estimator.clone());
+    let estimator = Arc::new(config.pipeline.clone());
     let (tx, rx) = sync_channel::<Job>(config.queue);
     let rx = Arc::new(Mutex::new(rx));
     let handles: Vec<_> = (0..workers)
@@ -84,7 +87,8 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_net::declare_alive(session, acr_protocol::keys::AgentRole::Estimator, &config.id).await?;
     let opencv_threads = opencv::core::get_num_threads()?;
-    info!(id = %config.id, workers, queue = config.queue, opencv_threads, "estimator serving");
+    let (profile, guided) = (config.pipeline.profile, config.pipeline.guided.enabled);
+    info!(id = %config.id, workers, queue = config.queue, opencv_threads, %profile, guided, "estimator serving");
     loop {
         let job = tokio::select! {
             q = references.recv_async() => match q {
@@ -148,7 +152,7 @@ fn submit(tx: &SyncSender<Job>, job: Job) {
     }
 }
 
-fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorConfig) {
+fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, pipeline: &Pipeline) {
     loop {
         let job = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
             Ok(job) => job,
@@ -157,21 +161,18 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
         match job {
             Job::Register(query, reg) => {
                 let answer = match cache.get(&reg.hash) {
-                    Some(f) => Ok(f),
-                    None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
-                        let f = Arc::new(f);
-                        cache.insert(f.clone());
-                        f
+                    Some(r) => Ok(r),
+                    None => Reference::register(pipeline, &reg.intrinsics, &reg.image).map(|(r, _)| {
+                        let r = Arc::new(r);
+                        cache.insert(r.clone());
+                        r
                     }),
                 };
                 match answer {
-                    Ok(f) => {
-                        info!(hash = %reg.hash, features = f.features.len(), "reference registered");
-                        let msg = ReferenceRegistered {
-                            v: PROTOCOL_VERSION,
-                            hash: reg.hash,
-                            features: f.features.len() as u32,
-                        };
+                    Ok(r) => {
+                        info!(hash = %reg.hash, features = r.keypoints, "reference registered");
+                        let msg =
+                            ReferenceRegistered { v: PROTOCOL_VERSION, hash: reg.hash, features: r.keypoints as u32 };
                         reply_ok(&query, &msg);
                     }
                     Err(e) => reply_err(&query, &e),
@@ -179,7 +180,7 @@ fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorC
             }
             Job::Estimate(query, req) => {
                 let answer = match cache.get(&req.reference) {
-                    Some(reference) => estimate(config, &reference, &req.frame, req.method),
+                    Some(reference) => estimate(pipeline, &reference, &req.frame, req.method, req.prediction.as_ref()),
                     None => Err(EstimateError::new(
                         EstimateErrorCode::UnknownReference,
                         format!("reference {} is not registered here; register it again", req.reference),

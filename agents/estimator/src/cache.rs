@@ -1,15 +1,16 @@
-//! A bounded, thread-safe cache of reference features keyed by the reference hash, evicting the
-//! least recently used entry when full. Estimator workers share it behind one `Arc`.
+//! A bounded, thread-safe cache of registered references ([`Reference`]: features, k-d trees,
+//! guided-matching pyramid) keyed by the reference hash, evicting the least recently used entry
+//! when full. Estimator workers share it behind one `Arc`.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use crate::features::ReferenceFeatures;
+use crate::reference::Reference;
 
 #[derive(Debug)]
 struct Entry {
     last_used: u64,
-    features: Arc<ReferenceFeatures>,
+    reference: Arc<Reference>,
 }
 
 #[derive(Debug, Default)]
@@ -18,7 +19,7 @@ struct Inner {
     entries: HashMap<String, Entry>,
 }
 
-/// LRU cache of `Arc<ReferenceFeatures>` holding at most `capacity` references.
+/// LRU cache of `Arc<Reference>` holding at most `capacity` references.
 #[derive(Debug)]
 pub struct ReferenceCache {
     capacity: usize,
@@ -41,32 +42,32 @@ impl ReferenceCache {
         self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
-    /// The features for `hash`, marking them most recently used.
-    pub fn get(&self, hash: &str) -> Option<Arc<ReferenceFeatures>> {
+    /// The reference `hash`, marking it most recently used.
+    pub fn get(&self, hash: &str) -> Option<Arc<Reference>> {
         let mut inner = self.lock();
         inner.clock += 1;
         let now = inner.clock;
         inner.entries.get_mut(hash).map(|e| {
             e.last_used = now;
-            Arc::clone(&e.features)
+            Arc::clone(&e.reference)
         })
     }
 
-    /// Inserts (or replaces) features under their own hash, evicting the least recently used
+    /// Inserts (or replaces) a reference under its own hash, evicting the least recently used
     /// entry if the cache is full. Returns the hash evicted, if any.
-    pub fn insert(&self, features: Arc<ReferenceFeatures>) -> Option<String> {
+    pub fn insert(&self, reference: Arc<Reference>) -> Option<String> {
         let mut inner = self.lock();
         inner.clock += 1;
         let now = inner.clock;
         let mut evicted = None;
-        if !inner.entries.contains_key(&features.hash) && inner.entries.len() >= self.capacity {
+        if !inner.entries.contains_key(&reference.hash) && inner.entries.len() >= self.capacity {
             let oldest = inner.entries.iter().min_by_key(|(_, e)| e.last_used).map(|(k, _)| k.clone());
             if let Some(key) = oldest {
                 inner.entries.remove(&key);
                 evicted = Some(key);
             }
         }
-        inner.entries.insert(features.hash.clone(), Entry { last_used: now, features });
+        inner.entries.insert(reference.hash.clone(), Entry { last_used: now, reference });
         evicted
     }
 

@@ -1,6 +1,9 @@
 //! Estimator settings: detector, matching and RANSAC knobs, with measured defaults
-//! ([`EstimatorConfig::default`], SIFT) and a documented fast setting ([`EstimatorConfig::fast`], ORB).
+//! ([`EstimatorConfig::default`], SIFT) and a documented fast setting ([`EstimatorConfig::fast`], ORB);
+//! the profile a request runs with ([`Profile`], `auto` retrying with the low-texture settings) and
+//! guided matching for frames that come with a prediction ([`GuidedConfig`]), together a [`Pipeline`].
 
+use acr_protocol::EstimatorProfile;
 use serde::{Deserialize, Serialize};
 
 /// Feature detector and descriptor.
@@ -207,5 +210,198 @@ impl From<&EstimatorConfig> for crate::geometry::PnpSettings {
             refine_rounds: config.refine_rounds,
             min_inliers: config.min_inliers,
         }
+    }
+}
+
+impl EstimatorConfig {
+    /// The settings of a profile.
+    pub fn of_profile(profile: EstimatorProfile) -> Self {
+        match profile {
+            EstimatorProfile::Default => Self::default(),
+            EstimatorProfile::LowTexture => Self::low_texture(),
+            EstimatorProfile::Fast => Self::fast(),
+        }
+    }
+}
+
+/// Which settings a request runs with: one profile, or `auto`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// [`EstimatorConfig::default`] (SIFT) only.
+    Default,
+    /// [`EstimatorConfig::low_texture`] only.
+    LowTexture,
+    /// [`EstimatorConfig::fast`] only.
+    Fast,
+    /// The default settings; when they find too few features, matches, inliers or matches with
+    /// depth (or only a degenerate fit), the low-texture settings on the same frame. Measured on
+    /// TUM fr3_cabinet (tests/tum.rs): the default alone estimates 3 of 21 consecutive pairs, auto
+    /// 21; on fr1_desk, where the default succeeds, auto is the default.
+    #[default]
+    Auto,
+}
+
+impl Profile {
+    /// The names `--profile` accepts.
+    pub const NAMES: [&'static str; 4] = ["default", "low-texture", "fast", "auto"];
+
+    /// The settings tried, in order, until one gives a pose.
+    pub fn attempts(self) -> &'static [EstimatorProfile] {
+        match self {
+            Profile::Default => &[EstimatorProfile::Default],
+            Profile::LowTexture => &[EstimatorProfile::LowTexture],
+            Profile::Fast => &[EstimatorProfile::Fast],
+            Profile::Auto => &[EstimatorProfile::Default, EstimatorProfile::LowTexture],
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Profile::Default => "default",
+            Profile::LowTexture => "low-texture",
+            Profile::Fast => "fast",
+            Profile::Auto => "auto",
+        }
+    }
+}
+
+impl std::str::FromStr for Profile {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "default" => Ok(Profile::Default),
+            "low-texture" => Ok(Profile::LowTexture),
+            "fast" => Ok(Profile::Fast),
+            "auto" => Ok(Profile::Auto),
+            _ => Err(format!("unknown profile {s:?} (one of {:?})", Profile::NAMES)),
+        }
+    }
+}
+
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Guided matching: for a frame that comes with a prediction, the reference's corners are placed
+/// where the predicted pose and the frame's depth put them and tracked there (pyramidal
+/// Lucas-Kanade from the reference image), instead of detecting and matching over the whole
+/// frame. A track is kept when it comes back to its corner (forward-backward), looks like it
+/// (normalised cross-correlation) and stayed within `window_radius_px` of its predicted position;
+/// the pose from the kept tracks must pass the usual inlier, spread and reprojection checks and
+/// [`GuidedConfig::min_inlier_ratio`], or the frame takes the full path.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GuidedConfig {
+    /// Use predictions at all. Off, every frame takes the full path (the pipeline before guided
+    /// matching, `--no-guided`).
+    pub enabled: bool,
+    /// Corners of the reference to track (Shi-Tomasi, strongest first).
+    pub corners: usize,
+    /// Weakest corner kept, relative to the strongest corner response.
+    pub corner_quality: f64,
+    /// Smallest distance between two corners, pixels.
+    pub corner_spacing_px: f64,
+    /// Lucas-Kanade window side, pixels (odd). A track whose window straddles a depth edge
+    /// (depth varying by more than `depth_edge_ratio` across it) is refused.
+    pub window_px: u32,
+    /// Gaussian smoothing of both images before tracking, pixels (0 = none).
+    pub smoothing_px: f64,
+    /// Pyramid levels above the full image (each halves it): with a 21 px window, 3 levels
+    /// follow displacements of a few tens of pixels from the predicted position.
+    pub levels: u32,
+    /// A track is refused when tracking it back lands farther than this from its corner, pixels.
+    pub max_forward_backward_px: f64,
+    /// A track is refused when its patch and the corner's correlate less than this (zero-mean
+    /// normalised cross-correlation over `ncc_patch_px` squared).
+    pub min_ncc: f64,
+    pub ncc_patch_px: u32,
+    /// The search window: a track that ends farther than this from where the prediction put it
+    /// is refused, pixels. A prediction off by more (e.g. 10 degrees, ~90 px at 525 px focal
+    /// length) leaves too few tracks, and the frame takes the full path.
+    pub window_radius_px: f64,
+    /// Fewest PnP inliers per kept track with depth: tracks that agree on no pose mean the
+    /// prediction led them astray.
+    pub min_inlier_ratio: f64,
+}
+
+impl Default for GuidedConfig {
+    fn default() -> Self {
+        GuidedConfig {
+            enabled: true,
+            corners: 1500,
+            corner_quality: 0.005,
+            corner_spacing_px: 8.0,
+            window_px: 21,
+            smoothing_px: 0.7,
+            levels: 3,
+            max_forward_backward_px: 0.5,
+            min_ncc: 0.8,
+            ncc_patch_px: 11,
+            window_radius_px: 40.0,
+            min_inlier_ratio: 0.5,
+        }
+    }
+}
+
+impl GuidedConfig {
+    /// Checks the numbers make sense; the message names the bad field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.corners == 0 {
+            return Err("guided corners must be at least 1".into());
+        }
+        if self.window_px < 3 || self.window_px % 2 == 0 || self.ncc_patch_px < 3 || self.ncc_patch_px % 2 == 0 {
+            return Err(format!(
+                "guided window_px = {} and ncc_patch_px = {} must be odd and at least 3",
+                self.window_px, self.ncc_patch_px
+            ));
+        }
+        if self.levels > 8 {
+            return Err(format!("guided levels = {} (at most 8)", self.levels));
+        }
+        if !(self.smoothing_px.is_finite() && self.smoothing_px >= 0.0) {
+            return Err(format!("guided smoothing_px = {} must be finite and not negative", self.smoothing_px));
+        }
+        let positive = [
+            ("corner_quality", self.corner_quality),
+            ("corner_spacing_px", self.corner_spacing_px),
+            ("max_forward_backward_px", self.max_forward_backward_px),
+            ("window_radius_px", self.window_radius_px),
+        ];
+        if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!("guided {name} = {v} must be finite and positive"));
+        }
+        for (name, v) in [("min_ncc", self.min_ncc), ("min_inlier_ratio", self.min_inlier_ratio)] {
+            if !(v.is_finite() && (-1.0..=1.0).contains(&v)) {
+                return Err(format!("guided {name} = {v} must be in [-1, 1]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the estimator does with a request: the profile's settings on the full path, and guided
+/// matching for frames with a prediction.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Pipeline {
+    pub profile: Profile,
+    pub guided: GuidedConfig,
+}
+
+impl Pipeline {
+    /// The pipeline before guided matching and `auto`: the default settings, full path always
+    /// (`--profile default --no-guided`), for side-by-side benchmarks.
+    pub fn full_default() -> Self {
+        Pipeline { profile: Profile::Default, guided: GuidedConfig { enabled: false, ..GuidedConfig::default() } }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for p in self.profile.attempts() {
+            EstimatorConfig::of_profile(*p).validate()?;
+        }
+        self.guided.validate()
     }
 }

@@ -1,18 +1,22 @@
-//! One estimate: validate the frame, detect and match against the cached reference, solve with
-//! the requested method, and report the pose with its quality figures and per-stage timings.
+//! One attempt at an estimate: validate the frame, find correspondences against the reference
+//! (the full path: detect and match; or the guided path: track from a prediction, [`crate::guided`]),
+//! solve with the requested method, check the result, and report the pose with its quality figures
+//! and per-stage timings. [`crate::pipeline`] chains attempts.
 
 use std::time::Instant;
 
 use acr_protocol::{
-    DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Method, Pose, StageTimings, PROTOCOL_VERSION,
+    DepthImage, Estimate, EstimateError, EstimateErrorCode, EstimatePath, Frame, Intrinsics, Method, Pose,
+    StageTimings, PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Matrix2, Matrix3, Point3, Vector3};
 
-use crate::config::EstimatorConfig;
+use crate::config::{EstimatorConfig, GuidedConfig};
 use crate::depth::{self, DepthSampling};
 use crate::features::{detect, Features, ReferenceFeatures};
 use crate::geometry::{self, GeometryError, PnpSettings, TwoViewSettings};
-use crate::matching::{match_descriptors, Match};
+use crate::guided::{self, Guide};
+use crate::matching::{match_descriptors, match_with_index, Match, ReferenceIndex};
 use crate::validation::{check_frame, check_intrinsics, degenerate, internal};
 
 /// PnP's minimal sample plus one point to pick among its solutions.
@@ -29,9 +33,10 @@ pub struct Inliers {
     pub current_points: Vec<Option<[f64; 3]>>,
 }
 
-/// Estimates `ref_from_cur` of `frame` against `reference` with `method`. The current image is
-/// described with the reference's detector settings (`reference.settings`); the rest of `config`
-/// (matching, RANSAC, depth) applies as given.
+/// Estimates `ref_from_cur` of `frame` against `reference` with `method` on the full path, with one
+/// setting and no cached k-d trees. The current image is described with the reference's detector
+/// settings (`reference.settings`); the rest of `config` (matching, RANSAC, depth) applies as
+/// given. [`crate::pipeline::estimate`] is what the estimator agent and `acr estimate` run.
 pub fn estimate(
     config: &EstimatorConfig,
     reference: &ReferenceFeatures,
@@ -50,34 +55,61 @@ pub fn estimate_with_inliers(
 ) -> Result<(Estimate, Inliers), EstimateError> {
     let start = Instant::now();
     config.validate().map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
-    check_frame(frame)?;
-    check_intrinsics(&reference.intrinsics)?;
-    let depth = match method {
-        Method::Epnp | Method::Homography => Some(frame.depth.as_ref().ok_or_else(|| {
-            EstimateError::new(EstimateErrorCode::NoDepth, format!("{} needs a depth image", method.as_str()))
-        })?),
-        Method::FivePoint => None,
-    };
+    let depth = check_request(frame, &reference.intrinsics, method)?;
+    let mut timings = StageTimings::default();
+    let out = full(config, reference, None, frame, method, depth, &mut timings);
+    out.map(|(mut e, inliers)| {
+        timings.total_ms = ms(start);
+        e.timings = timings;
+        (e, inliers)
+    })
+}
 
+/// Validates the frame and the reference camera, and returns the depth the method needs.
+pub(crate) fn check_request<'a>(
+    frame: &'a Frame,
+    reference: &Intrinsics,
+    method: Method,
+) -> Result<Option<&'a DepthImage>, EstimateError> {
+    check_frame(frame)?;
+    check_intrinsics(reference)?;
+    match method {
+        Method::Epnp | Method::Homography => Ok(Some(frame.depth.as_ref().ok_or_else(|| {
+            EstimateError::new(EstimateErrorCode::NoDepth, format!("{} needs a depth image", method.as_str()))
+        })?)),
+        Method::FivePoint => Ok(None),
+    }
+}
+
+/// The full path: detect over the whole frame, match against the reference's descriptors (with
+/// its cached k-d trees when given), solve, check. Stage times are added to `timings`.
+pub(crate) fn full(
+    config: &EstimatorConfig,
+    reference: &ReferenceFeatures,
+    index: Option<&ReferenceIndex>,
+    frame: &Frame,
+    method: Method,
+    depth: Option<&DepthImage>,
+    timings: &mut StageTimings,
+) -> Result<(Estimate, Inliers), EstimateError> {
     let stage = Instant::now();
     let current = detect(&reference.settings, &frame.rgb).map_err(internal("detection"))?;
+    timings.detect_ms += ms(stage);
     for (what, n) in [("current keypoints", current.len()), ("reference keypoints", reference.features.len())] {
         if n < config.min_features {
             return Err(EstimateError::counted(EstimateErrorCode::TooFewFeatures, config.min_features, n, what));
         }
     }
-    let detect_ms = ms(stage);
 
     let stage = Instant::now();
-    let matches = match_descriptors(
-        &current.descriptors,
-        &reference.features.descriptors,
-        config.ratio,
-        config.mutual_check,
-        config.matcher,
-    )
+    let (cur, refd) = (&current.descriptors, &reference.features.descriptors);
+    let matches = match index {
+        Some(index) => match_with_index(cur, refd, index, config.ratio, config.mutual_check, config.matcher),
+        None => match_descriptors(cur, refd, config.ratio, config.mutual_check, config.matcher),
+    }
     .map_err(internal("matching"))?;
     let pairs = Pairs::new(&current, &reference.features, &matches);
+    timings.match_ms += ms(stage);
     if pairs.len() < config.min_matches {
         return Err(EstimateError::counted(
             EstimateErrorCode::TooFewMatches,
@@ -86,21 +118,101 @@ pub fn estimate_with_inliers(
             "matches",
         ));
     }
-    let match_ms = ms(stage);
+    let target = Target { hash: &reference.hash, intrinsics: &reference.intrinsics };
+    conclude(config, &target, frame, method, depth, &pairs, EstimatePath::Full, None, timings)
+}
 
+/// The guided path: track the reference's corners from where `ref_from_cur` (a prediction)
+/// puts them, then solve and check as the full path does, with the guided inlier ratio on top.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn guided(
+    config: &EstimatorConfig,
+    guided_config: &GuidedConfig,
+    target: &Target<'_>,
+    guide: &Guide,
+    frame: &Frame,
+    method: Method,
+    depth: &DepthImage,
+    ref_from_cur: &Isometry3<f64>,
+    timings: &mut StageTimings,
+) -> Result<(Estimate, Inliers), EstimateError> {
+    let stage = Instant::now();
+    let gray = crate::features::grayscale(&frame.rgb);
+    let tracks =
+        guided::track(guide, frame, &gray, depth, ref_from_cur, target.intrinsics, guided_config, &sampling(config))
+            .map_err(internal("guided tracking"))?;
+    timings.track_ms += ms(stage);
+    if tracks.current.len() < config.min_matches {
+        return Err(EstimateError::counted(
+            EstimateErrorCode::TooFewMatches,
+            config.min_matches,
+            tracks.current.len(),
+            &format!("guided tracks (of {} corners placed by the prediction)", tracks.placed),
+        ));
+    }
+    let pairs = Pairs { current: tracks.current, reference: tracks.reference };
+    let ratio = guided_config.min_inlier_ratio;
+    conclude(config, target, frame, method, Some(depth), &pairs, EstimatePath::Guided, Some(ratio), timings)
+}
+
+/// The reference an attempt is posed against: its hash and camera.
+pub(crate) struct Target<'a> {
+    pub hash: &'a str,
+    pub intrinsics: &'a Intrinsics,
+}
+
+/// Solves `pairs` with `method` and checks the result: enough inliers (and, when given, at
+/// least `min_inlier_ratio` of the pairs with depth), spread out, reprojecting within the
+/// inlier threshold, finite. Never a pose that fails one of these.
+#[allow(clippy::too_many_arguments)]
+fn conclude(
+    config: &EstimatorConfig,
+    target: &Target<'_>,
+    frame: &Frame,
+    method: Method,
+    depth: Option<&DepthImage>,
+    pairs: &Pairs,
+    path: EstimatePath,
+    min_inlier_ratio: Option<f64>,
+    timings: &mut StageTimings,
+) -> Result<(Estimate, Inliers), EstimateError> {
     let solved = match method {
-        Method::Epnp => solve_epnp(config, reference, frame, depth, &pairs)?,
-        Method::FivePoint => solve_five_point(config, reference, frame, &pairs)?,
-        Method::Homography => solve_homography(config, reference, frame, depth, &pairs)?,
+        Method::Epnp => solve_epnp(config, target.intrinsics, frame, depth, pairs)?,
+        Method::FivePoint => solve_five_point(config, target.intrinsics, frame, pairs)?,
+        Method::Homography => solve_homography(config, target.intrinsics, frame, depth, pairs)?,
     };
+    timings.solve_ms += solved.solve_ms;
+    timings.refine_ms += solved.refine_ms;
 
     let inliers = solved.inliers.len();
     if inliers < config.min_inliers {
         return Err(EstimateError::counted(EstimateErrorCode::TooFewInliers, config.min_inliers, inliers, "inliers"));
     }
+    if let Some(ratio) = min_inlier_ratio {
+        let candidates = solved.candidates;
+        let required = (ratio * candidates as f64).ceil() as usize;
+        if inliers < required {
+            return Err(EstimateError::counted(
+                EstimateErrorCode::TooFewInliers,
+                required,
+                inliers,
+                &format!("inliers among {candidates} guided tracks with depth"),
+            ));
+        }
+    }
     let ref_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.reference[i]).collect();
     if spread(&ref_inliers) < config.min_inlier_spread_px {
         return Err(EstimateError::new(EstimateErrorCode::Degenerate, "inliers are collinear or clustered"));
+    }
+    let limit = match method {
+        Method::Epnp => config.refine_threshold_px,
+        Method::FivePoint | Method::Homography => config.two_view_threshold_px,
+    };
+    if solved.rms_px > limit {
+        return Err(EstimateError::new(
+            EstimateErrorCode::Degenerate,
+            format!("inliers reproject {:.2} px RMS, more than the inlier threshold {limit} px", solved.rms_px),
+        ));
     }
     let cur_inliers: Vec<[f64; 2]> = solved.inliers.iter().map(|&i| pairs.current[i]).collect();
     let afd_px = cur_inliers.iter().zip(&ref_inliers).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f64>()
@@ -111,7 +223,7 @@ pub fn estimate_with_inliers(
     }
     let estimate = Estimate {
         v: PROTOCOL_VERSION,
-        reference: reference.hash.clone(),
+        reference: target.hash.to_string(),
         method,
         frame_seq: frame.seq,
         after_motion: frame.after_motion,
@@ -122,13 +234,10 @@ pub fn estimate_with_inliers(
         inlier_ratio: inliers as f64 / pairs.len() as f64,
         reprojection_rms_px: solved.rms_px,
         afd_px,
-        timings: StageTimings {
-            detect_ms,
-            match_ms,
-            solve_ms: solved.solve_ms,
-            refine_ms: solved.refine_ms,
-            total_ms: ms(start),
-        },
+        timings: *timings,
+        profile: None,
+        path: Some(path),
+        failed_attempts: Vec::new(),
     };
     let points = solved.points;
     let detail = Inliers {
@@ -165,12 +274,14 @@ struct Solved {
     inliers: Vec<usize>,
     /// 3D current points per pair, where depth was used.
     points: Vec<Option<[f64; 3]>>,
+    /// Pairs the solver could use (with depth, for the depth methods).
+    candidates: usize,
     rms_px: f64,
     solve_ms: f64,
     refine_ms: f64,
 }
 
-fn sampling(config: &EstimatorConfig) -> DepthSampling {
+pub(crate) fn sampling(config: &EstimatorConfig) -> DepthSampling {
     DepthSampling {
         edge_ratio: config.depth_edge_ratio,
         min_m: config.min_depth_m,
@@ -211,7 +322,7 @@ fn geometry_error(e: GeometryError) -> EstimateError {
 
 fn solve_epnp(
     config: &EstimatorConfig,
-    reference: &ReferenceFeatures,
+    reference: &Intrinsics,
     frame: &Frame,
     depth: Option<&DepthImage>,
     pairs: &Pairs,
@@ -232,15 +343,16 @@ fn solve_epnp(
     let img: Vec<[f64; 2]> = with_depth.iter().map(|&i| pairs.reference[i]).collect();
     let back_project_ms = ms(stage);
     let settings = PnpSettings::from(config);
-    let pnp = geometry::solve_pnp(&obj, &img, &reference.intrinsics, &settings).map_err(geometry_error)?;
+    let pnp = geometry::solve_pnp(&obj, &img, reference, &settings).map_err(geometry_error)?;
     let in_ref: Vec<[f64; 3]> =
         pnp.inliers.iter().map(|&i| (pnp.ref_from_cur * Point3::from(obj[i])).coords.into()).collect();
-    let projected = geometry::project(&in_ref, &reference.intrinsics).map_err(degenerate("projection"))?;
+    let projected = geometry::project(&in_ref, reference).map_err(degenerate("projection"))?;
     let rms_px = rms(projected.iter().zip(pnp.inliers.iter().map(|&i| &img[i])));
     Ok(Solved {
         ref_from_cur: pnp.ref_from_cur,
         inliers: pnp.inliers.iter().map(|&i| with_depth[i]).collect(),
         points,
+        candidates: with_depth.len(),
         rms_px,
         solve_ms: back_project_ms + pnp.solve_ms,
         refine_ms: pnp.refine_ms,
@@ -253,14 +365,14 @@ type NormalisedPairs = (Vec<[f64; 2]>, Vec<[f64; 2]>, TwoViewSettings);
 /// Both cameras' undistorted normalised coordinates and a pixel threshold converted to them.
 fn normalised_pairs(
     config: &EstimatorConfig,
-    reference: &ReferenceFeatures,
+    reference: &Intrinsics,
     frame: &Frame,
     pairs: &Pairs,
 ) -> Result<NormalisedPairs, EstimateError> {
     let cur = geometry::normalise(&pairs.current, &frame.intrinsics).map_err(degenerate("undistortion"))?;
-    let refn = geometry::normalise(&pairs.reference, &reference.intrinsics).map_err(degenerate("undistortion"))?;
+    let refn = geometry::normalise(&pairs.reference, reference).map_err(degenerate("undistortion"))?;
     let settings = TwoViewSettings {
-        threshold: config.two_view_threshold_px / mean_focal(&reference.intrinsics),
+        threshold: config.two_view_threshold_px / mean_focal(reference),
         min_inliers: config.min_inliers,
         confidence: config.ransac_confidence,
         iterations: config.ransac_iterations,
@@ -274,7 +386,7 @@ fn mean_focal(k: &acr_protocol::Intrinsics) -> f64 {
 
 fn solve_five_point(
     config: &EstimatorConfig,
-    reference: &ReferenceFeatures,
+    reference: &Intrinsics,
     frame: &Frame,
     pairs: &Pairs,
 ) -> Result<Solved, EstimateError> {
@@ -283,7 +395,7 @@ fn solve_five_point(
     let sol = geometry::five_point(&cur, &refn, &settings).map_err(geometry_error)?;
     let r = sol.ref_from_cur.rotation.to_rotation_matrix().into_inner();
     let t = sol.ref_from_cur.translation.vector;
-    let f = mean_focal(&reference.intrinsics);
+    let f = mean_focal(reference);
     let rms_px = if t == Vector3::zeros() {
         // A pure rotation: each reference point against the rotated current ray, in pixels.
         rms_of(sol.inliers.iter().map(|&i| {
@@ -303,6 +415,7 @@ fn solve_five_point(
         ref_from_cur: sol.ref_from_cur,
         inliers: sol.inliers,
         points: Vec::new(),
+        candidates: pairs.len(),
         rms_px,
         solve_ms: ms(stage),
         refine_ms: 0.0,
@@ -311,7 +424,7 @@ fn solve_five_point(
 
 fn solve_homography(
     config: &EstimatorConfig,
-    reference: &ReferenceFeatures,
+    reference: &Intrinsics,
     frame: &Frame,
     depth: Option<&DepthImage>,
     pairs: &Pairs,
@@ -323,11 +436,12 @@ fn solve_homography(
     }
     let (cur, refn, settings) = normalised_pairs(config, reference, frame, pairs)?;
     let (sol, h) = geometry::homography(&cur, &refn, &points, &settings).map_err(geometry_error)?;
-    let k = &reference.intrinsics;
+    let k = reference;
     let errs = sol.inliers.iter().map(|&i| transfer_error_px(&h, cur[i], refn[i], k));
     let rms_px = rms_of(errs);
     Ok(Solved {
         ref_from_cur: sol.ref_from_cur,
+        candidates: points.iter().filter(|p| p.is_some()).count(),
         inliers: sol.inliers,
         points,
         rms_px,
@@ -372,7 +486,7 @@ fn spread(points: &[[f64; 2]]) -> f64 {
     c.symmetric_eigenvalues().min().max(0.0).sqrt()
 }
 
-fn ms(start: Instant) -> f64 {
+pub(crate) fn ms(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 

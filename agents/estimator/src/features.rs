@@ -152,7 +152,7 @@ fn clamp_i32(v: usize) -> i32 {
 }
 
 /// RGB8 to 8-bit luma with OpenCV's fixed-point weights.
-fn grayscale(image: &RgbImage) -> Vec<u8> {
+pub(crate) fn grayscale(image: &RgbImage) -> Vec<u8> {
     let round = 1u32 << (LUMA_SHIFT - 1);
     image
         .data

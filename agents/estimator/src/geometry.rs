@@ -106,6 +106,9 @@ pub fn project(points: &[[f64; 3]], k: &Intrinsics) -> opencv::Result<Vec<[f64; 
     if points.is_empty() {
         return Ok(Vec::new());
     }
+    if !k.has_distortion() {
+        return Ok(points.iter().map(|p| [k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy]).collect());
+    }
     let zero = mat_f64(3, 1, &[0.0; 3])?;
     let mut out = Vector::<Point2d>::new();
     calib3d::project_points_def(&points3(points), &zero, &zero, &camera_matrix(k)?, &distortion(k)?, &mut out)?;

@@ -32,11 +32,15 @@ pub mod depth;
 pub mod estimate;
 pub mod features;
 pub mod geometry;
+pub mod guided;
 pub mod io;
 pub mod matching;
+pub mod pipeline;
+pub mod reference;
 mod validation;
 
 pub use cache::ReferenceCache;
-pub use config::{Detector, EstimatorConfig};
+pub use config::{Detector, EstimatorConfig, GuidedConfig, Pipeline, Profile};
 pub use estimate::{estimate, estimate_with_inliers, Inliers};
 pub use features::{Descriptors, DetectorSettings, Features, ReferenceFeatures};
+pub use reference::Reference;

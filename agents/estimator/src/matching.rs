@@ -1,7 +1,9 @@
 //! Descriptor matching: k=2 nearest neighbours with Lowe's ratio test, optionally kept only when
 //! the match is also the reference keypoint's best (mutual check). Many float (SIFT) descriptors
 //! go through FLANN's randomized k-d trees by default, fewer and binary (ORB) ones through brute
-//! force.
+//! force. The reference's k-d trees are built once per reference ([`ReferenceIndex`]).
+
+use std::sync::{Mutex, OnceLock};
 
 use opencv::core::{no_array, DMatch, Ptr, Vector, NORM_HAMMING, NORM_L2};
 use opencv::features2d::{BFMatcher, DescriptorMatcher, FlannBasedMatcher};
@@ -14,6 +16,44 @@ use crate::features::Descriptors;
 /// Seed of OpenCV's per-thread random generator before each FLANN match, so that the randomized
 /// trees, and the estimate, depend on the images only (a replayed job gives the same estimates).
 const FLANN_SEED: i32 = 0x0ac2;
+
+/// FLANN's randomized k-d trees over a reference's float descriptors, built on first use (seeded,
+/// so they are the trees a per-call build would make) and then shared by every estimate against
+/// that reference. The matcher is mutable in OpenCV's API, hence the lock: estimates against the
+/// same reference match one at a time (they are usually one rig's, one at a time anyway).
+#[derive(Default)]
+pub struct ReferenceIndex {
+    trees: OnceLock<Result<Mutex<FlannBasedMatcher>, String>>,
+}
+
+impl std::fmt::Debug for ReferenceIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReferenceIndex").field("built", &self.trees.get().is_some()).finish()
+    }
+}
+
+impl ReferenceIndex {
+    fn matcher(&self, reference: &Descriptors, trees: u32, checks: u32) -> opencv::Result<&Mutex<FlannBasedMatcher>> {
+        let built = self.trees.get_or_init(|| {
+            let build = || -> opencv::Result<FlannBasedMatcher> {
+                let mut matcher = flann_matcher(trees, checks)?;
+                // An owned copy: the matcher keeps what it is given.
+                reference.with_mat(|m| FlannBasedMatcherTrait::add(&mut matcher, &m.try_clone()?))?;
+                opencv::core::set_rng_seed(FLANN_SEED)?;
+                FlannBasedMatcherTrait::train(&mut matcher)?;
+                Ok(matcher)
+            };
+            build().map(Mutex::new).map_err(|e| e.to_string())
+        });
+        built.as_ref().map_err(|e| opencv::Error::new(opencv::core::StsError, format!("FLANN index: {e}")))
+    }
+}
+
+fn flann_matcher(trees: u32, checks: u32) -> opencv::Result<FlannBasedMatcher> {
+    let index: Ptr<IndexParams> = Ptr::new(KDTreeIndexParams::new(trees as i32)?).into();
+    let search = Ptr::new(SearchParams::new_1(checks as i32, 0.0, true)?);
+    FlannBasedMatcher::new(&index, &search)
+}
 
 /// A putative correspondence: index into the current and the reference keypoints.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,9 +85,7 @@ pub fn match_descriptors(
             if norm == NORM_L2 && (current.rows() as u64).saturating_mul(reference.rows() as u64) > above =>
         {
             opencv::core::set_rng_seed(FLANN_SEED)?;
-            let index: Ptr<IndexParams> = Ptr::new(KDTreeIndexParams::new(trees as i32)?).into();
-            let search = Ptr::new(SearchParams::new_1(checks as i32, 0.0, true)?);
-            Ptr::new(FlannBasedMatcher::new(&index, &search)?).into()
+            Ptr::new(flann_matcher(trees, checks)?).into()
         }
         _ => BFMatcher::create(norm, false)?.into(),
     };
@@ -55,19 +93,7 @@ pub fn match_descriptors(
     current.with_mat(|cur| {
         reference.with_mat(|refm| matcher.knn_train_match(cur, refm, &mut knn, 2, &no_array(), false))
     })?;
-    let mut matches: Vec<Match> = knn
-        .iter()
-        .filter_map(|pair| {
-            let best = pair.get(0).ok()?;
-            // A lone neighbour (reference with one keypoint) has nothing to be distinct from.
-            let second = pair.get(1).ok()?;
-            (f64::from(best.distance) < ratio * f64::from(second.distance)).then_some(Match {
-                current: usize::try_from(best.query_idx).ok()?,
-                reference: usize::try_from(best.train_idx).ok()?,
-                distance: best.distance,
-            })
-        })
-        .collect();
+    let mut matches = ratio_test(&knn, ratio);
     if mutual_check {
         let mut back = Vector::<DMatch>::new();
         reference.with_mat(|refm| current.with_mat(|cur| matcher.train_match(refm, cur, &mut back, &no_array())))?;
@@ -82,6 +108,73 @@ pub fn match_descriptors(
         matches.retain(|m| best_current.get(m.reference) == Some(&m.current));
     }
     Ok(matches)
+}
+
+/// [`match_descriptors`] with the reference's k-d trees from `index` (built on first use) when
+/// FLANN is chosen: the same matches, without rebuilding the reference's trees per frame. The
+/// mutual check then searches the current descriptors only for the reference descriptors that
+/// matched (the check needs no others).
+pub fn match_with_index(
+    current: &Descriptors,
+    reference: &Descriptors,
+    index: &ReferenceIndex,
+    ratio: f64,
+    mutual_check: bool,
+    kind: Matcher,
+) -> opencv::Result<Vec<Match>> {
+    let Matcher::Flann { trees, checks, above } = kind else {
+        return match_descriptors(current, reference, ratio, mutual_check, kind);
+    };
+    let float = matches!((current, reference), (Descriptors::Float { .. }, Descriptors::Float { .. }));
+    let pairs = (current.rows() as u64).saturating_mul(reference.rows() as u64);
+    if !float || pairs <= above || current.rows() == 0 || reference.rows() == 0 {
+        return match_descriptors(current, reference, ratio, mutual_check, kind);
+    }
+    let mut knn = Vector::<Vector<DMatch>>::new();
+    {
+        let mut matcher = index.matcher(reference, trees, checks)?.lock().unwrap_or_else(|p| p.into_inner());
+        current.with_mat(|cur| matcher.knn_match(cur, &mut knn, 2, &no_array(), false))?;
+    }
+    let mut matches = ratio_test(&knn, ratio);
+    if mutual_check && !matches.is_empty() {
+        let mut wanted: Vec<usize> = matches.iter().map(|m| m.reference).filter(|&r| r < reference.rows()).collect();
+        wanted.sort_unstable();
+        wanted.dedup();
+        let Descriptors::Float { cols, data } = reference else {
+            return Ok(matches);
+        };
+        let rows: Vec<f32> =
+            wanted.iter().filter_map(|&r| data.get(r * cols..(r + 1) * cols)).flatten().copied().collect();
+        let queries = Descriptors::Float { cols: *cols, data: rows };
+        opencv::core::set_rng_seed(FLANN_SEED)?;
+        let back_matcher = flann_matcher(trees, checks)?;
+        let mut back = Vector::<DMatch>::new();
+        queries.with_mat(|q| current.with_mat(|cur| back_matcher.train_match(q, cur, &mut back, &no_array())))?;
+        let mut best_current = vec![usize::MAX; reference.rows()];
+        for m in back.iter() {
+            let r = usize::try_from(m.query_idx).ok().and_then(|i| wanted.get(i));
+            if let (Some(slot), Ok(c)) = (r.and_then(|&r| best_current.get_mut(r)), usize::try_from(m.train_idx)) {
+                *slot = c;
+            }
+        }
+        matches.retain(|m| best_current.get(m.reference) == Some(&m.current));
+    }
+    Ok(matches)
+}
+
+fn ratio_test(knn: &Vector<Vector<DMatch>>, ratio: f64) -> Vec<Match> {
+    knn.iter()
+        .filter_map(|pair| {
+            let best = pair.get(0).ok()?;
+            // A lone neighbour (reference with one keypoint) has nothing to be distinct from.
+            let second = pair.get(1).ok()?;
+            (f64::from(best.distance) < ratio * f64::from(second.distance)).then_some(Match {
+                current: usize::try_from(best.query_idx).ok()?,
+                reference: usize::try_from(best.train_idx).ok()?,
+                distance: best.distance,
+            })
+        })
+        .collect()
 }
 
 /// `rows` SIFT-like descriptors (128 values in 0..255 from a fixed pseudo-random sequence) as the

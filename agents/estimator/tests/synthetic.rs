@@ -5,7 +5,9 @@
 use std::sync::Arc;
 
 use acr_estimator::geometry::{self, TwoViewSettings};
-use acr_estimator::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
+use acr_estimator::{
+    estimate, pipeline, EstimatorConfig, Pipeline, Profile, Reference, ReferenceCache, ReferenceFeatures,
+};
 use acr_protocol::{DepthImage, EstimateErrorCode, Frame, Intrinsics, Method, RgbImage, PROTOCOL_VERSION};
 use nalgebra::{Isometry3, Point3, Vector3};
 
@@ -269,10 +271,10 @@ fn malformed_frames_are_rejected_without_panicking() {
 
 #[test]
 fn cache_evicts_least_recently_used_and_shares_across_threads() {
-    let config = EstimatorConfig::fast();
+    let pipeline = Pipeline { profile: Profile::Fast, ..Pipeline::default() };
     let cache = ReferenceCache::new(2);
-    let refs: Vec<Arc<ReferenceFeatures>> = (1..=3)
-        .map(|s| Arc::new(ReferenceFeatures::compute(&config, &intrinsics(), &texture(s)).expect("features")))
+    let refs: Vec<Arc<Reference>> = (1..=3)
+        .map(|s| Arc::new(Reference::register(&pipeline, &intrinsics(), &texture(s)).expect("features").0))
         .collect();
     assert!(cache.insert(Arc::clone(&refs[0])).is_none());
     assert!(cache.insert(Arc::clone(&refs[1])).is_none());
@@ -285,7 +287,8 @@ fn cache_evicts_least_recently_used_and_shares_across_threads() {
         for _ in 0..2 {
             s.spawn(|| {
                 let r = cache.get(&refs[2].hash).expect("cached");
-                estimate(&config, &r, &current, Method::Epnp).expect("estimate from a shared reference");
+                pipeline::estimate(&pipeline, &r, &current, Method::Epnp, None)
+                    .expect("estimate from a shared reference");
             });
         }
     });

@@ -4,8 +4,10 @@
 
 mod common;
 
-use acr_estimator::{estimate, estimate_with_inliers, geometry, EstimatorConfig, ReferenceFeatures};
-use acr_protocol::{Estimate, Method};
+use acr_estimator::{
+    estimate, estimate_with_inliers, geometry, pipeline, EstimatorConfig, Pipeline, Reference, ReferenceFeatures,
+};
+use acr_protocol::{Estimate, EstimatePath, EstimatorProfile, Method};
 use nalgebra::{Isometry3, Point3};
 
 use common::{data_root, fr1_desk, fr1_intrinsics, fr3_cabinet, pose_error, truth, TumFrame};
@@ -46,14 +48,23 @@ fn inlier_rms(pose: &Isometry3<f64>, inliers: &acr_estimator::Inliers, reference
 struct Run {
     deg: Vec<f64>,
     mm: Vec<f64>,
-    total_ms: f64,
+}
+
+fn summary(label: &str, run: &Run) {
+    println!(
+        "{label}: median {:.2} deg {:.1} mm, worst {:.2} deg {:.1} mm",
+        median(&run.deg),
+        median(&run.mm),
+        max(&run.deg),
+        max(&run.mm)
+    );
 }
 
 /// Frame 0 as the reference, 1..8 as current; prints one line per pair.
 fn run_fr1(config: &EstimatorConfig, frames: &[TumFrame], label: &str) -> Run {
     let reference = ReferenceFeatures::compute(config, &frames[0].frame.intrinsics, &frames[0].frame.rgb)
         .expect("reference features");
-    let mut run = Run { deg: Vec::new(), mm: Vec::new(), total_ms: 0.0 };
+    let mut run = Run { deg: Vec::new(), mm: Vec::new() };
     for (k, current) in frames.iter().enumerate().skip(1) {
         let gt = truth(&frames[0], current);
         let (e, inliers): (Estimate, _) = estimate_with_inliers(config, &reference, &current.frame, Method::Epnp)
@@ -67,15 +78,8 @@ fn run_fr1(config: &EstimatorConfig, frames: &[TumFrame], label: &str) -> Run {
         );
         run.deg.push(deg);
         run.mm.push(mm);
-        run.total_ms += e.timings.total_ms;
     }
-    println!(
-        "{label}: median {:.2} deg {:.1} mm, worst {:.2} deg {:.1} mm",
-        median(&run.deg),
-        median(&run.mm),
-        max(&run.deg),
-        max(&run.mm)
-    );
+    summary(label, &run);
     run
 }
 
@@ -93,11 +97,36 @@ fn fr1_desk_epnp_meets_accuracy_targets() {
     assert!(max(&run.deg) <= 1.5, "worst rotation {:.2} deg", max(&run.deg));
     assert!(max(&run.mm) <= 25.0, "worst translation {:.1} mm", max(&run.mm));
 
+    // The fast setting's time against the default's is a benchmark (benches/estimate.rs), not
+    // a test: here only its accuracy.
     let fast = run_fr1(&EstimatorConfig::fast(), &frames, "fast");
     assert!(median(&fast.deg) <= 1.0 && median(&fast.mm) <= 15.0, "fast setting median out of bounds");
-    let ratio = fast.total_ms / run.total_ms;
-    println!("fast / default time: {ratio:.2}");
-    assert!(ratio <= 0.25, "fast setting takes {ratio:.2} of the default's time");
+}
+
+/// What the estimator agent and `acr estimate` run by default (profile auto, frames without a
+/// prediction: the full path): on fr1_desk the default settings succeed, so auto is the default
+/// and its accuracy is the default's, within the same targets.
+#[test]
+fn fr1_desk_auto_pipeline_is_the_default_settings_and_meets_the_targets() {
+    let Some(root) = data_root() else { return };
+    let frames = fr1_desk(&root, &fr1_intrinsics());
+    let auto = Pipeline::default();
+    let (reference, _) =
+        Reference::register(&auto, &frames[0].frame.intrinsics, &frames[0].frame.rgb).expect("reference");
+    let mut run = Run { deg: Vec::new(), mm: Vec::new() };
+    for (k, current) in frames.iter().enumerate().skip(1) {
+        let e = pipeline::estimate(&auto, &reference, &current.frame, Method::Epnp, None)
+            .unwrap_or_else(|e| panic!("auto 0->{k}: {e}"));
+        assert_eq!((e.profile, e.path), (Some(EstimatorProfile::Default), Some(EstimatePath::Full)), "0->{k}");
+        assert!(e.failed_attempts.is_empty(), "0->{k}: {:?}", e.failed_attempts);
+        let (deg, mm) = pose_error(&e.ref_from_cur.to_isometry(), &truth(&frames[0], current));
+        println!("auto 0->{k}: {deg:.2} deg {mm:5.1} mm | {} inliers of {}", e.inliers, e.matches);
+        run.deg.push(deg);
+        run.mm.push(mm);
+    }
+    summary("auto", &run);
+    assert!(median(&run.deg) <= 0.6 && median(&run.mm) <= 8.0, "median out of bounds");
+    assert!(max(&run.deg) <= 1.5 && max(&run.mm) <= 25.0, "worst out of bounds");
 }
 
 /// The baselines on the same pairs: five-point gives the rotation and the translation direction,
@@ -165,4 +194,46 @@ fn fr3_cabinet_consecutive_pairs() {
     }
     println!("fr3_cabinet: {within} of {PAIRS} within 5 deg / 100 mm");
     assert!(within >= 18, "only {within} of {PAIRS} pairs within bounds");
+}
+
+/// The same pairs with the default pipeline (profile auto), as `acr estimate` and the estimator
+/// agent run it with no flags: the default settings find too little on most of these compressed,
+/// dull frames and the low-texture settings take over. At least 20 of 21 within 5 deg / 100 mm
+/// (the ground truth is good to 1-3 cm), every other a typed error, never a wrong pose; each
+/// estimate says which settings produced it.
+#[test]
+fn fr3_cabinet_consecutive_pairs_with_the_auto_profile() {
+    const PAIRS: usize = 21;
+    let Some(root) = data_root() else { return };
+    let frames = fr3_cabinet(&root, PAIRS + 1);
+    let auto = Pipeline::default();
+    let (mut within, mut by_low_texture) = (0, 0);
+    for i in 0..PAIRS {
+        let (r, c) = (&frames[i], &frames[i + 1]);
+        let outcome = Reference::register(&auto, &r.frame.intrinsics, &r.frame.rgb)
+            .and_then(|(reference, _)| pipeline::estimate(&auto, &reference, &c.frame, Method::Epnp, None));
+        match outcome {
+            Ok(e) => {
+                let (deg, mm) = pose_error(&e.ref_from_cur.to_isometry(), &truth(r, c));
+                let tried: Vec<String> =
+                    e.failed_attempts.iter().map(|f| format!("{}: {}", f.profile.as_str(), f.code.as_str())).collect();
+                println!(
+                    "{i}->{}: {deg:.2} deg {mm:.1} mm by {:?} ({} inliers of {}) after {tried:?}",
+                    i + 1,
+                    e.profile,
+                    e.inliers,
+                    e.matches
+                );
+                assert!(deg <= 5.0 && mm <= 100.0, "{i}->{}: wrong pose {deg:.2} deg {mm:.1} mm", i + 1);
+                assert!(e.profile.is_some());
+                by_low_texture += usize::from(e.profile == Some(EstimatorProfile::LowTexture));
+                within += 1;
+            }
+            Err(e) => println!("{i}->{}: {e}", i + 1),
+        }
+    }
+    println!(
+        "fr3_cabinet, auto: {within} of {PAIRS} within 5 deg / 100 mm, {by_low_texture} by the low-texture settings"
+    );
+    assert!(within >= 20, "only {within} of {PAIRS} pairs within bounds");
 }

@@ -12,8 +12,8 @@ use acr_net::{publish, query, query_all, QueryError};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
-    Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, RigId,
-    Truth, TruthRequest, PROTOCOL_VERSION,
+    Frame, Method, MotionCommand, MotionResult, PlatformState, Prediction, ReferenceRegistered, ReferenceRegistration,
+    RigId, Truth, TruthRequest, PROTOCOL_VERSION,
 };
 use zenoh::Session;
 
@@ -230,13 +230,19 @@ impl RigIo for ZenohRig {
         Ok(frame)
     }
 
-    async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
+    async fn estimate(
+        &mut self,
+        frame: &Frame,
+        method: Method,
+        prediction: Option<&Prediction>,
+    ) -> Result<Estimate, EstimateFailure> {
         let key = keys::estimator_estimate();
         let req = EstimateRequest {
             v: PROTOCOL_VERSION,
             reference: self.reference.hash.clone(),
             method,
             frame: frame.clone(),
+            prediction: prediction.cloned(),
         };
         let mut registered_again = false;
         let (session, limit) = (self.session.clone(), self.timeouts.estimate);

@@ -93,9 +93,91 @@ pub struct EstimateRequest {
     pub method: Method,
     /// The current frame.
     pub frame: Frame,
+    /// Where the requester expects the frame to be, if it has a guess. A hint only: the estimator
+    /// may use it to find correspondences faster (guided matching) but never returns it, and
+    /// answers from the full pipeline whenever the guided result fails its checks. Absent in
+    /// requests of older peers.
+    #[serde(default)]
+    pub prediction: Option<Prediction>,
 }
 
-message!(EstimateRequest, "EstimateRequest", |self| { self.frame.validate() });
+message!(EstimateRequest, "EstimateRequest", |self| {
+    self.frame.validate()?;
+    if let Some(p) = &self.prediction {
+        p.ref_from_cur.validate()?;
+    }
+    Ok(())
+});
+
+/// A predicted pose of a frame: typically the last estimate composed with the motion executed
+/// since, through the controller's best guess of the hand-eye transform.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    /// The reference the pose is relative to; an estimator refuses a prediction whose reference
+    /// is not the request's ([`EstimateErrorCode::PredictionMismatch`]).
+    pub reference: String,
+    /// Predicted `ref_from_cur` of the frame (as [`Estimate::ref_from_cur`]), metric.
+    pub ref_from_cur: Pose,
+}
+
+/// The estimator settings an estimate was produced with (`acr estimator --profile`; `auto` tries
+/// `default`, then `low-texture`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorProfile {
+    /// SIFT, every keypoint up to 4000: the most accurate.
+    Default,
+    /// Many ORB keypoints with a low threshold and a looser ratio test, tight RANSAC thresholds:
+    /// dull, blurred or strongly compressed images.
+    LowTexture,
+    /// 1000 ORB keypoints: a tenth of the time, less accurate.
+    Fast,
+}
+
+impl EstimatorProfile {
+    /// The name on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Default => "default",
+            Self::LowTexture => "low-texture",
+            Self::Fast => "fast",
+        }
+    }
+}
+
+/// How the correspondences behind an estimate were found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatePath {
+    /// Keypoints detected over the whole frame and matched against the reference's descriptors.
+    Full,
+    /// The reference's keypoints tracked into the frame from where the request's prediction puts
+    /// them.
+    Guided,
+}
+
+impl EstimatePath {
+    /// The name on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Full => "full",
+            Self::Guided => "guided",
+        }
+    }
+}
+
+/// An attempt of one request that gave no pose, before the attempt that did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FailedAttempt {
+    /// The settings it ran with.
+    pub profile: EstimatorProfile,
+    /// The path it took.
+    pub path: EstimatePath,
+    /// Why it gave no pose.
+    pub code: EstimateErrorCode,
+    /// Why, for people.
+    pub message: String,
+}
 
 /// Milliseconds spent per stage of one estimate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -110,6 +192,10 @@ pub struct StageTimings {
     pub refine_ms: f64,
     /// The whole estimate.
     pub total_ms: f64,
+    /// Guided matching: predicting where the reference's keypoints are and tracking them (0 on
+    /// the full path; absent from older estimators).
+    #[serde(default)]
+    pub track_ms: f64,
 }
 
 /// A successful relative-pose estimate.
@@ -141,8 +227,19 @@ pub struct Estimate {
     /// Average feature displacement: mean pixel distance between matched inlier keypoints of
     /// the current and the reference image.
     pub afd_px: f64,
-    /// Where the time went.
+    /// Where the time went, summed over every attempt of the request.
     pub timings: StageTimings,
+    /// The settings that produced the pose (absent from older estimators).
+    #[serde(default)]
+    pub profile: Option<EstimatorProfile>,
+    /// The path that produced the pose (absent from older estimators).
+    #[serde(default)]
+    pub path: Option<EstimatePath>,
+    /// Attempts of this request that gave no pose before this one, in order: a guided attempt
+    /// whose result failed its checks, a profile that found too little (empty when the first
+    /// attempt produced the pose).
+    #[serde(default)]
+    pub failed_attempts: Vec<FailedAttempt>,
 }
 
 message!(Estimate, "Estimate", |self| {
@@ -151,7 +248,7 @@ message!(Estimate, "Estimate", |self| {
     check_finite("reprojection_rms_px", self.reprojection_rms_px)?;
     check_finite("afd_px", self.afd_px)?;
     let t = &self.timings;
-    for v in [t.detect_ms, t.match_ms, t.solve_ms, t.refine_ms, t.total_ms] {
+    for v in [t.detect_ms, t.match_ms, t.solve_ms, t.refine_ms, t.total_ms, t.track_ms] {
         check_finite("timings", v)?;
     }
     Ok(())
@@ -181,6 +278,8 @@ pub enum EstimateErrorCode {
     Busy,
     /// The estimator failed on its own account.
     Internal,
+    /// The request's prediction is relative to another reference than the request's.
+    PredictionMismatch,
 }
 
 impl EstimateErrorCode {
@@ -197,6 +296,7 @@ impl EstimateErrorCode {
             Self::MissingIntrinsics => "missing_intrinsics",
             Self::Busy => "busy",
             Self::Internal => "internal",
+            Self::PredictionMismatch => "prediction_mismatch",
         }
     }
 }

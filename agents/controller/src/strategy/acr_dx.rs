@@ -186,6 +186,13 @@ impl Strategy for AcrDx {
             HandEyeStatus::Uncalibrated { .. } => None,
         }
     }
+
+    fn hand_from_camera_guess(&self) -> Isometry3<f64> {
+        match &self.status {
+            HandEyeStatus::Calibrated { estimate } => estimate.hand_from_camera(),
+            HandEyeStatus::Uncalibrated { .. } => Isometry3::identity(),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -90,6 +90,12 @@ pub trait Strategy: Send {
     fn hand_eye(&self) -> Option<HandEyeEstimate> {
         None
     }
+    /// The strategy's best guess of `hand_from_camera` now, with which the job predicts where a
+    /// motion takes the camera (a hint for the estimator, never used to steer): the identity,
+    /// as ACR-D assumes, unless the strategy learned better.
+    fn hand_from_camera_guess(&self) -> Isometry3<f64> {
+        Isometry3::identity()
+    }
 }
 
 /// Tuning shared by the strategies. Lengths in metres, angles in radians.
