@@ -9,6 +9,8 @@
 //! at least 20 of 21 within 5 deg / 100 mm, and every other pair a typed error (never a wrong
 //! pose).
 
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
+
 mod support;
 
 use std::path::{Path, PathBuf};

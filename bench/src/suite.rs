@@ -326,8 +326,11 @@ fn print_table(strategy: &str, eps: &[&Episode]) {
     }
 }
 
+/// One stage's time out of [`StageTimings`].
+type Stage = fn(&StageTimings) -> f64;
+
 /// The stages of [`StageTimings`], as printed.
-const STAGES: [(&str, fn(&StageTimings) -> f64); 6] = [
+const STAGES: [(&str, Stage); 6] = [
     ("detect", |t| t.detect_ms),
     ("match", |t| t.match_ms),
     ("track (guided)", |t| t.track_ms),

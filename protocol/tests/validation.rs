@@ -259,7 +259,7 @@ mod older_peers {
 
     fn cbor(value: &impl serde::Serialize) -> Vec<u8> {
         let mut bytes = Vec::new();
-        ciborium::into_writer(value, &mut bytes).unwrap();
+        ciborium::into_writer(value, &mut bytes).expect("CBOR into a Vec");
         bytes
     }
 

@@ -60,7 +60,9 @@ fn run(
     let mut io = Watching { inner: ModelRig::new(&rig, model), requests: Vec::new() };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
     let report = rt.block_on(run_job(&mut io, &rig, strategy, cfg));
-    assert!(report.iterations >= 2, "the job moved: {:?}", report.stop_reason);
+    // At least one motion, so at least one request after a motion (exact estimates with the
+    // true hand-eye transform converge after one).
+    assert!(report.iterations >= 1 && io.requests.len() >= 2, "the job moved: {:?}", report.stop_reason);
     io.requests
 }
 

@@ -352,7 +352,11 @@ impl GuidedConfig {
         if self.corners == 0 {
             return Err("guided corners must be at least 1".into());
         }
-        if self.window_px < 3 || self.window_px % 2 == 0 || self.ncc_patch_px < 3 || self.ncc_patch_px % 2 == 0 {
+        if self.window_px < 3
+            || self.window_px.is_multiple_of(2)
+            || self.ncc_patch_px < 3
+            || self.ncc_patch_px.is_multiple_of(2)
+        {
             return Err(format!(
                 "guided window_px = {} and ncc_patch_px = {} must be odd and at least 3",
                 self.window_px, self.ncc_patch_px

@@ -153,6 +153,7 @@ pub struct Tracks {
 
 /// Places the reference's corners in the frame through the predicted `ref_from_cur` and tracks
 /// them (see the module docs).
+#[allow(clippy::too_many_arguments)]
 pub fn track(
     guide: &Guide,
     frame: &Frame,
@@ -202,8 +203,7 @@ pub fn track(
         let tracked = [f64::from(f.x), f64::from(f.y)];
         let fb = (f64::from(b.x) - corner[0]).hypot(f64::from(b.y) - corner[1]);
         let shift = (tracked[0] - predicted[k][0]).hypot(tracked[1] - predicted[k][1]);
-        if !(ok && back_ok)
-            || !tracked.iter().all(|v| v.is_finite())
+        if !(ok && back_ok && tracked.iter().all(|v| v.is_finite()))
             || fb > config.max_forward_backward_px
             || shift > config.window_radius_px
             || !inside(&tracked, frame.rgb.width, frame.rgb.height)
