@@ -158,9 +158,12 @@ fn demo_recording_reads_back_in_acr_and_in_python() {
     assert_eq!(std::fs::read(&pixels).unwrap(), first.rgb.data, "RawImage rgb8 = Frame.rgb");
 }
 
-fn mean(path: &Path) -> f64 {
+/// Mean |red - green| of an overlay: how much the reference (red) and the frame (green, blue)
+/// disagree, in grey levels.
+fn disagreement(path: &Path) -> f64 {
     let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8();
-    img.as_raw().iter().map(|&v| v as f64).sum::<f64>() / img.as_raw().len() as f64
+    let n = (img.width() * img.height()) as f64;
+    img.pixels().map(|p| f64::from(p[0].abs_diff(p[1]))).sum::<f64>() / n
 }
 
 #[test]
@@ -171,8 +174,8 @@ fn demo_writes_report_pictures() {
         ("reference.png", (640, 480)),
         ("initial.png", (640, 480)),
         ("final.png", (640, 480)),
-        ("difference_initial.png", (640, 480)),
-        ("difference_final.png", (640, 480)),
+        ("overlay_initial.png", (640, 480)),
+        ("overlay_final.png", (640, 480)),
         ("afd.png", (800, 500)),
         ("error.png", (800, 500)),
         ("path.png", (1200, 560)),
@@ -182,9 +185,12 @@ fn demo_writes_report_pictures() {
         assert_eq!(dims, size, "{name}");
     }
     // Converged means the final view matches the reference far better than the start did.
-    let before = mean(&dir.join("difference_initial.png"));
-    let after = mean(&dir.join("difference_final.png"));
-    assert!(after < before / 2.0, "difference image darker after relocalization: {after:.1} vs {before:.1}");
+    let before = disagreement(&dir.join("overlay_initial.png"));
+    let after = disagreement(&dir.join("overlay_final.png"));
+    assert!(after < before / 2.0, "reference and frame agree after relocalization: {after:.1} vs {before:.1}");
+    // The overlay's green and blue are both the frame: a grey where the images agree.
+    let overlay = image::open(dir.join("overlay_final.png")).unwrap().to_rgb8();
+    assert!(overlay.pixels().all(|p| p[1] == p[2]), "green and blue channels are the frame's luminance");
 }
 
 #[test]

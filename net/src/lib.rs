@@ -6,6 +6,8 @@
 //! unless `-l` says otherwise; multicast scouting stays on the loopback interface; a query with no
 //! queryable yet (declarations still propagating after start) is retried until its deadline.
 
+pub mod survey;
+
 use std::time::{Duration, Instant};
 
 use anyhow::Context;

@@ -230,6 +230,8 @@ pub enum Key {
     },
     /// See [`estimator_estimate`].
     EstimatorEstimate,
+    /// See [`estimator_status`].
+    EstimatorStatus,
     /// See [`alive`].
     Alive {
         /// What the agent is.
@@ -253,6 +255,7 @@ impl Key {
             Key::SimHand { rig } => format!("{ROOT}/rig/{rig}/sim/hand"),
             Key::EstimatorReference { hash } => format!("{ROOT}/estimator/reference/{hash}"),
             Key::EstimatorEstimate => format!("{ROOT}/estimator/estimate"),
+            Key::EstimatorStatus => format!("{ROOT}/estimator/status"),
             Key::Alive { role, id } => format!("{ROOT}/alive/{role}/{id}"),
         }
     }
@@ -274,6 +277,7 @@ impl Key {
             ["rig", r, "sim", "hand"] => Ok(Key::SimHand { rig: rig(r)? }),
             ["estimator", "reference", h] => estimator_reference(h),
             ["estimator", "estimate"] => Ok(Key::EstimatorEstimate),
+            ["estimator", "status"] => Ok(Key::EstimatorStatus),
             ["alive", role, id] => Ok(alive(AgentRole::parse(role).ok_or_else(unknown)?, &AgentId::new(*id)?)),
             _ => Err(unknown()),
         }
@@ -290,7 +294,7 @@ impl Key {
             | Key::ControllerJob { rig }
             | Key::SimTruth { rig }
             | Key::SimHand { rig } => Some(rig),
-            Key::EstimatorReference { .. } | Key::EstimatorEstimate | Key::Alive { .. } => None,
+            Key::EstimatorReference { .. } | Key::EstimatorEstimate | Key::EstimatorStatus | Key::Alive { .. } => None,
         }
     }
 }
@@ -314,7 +318,8 @@ rig_key! {
     /// Publisher, platform agent or sim: [`crate::PlatformState`] after every motion; also a
     /// queryable answering [`crate::StateRequest`] with the current state.
     platform_state => PlatformState,
-    /// Publisher, controller: [`crate::ControllerStatus`] per step.
+    /// Publisher, controller: [`crate::ControllerStatus`] per step; also a queryable, while a job
+    /// runs, answering [`crate::StateRequest`] with the latest status.
     controller_status => ControllerStatus,
     /// Queryable, controller daemon: [`crate::JobRequest`] -> [`crate::JobResult`] when the job ends.
     controller_job => ControllerJob,
@@ -335,6 +340,11 @@ pub fn estimator_reference(hash: &str) -> Result<Key, KeyError> {
 /// reply, [`crate::EstimateError`].
 pub fn estimator_estimate() -> Key {
     Key::EstimatorEstimate
+}
+
+/// Queryable, every estimator: [`crate::EstimatorStatusRequest`] -> [`crate::EstimatorStatus`].
+pub fn estimator_status() -> Key {
+    Key::EstimatorStatus
 }
 
 /// Liveliness token of an agent.

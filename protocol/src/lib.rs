@@ -17,8 +17,8 @@ pub use keys::{AgentId, RigId};
 pub use messages::camera::{CaptureRequest, Frame};
 pub use messages::controller::{ControllerStatus, JobRequest, JobResult, JobState};
 pub use messages::estimator::{
-    Estimate, EstimateError, EstimateErrorCode, EstimateRequest, Method, ReferenceRegistered, ReferenceRegistration,
-    StageTimings,
+    Estimate, EstimateError, EstimateErrorCode, EstimateRequest, EstimatorStatus, EstimatorStatusRequest, Method,
+    ReferenceRegistered, ReferenceRegistration, StageTimings,
 };
 pub use messages::platform::{MotionCommand, MotionOutcome, MotionResult, PlatformState, RefusalCode, StateRequest};
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};

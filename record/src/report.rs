@@ -1,6 +1,7 @@
 //! Report pictures of a relocalization job and of a benchmark: the reference, the first and final
-//! frames and their absolute differences to the reference (amplified, as in the paper's figure 3),
-//! AFD and true error per iteration, the estimated camera path from above and from the side.
+//! frames and their red/cyan overlays on the reference (grey where they agree, red and cyan
+//! fringes where an edge moved), AFD (log scale) and true error per iteration, the estimated
+//! camera path from above and from the side.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -15,8 +16,6 @@ use plotters::prelude::*;
 /// The font for the plots' text: Debian's `fonts-dejavu-core` (installed by `ops/setup.sh --tests`).
 pub const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 const FONT_FAMILY: &str = "sans-serif";
-/// Pixel differences are multiplied by this before display (the paper's figure 3 uses 5x).
-pub const DIFFERENCE_GAIN: u16 = 5;
 const PLOT_SIZE: (u32, u32) = (800, 500);
 const PATH_SIZE: (u32, u32) = (1200, 560);
 const CAPTION_PX: u32 = 24;
@@ -27,6 +26,10 @@ const POINT_PX: u32 = 4;
 /// A series whose values all coincide still gets an axis this wide (relative, or absolute at 0).
 const MIN_SPAN: f64 = 1e-3;
 const M_TO_MM: f64 = 1e3;
+/// The AFD axis reaches this factor beyond the smallest and largest value.
+const LOG_PAD: f64 = 1.5;
+/// At most this many iteration ticks (beyond, plotters thins them out, still whole numbers).
+const MAX_ITERATION_TICKS: usize = 31;
 
 /// What the pictures of one job are drawn from.
 pub struct JobPictures<'a> {
@@ -52,18 +55,17 @@ pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<Pat
     save("reference.png", to_image(p.reference)?)?;
     if let Some(initial) = p.initial {
         save("initial.png", to_image(initial)?)?;
-        save("difference_initial.png", difference(p.reference, initial)?)?;
+        save("overlay_initial.png", overlay(p.reference, initial)?)?;
     }
     if let Some(last) = p.last {
         save("final.png", to_image(last)?)?;
-        save("difference_final.png", difference(p.reference, last)?)?;
+        save("overlay_final.png", overlay(p.reference, last)?)?;
     }
     let history = &p.report.history;
-    let iterations: Vec<f64> = history.iter().map(|h| h.iteration as f64).collect();
-    let afd: Vec<(f64, f64)> = iterations.iter().copied().zip(history.iter().map(|h| h.afd_px)).collect();
+    let afd: Vec<(u32, f64)> = history.iter().map(|h| (h.iteration, h.afd_px)).collect();
     if !afd.is_empty() {
         let title = format!("{}: AFD per iteration", p.report.strategy);
-        save("afd.png", plot(PLOT_SIZE, |area| line_chart(area, &title, "AFD (px)", &[("AFD", &afd)]))?)?;
+        save("afd.png", plot(PLOT_SIZE, |area| afd_chart(area, &title, &afd))?)?;
     }
     let true_mm: Vec<(f64, f64)> =
         history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_mm?))).collect();
@@ -115,11 +117,12 @@ fn to_image(rgb: &RgbImage) -> anyhow::Result<image::RgbImage> {
     image::RgbImage::from_raw(rgb.width, rgb.height, rgb.data.clone()).context("RGB buffer does not match its size")
 }
 
-/// `|reference - frame| * DIFFERENCE_GAIN` per channel, saturated.
-pub fn difference(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<image::RgbImage> {
+/// The reference's luminance in red, the frame's in green and blue: grey where the two agree, a
+/// red fringe where only the reference has an edge and a cyan one where only the frame has it.
+pub fn overlay(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<image::RgbImage> {
     if (reference.width, reference.height) != (frame.width, frame.height) {
         anyhow::bail!(
-            "reference is {}x{}, frame {}x{}: no difference image",
+            "reference is {}x{}, frame {}x{}: no overlay",
             reference.width,
             reference.height,
             frame.width,
@@ -128,11 +131,20 @@ pub fn difference(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<imag
     }
     let data = reference
         .data
-        .iter()
-        .zip(&frame.data)
-        .map(|(&a, &b)| (a.abs_diff(b) as u16 * DIFFERENCE_GAIN).min(u8::MAX as u16) as u8)
+        .chunks_exact(RgbImage::CHANNELS)
+        .zip(frame.data.chunks_exact(RgbImage::CHANNELS))
+        .flat_map(|(r, f)| {
+            let (a, b) = (luminance(r), luminance(f));
+            [a, b, b]
+        })
         .collect();
     image::RgbImage::from_raw(reference.width, reference.height, data).context("RGB buffer does not match its size")
+}
+
+/// Rec. 601 luma of an RGB8 pixel.
+fn luminance(p: &[u8]) -> u8 {
+    let y = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
+    y.round().clamp(0.0, 255.0) as u8
 }
 
 /// Register the plots' font once per process.
@@ -206,6 +218,33 @@ fn line_chart(area: &Area, title: &str, y_label: &str, series: &[(&str, &[(f64, 
         chart.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?;
         chart.draw_series(points.iter().map(|&p| Circle::new(p, POINT_PX, color.filled())))?;
     }
+    Ok(())
+}
+
+/// AFD per iteration on a log scale (it falls by orders of magnitude), whole iterations on x.
+fn afd_chart(area: &Area, title: &str, points: &[(u32, f64)]) -> DrawResult {
+    let last = points.iter().map(|p| p.0).max().unwrap_or(0);
+    let positive = || points.iter().map(|p| p.1).filter(|v| *v > 0.0);
+    let lo = positive().fold(f64::INFINITY, f64::min);
+    let hi = positive().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo.is_finite() { (lo / LOG_PAD, (hi * LOG_PAD).max(lo * LOG_PAD * LOG_PAD)) } else { (0.1, 10.0) };
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT_FAMILY, CAPTION_PX))
+        .margin(MARGIN_PX)
+        .x_label_area_size(AXIS_AREA_PX)
+        .y_label_area_size(AXIS_AREA_PX + MARGIN_PX)
+        .build_cartesian_2d(0..last + 1, (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration")
+        .y_desc("AFD (px, log scale)")
+        .x_labels(usize::try_from(last + 2).unwrap_or(usize::MAX).min(MAX_ITERATION_TICKS))
+        .label_style((FONT_FAMILY, LABEL_PX))
+        .draw()?;
+    let color = Palette99::pick(0).to_rgba();
+    let shown: Vec<(u32, f64)> = points.iter().copied().filter(|p| p.1 > 0.0).collect();
+    chart.draw_series(LineSeries::new(shown.iter().copied(), color.stroke_width(2)))?;
+    chart.draw_series(shown.iter().map(|&p| Circle::new(p, POINT_PX, color.filled())))?;
     Ok(())
 }
 

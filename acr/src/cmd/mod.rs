@@ -19,6 +19,7 @@ mod record;
 mod relocalize;
 mod replay;
 mod sim;
+mod status;
 
 use std::future::Future;
 use std::process::ExitCode;
@@ -69,6 +70,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Deployment tools: `ops secure` writes a TLS deployment with per-agent access control.
     Ops(ops::OpsArgs),
+    /// The agents alive on the network: rigs, their controllers and jobs, estimators and their load.
+    Status(status::StatusArgs),
 }
 
 impl Command {
@@ -108,6 +111,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Record(args) => record::run(&args).await,
             Command::Replay(args) => replay::run(&args).await,
             Command::Ops(args) => ops::run(&args),
+            Command::Status(args) => status::run(&args).await,
         }
     })
 }

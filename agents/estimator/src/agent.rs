@@ -3,13 +3,14 @@
 //! behind a bounded queue. A full queue answers `Busy` at once; an unknown reference answers
 //! `UnknownReference` (after a restart) so the controller registers again.
 
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
 use acr_net::request;
 use acr_protocol::{
-    encode, keys, AgentId, EstimateError, EstimateErrorCode, EstimateRequest, Message, ReferenceRegistered,
-    ReferenceRegistration, PROTOCOL_VERSION,
+    encode, keys, AgentId, EstimateError, EstimateErrorCode, EstimateRequest, EstimatorStatus, EstimatorStatusRequest,
+    Message, ReferenceRegistered, ReferenceRegistration, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
@@ -56,6 +57,14 @@ enum Job {
     Estimate(Query, EstimateRequest),
 }
 
+/// What the estimator is doing, for `estimator/status`.
+#[derive(Default)]
+struct Load {
+    queued: AtomicU32,
+    working: AtomicU32,
+    answered: AtomicU64,
+}
+
 /// Serve until the session closes.
 pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Result<()> {
     config.estimator.validate().map_err(|e| anyhow::anyhow!("estimator config: {e}"))?;
@@ -71,10 +80,13 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     let estimator = Arc::new(config.estimator.clone());
     let (tx, rx) = sync_channel::<Job>(config.queue);
     let rx = Arc::new(Mutex::new(rx));
+    let load = Arc::new(Load::default());
     let handles: Vec<_> = (0..workers)
         .map(|i| {
-            let (rx, cache, estimator) = (rx.clone(), cache.clone(), estimator.clone());
-            std::thread::Builder::new().name(format!("estimator-{i}")).spawn(move || worker(&rx, &cache, &estimator))
+            let (rx, cache, estimator, load) = (rx.clone(), cache.clone(), estimator.clone(), load.clone());
+            std::thread::Builder::new()
+                .name(format!("estimator-{i}"))
+                .spawn(move || worker(&rx, &cache, &estimator, &load))
         })
         .collect::<Result<_, _>>()?;
 
@@ -82,6 +94,8 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     let estimate_key = keys::estimator_estimate().expr();
     let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let statuses =
+        session.declare_queryable(keys::estimator_status().expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_net::declare_alive(session, acr_protocol::keys::AgentRole::Estimator, &config.id).await?;
     let opencv_threads = opencv::core::get_num_threads()?;
     info!(id = %config.id, workers, queue = config.queue, opencv_threads, "estimator serving");
@@ -95,9 +109,16 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
                 Ok(q) => estimate_job(q),
                 Err(_) => break,
             },
+            q = statuses.recv_async() => match q {
+                Ok(q) => {
+                    answer_status(&q, &config, workers, &cache, &load);
+                    None
+                }
+                Err(_) => break,
+            },
         };
         if let Some(job) = job {
-            submit(&tx, job);
+            submit(&tx, job, &load);
         }
     }
     drop(tx);
@@ -136,59 +157,89 @@ fn refuse(query: Query, code: EstimateErrorCode, message: String) -> Option<Job>
     None
 }
 
-fn submit(tx: &SyncSender<Job>, job: Job) {
+fn answer_status(query: &Query, config: &AgentConfig, workers: usize, cache: &ReferenceCache, load: &Load) {
+    if let Err(e) = request::<EstimatorStatusRequest>(query) {
+        reply_err(
+            query,
+            &EstimateError::new(EstimateErrorCode::InvalidFrame, format!("malformed status request: {e}")),
+        );
+        return;
+    }
+    let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    let status = EstimatorStatus {
+        v: PROTOCOL_VERSION,
+        id: config.id.clone(),
+        workers: count(workers),
+        queue_capacity: count(config.queue),
+        queued: load.queued.load(Ordering::Relaxed),
+        working: load.working.load(Ordering::Relaxed),
+        references: count(cache.len()),
+        answered: load.answered.load(Ordering::Relaxed),
+    };
+    reply_ok(query, &status);
+}
+
+fn submit(tx: &SyncSender<Job>, job: Job, load: &Load) {
+    // Counted before it is sent, so that a worker taking it at once never counts below zero.
+    load.queued.fetch_add(1, Ordering::Relaxed);
     match tx.try_send(job) {
         Ok(()) => {}
         Err(TrySendError::Full(job) | TrySendError::Disconnected(job)) => {
             let query = match &job {
                 Job::Register(q, _) | Job::Estimate(q, _) => q,
             };
+            load.queued.fetch_sub(1, Ordering::Relaxed);
             reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, "estimator queue is full; retry later"));
         }
     }
 }
 
-fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorConfig) {
+fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorConfig, load: &Load) {
     loop {
         let job = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
             Ok(job) => job,
             Err(_) => return,
         };
-        match job {
-            Job::Register(query, reg) => {
-                let answer = match cache.get(&reg.hash) {
-                    Some(f) => Ok(f),
-                    None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
-                        let f = Arc::new(f);
-                        cache.insert(f.clone());
-                        f
-                    }),
-                };
-                match answer {
-                    Ok(f) => {
-                        info!(hash = %reg.hash, features = f.features.len(), "reference registered");
-                        let msg = ReferenceRegistered {
-                            v: PROTOCOL_VERSION,
-                            hash: reg.hash,
-                            features: f.features.len() as u32,
-                        };
-                        reply_ok(&query, &msg);
-                    }
-                    Err(e) => reply_err(&query, &e),
+        load.queued.fetch_sub(1, Ordering::Relaxed);
+        load.working.fetch_add(1, Ordering::Relaxed);
+        work(job, cache, config);
+        load.working.fetch_sub(1, Ordering::Relaxed);
+        load.answered.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+fn work(job: Job, cache: &ReferenceCache, config: &EstimatorConfig) {
+    match job {
+        Job::Register(query, reg) => {
+            let answer = match cache.get(&reg.hash) {
+                Some(f) => Ok(f),
+                None => ReferenceFeatures::compute(config, &reg.intrinsics, &reg.image).map(|f| {
+                    let f = Arc::new(f);
+                    cache.insert(f.clone());
+                    f
+                }),
+            };
+            match answer {
+                Ok(f) => {
+                    info!(hash = %reg.hash, features = f.features.len(), "reference registered");
+                    let msg =
+                        ReferenceRegistered { v: PROTOCOL_VERSION, hash: reg.hash, features: f.features.len() as u32 };
+                    reply_ok(&query, &msg);
                 }
+                Err(e) => reply_err(&query, &e),
             }
-            Job::Estimate(query, req) => {
-                let answer = match cache.get(&req.reference) {
-                    Some(reference) => estimate(config, &reference, &req.frame, req.method),
-                    None => Err(EstimateError::new(
-                        EstimateErrorCode::UnknownReference,
-                        format!("reference {} is not registered here; register it again", req.reference),
-                    )),
-                };
-                match answer {
-                    Ok(e) => reply_ok(&query, &e),
-                    Err(e) => reply_err(&query, &e),
-                }
+        }
+        Job::Estimate(query, req) => {
+            let answer = match cache.get(&req.reference) {
+                Some(reference) => estimate(config, &reference, &req.frame, req.method),
+                None => Err(EstimateError::new(
+                    EstimateErrorCode::UnknownReference,
+                    format!("reference {} is not registered here; register it again", req.reference),
+                )),
+            };
+            match answer {
+                Ok(e) => reply_ok(&query, &e),
+                Err(e) => reply_err(&query, &e),
             }
         }
     }

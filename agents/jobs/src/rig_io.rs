@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 use std::future::Future;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
@@ -13,9 +14,9 @@ use acr_protocol::keys::AgentRole;
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
     Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, RigId,
-    Truth, TruthRequest, PROTOCOL_VERSION,
+    StateRequest, Truth, TruthRequest, PROTOCOL_VERSION,
 };
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
 /// estimate includes feature extraction on the workstation; a motion includes settling.
@@ -54,7 +55,9 @@ pub struct ZenohRig {
     /// Record the truth at every frame (an extra `sim/truth` query per capture) for reports.
     pub truth_per_frame: bool,
     /// The last status reported, republished with a "waiting" message while a query stalls.
-    last_status: Option<ControllerStatus>,
+    last_status: Arc<Mutex<Option<ControllerStatus>>>,
+    /// Answers `controller/status` queries with `last_status` while the job runs (`acr status`).
+    _status_queryable: Option<zenoh::query::Queryable<()>>,
     /// Print a progress line per iteration.
     pub progress: bool,
 }
@@ -73,6 +76,8 @@ fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
 impl ZenohRig {
     pub async fn new(session: Session, rig: &RigId, reference: ReferenceRegistration, timeouts: Timeouts) -> Self {
         let simulated = acr_net::any_alive(&session, AgentRole::Sim, Duration::from_millis(500)).await.unwrap_or(false);
+        let last_status = Arc::new(Mutex::new(None));
+        let status_queryable = serve_status(&session, rig, last_status.clone()).await;
         ZenohRig {
             session,
             rig: rig.clone(),
@@ -81,7 +86,8 @@ impl ZenohRig {
             simulated,
             truth: HashMap::new(),
             truth_per_frame: true,
-            last_status: None,
+            last_status,
+            _status_queryable: status_queryable,
             progress: false,
         }
     }
@@ -119,7 +125,8 @@ impl ZenohRig {
             println!("{message}");
         }
         tracing::info!(rig = %self.rig, %message, "job paused");
-        if let Some(mut status) = self.last_status.clone() {
+        let last = lock(&self.last_status).clone();
+        if let Some(mut status) = last {
             status.stamp_ns = acr_protocol::now_ns();
             status.message = message;
             let _ = publish(&self.session, &keys::controller_status(&self.rig), &status).await;
@@ -196,6 +203,46 @@ impl ZenohRig {
     }
 }
 
+/// Answer `controller/status` queries (a [`StateRequest`]) with the latest status. Without the
+/// queryable a job still runs; `acr status` then shows its rig's controller without its state.
+async fn serve_status(
+    session: &Session,
+    rig: &RigId,
+    last: Arc<Mutex<Option<ControllerStatus>>>,
+) -> Option<zenoh::query::Queryable<()>> {
+    let key = keys::controller_status(rig).expr();
+    let declared = session
+        .declare_queryable(&key)
+        .callback(move |query| {
+            let sent = match acr_net::request::<StateRequest>(&query) {
+                // No status yet: no answer, as for a rig with no job.
+                Ok(_) => match lock(&last).clone() {
+                    Some(status) => query.reply(query.key_expr().clone(), acr_protocol::encode(&status)).wait(),
+                    None => Ok(()),
+                },
+                Err(e) => {
+                    let refusal = AgentError::new(format!("malformed StateRequest: {e}"));
+                    query.reply_err(acr_protocol::encode(&refusal)).wait()
+                }
+            };
+            if let Err(e) = sent {
+                tracing::warn!(error = %e, "controller status reply failed");
+            }
+        })
+        .await;
+    match declared {
+        Ok(q) => Some(q),
+        Err(e) => {
+            tracing::warn!(key, error = %e, "not answering controller status queries");
+            None
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// Translation (mm) and rotation (deg) of a pose that should be the identity.
 pub fn error_of(p: &acr_protocol::Pose) -> (f64, f64) {
     (p.distance() * 1e3, p.angle().to_degrees())
@@ -269,7 +316,7 @@ impl RigIo for ZenohRig {
     }
 
     async fn report(&mut self, status: &ControllerStatus) {
-        self.last_status = Some(status.clone());
+        *lock(&self.last_status) = Some(status.clone());
         if self.progress {
             print_progress(status);
         }
@@ -332,9 +379,8 @@ fn print_progress(s: &ControllerStatus) {
             s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
             pose(&s.motion),
         ),
-        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => {
-            println!("{:?}: {}", s.state, s.message)
-        }
+        // The end of the job is the caller's summary line, not a progress line.
+        JobState::WaitingForEstimator => println!("{}: {}", s.state, s.message),
         _ => {}
     }
 }

@@ -28,6 +28,20 @@ pub enum JobState {
     Failed,
 }
 
+impl std::fmt::Display for JobState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            JobState::Starting => "starting",
+            JobState::WaitingForEstimator => "waiting for an estimator",
+            JobState::Capturing => "capturing",
+            JobState::Estimating => "estimating",
+            JobState::Moving => "moving",
+            JobState::Converged => "converged",
+            JobState::Failed => "failed",
+        })
+    }
+}
+
 /// Published by the controller after every step of a job.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControllerStatus {

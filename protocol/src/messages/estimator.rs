@@ -243,3 +243,35 @@ impl std::fmt::Display for EstimateError {
 }
 
 impl std::error::Error for EstimateError {}
+
+/// Ask every estimator how it is doing (`acr status`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorStatusRequest {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+}
+
+message!(EstimatorStatusRequest, "EstimatorStatusRequest", |self| { Ok(()) });
+
+/// One estimator's load, as it answers an [`EstimatorStatusRequest`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorStatus {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// Its liveliness id.
+    pub id: crate::AgentId,
+    /// Worker threads.
+    pub workers: u32,
+    /// Requests that may wait beyond those being worked on.
+    pub queue_capacity: u32,
+    /// Requests waiting now.
+    pub queued: u32,
+    /// Requests being worked on now.
+    pub working: u32,
+    /// References in its cache.
+    pub references: u32,
+    /// Requests answered since it started (estimates and registrations, failures included).
+    pub answered: u64,
+}
+
+message!(EstimatorStatus, "EstimatorStatus", |self| { Ok(()) });

@@ -116,7 +116,8 @@ pub struct PlatformState {
 
 message!(PlatformState, "PlatformState", |self| { self.hand_pose.validate() });
 
-/// Ask a platform for its current [`PlatformState`] (answered on `platform/state`).
+/// Ask for a current state: a platform's [`PlatformState`] on `platform/state`, or a running
+/// job's latest [`crate::ControllerStatus`] on `controller/status`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StateRequest {
     /// Protocol version ([`crate::PROTOCOL_VERSION`]).
