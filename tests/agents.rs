@@ -198,3 +198,64 @@ fn limits_from_a_rig_config_refuse_with_typed_codes_and_nothing_moves() {
         assert!(String::from_utf8_lossy(&out.stderr).contains(field), "{name}: {}", describe(&out));
     }
 }
+
+/// `acr status` through zenohd, run as a person would: a sim rig and a controller daemon, a job
+/// handed to the daemon before any estimator is up (so it waits, a state that lasts until the
+/// estimator comes), then the estimator. The table shows the rig's camera, platform and sim, the
+/// job waiting, the estimator with the workers and queue it was started with, and afterwards the
+/// daemon idle and the motions the job made.
+#[test]
+fn status_shows_rigs_jobs_and_estimators() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _sim = Agent::start(&[args(&["sim", "--rig", "st1", "--scene", "wall", "--seed", "3"]), z.clone()].concat());
+    let _daemon = Agent::start(&[args(&["controller", "--rig", "st1"]), z.clone()].concat());
+    let scratch = Scratch::new("status");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "st1", "--out", &reference]), z.clone()].concat(), QUICK);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mv = args(&["move", "--rig", "st1", "--rotate-deg", "6", "--axis", "0,1,0", "--translate-mm", "30,0,20"]);
+    assert!(run(&[mv, z.clone()].concat(), QUICK).status.success());
+    let status = || {
+        let out = run(&[args(&["status"]), z.clone()].concat(), QUICK);
+        assert!(out.status.success(), "status: {}", describe(&out));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let rig_row = |table: &str| table.lines().find(|l| l.starts_with("st1 ")).map(str::to_string);
+    let wait_for = |what: &str, ok: &dyn Fn(&str) -> bool| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        loop {
+            let table = status();
+            if ok(&table) {
+                return table;
+            }
+            assert!(std::time::Instant::now() < deadline, "status never showed {what}:\n{table}");
+        }
+    };
+
+    let table = wait_for("the rig and an idle daemon", &|t| rig_row(t).is_some_and(|r| r.contains("no job running")));
+    let row = rig_row(&table).unwrap();
+    let cols: Vec<&str> = row.split_whitespace().collect();
+    assert_eq!(&cols[..4], ["st1", "up", "up", "up"], "camera, platform and sim up: {row}");
+    assert_eq!(cols[4], "1", "one motion executed (the move): {row}");
+
+    let mut job = Watched::start(
+        &[args(&["relocalize", "--rig", "st1", "--reference", &reference, "--via-controller"]), z.clone()].concat(),
+    );
+    wait_for("the job waiting for an estimator", &|t| {
+        rig_row(t).is_some_and(|r| r.contains("acr-d: waiting for an estimator"))
+    });
+    let _estimator =
+        Agent::start(&[args(&["estimator", "--id", "e-status", "--workers", "1", "--queue", "3"]), z.clone()].concat());
+    let table = wait_for("the estimator", &|t| t.lines().any(|l| l.starts_with("e-status ")));
+    let row = table.lines().find(|l| l.starts_with("e-status ")).unwrap();
+    let cols: Vec<&str> = row.split_whitespace().collect();
+    assert_eq!(&cols[1..3], ["1", "3"], "workers and queue as started: {row}");
+
+    let (code, lines) = job.wait(JOB_LIMIT);
+    assert!(code.success(), "the job converged: {lines:?}");
+    let table = wait_for("the daemon idle again", &|t| rig_row(t).is_some_and(|r| r.contains("no job running")));
+    let motions: u64 = rig_row(&table).unwrap().split_whitespace().nth(4).unwrap().parse().unwrap();
+    assert!(motions > 1, "the job moved the rig: {table}");
+}

@@ -227,7 +227,8 @@ fn afd_chart(area: &Area, title: &str, points: &[(u32, f64)]) -> DrawResult {
     let positive = || points.iter().map(|p| p.1).filter(|v| *v > 0.0);
     let lo = positive().fold(f64::INFINITY, f64::min);
     let hi = positive().fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if lo.is_finite() { (lo / LOG_PAD, (hi * LOG_PAD).max(lo * LOG_PAD * LOG_PAD)) } else { (0.1, 10.0) };
+    let (lo, hi) =
+        if lo.is_finite() { (lo / LOG_PAD, (hi * LOG_PAD).max(lo * LOG_PAD * LOG_PAD)) } else { (0.1, 10.0) };
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT_FAMILY, CAPTION_PX))
         .margin(MARGIN_PX)

@@ -107,7 +107,11 @@ pub async fn serve_rig(
     let platform = Arc::new(Mutex::new(Platform::new(rig_id, driver, limits)?));
     let last_motion = Arc::new(AtomicU64::new(0));
     let acked = last_motion.clone();
-    let _token = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    // One process plays the rig's camera and platform and answers sim/truth: it says all three.
+    let id = AgentId::from(rig_id);
+    let _sim = acr_net::declare_alive(session, AgentRole::Sim, &id).await?;
+    let _camera = acr_net::declare_alive(session, AgentRole::Camera, &id).await?;
+    let _platform = acr_net::declare_alive(session, AgentRole::Platform, &id).await?;
     info!(rig = %rig_id, "sim rig up");
     tokio::try_join!(
         acr_camera::serve(session, camera, last_motion),
