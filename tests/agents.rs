@@ -141,7 +141,8 @@ fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
     };
     let first = capture(0);
     assert_eq!((first.after_motion, &first.rgb), (0, &recorded[0].rgb));
-    let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: rig_id("demo"), id: 1, hand_motion: Pose::IDENTITY };
+    let (lease, _keeper) = client.lease("demo", 1);
+    let cmd = command(&lease, 1, Pose::IDENTITY);
     let moved: MotionResult = client.ask(&keys::platform_move(&rig_id("demo")), &cmd, ANSWER).expect("a motion result");
     assert_eq!(moved.outcome, MotionOutcome::Executed);
     let second = capture(1);

@@ -12,9 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use acr_net::{query, QueryError, ZenohArgs};
-use acr_protocol::{
-    keys, AgentError, MotionCommand, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION,
-};
+use acr_protocol::{keys, AgentError, MotionResult, PlatformState, Pose, StateRequest, PROTOCOL_VERSION};
 use support::*;
 
 const QUICK: Duration = Duration::from_secs(60);
@@ -80,6 +78,9 @@ async fn state(session: &zenoh::Session, rig: &str, wait: Duration) -> Result<Pl
     Ok(answer.expect("a state, not an error"))
 }
 
+/// One motion of `mm` along x with motion id `id`, under a lease of its own: what the router
+/// lets through of it. A lease that nobody grants (the router drops it) is a `NoReply`, as the
+/// motion would be.
 async fn jog(
     session: &zenoh::Session,
     rig: &str,
@@ -87,14 +88,27 @@ async fn jog(
     mm: f64,
     wait: Duration,
 ) -> Result<MotionResult, QueryError> {
-    let cmd = MotionCommand {
-        v: PROTOCOL_VERSION,
-        rig: rig_id(rig),
-        id,
-        hand_motion: Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3),
+    let job = acr_protocol::random_id();
+    let lease = acr_jobs::lease::LeaseKeeper::acquire(
+        session,
+        &rig_id(rig),
+        job,
+        "secure test".into(),
+        Duration::from_secs(10),
+    )
+    .await;
+    let (lease, keeper) = match lease {
+        Ok(l) => l,
+        Err(acr_controller::IoError::Timeout { .. }) => {
+            return Err(QueryError::NoReply { key: keys::platform_lease(&rig_id(rig)).expr(), timeout: wait })
+        }
+        Err(e) => panic!("lease of {rig}: {e}"),
     };
-    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(&rig_id(rig)), &cmd, wait).await?;
-    Ok(answer.expect("a motion result, not an error"))
+    let cmd =
+        command(&lease, id, Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3));
+    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(&rig_id(rig)), &cmd, wait).await;
+    keeper.release().await.expect("the lease is released");
+    Ok(answer?.expect("a motion result, not an error"))
 }
 
 fn denied<T: std::fmt::Debug>(what: &str, answer: Result<T, QueryError>) {

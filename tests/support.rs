@@ -39,6 +39,14 @@ impl Agent {
     }
 }
 
+impl Agent {
+    /// Kill it now (SIGKILL), as a crash would.
+    pub fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 impl Drop for Agent {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -250,93 +258,38 @@ pub fn python_mcap() -> Command {
     Command::new("python3")
 }
 
-/// An impairment relay between a rig and the router, on loopback: every byte is delayed by
-/// `delay` plus up to `jitter` (order kept), paced to `bytes_per_s`, and held while the link is
-/// cut. The kernel here has no netem, so this stands in for it. Stops when dropped.
+/// The impairment relay (`acr_bench::relay`) on a runtime of its own, for tests outside tokio.
 pub struct Relay {
-    cut: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    relay: Option<acr_bench::relay::Relay>,
     runtime: Option<tokio::runtime::Runtime>,
 }
 
-#[derive(Clone, Copy)]
-pub struct Impairment {
-    pub delay: Duration,
-    pub jitter: Duration,
-    pub bytes_per_s: f64,
-}
+pub use acr_bench::relay::Impairment;
 
 impl Relay {
     pub fn start(listen_port: u16, target_port: u16, imp: Impairment) -> Relay {
-        use std::sync::atomic::AtomicBool;
-        use std::sync::Arc;
-        let cut = Arc::new(AtomicBool::new(false));
         let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
-        let listener = runtime.block_on(tokio::net::TcpListener::bind(("127.0.0.1", listen_port))).expect("relay bind");
-        let c = cut.clone();
-        runtime.spawn(async move {
-            while let Ok((inbound, _)) = listener.accept().await {
-                let Ok(outbound) = tokio::net::TcpStream::connect(("127.0.0.1", target_port)).await else { continue };
-                let (ri, wi) = inbound.into_split();
-                let (ro, wo) = outbound.into_split();
-                tokio::spawn(pump(ri, wo, imp, c.clone()));
-                tokio::spawn(pump(ro, wi, imp, c.clone()));
-            }
-        });
-        Relay { cut, runtime: Some(runtime) }
+        let relay =
+            runtime.block_on(acr_bench::relay::Relay::start(listen_port, target_port, imp)).expect("relay bind");
+        Relay { relay: Some(relay), runtime: Some(runtime) }
     }
 
     /// Hold (true) or release (false) all traffic, as a cable pulled and plugged back.
     pub fn cut(&self, on: bool) {
-        self.cut.store(on, std::sync::atomic::Ordering::SeqCst);
+        if let Some(r) = &self.relay {
+            r.cut(on);
+        }
     }
 }
 
 impl Drop for Relay {
     fn drop(&mut self) {
-        if let Some(rt) = self.runtime.take() {
+        if let (Some(rt), Some(relay)) = (self.runtime.take(), self.relay.take()) {
+            let _guard = rt.enter();
+            drop(relay);
             rt.shutdown_background();
         }
     }
-}
-
-/// One direction: read, stamp, release in order after the delay, paced to the bandwidth.
-async fn pump(
-    mut from: tokio::net::tcp::OwnedReadHalf,
-    mut to: tokio::net::tcp::OwnedWriteHalf,
-    imp: Impairment,
-    cut: std::sync::Arc<std::sync::atomic::AtomicBool>,
-) {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(tokio::time::Instant, Vec<u8>)>();
-    let writer = tokio::spawn(async move {
-        // A small deterministic jitter sequence keeps runs repeatable.
-        let mut state: u64 = 0x9e3779b97f4a7c15;
-        let mut last_release = tokio::time::Instant::now();
-        while let Some((stamp, chunk)) = rx.recv().await {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            let jitter = imp.jitter.mul_f64((state >> 11) as f64 / (1u64 << 53) as f64);
-            let release = (stamp + imp.delay + jitter).max(last_release);
-            tokio::time::sleep_until(release).await;
-            while cut.load(std::sync::atomic::Ordering::SeqCst) {
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-            if to.write_all(&chunk).await.is_err() {
-                return;
-            }
-            let pace = Duration::from_secs_f64(chunk.len() as f64 / imp.bytes_per_s);
-            last_release = tokio::time::Instant::now() + pace;
-        }
-    });
-    let mut buf = vec![0u8; 64 * 1024];
-    while let Ok(n) = from.read(&mut buf).await {
-        if n == 0 || tx.send((tokio::time::Instant::now(), buf[..n].to_vec())).is_err() {
-            break;
-        }
-    }
-    drop(tx);
-    let _ = writer.await;
 }
 
 /// A network of namespaces built by ops/netns/netns.sh (router, rig and workstation hosts with
@@ -443,6 +396,77 @@ impl Client {
         self.runtime
             .block_on(acr_net::query::<_, R, acr_protocol::AgentError>(session, key, request, timeout))
             .unwrap_or_else(|e| panic!("{}: {e}", key.expr()))
+    }
+}
+
+impl Client {
+    /// Take `rig`'s lease for `job` (its token declared on this session, renewed while held):
+    /// the lease and its keeper, which gives it up when dropped.
+    pub fn lease(&self, rig: &str, job: u64) -> (acr_protocol::Lease, acr_jobs::lease::LeaseKeeper) {
+        let session = self.session.as_ref().expect("open");
+        let _guard = self.runtime.enter();
+        self.runtime
+            .block_on(acr_jobs::lease::LeaseKeeper::acquire(
+                session,
+                &rig_id(rig),
+                job,
+                format!("test client {job}"),
+                Duration::from_secs(10),
+            ))
+            .unwrap_or_else(|e| panic!("lease of {rig} for job {job}: {e}"))
+    }
+
+    /// Query the raw key expression `expr` (a wildcard, say) and collect every answer until
+    /// `timeout`: replies decoded as `R`, error replies as AgentError.
+    pub fn ask_all<Q: acr_protocol::Message, R: acr_protocol::Message>(
+        &self,
+        expr: &str,
+        request: &Q,
+        timeout: Duration,
+    ) -> Vec<Result<R, acr_protocol::AgentError>> {
+        let session = self.session.as_ref().expect("open");
+        self.runtime.block_on(async {
+            let replies = session
+                .get(expr)
+                .payload(acr_protocol::encode(request))
+                .target(zenoh::query::QueryTarget::All)
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(timeout)
+                .await
+                .expect("a query");
+            let mut out = Vec::new();
+            while let Ok(reply) = replies.recv_async().await {
+                out.push(match reply.result() {
+                    Ok(sample) => Ok(acr_protocol::decode(&sample.payload().to_bytes()).expect("a reply")),
+                    Err(err) => Err(acr_protocol::decode(&err.payload().to_bytes()).expect("a typed error")),
+                });
+            }
+            out
+        })
+    }
+
+    /// A lease request as a client in another language would make it, with no token declared.
+    pub fn lease_request(rig: &str, op: acr_protocol::LeaseOp, job: u64) -> acr_protocol::LeaseRequest {
+        acr_protocol::LeaseRequest {
+            v: acr_protocol::PROTOCOL_VERSION,
+            rig: rig_id(rig),
+            op,
+            job,
+            holder: format!("test client {job}"),
+            ttl_ms: 10_000,
+        }
+    }
+}
+
+/// Motion `id` under `lease`, by `hand_motion`.
+pub fn command(lease: &acr_protocol::Lease, id: u64, hand_motion: acr_protocol::Pose) -> acr_protocol::MotionCommand {
+    acr_protocol::MotionCommand {
+        v: acr_protocol::PROTOCOL_VERSION,
+        rig: lease.rig.clone(),
+        id,
+        job: lease.job,
+        epoch: lease.epoch,
+        hand_motion,
     }
 }
 

@@ -95,7 +95,12 @@ async fn run_episode(session: &Session, rig: &RigId, plan: &EpisodePlan<'_>) -> 
             p.rotate_deg, p.axis, p.translate_mm, job.strategy
         );
     }
-    let spec =
-        JobSpec { rig: rig.clone(), reference: reference.rgb, intrinsics: reference.intrinsics, settings: job.clone() };
+    let spec = JobSpec {
+        rig: rig.clone(),
+        job: acr_protocol::random_id(),
+        reference: reference.rgb,
+        intrinsics: reference.intrinsics,
+        settings: job.clone(),
+    };
     relocalize(session, spec, watch).await
 }

@@ -8,6 +8,7 @@ pub mod lab;
 pub mod local_rig;
 pub mod overhead;
 pub mod procs;
+pub mod relay;
 pub mod rigs;
 pub mod suite;
 

@@ -10,8 +10,8 @@ use acr_controller::{EstimateFailure, IoError, RigIo};
 use acr_estimator::{estimate, EstimatorConfig, ReferenceFeatures};
 use acr_platform::{Platform, PlatformLimits};
 use acr_protocol::{
-    reference_hash, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, Method, MotionCommand,
-    MotionResult, Pose, RigId, Truth, PROTOCOL_VERSION,
+    reference_hash, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, Lease, LeaseOp, LeaseRequest,
+    Method, MotionCommand, MotionResult, Pose, RigId, Truth, MAX_LEASE_MS, PROTOCOL_VERSION,
 };
 use acr_sim::agent::{SimDriver, SimRig};
 use acr_sim::{Rig, RigConfig};
@@ -60,15 +60,33 @@ impl LocalRig {
         Ok((hash, count))
     }
 
-    /// Move the hand by `hand_motion` (`before_from_after`) with the next motion id.
-    pub fn move_hand(&mut self, hand_motion: &Isometry3<f64>) -> MotionResult {
+    /// Move the hand by `hand_motion` (`before_from_after`) with the next motion id, as a job of
+    /// its own under a lease of its own (as `acr move`).
+    pub fn move_hand(&mut self, hand_motion: &Isometry3<f64>) -> anyhow::Result<MotionResult> {
+        let job = acr_protocol::random_id();
+        let lease = self.platform.lease_at(&self.lease_request(LeaseOp::Acquire, job), Instant::now(), true)?;
         let command = MotionCommand {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
-            id: self.platform.last_motion() + 1,
+            id: lease.last_motion.checked_add(1).ok_or_else(|| anyhow::anyhow!("motion ids exhausted"))?,
+            job,
+            epoch: lease.epoch,
             hand_motion: Pose::from_isometry(hand_motion),
         };
-        self.platform.handle(&command)
+        let result = self.platform.handle(&command);
+        self.platform.lease_at(&self.lease_request(LeaseOp::Release, job), Instant::now(), true)?;
+        Ok(result)
+    }
+
+    fn lease_request(&self, op: LeaseOp, job: u64) -> LeaseRequest {
+        LeaseRequest {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            op,
+            job,
+            holder: "this process".into(),
+            ttl_ms: MAX_LEASE_MS,
+        }
     }
 
     /// Ground truth relative to the registered reference, as `sim/truth` would answer it.
@@ -99,6 +117,16 @@ impl RigIo for LocalRig {
             return Err(EstimateFailure::Estimator(e));
         };
         estimate(&self.estimator, reference, frame, method).map_err(EstimateFailure::Estimator)
+    }
+
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        // The holder is this process: its token lives as long as the rig.
+        let req = self.lease_request(op, job);
+        self.platform.lease_at(&req, Instant::now(), true).map_err(|e| IoError::Refused {
+            operation: "lease",
+            code: e.code,
+            message: e.message,
+        })
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {

@@ -14,8 +14,8 @@ use acr_estimator::EstimatorConfig;
 use acr_platform::PlatformLimits;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    reference_hash, ControllerStatus, Estimate, Frame, Method, MotionCommand, MotionOutcome, MotionResult,
-    ReferenceRegistration, PROTOCOL_VERSION,
+    reference_hash, ControllerStatus, Estimate, Frame, Lease, LeaseOp, Method, MotionCommand, MotionOutcome,
+    MotionResult, ReferenceRegistration, PROTOCOL_VERSION,
 };
 use acr_protocol::{AgentId, RigId};
 use clap::Args;
@@ -87,6 +87,10 @@ impl<I: RigIo + Send> RigIo for Timed<I> {
 
     async fn estimate(&mut self, frame: &Frame, method: Method) -> Result<Estimate, EstimateFailure> {
         self.inner.estimate(frame, method).await
+    }
+
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        self.inner.lease(op, job).await
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
@@ -327,11 +331,11 @@ async fn local_episode(args: &OverheadArgs, k: u32) -> anyhow::Result<Episode> {
     let reference = rig.frame(false)?;
     let (hash, _) = rig.register(&reference).map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
     let p = &args.perturbation;
-    let moved = rig.move_hand(&p.hand_motion()?);
+    let moved = rig.move_hand(&p.hand_motion()?)?;
     anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "the perturbation was refused: {}", moved.reason);
     let mut strategy = strategy_by_name(&args.strategy, &strategy_config(args))?;
     let mut timed = Timed::new(rig);
-    let mut report = run_job(&mut timed, &id, strategy.as_mut(), &JobConfig::after(moved.id)).await;
+    let mut report = run_job(&mut timed, &id, strategy.as_mut(), &JobConfig::job(acr_protocol::random_id())).await;
     report.final_error_mm = timed.inner.truth().map(|t| error_of(&t.ref_from_cur).0);
     Ok(Episode::new(Mode::Local, k, hash, &report, timed.iteration_ms, Some(timed.inner.render_ms())))
 }
@@ -372,7 +376,7 @@ async fn distributed_episode(
         rig.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
         let mut strategy = strategy_by_name(&args.strategy, &strategy_config(args))?;
         let mut timed = Timed::new(rig);
-        let mut report = run_job(&mut timed, &id, strategy.as_mut(), &JobConfig::after(moved.id)).await;
+        let mut report = run_job(&mut timed, &id, strategy.as_mut(), &JobConfig::job(acr_protocol::random_id())).await;
         timed.inner.annotate(&mut report).await;
         Ok(Episode::new(Mode::Distributed, k, hash, &report, timed.iteration_ms, None))
     }

@@ -239,7 +239,7 @@ fn prepare(i: usize) -> anyhow::Result<Prepared> {
     let mut rig =
         LocalRig::new(&RigId::new(format!("rig{i}"))?, config, PlatformLimits::default(), EstimatorConfig::default())?;
     let reference = rig.frame(false)?;
-    let moved = rig.move_hand(&acr_jobs::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?);
+    let moved = rig.move_hand(&acr_jobs::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?)?;
     anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "rig {i}: perturbation refused: {}", moved.reason);
     let frame = rig.frame(true)?;
     let hash = reference_hash(&reference.intrinsics, &reference.rgb);

@@ -16,10 +16,12 @@ use zenoh::query::{ConsolidationMode, Query, QueryTarget};
 use zenoh::Session;
 
 use acr_protocol::keys::{self, AgentId, AgentRole, Key};
-use acr_protocol::{decode, encode, DecodeError, Message};
+use acr_protocol::{decode, encode, AgentError, AgentErrorCode, DecodeError, Message};
 
 /// Listening endpoint when none is given: loopback, a port the OS picks.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
+/// The payload of the error reply Zenoh itself sends when a query times out.
+const ZENOH_TIMEOUT: &[u8] = b"Timeout";
 /// Pause between attempts of a query that found no queryable.
 const RETRY_PAUSE: Duration = Duration::from_millis(100);
 
@@ -103,12 +105,20 @@ pub enum Exposure {
          --insecure on a network you trust"
     )]
     Unauthenticated { endpoints: Vec<String> },
+    #[error(
+        "refusing to listen on {endpoints:?}: the password dictionary authenticates nobody ({reason}). Fix it, use \
+         `acr ops secure` (docs/security.md), or pass --insecure on a network you trust"
+    )]
+    BadDictionary { endpoints: Vec<String>, reason: String },
     #[error("Zenoh config {key}: {message}")]
     Unreadable { key: &'static str, message: String },
 }
 
 /// Refuse a configuration that listens beyond loopback unless every such listener authenticates
-/// whoever connects: a user/password dictionary, or TLS/QUIC with client certificates (mTLS).
+/// whoever connects: a user/password dictionary that really holds passwords, or TLS/QUIC with
+/// client certificates checked against a CA (mTLS). An empty or unreadable dictionary, a line
+/// with an empty password, or mTLS without a CA to check the clients' certificates against is no
+/// authentication.
 pub fn check_exposure(config: &zenoh::Config) -> Result<(), Exposure> {
     let get = |key: &'static str| -> Result<serde_json::Value, Exposure> {
         let text = config.get_json(key).map_err(|e| Exposure::Unreadable { key, message: e.to_string() })?;
@@ -124,17 +134,49 @@ pub fn check_exposure(config: &zenoh::Config) -> Result<(), Exposure> {
         .map(|a| a.iter().filter_map(|e| e.as_str().map(String::from)).collect())
         .unwrap_or_default();
     let exposed: Vec<String> = endpoints.into_iter().filter(|e| !is_loopback_endpoint(e)).collect();
-    if exposed.is_empty() || !get("transport/auth/usrpwd/dictionary_file")?.is_null() {
+    if exposed.is_empty() {
         return Ok(());
     }
-    let mtls = get("transport/link/tls/enable_mtls")?.as_bool().unwrap_or(false);
+    let dictionary = get("transport/auth/usrpwd/dictionary_file")?;
+    let why_not = match dictionary.as_str() {
+        Some(path) => match dictionary_holds_passwords(std::path::Path::new(path)) {
+            Ok(()) => return Ok(()),
+            Err(why) => Some(why),
+        },
+        None => None,
+    };
+    let ca = ["transport/link/tls/root_ca_certificate", "transport/link/tls/root_ca_certificate_base64"];
+    let has_ca = ca
+        .into_iter()
+        .map(get)
+        .collect::<Result<Vec<_>, _>>()?
+        .iter()
+        .any(|v| v.as_str().is_some_and(|s| !s.is_empty()));
+    let mtls = get("transport/link/tls/enable_mtls")?.as_bool().unwrap_or(false) && has_ca;
     let unauthenticated: Vec<String> =
         exposed.into_iter().filter(|e| !(mtls && (e.starts_with("tls/") || e.starts_with("quic/")))).collect();
-    if unauthenticated.is_empty() {
-        Ok(())
-    } else {
-        Err(Exposure::Unauthenticated { endpoints: unauthenticated })
+    match (unauthenticated.is_empty(), why_not) {
+        (true, _) => Ok(()),
+        (false, Some(reason)) => Err(Exposure::BadDictionary { endpoints: unauthenticated, reason }),
+        (false, None) => Err(Exposure::Unauthenticated { endpoints: unauthenticated }),
     }
+}
+
+/// Whether a zenohd-style `user:password` dictionary authenticates anyone: readable, at least one
+/// entry, every entry with a user and a non-empty password.
+fn dictionary_holds_passwords(path: &std::path::Path) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut entries = 0;
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        match line.split_once(':') {
+            Some((user, password)) if !user.is_empty() && !password.is_empty() => entries += 1,
+            _ => return Err(format!("{} line {}: not `user:password` with a password", path.display(), n + 1)),
+        }
+    }
+    if entries == 0 {
+        return Err(format!("{} holds no user", path.display()));
+    }
+    Ok(())
 }
 
 /// Whether a Zenoh endpoint (`proto/address[?metadata][#config]`) can only be reached from this
@@ -172,7 +214,20 @@ pub async fn query<Q: Message, R: Message, E: Message>(
     request: &Q,
     timeout: Duration,
 ) -> Result<Result<R, E>, QueryError> {
-    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true).await?;
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true, true).await?;
+    Ok(answers.remove(0))
+}
+
+/// Send `request` on `key` once, never again, and wait up to `timeout` for the first reply: for
+/// requests that must not reach an agent twice (a job). `NoReply` then means that nobody answered
+/// this one sending, which may or may not have been received.
+pub async fn query_once<Q: Message, R: Message, E: Message>(
+    session: &Session,
+    key: &Key,
+    request: &Q,
+    timeout: Duration,
+) -> Result<Result<R, E>, QueryError> {
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true, false).await?;
     Ok(answers.remove(0))
 }
 
@@ -185,11 +240,11 @@ pub async fn query_all<Q: Message, R: Message, E: Message>(
     request: &Q,
     timeout: Duration,
 ) -> Result<Vec<Result<R, E>>, QueryError> {
-    gather(session, key, request, timeout, QueryTarget::All, false).await
+    gather(session, key, request, timeout, QueryTarget::All, false, true).await
 }
 
-/// The answers to one query (at least one: without any it is sent again until `timeout`), only
-/// the first when `first_only`.
+/// The answers to one query (at least one: without any it is sent again until `timeout`, when
+/// `retry`), only the first when `first_only`.
 async fn gather<Q: Message, R: Message, E: Message>(
     session: &Session,
     key: &Key,
@@ -197,6 +252,7 @@ async fn gather<Q: Message, R: Message, E: Message>(
     timeout: Duration,
     target: QueryTarget,
     first_only: bool,
+    retry: bool,
 ) -> Result<Vec<Result<R, E>>, QueryError> {
     let expr = key.expr();
     let payload = encode(request);
@@ -219,6 +275,9 @@ async fn gather<Q: Message, R: Message, E: Message>(
             let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
             answers.push(match reply.result() {
                 Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),
+                // Zenoh's own word that the query timed out (in this session or at a router): no
+                // agent's answer, and never parsed as one.
+                Err(err) if err.payload().to_bytes().as_ref() == ZENOH_TIMEOUT => continue,
                 Err(err) => Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?),
             });
             if first_only {
@@ -227,6 +286,9 @@ async fn gather<Q: Message, R: Message, E: Message>(
         }
         if !answers.is_empty() {
             return Ok(answers);
+        }
+        if !retry {
+            return Err(QueryError::NoReply { key: expr, timeout });
         }
         tokio::time::sleep(RETRY_PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
     }
@@ -238,6 +300,43 @@ pub fn request<Q: Message>(query: &Query) -> Result<Q, DecodeError> {
         Some(p) => decode::<Q>(&p.to_bytes()),
         None => Err(DecodeError::Empty),
     }
+}
+
+/// Largest payload of a request that carries no image (commands, leases, state and capture
+/// requests): anything bigger is refused before it is decoded.
+pub const MAX_SMALL_REQUEST_BYTES: usize = 64 * 1024;
+
+/// The request of `query` as an agent serving `key` may act on it, or the [`AgentError`] to
+/// answer with: asked on `key` itself (a wildcard query reaching this queryable is refused: an
+/// agent acts only when addressed by its own key), at most `max_bytes` long, a valid `Q`, and,
+/// for a message naming a rig, naming the key's rig.
+pub fn accept<Q: Message>(query: &Query, key: &Key, max_bytes: usize) -> Result<Q, AgentError> {
+    let asked = query.key_expr().as_str();
+    if asked != key.expr() {
+        return Err(AgentError::new(
+            AgentErrorCode::WrongKey,
+            format!("{} is served on {} only, not through {asked}", Q::NAME, key.expr()),
+        ));
+    }
+    let Some(payload) = query.payload() else {
+        return Err(AgentError::undecodable(Q::NAME, &DecodeError::Empty));
+    };
+    if payload.len() > max_bytes {
+        return Err(AgentError::new(
+            AgentErrorCode::TooLarge,
+            format!("{} of {} bytes; at most {max_bytes} are accepted here", Q::NAME, payload.len()),
+        ));
+    }
+    let msg: Q = decode(&payload.to_bytes()).map_err(|e| AgentError::undecodable(Q::NAME, &e))?;
+    if let (Some(named), Some(ours)) = (msg.rig(), key.rig()) {
+        if named != ours {
+            return Err(AgentError::new(
+                AgentErrorCode::WrongRig,
+                format!("{} for rig {named} sent on rig {ours}'s key", Q::NAME),
+            ));
+        }
+    }
+    Ok(msg)
 }
 
 /// Reply to `query` with a message on the query's own key.
@@ -314,6 +413,17 @@ pub async fn any_alive(session: &Session, role: AgentRole, timeout: Duration) ->
 /// Whether agent `role`/`id` is alive.
 pub async fn is_alive(session: &Session, role: AgentRole, id: &AgentId, timeout: Duration) -> anyhow::Result<bool> {
     alive_on(session, &keys::alive(role, id).expr(), timeout).await
+}
+
+/// Whether the liveliness token `key` (or one matching it) is there, waiting at most `timeout`.
+pub async fn token_alive(session: &Session, key: &str, timeout: Duration) -> bool {
+    match alive_on(session, key, timeout).await {
+        Ok(alive) => alive,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "liveliness query failed");
+            false
+        }
+    }
 }
 
 /// Whether a liveliness token matches `pattern`, waiting at most `timeout` for one.
@@ -415,17 +525,66 @@ mod tests {
     fn authenticated_listeners_beyond_loopback_start() {
         let mut mtls = args(&["tls/0.0.0.0:7447"]).to_config().unwrap();
         mtls.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        mtls.insert_json5("transport/link/tls/root_ca_certificate", "\"/etc/acr/ca.pem\"").unwrap();
         check_exposure(&mtls).unwrap();
         // mTLS covers TLS listeners only: a plain TCP one next to it is still refused.
         let mut mixed = args(&["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"]).to_config().unwrap();
         mixed.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        mixed.insert_json5("transport/link/tls/root_ca_certificate", "\"/etc/acr/ca.pem\"").unwrap();
         assert_eq!(
             check_exposure(&mixed),
             Err(Exposure::Unauthenticated { endpoints: vec!["tcp/0.0.0.0:7448".into()] })
         );
+        let dir = std::env::temp_dir().join(format!("acr-net-dict-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let users = dir.join("users.txt");
+        std::fs::write(&users, "r1-controller:c0rrect-horse\n").unwrap();
         let mut password = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
-        password.insert_json5("transport/auth/usrpwd/dictionary_file", "\"/etc/acr/users.txt\"").unwrap();
+        password
+            .insert_json5("transport/auth/usrpwd/dictionary_file", &format!("{:?}", users.display().to_string()))
+            .unwrap();
         check_exposure(&password).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// What looks like authentication but is none: an empty, unreadable or password-less
+    /// dictionary, and mTLS with no CA to check client certificates against.
+    #[test]
+    fn authentication_that_authenticates_nobody_is_refused() {
+        let dir = std::env::temp_dir().join(format!("acr-net-nodict-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let with_dictionary = |contents: Option<&str>| {
+            let path = dir.join("users.txt");
+            let _ = std::fs::remove_file(&path);
+            if let Some(c) = contents {
+                std::fs::write(&path, c).unwrap();
+            }
+            let mut config = args(&["tcp/0.0.0.0:7447"]).to_config().unwrap();
+            config
+                .insert_json5("transport/auth/usrpwd/dictionary_file", &format!("{:?}", path.display().to_string()))
+                .unwrap();
+            check_exposure(&config)
+        };
+        for (contents, words) in
+            [(Some(""), "holds no user"), (None, "No such file"), (Some("a:b\nr1-camera:\n"), "line 2")]
+        {
+            match with_dictionary(contents) {
+                Err(Exposure::BadDictionary { reason, .. }) => {
+                    assert!(reason.contains(words), "{contents:?}: {reason}")
+                }
+                other => panic!("{contents:?} authenticated: {other:?}"),
+            }
+        }
+        let mut no_ca = args(&["tls/0.0.0.0:7447"]).to_config().unwrap();
+        no_ca.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        assert!(matches!(check_exposure(&no_ca), Err(Exposure::Unauthenticated { .. })), "mTLS without a CA");
+        let mut no_mtls = args(&["tls/0.0.0.0:7447"]).to_config().unwrap();
+        no_mtls.insert_json5("transport/link/tls/root_ca_certificate", "\"/etc/acr/ca.pem\"").unwrap();
+        assert!(
+            matches!(check_exposure(&no_mtls), Err(Exposure::Unauthenticated { .. })),
+            "TLS without client certificates"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A feed sends only while a subscriber matches: nothing before one exists, the message once

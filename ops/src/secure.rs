@@ -59,8 +59,8 @@ enum Grant {
     Subscribe(Vec<String>),
     /// Declare liveliness tokens.
     Token(Vec<String>),
-    /// See who is alive (liveliness queries and subscribers).
-    WatchAlive,
+    /// See who is alive on these keys (liveliness queries and subscribers).
+    WatchAlive(Vec<String>),
 }
 
 #[derive(Clone, Debug)]
@@ -93,6 +93,8 @@ pub fn identities(rigs: &[RigId]) -> Vec<Identity> {
                 Grant::Serve(vec![platform.clone(), sim.clone()]),
                 Grant::Publish(vec![platform.clone()]),
                 Grant::Token(vec![alive(AgentRole::Platform)]),
+                // Its lease ends when the holder's token goes away.
+                Grant::WatchAlive(vec![keys::lease_token_pattern(rig)]),
             ],
         });
         out.push(Identity {
@@ -101,6 +103,7 @@ pub fn identities(rigs: &[RigId]) -> Vec<Identity> {
                 Grant::Serve(vec![camera.clone(), platform.clone(), sim.clone()]),
                 Grant::Publish(vec![camera.clone(), platform.clone()]),
                 Grant::Token(vec![alive(AgentRole::Sim), alive(AgentRole::Camera), alive(AgentRole::Platform)]),
+                Grant::WatchAlive(vec![keys::lease_token_pattern(rig)]),
             ],
         });
         out.push(Identity {
@@ -110,8 +113,8 @@ pub fn identities(rigs: &[RigId]) -> Vec<Identity> {
                 Grant::Serve(vec![controller.clone()]),
                 Grant::Publish(vec![controller]),
                 Grant::Subscribe(vec![keys::rig_pattern(rig)]),
-                Grant::Token(vec![alive(AgentRole::Controller)]),
-                Grant::WatchAlive,
+                Grant::Token(vec![alive(AgentRole::Controller), keys::lease_token_pattern(rig)]),
+                Grant::WatchAlive(vec![keys::alive_pattern()]),
             ],
         });
     }
@@ -124,7 +127,7 @@ pub fn identities(rigs: &[RigId]) -> Vec<Identity> {
     });
     out.push(Identity {
         name: "monitor".into(),
-        grants: vec![Grant::Subscribe(vec![keys::all_pattern()]), Grant::WatchAlive],
+        grants: vec![Grant::Subscribe(vec![keys::all_pattern()]), Grant::WatchAlive(vec![keys::alive_pattern()])],
     });
     out
 }
@@ -145,9 +148,9 @@ fn rules_of(grant: &Grant) -> (Vec<Allowed>, Vec<String>) {
         Grant::Publish(k) => (vec![(&["put"], IN), (&["declare_subscriber"], OUT)], k.clone()),
         Grant::Subscribe(k) => (vec![(&["declare_subscriber"], BOTH), (&["put"], OUT)], k.clone()),
         Grant::Token(k) => (vec![(&["liveliness_token"], BOTH)], k.clone()),
-        Grant::WatchAlive => (
+        Grant::WatchAlive(k) => (
             vec![(&["liveliness_query", "declare_liveliness_subscriber"], BOTH), (&["liveliness_token"], OUT)],
-            vec![keys::alive_pattern()],
+            k.clone(),
         ),
     }
 }

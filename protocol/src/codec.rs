@@ -74,7 +74,13 @@ pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, DecodeError> {
     let mut reader = bytes;
     let msg: T = ciborium::de::from_reader_with_recursion_limit(&mut reader, MAX_NESTING).map_err(|e| match e {
         ciborium::de::Error::Io(_) => DecodeError::Truncated,
-        other => DecodeError::Malformed { message: T::NAME, detail: other.to_string() },
+        ciborium::de::Error::Syntax(offset) => {
+            DecodeError::Malformed { message: T::NAME, detail: format!("not CBOR (syntax error at byte {offset})") }
+        }
+        ciborium::de::Error::Semantic(_, detail) => DecodeError::Malformed { message: T::NAME, detail },
+        ciborium::de::Error::RecursionLimitExceeded => {
+            DecodeError::Malformed { message: T::NAME, detail: format!("nested deeper than {MAX_NESTING} levels") }
+        }
     })?;
     if !reader.is_empty() {
         return Err(DecodeError::TrailingBytes { count: reader.len() });

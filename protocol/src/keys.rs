@@ -213,6 +213,18 @@ pub enum Key {
         /// The rig.
         rig: RigId,
     },
+    /// See [`platform_lease`].
+    PlatformLease {
+        /// The rig.
+        rig: RigId,
+    },
+    /// See [`lease_token`].
+    LeaseToken {
+        /// The rig.
+        rig: RigId,
+        /// The job holding the lease.
+        job: u64,
+    },
     /// See [`sim_truth`].
     SimTruth {
         /// The rig.
@@ -251,6 +263,8 @@ impl Key {
             Key::PlatformState { rig } => format!("{ROOT}/rig/{rig}/platform/state"),
             Key::ControllerStatus { rig } => format!("{ROOT}/rig/{rig}/controller/status"),
             Key::ControllerJob { rig } => format!("{ROOT}/rig/{rig}/controller/job"),
+            Key::PlatformLease { rig } => format!("{ROOT}/rig/{rig}/platform/lease"),
+            Key::LeaseToken { rig, job } => format!("{ROOT}/rig/{rig}/controller/lease/{job}"),
             Key::SimTruth { rig } => format!("{ROOT}/rig/{rig}/sim/truth"),
             Key::SimHand { rig } => format!("{ROOT}/rig/{rig}/sim/hand"),
             Key::EstimatorReference { hash } => format!("{ROOT}/estimator/reference/{hash}"),
@@ -273,6 +287,11 @@ impl Key {
             ["rig", r, "platform", "state"] => Ok(Key::PlatformState { rig: rig(r)? }),
             ["rig", r, "controller", "status"] => Ok(Key::ControllerStatus { rig: rig(r)? }),
             ["rig", r, "controller", "job"] => Ok(Key::ControllerJob { rig: rig(r)? }),
+            ["rig", r, "platform", "lease"] => Ok(Key::PlatformLease { rig: rig(r)? }),
+            ["rig", r, "controller", "lease", job] => {
+                let job = job.parse::<u64>().ok().filter(|j| (1..=crate::MAX_ID).contains(j)).ok_or_else(unknown)?;
+                Ok(Key::LeaseToken { rig: rig(r)?, job })
+            }
             ["rig", r, "sim", "truth"] => Ok(Key::SimTruth { rig: rig(r)? }),
             ["rig", r, "sim", "hand"] => Ok(Key::SimHand { rig: rig(r)? }),
             ["estimator", "reference", h] => estimator_reference(h),
@@ -292,6 +311,8 @@ impl Key {
             | Key::PlatformState { rig }
             | Key::ControllerStatus { rig }
             | Key::ControllerJob { rig }
+            | Key::PlatformLease { rig }
+            | Key::LeaseToken { rig, .. }
             | Key::SimTruth { rig }
             | Key::SimHand { rig } => Some(rig),
             Key::EstimatorReference { .. } | Key::EstimatorEstimate | Key::EstimatorStatus | Key::Alive { .. } => None,
@@ -323,11 +344,25 @@ rig_key! {
     controller_status => ControllerStatus,
     /// Queryable, controller daemon: [`crate::JobRequest`] -> [`crate::JobResult`] when the job ends.
     controller_job => ControllerJob,
+    /// Queryable, platform agent or sim: [`crate::LeaseRequest`] -> [`crate::Lease`] (who may move
+    /// the rig; docs/safety.md).
+    platform_lease => PlatformLease,
     /// Queryable, sim only: [`crate::TruthRequest`] -> [`crate::Truth`].
     sim_truth => SimTruth,
     /// Queryable, sim platform agent (`acr platform --driver sim`): [`crate::SimHandRequest`] ->
     /// [`crate::SimHand`], the true hand pose a sim camera renders from. Secret, like `sim/truth`.
     sim_hand => SimHand,
+}
+
+/// Liveliness token of a lease's holder, declared for as long as it holds the lease of `rig` for
+/// `job`: the platform ends the lease as soon as the token goes away.
+pub fn lease_token(rig: &RigId, job: u64) -> Key {
+    Key::LeaseToken { rig: rig.clone(), job }
+}
+
+/// Wildcard over the lease tokens of one rig (what its platform watches).
+pub fn lease_token_pattern(rig: &RigId) -> String {
+    format!("{ROOT}/rig/{rig}/controller/lease/*")
 }
 
 /// Queryable, estimator: [`crate::ReferenceRegistration`] -> [`crate::ReferenceRegistered`].

@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod codec;
+pub mod files;
 pub mod keys;
 pub mod messages;
 pub mod pose;
@@ -20,9 +21,12 @@ pub use messages::estimator::{
     Estimate, EstimateError, EstimateErrorCode, EstimateRequest, EstimatorStatus, EstimatorStatusRequest, Method,
     ReferenceRegistered, ReferenceRegistration, StageTimings,
 };
-pub use messages::platform::{MotionCommand, MotionOutcome, MotionResult, PlatformState, RefusalCode, StateRequest};
+pub use messages::platform::{
+    JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult, PlatformState,
+    RefusalCode, StateRequest, MAX_ID, MAX_LEASE_MS,
+};
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};
-pub use messages::{AgentError, Message};
+pub use messages::{AgentError, AgentErrorCode, Message};
 pub use pose::Pose;
 pub use validation::ValidationError;
 
@@ -30,7 +34,9 @@ use sha2::{Digest, Sha256};
 
 /// Protocol version carried as `v` by every message.
 /// - 1: first release.
-pub const PROTOCOL_VERSION: u16 = 1;
+/// - 2: motion safety (leases, platform epochs, job ids, ids below 2^53) and typed agent errors;
+///   a v1 MotionCommand would move a rig without a lease, so v1 peers are refused.
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Content address of a reference: SHA-256, lowercase hex, over the intrinsics (fx, fy, cx, cy as
 /// little-endian f64, width, height as little-endian u32, each distortion coefficient as f64)
@@ -47,6 +53,22 @@ pub fn reference_hash(intrinsics: &Intrinsics, image: &RgbImage) -> String {
     }
     h.update(&image.data);
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A fresh id in 1..=[`MAX_ID`] for a job or a platform epoch: SHA-256 of the wall clock in
+/// nanoseconds, the process id and a per-process counter, so two starts or two jobs never share
+/// one in practice (2^53 values) and the id reveals nothing of the machine.
+pub fn random_id() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut h = Sha256::new();
+    h.update(now_ns().to_le_bytes());
+    h.update(std::process::id().to_le_bytes());
+    h.update(COUNTER.fetch_add(1, Ordering::Relaxed).to_le_bytes());
+    let digest = h.finalize();
+    let mut bytes = [0u8; 8];
+    bytes.copy_from_slice(&digest[..8]);
+    (u64::from_le_bytes(bytes) % MAX_ID) + 1
 }
 
 /// Nanoseconds since the Unix epoch, for message stamps.

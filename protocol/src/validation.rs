@@ -66,8 +66,24 @@ pub enum ValidationError {
     /// Motion id 0, which means "no motion".
     #[error("motion id 0 is reserved for 'no motion'")]
     ZeroMotionId,
+    /// An id of 0 (where it means nothing) or above 2^53 - 1 ([`crate::messages::platform::MAX_ID`]).
+    #[error("{field} {id} is out of range (1 to 2^53 - 1)")]
+    IdOutOfRange {
+        /// Which id.
+        field: &'static str,
+        /// Its value.
+        id: u64,
+    },
+    /// A number outside the range its field allows.
+    #[error("{field} = {value} is out of range")]
+    OutOfRange {
+        /// Which field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// A refused motion result without a refusal code, or a code on another outcome.
-    #[error("a motion result carries a refusal code if and only if its outcome is refused")]
+    #[error("a motion result carries a refusal code if and only if its outcome is refused or unknown")]
     RefusalMismatch,
     /// A reference whose hash is not that of its content.
     #[error("reference hash {claimed:?} does not match the content ({expected})")]

@@ -54,10 +54,30 @@ fn frame() -> impl Strategy<Value = Frame> {
     })
 }
 
+fn id() -> impl Strategy<Value = u64> {
+    1..=MAX_ID
+}
+
 fn state() -> impl Strategy<Value = PlatformState> {
-    (rig(), any::<u64>(), any::<u64>(), any::<u64>(), pose()).prop_map(|(rig, stamp_ns, last_motion, n, hand_pose)| {
-        PlatformState { v: PROTOCOL_VERSION, rig, stamp_ns, last_motion, motions_executed: n, hand_pose }
-    })
+    (
+        (rig(), any::<u64>(), id(), any::<u64>(), any::<u64>(), pose()),
+        prop::option::of((id(), ".{0,30}")),
+        prop::collection::vec((id(), any::<u64>(), any::<u64>()), 0..4),
+    )
+        .prop_map(|((rig, stamp_ns, epoch, last_motion, n, hand_pose), lease, jobs)| PlatformState {
+            v: PROTOCOL_VERSION,
+            rig,
+            stamp_ns,
+            epoch,
+            last_motion,
+            motions_executed: n,
+            hand_pose,
+            lease: lease.map(|(job, holder)| LeaseHolder { job, holder }),
+            recent_jobs: jobs
+                .into_iter()
+                .map(|(job, executed, last_motion)| JobMotions { job, executed, last_motion })
+                .collect(),
+        })
 }
 
 fn method() -> impl Strategy<Value = Method> {
@@ -67,6 +87,10 @@ fn method() -> impl Strategy<Value = Method> {
 fn refusal_code() -> impl Strategy<Value = RefusalCode> {
     prop::sample::select(vec![
         RefusalCode::StaleId,
+        RefusalCode::Conflict,
+        RefusalCode::RigBusy,
+        RefusalCode::NoLease,
+        RefusalCode::PlatformRestarted,
         RefusalCode::StepTooLarge,
         RefusalCode::OutsideWorkspace,
         RefusalCode::RateExceeded,
@@ -96,20 +120,47 @@ proptest! {
     }
 
     #[test]
-    fn motion_command_round_trips(rig in rig(), id in 1u64.., p in pose()) {
-        round_trip(&MotionCommand { v: PROTOCOL_VERSION, rig, id, hand_motion: p });
+    fn motion_command_round_trips(rig in rig(), id in id(), job in id(), epoch in any::<u64>(), p in pose()) {
+        round_trip(&MotionCommand { v: PROTOCOL_VERSION, rig, id, job, epoch, hand_motion: p });
+    }
+
+    /// Ids above 2^53 - 1 (and a job of 0) are refused by the decoder: every JSON reader keeps the
+    /// accepted ones exactly, and no arithmetic on them can overflow a u64.
+    #[test]
+    fn ids_beyond_2_pow_53_are_refused(rig in rig(), big in (MAX_ID + 1).., p in pose()) {
+        for (id, job) in [(big, 1), (1, big), (1, 0)] {
+            let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: rig.clone(), id, job, epoch: 1, hand_motion: p };
+            let refused = matches!(
+                decode::<MotionCommand>(&encode(&cmd)),
+                Err(DecodeError::Invalid { source: ValidationError::IdOutOfRange { .. }, .. })
+            );
+            prop_assert!(refused, "id {} job {} decoded", id, job);
+        }
+    }
+
+    #[test]
+    fn lease_messages_round_trip(rig in rig(), job in id(), epoch in any::<u64>(), last in any::<u64>(),
+                                 ttl in 1..=MAX_LEASE_MS, holder in ".{0,40}") {
+        for op in [LeaseOp::Acquire, LeaseOp::Renew, LeaseOp::Release] {
+            round_trip(&LeaseRequest { v: PROTOCOL_VERSION, rig: rig.clone(), op, job, holder: holder.clone(), ttl_ms: ttl });
+        }
+        round_trip(&Lease { v: PROTOCOL_VERSION, rig, job, epoch, last_motion: last, expires_in_ms: ttl });
     }
 
     #[test]
     fn motion_result_round_trips(
         s in state(),
         id in any::<u64>(),
-        outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused]),
+        outcome in prop::sample::select(vec![
+            MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused, MotionOutcome::Unknown,
+        ]),
         code in refusal_code(),
         reason in ".{0,40}",
+        job in id(),
     ) {
-        let refusal = (outcome == MotionOutcome::Refused).then_some(code);
-        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, refusal, reason, state: s });
+        let refusal = matches!(outcome, MotionOutcome::Refused | MotionOutcome::Unknown).then_some(code);
+        let (rig, epoch) = (s.rig.clone(), s.epoch);
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig, id, job, epoch, outcome, refusal, reason, state: s });
     }
 
     /// A refusal code travels exactly with a refused outcome; either without the other is invalid.
@@ -120,7 +171,8 @@ proptest! {
         code in refusal_code(),
     ) {
         let refusal = (outcome != MotionOutcome::Refused).then_some(code);
-        let bad = MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id: 1, outcome, refusal, reason: String::new(), state: s };
+        let (rig, epoch) = (s.rig.clone(), s.epoch);
+        let bad = MotionResult { v: PROTOCOL_VERSION, rig, id: 1, job: 1, epoch, outcome, refusal, reason: String::new(), state: s };
         prop_assert_eq!(
             decode::<MotionResult>(&encode(&bad)),
             Err(DecodeError::Invalid { message: "MotionResult", source: ValidationError::RefusalMismatch })
@@ -191,7 +243,7 @@ proptest! {
         message in ".{0,60}",
     ) {
         round_trip(&ControllerStatus {
-            v: PROTOCOL_VERSION, rig, stamp_ns: stamp, strategy: "acr-d".into(), state, iteration: it,
+            v: PROTOCOL_VERSION, rig, stamp_ns: stamp, job: 1, strategy: "acr-d".into(), state, iteration: it,
             afd_px: afd, estimate: est, rotation_bound_rad: bounds.0, translation_bound_m: bounds.1, motion, message,
         });
     }
@@ -203,19 +255,25 @@ proptest! {
     }
 
     #[test]
-    fn agent_error_round_trips(message in ".{0,80}") {
-        round_trip(&AgentError::new(message));
+    fn agent_error_round_trips(message in ".{0,80}", code in prop::sample::select(vec![
+        AgentErrorCode::Malformed, AgentErrorCode::UnsupportedVersion, AgentErrorCode::Invalid, AgentErrorCode::TooLarge,
+        AgentErrorCode::WrongRig, AgentErrorCode::WrongKey, AgentErrorCode::NotAcknowledged, AgentErrorCode::NoPlatform,
+        AgentErrorCode::Exhausted, AgentErrorCode::Driver, AgentErrorCode::UnknownReference, AgentErrorCode::RigBusy,
+        AgentErrorCode::NotHolder, AgentErrorCode::TokenMissing, AgentErrorCode::JobSeen, AgentErrorCode::JobFailed,
+        AgentErrorCode::Busy, AgentErrorCode::Internal,
+    ])) {
+        round_trip(&AgentError::new(code, message));
     }
 
     #[test]
     fn job_messages_round_trip(f in frame(), strategy in "acr-[a-z]{1,2}", afd in 0.0f64..10.0, n in any::<u32>(),
                                done in any::<bool>(), e in prop::option::of(finite()), text in ".{0,80}") {
         round_trip(&JobRequest {
-            v: PROTOCOL_VERSION, rig: f.rig.clone(), reference_intrinsics: f.intrinsics, reference: f.rgb,
+            v: PROTOCOL_VERSION, rig: f.rig.clone(), job: 9, reference_intrinsics: f.intrinsics, reference: f.rgb,
             strategy, afd_threshold_px: afd, max_iterations: n,
         });
         round_trip(&JobResult {
-            v: PROTOCOL_VERSION, rig: f.rig, converged: done, stop_reason: text.clone(), iterations: n,
+            v: PROTOCOL_VERSION, rig: f.rig, job: 9, converged: done, stop_reason: text.clone(), iterations: n,
             final_afd_px: e, final_error_mm: e, final_error_deg: e, report_json: text,
         });
     }

@@ -20,6 +20,8 @@ fn motion() -> MotionCommand {
         v: PROTOCOL_VERSION,
         rig: RigId::from_static("r1"),
         id: 42,
+        job: 7,
+        epoch: 1000,
         hand_motion: Pose { translation: [0.1, -0.05, 0.25], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
     }
 }
@@ -34,7 +36,7 @@ fn hex(bytes: &[u8]) -> String {
 fn golden_frame_bytes() {
     assert_eq!(
         hex(&encode(&small_frame())),
-        "a8617601637269676272316373657107687374616d705f6e731a3b9aca006c61667465725f6d6f74696f6e036a69\
+        "a8617602637269676272316373657107687374616d705f6e731a3b9aca006c61667465725f6d6f74696f6e036a69\
          6e7472696e73696373a7626678f95fd0626679f95fd0626378f93c00626379f93800657769647468026668656967\
          6874016a646973746f7274696f6e8063726762a36577696474680266686569676874016464617461460102030405\
          06656465707468a4657769647468026668656967687401657363616c65f96ce264646174614488130000"
@@ -46,8 +48,9 @@ fn golden_frame_bytes() {
 fn golden_motion_command_bytes() {
     assert_eq!(
         hex(&encode(&motion())),
-        "a461760163726967627231626964182a6b68616e645f6d6f74696f6ea26b7472616e736c6174696f6e83fb3fb999\
-         999999999afbbfa999999999999af934006d726f746174696f6e5f78797a7784f90000f90000f90000f93c00"
+        "a661760263726967627231626964182a636a6f62076565706f63681903e86b68616e645f6d6f74696f6ea26b7472616e73\
+         6c6174696f6e83fb3fb999999999999afbbfa999999999999af934006d726f746174696f6e5f78797a7784f90000f90000f9\
+         0000f93c00"
             .replace(char::is_whitespace, "")
     );
 }
@@ -62,8 +65,14 @@ fn invalid<T: Message + std::fmt::Debug>(msg: &T) -> ValidationError {
 #[test]
 fn unknown_version_is_refused() {
     let mut f = small_frame();
-    f.v = 2;
-    assert_eq!(decode::<Frame>(&encode(&f)), Err(DecodeError::UnknownVersion { found: 2, supported: 1 }));
+    f.v = 3;
+    assert_eq!(decode::<Frame>(&encode(&f)), Err(DecodeError::UnknownVersion { found: 3, supported: 2 }));
+    f.v = 1;
+    assert_eq!(
+        decode::<Frame>(&encode(&f)),
+        Err(DecodeError::UnknownVersion { found: 1, supported: 2 }),
+        "a v1 peer is refused: it knows no leases"
+    );
 }
 
 #[test]
@@ -147,14 +156,22 @@ struct LooseMotionCommand {
     v: u16,
     rig: String,
     id: u64,
+    job: u64,
+    epoch: u64,
     hand_motion: Pose,
 }
 
 #[test]
 fn rig_ids_that_would_break_a_key_are_refused() {
     for bad in ["", "R1", "a/b", "a*", "$*", "a b", "ü", &"x".repeat(65)] {
-        let loose =
-            LooseMotionCommand { v: PROTOCOL_VERSION, rig: bad.to_string(), id: 1, hand_motion: Pose::IDENTITY };
+        let loose = LooseMotionCommand {
+            v: PROTOCOL_VERSION,
+            rig: bad.to_string(),
+            id: 1,
+            job: 1,
+            epoch: 1,
+            hand_motion: Pose::IDENTITY,
+        };
         let mut bytes = Vec::new();
         ciborium::into_writer(&loose, &mut bytes).unwrap();
         match decode::<MotionCommand>(&bytes) {
@@ -164,7 +181,14 @@ fn rig_ids_that_would_break_a_key_are_refused() {
         assert!(RigId::new(bad).is_err(), "{bad:?}");
     }
     // The same command with a good id decodes: only the id was wrong.
-    let good = LooseMotionCommand { v: PROTOCOL_VERSION, rig: "r1".into(), id: 1, hand_motion: Pose::IDENTITY };
+    let good = LooseMotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: "r1".into(),
+        id: 1,
+        job: 1,
+        epoch: 1,
+        hand_motion: Pose::IDENTITY,
+    };
     let mut bytes = Vec::new();
     ciborium::into_writer(&good, &mut bytes).unwrap();
     assert_eq!(decode::<MotionCommand>(&bytes).unwrap().rig, "r1");

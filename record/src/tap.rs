@@ -4,8 +4,8 @@
 
 use acr_controller::{EstimateFailure, IoError, RigIo};
 use acr_protocol::{
-    keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Method, MotionCommand, MotionResult, Pose,
-    RgbImage, RigId, PROTOCOL_VERSION,
+    keys, CaptureRequest, ControllerStatus, Estimate, Frame, JobState, Lease, LeaseOp, Method, MotionCommand,
+    MotionResult, Pose, RgbImage, RigId, PROTOCOL_VERSION,
 };
 
 use crate::{Recorder, Role};
@@ -57,6 +57,13 @@ impl<I: RigIo + Send> RigIo for Tap<I> {
             Err(EstimateFailure::Io(_)) => {}
         }
         answer
+    }
+
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        // The request holds the holder's name, which the inner I/O makes: only the answer is kept.
+        let lease = self.inner.lease(op, job).await?;
+        self.record(keys::platform_lease(&self.rig), Role::Reply, &lease);
+        Ok(lease)
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {

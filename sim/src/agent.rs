@@ -10,12 +10,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
-use acr_net::{query, reply, reply_err, request};
+use acr_net::{accept, query, reply, reply_err, MAX_SMALL_REQUEST_BYTES};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    keys, reference_hash, AgentError, AgentId, Pose, RigId, SimHand, SimHandRequest, Truth, TruthRequest,
-    PROTOCOL_VERSION,
+    keys, reference_hash, AgentError, AgentErrorCode, AgentId, Pose, RigId, SimHand, SimHandRequest, Truth,
+    TruthRequest, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use tracing::info;
@@ -50,12 +50,12 @@ impl SimRig {
         reference: &str,
         home_from_hand: &Isometry3<f64>,
     ) -> Result<Truth, AgentError> {
-        let (_, world_from_ref) = self
-            .captures
-            .iter()
-            .rev()
-            .find(|(h, _)| h == reference)
-            .ok_or_else(|| AgentError::new(format!("no frame with hash {reference} was captured by this sim")))?;
+        let (_, world_from_ref) = self.captures.iter().rev().find(|(h, _)| h == reference).ok_or_else(|| {
+            AgentError::new(
+                AgentErrorCode::UnknownReference,
+                format!("no frame with hash {reference} was captured by this sim"),
+            )
+        })?;
         Ok(Truth {
             v: PROTOCOL_VERSION,
             rig: rig_id.clone(),
@@ -138,8 +138,8 @@ pub async fn serve_platform(
     info!(rig = %rig_id, "sim platform up");
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
-            let answer = match request::<SimHandRequest>(&query) {
-                Ok(req) if &req.rig == rig_id => {
+            let answer = match accept::<SimHandRequest>(&query, &hand_key, MAX_SMALL_REQUEST_BYTES) {
+                Ok(_) => {
                     // Under the platform's lock no motion is mid-way: id and pose belong together.
                     let p = lock(&platform);
                     let home_from_hand = lock(&p.driver().0).rig.home_from_hand();
@@ -150,13 +150,9 @@ pub async fn serve_platform(
                         home_from_hand: Pose::from_isometry(&home_from_hand),
                     })
                 }
-                Ok(req) => Err(AgentError::new(format!("hand of rig {:?} asked of rig {rig_id:?}", req.rig))),
-                Err(e) => Err(AgentError::new(format!("malformed SimHandRequest: {e}"))),
+                Err(e) => Err(e),
             };
-            match answer {
-                Ok(hand) => reply(&query, &hand).await?,
-                Err(e) => reply_err(&query, &e).await?,
-            }
+            answer_with(&query, answer).await;
         }
         anyhow::Ok(())
     };
@@ -230,22 +226,32 @@ async fn serve_truth(
     let truth_key = keys::sim_truth(rig_id);
     let queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(query) = queryable.recv_async().await {
-        let answer = match request::<TruthRequest>(&query) {
+        let answer = match accept::<TruthRequest>(&query, &truth_key, MAX_SMALL_REQUEST_BYTES) {
             Ok(req) => match hand {
                 Hand::Here => lock(&sim).truth(rig_id, &req.reference),
                 Hand::AskPlatform => match sim_hand(session, rig_id, HAND_WAIT).await {
                     Ok(h) => lock(&sim).truth_at(rig_id, &req.reference, &h.home_from_hand.to_isometry()),
-                    Err(e) => Err(AgentError::new(format!("truth needs the hand pose: {e}"))),
+                    Err(e) => {
+                        Err(AgentError::new(AgentErrorCode::NotAcknowledged, format!("truth needs the hand pose: {e}")))
+                    }
                 },
             },
-            Err(e) => Err(AgentError::new(format!("malformed TruthRequest: {e}"))),
+            Err(e) => Err(e),
         };
-        match answer {
-            Ok(t) => reply(&query, &t).await?,
-            Err(e) => reply_err(&query, &e).await?,
-        }
+        answer_with(&query, answer).await;
     }
     Ok(())
+}
+
+/// Reply with the answer or the error; a reply that cannot be sent is logged (the asker times out).
+async fn answer_with<M: acr_protocol::Message>(query: &zenoh::query::Query, answer: Result<M, AgentError>) {
+    let sent = match answer {
+        Ok(m) => reply(query, &m).await,
+        Err(e) => reply_err(query, &e).await,
+    };
+    if let Err(e) = sent {
+        tracing::warn!(key = %query.key_expr(), error = %e, "reply not sent");
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

@@ -21,14 +21,23 @@ pub struct ControllerArgs {
     /// How long a job waits for an estimator to come up, seconds.
     #[arg(long, default_value_t = 60)]
     pub estimator_wait: u64,
+    /// The journal of job ids started (each runs at most once, across restarts); default
+    /// CONFIG/controller/jobs.log in acr's configuration folder (see --profile-dir).
+    #[arg(long)]
+    pub journal: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
 pub async fn run(args: &ControllerArgs) -> anyhow::Result<ExitCode> {
+    let journal = match &args.journal {
+        Some(path) => path.clone(),
+        None => acr_controller::config_dir(args.profile_dir.as_deref())?.join("controller").join("jobs.log"),
+    };
     let config = DaemonConfig {
         profile_dir: args.profile_dir.clone(),
         estimator_wait: Duration::from_secs(args.estimator_wait),
+        journal,
     };
     let session = args.zenoh.open().await?;
     super::serve_until_signal(session.clone(), serve(&session, &args.rigs, &config)).await

@@ -36,6 +36,10 @@ pub async fn run(args: &MoveArgs) -> anyhow::Result<ExitCode> {
             eprintln!("motion {} refused ({code}): {}", result.id, result.reason);
             Ok(ExitCode::FAILURE)
         }
+        MotionOutcome::Unknown => {
+            eprintln!("motion {}: the platform cannot tell whether it moved: {}", result.id, result.reason);
+            Ok(ExitCode::FAILURE)
+        }
         MotionOutcome::Executed => {
             println!("motion {} executed on rig {}", result.id, args.rig);
             Ok(ExitCode::SUCCESS)

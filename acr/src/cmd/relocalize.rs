@@ -6,12 +6,13 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use acr_controller::{profile_path, JobReport, StrategyConfig};
+use acr_jobs::daemon::{hand_over, Handed};
 use acr_jobs::{
-    capture_frame, read_reference, relocalize, write_json, HandEyeProfile, JobSettings, JobSpec, Outcome, Timeouts,
-    Watch,
+    capture_frame, platform_state, read_reference, relocalize, write_json, HandEyeProfile, JobSettings, JobSpec,
+    Outcome, Timeouts, Watch,
 };
 use acr_net::ZenohArgs;
-use acr_protocol::{keys, Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
+use acr_protocol::{Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
 use clap::Args;
 use zenoh::Session;
@@ -91,29 +92,37 @@ impl JobArgs {
     }
 }
 
+/// Exit code of `--via-controller` when the daemon went away mid-job: the outcome is unknown.
+const EXIT_UNKNOWN: u8 = 3;
+/// How long the platform may take to say what an unknown job did.
+const STATE_WAIT: Duration = Duration::from_secs(5);
+
+/// Hand the job to the rig's daemon, once (`acr_jobs::daemon::hand_over`). If the daemon goes
+/// away before it answers, the job's outcome is unknown, and said so with the motions the
+/// platform reports for the job.
 async fn via_controller(
     session: &Session,
     args: &RelocalizeArgs,
     reference: RgbImage,
     intrinsics: Intrinsics,
 ) -> anyhow::Result<ExitCode> {
+    let rig = &args.rig;
+    let job = acr_protocol::random_id();
     let req = acr_protocol::JobRequest {
         v: PROTOCOL_VERSION,
-        rig: args.rig.clone(),
+        rig: rig.clone(),
+        job,
         reference_intrinsics: intrinsics,
         reference,
         strategy: args.job.strategy.clone(),
         afd_threshold_px: args.job.afd_threshold,
         max_iterations: args.job.max_iterations,
     };
-    let key = keys::controller_job(&args.rig);
-    println!("job handed to the controller of rig {}", args.rig);
-    let answer =
-        acr_net::query::<_, acr_protocol::JobResult, acr_protocol::AgentError>(session, &key, &req, DAEMON_JOB_TIMEOUT)
-            .await?;
-    let result = match answer {
-        Ok(r) => r,
-        Err(e) => anyhow::bail!("controller of rig {}: {e}", args.rig),
+    println!("job {job} handed to the controller of rig {rig}");
+    let result = match hand_over(session, &req, DAEMON_JOB_TIMEOUT).await? {
+        Handed::Ended(r) => r,
+        Handed::Refused(e) => anyhow::bail!("controller of rig {rig}: {e}"),
+        Handed::Unknown(why) => return unknown_outcome(session, rig, job, &why).await,
     };
     let report: JobReport = serde_json::from_str(&result.report_json)?;
     print_summary(&report);
@@ -121,6 +130,22 @@ async fn via_controller(
         write_json(path, &report)?;
     }
     Ok(if result.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// Say that job `job`'s outcome is unknown, with what the platform says it did for it.
+async fn unknown_outcome(session: &Session, rig: &RigId, job: u64, why: &str) -> anyhow::Result<ExitCode> {
+    println!("job {job} on rig {rig}: outcome unknown: {why}; it is not sent again");
+    match platform_state(session, rig, STATE_WAIT).await {
+        Ok(state) => match state.recent_jobs.iter().find(|j| j.job == job) {
+            Some(j) => println!(
+                "the platform reports {} motion(s) executed for job {job}, the last one id {}",
+                j.executed, j.last_motion
+            ),
+            None => println!("the platform reports no motion executed for job {job}"),
+        },
+        Err(e) => println!("the platform could not be asked what job {job} did: {e:#}"),
+    }
+    Ok(ExitCode::from(EXIT_UNKNOWN))
 }
 
 /// Finish a recording and say what it holds.
@@ -181,7 +206,13 @@ pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
     }
     let recording = args.record.as_deref().map(Recording::create).transpose()?;
     let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
-    let spec = JobSpec { rig: args.rig.clone(), reference, intrinsics, settings: args.job.settings(&args.rig)? };
+    let spec = JobSpec {
+        rig: args.rig.clone(),
+        job: acr_protocol::random_id(),
+        reference,
+        intrinsics,
+        settings: args.job.settings(&args.rig)?,
+    };
     let outcome = relocalize(&session, spec, &watch).await;
     session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
     finish_recording(recording, args.record.as_deref())?;

@@ -12,10 +12,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_net::{query, reply, reply_err, request, Feed};
+use acr_net::{accept, query, reply, reply_err, Feed, MAX_SMALL_REQUEST_BYTES};
 use acr_protocol::{
-    keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, RigId, StateRequest,
-    PROTOCOL_VERSION,
+    keys, AgentError, AgentErrorCode, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, RigId,
+    StateRequest, PROTOCOL_VERSION,
 };
 use thiserror::Error;
 use tracing::{info, warn};
@@ -36,9 +36,26 @@ pub trait CameraDriver: Send {
     fn capture(&mut self, with_depth: bool) -> Result<Capture, DriverError>;
 }
 
+/// A capture the driver could not make.
 #[derive(Debug, Error)]
-#[error("camera driver: {0}")]
-pub struct DriverError(pub String);
+pub enum DriverError {
+    /// The camera (or the renderer) failed.
+    #[error("camera driver: {0}")]
+    Failed(String),
+    /// A replay driver has served every frame it had.
+    #[error("camera driver: {0}")]
+    Exhausted(String),
+}
+
+impl DriverError {
+    /// The code a requester is told.
+    pub fn code(&self) -> AgentErrorCode {
+        match self {
+            DriverError::Failed(_) => AgentErrorCode::Driver,
+            DriverError::Exhausted(_) => AgentErrorCode::Exhausted,
+        }
+    }
+}
 
 /// The acknowledged motions could not be learnt (the platform is unreachable or refused to say).
 #[derive(Debug, Error)]
@@ -133,14 +150,15 @@ impl<D: CameraDriver> Camera<D> {
             depth: c.depth,
         };
         use acr_protocol::Message;
-        frame.validate().map_err(|e| DriverError(format!("driver produced an invalid frame: {e}")))?;
+        frame.validate().map_err(|e| DriverError::Failed(format!("driver produced an invalid frame: {e}")))?;
         Ok(frame)
     }
 }
 
 /// Serve captures for one camera until the session closes, learning acknowledged motions from
-/// `acks`. Captures are served one at a time: the acknowledgement a frame is stamped with is the
-/// last one `acks` gave before the driver captured it.
+/// `acks`. Each capture waits for its motion on its own, so a request after a motion that never
+/// comes holds up nobody else; the driver captures one frame at a time, and the acknowledgement a
+/// frame is stamped with is the last one `acks` gave before the driver captured it.
 pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     session: &zenoh::Session,
     camera: Arc<Mutex<Camera<D>>>,
@@ -149,60 +167,93 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     let rig = lock(&camera).rig.clone();
     let capture_key = keys::camera_capture(&rig);
     // Frames go to monitors and recorders only while one subscribes.
-    let frames = Feed::declare(session, &keys::camera_frame(&rig)).await?;
+    let frames = Arc::new(Feed::declare(session, &keys::camera_frame(&rig)).await?);
     let queryable = session.declare_queryable(capture_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let acks = Arc::new(acks);
+    let mut captures = tokio::task::JoinSet::new();
     info!(rig = %rig, key = %capture_key.expr(), "camera serving");
-    while let Ok(query) = queryable.recv_async().await {
-        let req = match request::<CaptureRequest>(&query) {
-            Ok(r) if r.rig == rig => r,
-            Ok(r) => {
-                reply_err(&query, &AgentError::new(format!("capture for rig {:?} sent to rig {rig:?}", r.rig))).await?;
-                continue;
-            }
-            Err(e) => {
-                warn!(rig = %rig, error = %e, "malformed capture request");
-                reply_err(&query, &AgentError::new(format!("malformed CaptureRequest: {e}"))).await?;
-                continue;
-            }
+    loop {
+        let query = tokio::select! {
+            q = queryable.recv_async() => match q { Ok(q) => q, Err(_) => break },
+            // Reap finished captures so the set stays small.
+            Some(_) = captures.join_next(), if !captures.is_empty() => continue,
         };
-        let acked = match acknowledged(&acks, req.after_motion).await {
-            Ok(acked) => acked,
-            Err(msg) => {
-                reply_err(&query, &AgentError::new(msg)).await?;
-                continue;
-            }
-        };
-        let cam = camera.clone();
-        match tokio::task::spawn_blocking(move || lock(&cam).capture(acked, req.with_depth)).await? {
-            Ok(frame) => {
-                reply(&query, &frame).await?;
-                let sent = frames.publish(&frame).await?;
-                tracing::debug!(rig = %rig, seq = frame.seq, sent, "frame publication");
-            }
-            Err(e) => reply_err(&query, &AgentError::new(e.to_string())).await?,
-        }
+        let (camera, acks, frames, key) = (camera.clone(), acks.clone(), frames.clone(), capture_key.clone());
+        captures.spawn(async move { serve_capture(query, &key, camera, acks.as_ref(), &frames).await });
     }
     Ok(())
 }
 
+/// Why a capture is refused: its code and words.
+type Refusal = (AgentErrorCode, String);
+
+async fn serve_capture<D: CameraDriver + 'static, A: MotionAcks>(
+    query: zenoh::query::Query,
+    key: &keys::Key,
+    camera: Arc<Mutex<Camera<D>>>,
+    acks: &A,
+    frames: &Feed,
+) {
+    let req = match accept::<CaptureRequest>(&query, key, MAX_SMALL_REQUEST_BYTES) {
+        Ok(r) => r,
+        Err(e) => {
+            warn!(key = %query.key_expr(), code = e.code.as_str(), error = %e.message, "capture request refused");
+            return answer_err(&query, &e).await;
+        }
+    };
+    let acked = match acknowledged(acks, req.after_motion).await {
+        Ok(acked) => acked,
+        Err((code, msg)) => return answer_err(&query, &AgentError::new(code, msg)).await,
+    };
+    let captured = tokio::task::spawn_blocking(move || lock(&camera).capture(acked, req.with_depth)).await;
+    match captured {
+        Ok(Ok(frame)) => {
+            if let Err(e) = reply(&query, &frame).await {
+                warn!(error = %e, "frame not sent");
+            }
+            match frames.publish(&frame).await {
+                Ok(sent) => tracing::debug!(seq = frame.seq, sent, "frame publication"),
+                Err(e) => warn!(error = %e, "frame not published"),
+            }
+        }
+        Ok(Err(e)) => answer_err(&query, &AgentError::new(e.code(), e.to_string())).await,
+        Err(e) => {
+            answer_err(&query, &AgentError::new(AgentErrorCode::Driver, format!("camera driver panicked: {e}"))).await
+        }
+    }
+}
+
+async fn answer_err(query: &zenoh::query::Query, e: &AgentError) {
+    if let Err(e) = reply_err(query, e).await {
+        warn!(error = %e, "error reply not sent");
+    }
+}
+
 /// The last acknowledged motion once it is at least `wanted`, waiting up to [`FRESHNESS_WAIT`];
 /// else why not.
-async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, String> {
+async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, Refusal> {
     let deadline = Instant::now() + FRESHNESS_WAIT;
     loop {
         // A query is always given at least one poll interval, so the last one can still answer.
         let left = deadline.saturating_duration_since(Instant::now()).max(FRESHNESS_POLL);
-        let acked = acks.last_motion(left).await.map_err(|e| format!("motion {wanted} not confirmed: {e}"))?;
+        let acked = acks
+            .last_motion(left)
+            .await
+            .map_err(|e| (AgentErrorCode::NotAcknowledged, format!("motion {wanted} not confirmed: {e}")))?;
         if acked >= wanted {
             return Ok(acked);
         }
         if !acks.can_advance() {
-            return Err(format!(
-                "motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"
+            return Err((
+                AgentErrorCode::NoPlatform,
+                format!("motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"),
             ));
         }
         if Instant::now() >= deadline {
-            return Err(format!("motion {wanted} not acknowledged by the platform (last is {acked})"));
+            return Err((
+                AgentErrorCode::NotAcknowledged,
+                format!("motion {wanted} not acknowledged by the platform (last is {acked})"),
+            ));
         }
         tokio::time::sleep(FRESHNESS_POLL).await;
     }
@@ -234,13 +285,15 @@ mod tests {
     #[tokio::test]
     async fn without_a_platform_only_motion_zero_is_served() {
         assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(0));
-        let err = acknowledged(&NoPlatform, 1).await.unwrap_err();
+        let (code, err) = acknowledged(&NoPlatform, 1).await.unwrap_err();
+        assert_eq!(code, AgentErrorCode::NoPlatform);
         assert!(err.contains("no platform"), "{err}");
     }
 
     #[tokio::test]
     async fn an_unreachable_platform_is_an_error_not_a_stale_frame() {
-        let err = acknowledged(&Unreachable, 0).await.unwrap_err();
+        let (code, err) = acknowledged(&Unreachable, 0).await.unwrap_err();
+        assert_eq!(code, AgentErrorCode::NotAcknowledged);
         assert!(err.contains("not confirmed") && err.contains("no agent answered"), "{err}");
     }
 }

@@ -23,7 +23,7 @@ impl Replayed {
 impl CameraDriver for Replayed {
     fn capture(&mut self, with_depth: bool) -> Result<Capture, DriverError> {
         let frame = self.frames.pop_front().ok_or_else(|| {
-            DriverError(format!("recording exhausted: all {} recorded frames have been served", self.served))
+            DriverError::Exhausted(format!("recording exhausted: all {} recorded frames have been served", self.served))
         })?;
         self.served += 1;
         // A frame recorded without depth stays RGB-only, as a camera without depth would answer.

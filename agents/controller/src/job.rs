@@ -6,8 +6,9 @@ use std::future::Future;
 use std::time::Duration;
 
 use acr_protocol::{
-    now_ns, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Message, Method,
-    MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, RigId, StageTimings, PROTOCOL_VERSION,
+    now_ns, AgentErrorCode, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Lease,
+    LeaseOp, Message, Method, MotionCommand, MotionOutcome, MotionResult, Pose, RefusalCode, RigId, StageTimings,
+    MAX_ID, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -23,6 +24,9 @@ pub enum IoError {
     Timeout { operation: &'static str, after_ms: u64 },
     #[error("{operation} failed: {detail}")]
     Transport { operation: &'static str, detail: String },
+    /// The agent answered with a typed refusal.
+    #[error("{operation} refused ({}): {message}", code.as_str())]
+    Refused { operation: &'static str, code: AgentErrorCode, message: String },
 }
 
 /// Why [`RigIo::estimate`] produced no estimate.
@@ -53,6 +57,8 @@ pub trait RigIo {
         frame: &Frame,
         method: Method,
     ) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
+    /// Take (and keep renewed), or give up, the platform's lease for `job`: who may move the rig.
+    fn lease(&mut self, op: LeaseOp, job: u64) -> impl Future<Output = Result<Lease, IoError>> + Send;
     /// Send a hand motion and wait for the platform's answer (after it settled).
     fn execute(&mut self, command: MotionCommand) -> impl Future<Output = Result<MotionResult, IoError>> + Send;
     /// Publish progress; best effort.
@@ -63,11 +69,8 @@ pub trait RigIo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct JobConfig {
-    /// The last motion the platform acknowledged before the job (`PlatformState::last_motion`);
-    /// the first frame must be taken after it.
-    pub after_motion: u64,
-    /// Id of the job's first motion; later ones count up from it. Must exceed `after_motion`.
-    pub first_motion_id: u64,
+    /// The job's id (1..=[`MAX_ID`]): its lease and every motion it sends carry it.
+    pub job: u64,
     /// Consecutive failed attempts (capture/estimate, or sending one motion) tolerated before
     /// giving up; the attempts are `max_retries + 1`.
     pub max_retries: u32,
@@ -77,14 +80,14 @@ pub struct JobConfig {
 
 impl Default for JobConfig {
     fn default() -> Self {
-        JobConfig { after_motion: 0, first_motion_id: 1, max_retries: 4, retry_delay_ms: 200 }
+        JobConfig { job: 1, max_retries: 4, retry_delay_ms: 200 }
     }
 }
 
 impl JobConfig {
-    /// A job starting on a platform whose last acknowledged motion is `after_motion`.
-    pub fn after(after_motion: u64) -> Self {
-        JobConfig { after_motion, first_motion_id: after_motion + 1, ..JobConfig::default() }
+    /// Job `job` with the default retries.
+    pub fn job(job: u64) -> Self {
+        JobConfig { job, ..JobConfig::default() }
     }
 }
 
@@ -116,6 +119,8 @@ pub struct IterationRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JobReport {
     pub rig: RigId,
+    /// The job's id.
+    pub job: u64,
     pub strategy: String,
     pub converged: bool,
     pub stop_reason: StopReason,
@@ -140,7 +145,14 @@ pub struct JobReport {
 pub async fn run_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
     let mut job = Job::new(io, rig, strategy.name(), cfg);
     job.status(JobState::Starting, "job started".into()).await;
-    let reason = job.drive(strategy).await;
+    let reason = match job.take_lease().await {
+        Ok(()) => {
+            let reason = job.drive(strategy).await;
+            job.give_up_lease().await;
+            reason
+        }
+        Err(reason) => (false, reason),
+    };
     let mut report = job.finish(reason).await;
     report.hand_eye = strategy.hand_eye();
     report
@@ -157,6 +169,8 @@ struct Job<'a, I> {
     failed_attempts: u32,
     last_ack: u64,
     next_id: u64,
+    /// The platform's epoch, from the lease: every motion carries it.
+    epoch: u64,
     last_frame_seq: Option<u64>,
     last_estimate: Option<Pose>,
     bounds: Option<(f64, f64)>,
@@ -173,8 +187,9 @@ impl<'a, I: RigIo> Job<'a, I> {
             history: Vec::new(),
             iterations: 0,
             failed_attempts: 0,
-            last_ack: cfg.after_motion,
-            next_id: cfg.first_motion_id,
+            last_ack: 0,
+            next_id: 0,
+            epoch: 0,
             last_frame_seq: None,
             last_estimate: None,
             bounds: None,
@@ -182,15 +197,32 @@ impl<'a, I: RigIo> Job<'a, I> {
         }
     }
 
+    /// Takes the platform's lease: the job's first frame must follow the platform's last motion,
+    /// and its motion ids continue after it.
+    async fn take_lease(&mut self) -> Result<(), StopReason> {
+        if !(1..=MAX_ID).contains(&self.cfg.job) {
+            return Err(StopReason::InvalidJob { detail: format!("job id {} is not in 1..=2^53-1", self.cfg.job) });
+        }
+        let lease = self.io.lease(LeaseOp::Acquire, self.cfg.job).await.map_err(|e| match e {
+            IoError::Refused { code: AgentErrorCode::RigBusy, message, .. } => StopReason::RigBusy { message },
+            other => StopReason::LeaseRefused { reason: other.to_string() },
+        })?;
+        self.epoch = lease.epoch;
+        self.last_ack = lease.last_motion;
+        self.next_id = next_id(lease.last_motion)?;
+        info!(rig = %self.rig, job = self.cfg.job, epoch = lease.epoch, after = lease.last_motion, "lease taken");
+        Ok(())
+    }
+
+    /// Gives the lease up at the end of the job (best effort: it also ends with the holder's token).
+    async fn give_up_lease(&mut self) {
+        if let Err(e) = self.io.lease(LeaseOp::Release, self.cfg.job).await {
+            warn!(rig = %self.rig, job = self.cfg.job, error = %e, "lease not released; it ends with its token");
+        }
+    }
+
     /// Runs iterations until a stop; the bool says whether it is a convergence.
     async fn drive(&mut self, strategy: &mut dyn Strategy) -> (bool, StopReason) {
-        if self.cfg.first_motion_id <= self.cfg.after_motion {
-            let detail = format!(
-                "first motion id {} must exceed the last acknowledged motion {}",
-                self.cfg.first_motion_id, self.cfg.after_motion
-            );
-            return (false, StopReason::InvalidJob { detail });
-        }
         loop {
             let estimate = match self.fresh_estimate(strategy.method()).await {
                 Ok(e) => e,
@@ -207,6 +239,8 @@ impl<'a, I: RigIo> Job<'a, I> {
                         v: PROTOCOL_VERSION,
                         rig: self.rig.clone(),
                         id: self.next_id,
+                        job: self.cfg.job,
+                        epoch: self.epoch,
                         hand_motion: Pose::from_isometry(&hand_motion),
                     };
                     self.last_motion = Some(command.hand_motion);
@@ -289,12 +323,17 @@ impl<'a, I: RigIo> Job<'a, I> {
             let message = format!("motion {id}, attempt {attempt}/{attempts}");
             self.status(JobState::Moving, message).await;
             match self.io.execute(command.clone()).await {
-                Ok(result) if result.id != id => last_error = format!("answer for motion {}, expected {id}", result.id),
+                Ok(result) if result.id != id || result.job != command.job => {
+                    last_error = format!(
+                        "answer for motion {} of job {}, expected {id} of {}",
+                        result.id, result.job, command.job
+                    )
+                }
                 Ok(result) => match result.outcome {
                     MotionOutcome::Executed | MotionOutcome::AlreadyExecuted => {
                         self.last_ack = id;
-                        self.next_id = id + 1;
-                        self.iterations += 1;
+                        self.next_id = next_id(id)?;
+                        self.iterations = self.iterations.saturating_add(1);
                         if let Some(record) = self.history.last_mut() {
                             record.motion_id = Some(id);
                         }
@@ -305,7 +344,19 @@ impl<'a, I: RigIo> Job<'a, I> {
                     MotionOutcome::Refused if result.refusal == Some(RefusalCode::RateExceeded) => {
                         last_error = format!("refused (rate_exceeded): {}", result.reason);
                     }
-                    MotionOutcome::Refused => return Err(StopReason::MotionRefused { id, reason: result.reason }),
+                    MotionOutcome::Refused => {
+                        return Err(match result.refusal {
+                            Some(RefusalCode::PlatformRestarted) => {
+                                StopReason::PlatformRestarted { reason: result.reason }
+                            }
+                            Some(RefusalCode::RigBusy) => StopReason::RigBusy { message: result.reason },
+                            Some(RefusalCode::NoLease) => StopReason::LeaseLost { reason: result.reason },
+                            _ => StopReason::MotionRefused { id, reason: result.reason },
+                        })
+                    }
+                    MotionOutcome::Unknown => {
+                        return Err(StopReason::MotionOutcomeUnknown { id, reason: result.reason })
+                    }
                 },
                 Err(e) => last_error = e.to_string(),
             }
@@ -359,6 +410,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             stamp_ns: now_ns(),
+            job: self.cfg.job,
             strategy: self.strategy.to_string(),
             state,
             iteration: self.history.len() as u32,
@@ -383,6 +435,7 @@ impl<'a, I: RigIo> Job<'a, I> {
         JobReport {
             final_afd_px: self.final_afd(),
             rig: self.rig,
+            job: self.cfg.job,
             strategy: self.strategy.to_string(),
             converged,
             stop_reason,
@@ -395,6 +448,11 @@ impl<'a, I: RigIo> Job<'a, I> {
             true_hand_from_camera: None,
         }
     }
+}
+
+/// The id after `id`, if ids have not run out.
+fn next_id(id: u64) -> Result<u64, StopReason> {
+    id.checked_add(1).filter(|n| *n <= MAX_ID).ok_or(StopReason::IdsExhausted { last: id })
 }
 
 /// An estimate is usable when it is valid, by the method asked for, and of exactly this frame.

@@ -11,7 +11,7 @@ pub mod strategy;
 
 pub use hand_eye::{solve_hand_eye, HandEyeError, HandEyeEstimate, HandEyeLimits, MotionPair};
 pub use job::{run_job, EstimateFailure, IoError, IterationRecord, JobConfig, JobReport, RigIo};
-pub use profile::{load_profile, profile_path, save_profile, write_atomic, ProfileError};
+pub use profile::{config_dir, load_profile, profile_path, save_profile, ProfileError};
 pub use strategy::{
     clip_motion, strategy_by_name, AcrB, AcrD, AcrDx, AcrH, Decision, HandEyeStatus, Observation, StopReason, Strategy,
     StrategyConfig, StrategyError, STRATEGY_NAMES,

@@ -3,8 +3,9 @@
 //! noise, AFD from random scene points through a 640x480 pinhole, and an in-memory [`RigIo`].
 
 use acr_protocol::{
-    now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Method,
-    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, RigId, StageTimings, PROTOCOL_VERSION,
+    now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Lease,
+    LeaseHolder, LeaseOp, Method, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RgbImage, RigId,
+    StageTimings, MAX_LEASE_MS, PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -212,7 +213,12 @@ pub struct ModelRig {
     home_from_hand: Isometry3<f64>,
     /// True pose at each frame taken, by sequence number.
     frame_truth: Vec<(u64, Isometry3<f64>)>,
+    /// The job holding the model platform's lease (the model grants it to any job).
+    pub lease_holder: Option<u64>,
 }
+
+/// The model platform's epoch: it never restarts.
+pub const MODEL_EPOCH: u64 = 1;
 
 impl ModelRig {
     pub fn new(rig: &RigId, model: GeometryModel) -> Self {
@@ -226,7 +232,15 @@ impl ModelRig {
             motions_executed: 0,
             home_from_hand: Isometry3::identity(),
             frame_truth: Vec::new(),
+            lease_holder: None,
         }
+    }
+
+    /// The model platform as if it had executed motions up to `id` before (to test jobs that start
+    /// late in the id range).
+    pub fn with_last_motion(mut self, id: u64) -> Self {
+        self.last_motion = id;
+        self
     }
 
     /// Fills the report's ground-truth fields: per iteration from the frame it estimated, final
@@ -260,9 +274,12 @@ impl ModelRig {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             stamp_ns: now_ns(),
+            epoch: MODEL_EPOCH,
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.home_from_hand),
+            lease: self.lease_holder.map(|job| LeaseHolder { job, holder: "model".into() }),
+            recent_jobs: Vec::new(),
         }
     }
 }
@@ -313,6 +330,21 @@ impl RigIo for ModelRig {
         })
     }
 
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        self.lease_holder = match op {
+            LeaseOp::Acquire | LeaseOp::Renew => Some(job),
+            LeaseOp::Release => None,
+        };
+        Ok(Lease {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            job,
+            epoch: MODEL_EPOCH,
+            last_motion: self.last_motion,
+            expires_in_ms: if op == LeaseOp::Release { 0 } else { MAX_LEASE_MS },
+        })
+    }
+
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
         self.commands.push(command.clone());
         let outcome = if command.id <= self.last_motion {
@@ -329,6 +361,8 @@ impl RigIo for ModelRig {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             id: command.id,
+            job: command.job,
+            epoch: MODEL_EPOCH,
             outcome,
             refusal: None,
             reason: String::new(),

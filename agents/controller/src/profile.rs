@@ -3,7 +3,7 @@
 //! atomic (temporary file, fsync, rename): a crash leaves the old profile or the new one.
 
 use std::fs;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use acr_protocol::RigId;
@@ -27,43 +27,23 @@ pub fn save_profile(path: &Path, estimate: &HandEyeEstimate) -> Result<(), Profi
     let io_error = |source| ProfileError::Io { path: path.to_path_buf(), source };
     let mut json = serde_json::to_vec_pretty(estimate).map_err(|e| io_error(io::Error::other(e)))?;
     json.push(b'\n');
-    write_atomic(path, &json).map_err(io_error)
+    acr_protocol::files::write_atomic(path, &json).map_err(io_error)
 }
 
-/// Write `bytes` to `path`, creating its folder: to a temporary file beside it, synced, then
-/// renamed over `path`, so a crash leaves the old file or the new one, never half of one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        fs::create_dir_all(dir)?;
-    }
-    let mut temp_name = path.file_name().unwrap_or_default().to_os_string();
-    temp_name.push(format!(".tmp.{}", std::process::id()));
-    let temp = path.with_file_name(temp_name);
-    let written = fs::File::create(&temp).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
-    match written.and_then(|()| fs::rename(&temp, path)) {
-        Ok(()) => Ok(()),
-        Err(e) => {
-            // Best effort: the temporary file is ours and useless now.
-            let _ = fs::remove_file(&temp);
-            Err(e)
-        }
-    }
-}
-
-/// Where a rig's hand-eye profile lives: `DIR/rigs/RIG/hand_eye.json`, DIR being `dir` if given,
-/// else `$ACR_CONFIG_DIR`, else `$XDG_CONFIG_HOME/acr`, else `~/.config/acr`.
-pub fn profile_path(dir: Option<&Path>, rig: &RigId) -> Result<PathBuf, ProfileError> {
+/// acr's configuration folder: `dir` if given, else `$ACR_CONFIG_DIR`, else
+/// `$XDG_CONFIG_HOME/acr`, else `~/.config/acr`.
+pub fn config_dir(dir: Option<&Path>) -> Result<PathBuf, ProfileError> {
     let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
-    let dir = dir
-        .map(Path::to_path_buf)
+    dir.map(Path::to_path_buf)
         .or_else(|| env("ACR_CONFIG_DIR"))
         .or_else(|| env("XDG_CONFIG_HOME").map(|d| d.join("acr")))
         .or_else(|| env("HOME").map(|d| d.join(".config/acr")))
-        .ok_or(ProfileError::NoFolder)?;
-    Ok(dir.join("rigs").join(rig.as_str()).join("hand_eye.json"))
+        .ok_or(ProfileError::NoFolder)
+}
+
+/// Where a rig's hand-eye profile lives: `DIR/rigs/RIG/hand_eye.json` in [`config_dir`].
+pub fn profile_path(dir: Option<&Path>, rig: &RigId) -> Result<PathBuf, ProfileError> {
+    Ok(config_dir(dir)?.join("rigs").join(rig.as_str()).join("hand_eye.json"))
 }
 
 /// The profile at `path`: `None` when there is none yet; an error when it cannot be read, does

@@ -20,7 +20,7 @@ const WARM_SEED_OFFSET: u64 = 500;
 fn job(strategy: &mut dyn Strategy, x: Isometry3<f64>, start_seed: u64) -> JobReport {
     let model = GeometryModel::new(ModelConfig::new(x, start_seed), random_start(start_seed + START_SEED_OFFSET));
     let mut rig = ModelRig::new(&acr_protocol::RigId::from_static("model"), model);
-    let cfg = JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) };
+    let cfg = JobConfig { retry_delay_ms: 0, ..JobConfig::job(1) };
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
     let mut report = runtime.block_on(run_job(&mut rig, &acr_protocol::RigId::from_static("model"), strategy, &cfg));
     rig.fill_truth(&mut report);

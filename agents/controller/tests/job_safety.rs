@@ -9,8 +9,8 @@ use acr_controller::{
     run_job, AcrD, EstimateFailure, IoError, JobConfig, JobReport, RigIo, StopReason, StrategyConfig,
 };
 use acr_protocol::{
-    ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Method, MotionCommand,
-    MotionOutcome, MotionResult,
+    ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, JobState, Lease, LeaseOp, Method,
+    MotionCommand, MotionOutcome, MotionResult, RefusalCode,
 };
 
 fn rig_id() -> acr_protocol::RigId {
@@ -34,6 +34,12 @@ struct Faults {
     rate_limited: u32,
     /// The next motions execute but their acknowledgement is lost.
     lost_acks: u32,
+    /// The lease is refused with this.
+    lease_refused: Option<IoError>,
+    /// Every motion is answered with this outcome and code (a restart, an unknown outcome).
+    answer: Option<(MotionOutcome, RefusalCode)>,
+    /// The platform's last motion id before the job.
+    last_motion: u64,
 }
 
 /// The model rig behind injected faults, checking on every motion that the estimate handed out
@@ -47,18 +53,21 @@ struct FaultyRig {
     last_command: Option<u64>,
     /// Motions received without a fresh estimate before them (resends of one id excepted).
     violations: u32,
+    /// Commands received, injected answers included.
+    sent: u32,
 }
 
 impl FaultyRig {
     fn new(faults: Faults) -> Self {
         let model = GeometryModel::new(ModelConfig::new(hand_eye(15.0, 11), 11), random_start(12));
         FaultyRig {
-            inner: ModelRig::new(&rig_id(), model),
+            inner: ModelRig::new(&rig_id(), model).with_last_motion(faults.last_motion),
             faults,
             captures: 0,
             fresh_estimate_pending: false,
             last_command: None,
             violations: 0,
+            sent: 0,
         }
     }
 }
@@ -89,6 +98,13 @@ impl RigIo for FaultyRig {
         Ok(estimate)
     }
 
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        if let (Some(e), LeaseOp::Acquire) = (&self.faults.lease_refused, op) {
+            return Err(e.clone());
+        }
+        self.inner.lease(op, job).await
+    }
+
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
         let resend = self.last_command == Some(command.id);
         if !resend && !self.fresh_estimate_pending {
@@ -96,31 +112,30 @@ impl RigIo for FaultyRig {
         }
         self.fresh_estimate_pending = false;
         self.last_command = Some(command.id);
-        if let Some(reason) = &self.faults.refuse {
+        self.sent += 1;
+        let answer = |outcome, code, reason: &str| {
             let state = self.inner.platform_state();
-            let reason = reason.clone();
-            return Ok(MotionResult {
+            Ok(MotionResult {
                 v: state.v,
                 rig: state.rig.clone(),
                 id: command.id,
-                outcome: MotionOutcome::Refused,
-                refusal: Some(acr_protocol::RefusalCode::OutsideWorkspace),
-                reason,
+                job: command.job,
+                epoch: state.epoch,
+                outcome,
+                refusal: Some(code),
+                reason: reason.to_string(),
                 state,
-            });
+            })
+        };
+        if let Some(reason) = &self.faults.refuse {
+            return answer(MotionOutcome::Refused, RefusalCode::OutsideWorkspace, reason);
+        }
+        if let Some((outcome, code)) = self.faults.answer {
+            return answer(outcome, code, "injected");
         }
         if self.faults.rate_limited > 0 {
             self.faults.rate_limited -= 1;
-            let state = self.inner.platform_state();
-            return Ok(MotionResult {
-                v: state.v,
-                rig: state.rig.clone(),
-                id: command.id,
-                outcome: MotionOutcome::Refused,
-                refusal: Some(acr_protocol::RefusalCode::RateExceeded),
-                reason: "too soon".into(),
-                state,
-            });
+            return answer(MotionOutcome::Refused, RefusalCode::RateExceeded, "too soon");
         }
         let result = self.inner.execute(command).await?;
         if self.faults.lost_acks > 0 {
@@ -136,7 +151,7 @@ impl RigIo for FaultyRig {
 }
 
 fn job_config() -> JobConfig {
-    JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) }
+    JobConfig { retry_delay_ms: 0, ..JobConfig::job(5) }
 }
 
 fn run(rig: &mut FaultyRig, cfg: &JobConfig) -> JobReport {
@@ -279,28 +294,86 @@ fn a_lost_acknowledgement_is_resent_under_the_same_id_and_counts_once() {
     assert_chain(&report, 0);
 }
 
+/// A job's motion ids continue after the platform's last one, as its lease says; every command
+/// carries the job and the lease's epoch; the lease is released at the end.
 #[test]
-fn motion_ids_count_up_from_the_configured_start_across_jobs() {
+fn motion_ids_continue_after_the_lease_and_carry_job_and_epoch() {
     let mut rig = FaultyRig::new(Faults::default());
     let first = run(&mut rig, &job_config());
     let last = rig.inner.platform_state().last_motion;
     assert_eq!(last, first.iterations as u64);
+    assert_eq!(rig.inner.lease_holder, None, "the first job released its lease");
     // Nudge the camera off the reference so a second job has work to do.
     rig.inner.model.apply_hand_motion(&random_start(99));
-    let second = run(&mut rig, &JobConfig { first_motion_id: last + 10, retry_delay_ms: 0, ..JobConfig::after(last) });
+    let second = run(&mut rig, &JobConfig { retry_delay_ms: 0, ..JobConfig::job(6) });
     assert!(second.converged, "{:?}", second.stop_reason);
-    let ids: Vec<u64> = rig.inner.commands.iter().skip(first.iterations as usize).map(|c| c.id).collect();
-    let expected: Vec<u64> = (last + 10..).take(ids.len()).collect();
+    let later: Vec<&MotionCommand> = rig.inner.commands.iter().skip(first.iterations as usize).collect();
+    let ids: Vec<u64> = later.iter().map(|c| c.id).collect();
+    let expected: Vec<u64> = (last + 1..).take(ids.len()).collect();
     assert_eq!(ids, expected);
+    assert!(later.iter().all(|c| c.job == 6 && c.epoch == acr_controller::model::MODEL_EPOCH));
     assert_chain(&second, last);
 }
 
 #[test]
-fn a_first_motion_id_not_above_the_last_acknowledged_is_rejected() {
-    let mut rig = FaultyRig::new(Faults::default());
-    let report = run(&mut rig, &JobConfig { first_motion_id: 3, ..JobConfig::after(3) });
-    assert!(matches!(report.stop_reason, StopReason::InvalidJob { .. }));
+fn a_job_id_out_of_range_is_rejected_before_anything() {
+    for job in [0, acr_protocol::MAX_ID + 1] {
+        let mut rig = FaultyRig::new(Faults::default());
+        let report = run(&mut rig, &JobConfig { job, ..job_config() });
+        assert!(matches!(report.stop_reason, StopReason::InvalidJob { .. }), "{job}: {:?}", report.stop_reason);
+        assert_eq!((rig.captures, rig.inner.commands.len()), (0, 0));
+    }
+}
+
+/// Another job holds the rig: this one ends at once, saying who holds it, with no capture and no
+/// motion.
+#[test]
+fn a_busy_rig_ends_the_job_before_anything() {
+    let busy = IoError::Refused {
+        operation: "lease",
+        code: acr_protocol::AgentErrorCode::RigBusy,
+        message: "the rig is held by job 41".into(),
+    };
+    let mut rig = FaultyRig::new(Faults { lease_refused: Some(busy), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert_eq!(report.stop_reason, StopReason::RigBusy { message: "the rig is held by job 41".into() });
+    assert!(report.stop_reason.to_string().contains("job 41"), "{}", report.stop_reason);
     assert_eq!((rig.captures, rig.inner.commands.len()), (0, 0));
+}
+
+/// A platform that restarted, or cannot tell whether it moved, ends the job at once: the command
+/// is not sent again.
+#[test]
+fn a_restarted_platform_or_an_unknown_outcome_ends_the_job_without_a_resend() {
+    for (outcome, code) in [
+        (MotionOutcome::Refused, RefusalCode::PlatformRestarted),
+        (MotionOutcome::Unknown, RefusalCode::Driver),
+        (MotionOutcome::Refused, RefusalCode::RigBusy),
+    ] {
+        let mut rig = FaultyRig::new(Faults { answer: Some((outcome, code)), ..Faults::default() });
+        let report = run(&mut rig, &job_config());
+        let expected = match code {
+            RefusalCode::PlatformRestarted => matches!(report.stop_reason, StopReason::PlatformRestarted { .. }),
+            RefusalCode::RigBusy => matches!(report.stop_reason, StopReason::RigBusy { .. }),
+            _ => matches!(report.stop_reason, StopReason::MotionOutcomeUnknown { id: 1, .. }),
+        };
+        assert!(expected, "{code:?}: {:?}", report.stop_reason);
+        assert_eq!(rig.sent, 1, "{code:?}: sent once, never again");
+        assert_eq!(report.iterations, 0);
+    }
+}
+
+/// Ids at the end of their range: the job stops when they run out, and nothing overflows.
+#[test]
+fn ids_that_run_out_end_the_job_without_overflow() {
+    let mut rig = FaultyRig::new(Faults { last_motion: acr_protocol::MAX_ID, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert_eq!(report.stop_reason, StopReason::IdsExhausted { last: acr_protocol::MAX_ID });
+    assert!(rig.inner.commands.is_empty());
+    let mut rig = FaultyRig::new(Faults { last_motion: acr_protocol::MAX_ID - 1, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert_eq!(report.stop_reason, StopReason::IdsExhausted { last: acr_protocol::MAX_ID });
+    assert_eq!(rig.inner.commands.iter().map(|c| c.id).collect::<Vec<_>>(), vec![acr_protocol::MAX_ID]);
 }
 
 #[test]
@@ -322,7 +395,7 @@ async fn runs_under_a_tokio_current_thread_runtime() {
     });
     let mut strategy = AcrD::new(StrategyConfig::default());
     // A real (short) retry delay goes through tokio's timer.
-    let cfg = JobConfig { retry_delay_ms: 5, ..JobConfig::after(0) };
+    let cfg = JobConfig { retry_delay_ms: 5, ..JobConfig::job(5) };
     let report = run_job(&mut rig, &rig_id(), &mut strategy, &cfg).await;
     assert!(report.converged && report.failed_attempts == 1);
 }

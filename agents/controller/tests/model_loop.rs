@@ -23,7 +23,7 @@ fn episode(strategy: &str, hand_eye_deg: f64, seed: u64, cfg: &StrategyConfig) -
     let initial_error_mm = model.error_mm();
     let mut rig = ModelRig::new(&acr_protocol::RigId::from_static("model"), model);
     let mut strategy = strategy_by_name(strategy, cfg).expect("known strategy");
-    let job = JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) };
+    let job = JobConfig { retry_delay_ms: 0, ..JobConfig::job(1) };
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
     let mut report =
         runtime.block_on(run_job(&mut rig, &acr_protocol::RigId::from_static("model"), strategy.as_mut(), &job));
@@ -184,7 +184,7 @@ fn noise_free_acr_d_lands_on_the_reference() {
         ModelRig::new(&acr_protocol::RigId::from_static("model"), GeometryModel::new(model_cfg, random_start(5)));
     let mut strategy = strategy_by_name("acr-d", &StrategyConfig::default()).expect("known");
     let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
-    let job = JobConfig { retry_delay_ms: 0, ..JobConfig::after(0) };
+    let job = JobConfig { retry_delay_ms: 0, ..JobConfig::job(1) };
     let report =
         runtime.block_on(run_job(&mut rig, &acr_protocol::RigId::from_static("model"), strategy.as_mut(), &job));
     assert!(report.converged && report.iterations == 1, "{report:?}");

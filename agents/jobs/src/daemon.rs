@@ -1,18 +1,26 @@
 //! The controller daemon (`acr controller`): serves `rig/{rig}/controller/job` for each of its
 //! rigs. A [`JobRequest`] starts a relocalization job (one at a time per rig; progress on
-//! `controller/status`), answered with a [`JobResult`] when the job ends.
+//! `controller/status`), answered with a [`JobResult`] when the job ends. Each job id runs at most
+//! once: it is written to the [`Journal`] before the job's first motion. A job that fails, or
+//! panics, is answered with the reason; the daemon and its other rigs go on.
 
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use acr_controller::{profile_path, StrategyConfig};
-use acr_net::{reply, reply_err, request};
+use acr_net::{accept, reply, reply_err};
 use acr_protocol::keys::{self, AgentId, AgentRole};
-use acr_protocol::{AgentError, JobRequest, JobResult, RigId, PROTOCOL_VERSION};
+use acr_protocol::{AgentError, AgentErrorCode, JobRequest, JobResult, RigId, PROTOCOL_VERSION};
 use tracing::{info, warn};
+use zenoh::query::Query;
 use zenoh::Session;
 
+use crate::journal::Journal;
 use crate::runner::{relocalize, HandEyeProfile, JobSettings, JobSpec, Watch};
+
+/// Largest JobRequest accepted: a reference image of 8192 x 8192 RGB and change.
+const MAX_JOB_REQUEST_BYTES: usize = 8192 * 8192 * 3 + 64 * 1024;
 
 /// What the daemon applies to every job it runs.
 #[derive(Clone, Debug)]
@@ -21,66 +29,158 @@ pub struct DaemonConfig {
     pub profile_dir: Option<PathBuf>,
     /// How long a job waits for an estimator to come up.
     pub estimator_wait: Duration,
+    /// The journal of job ids started.
+    pub journal: PathBuf,
 }
 
-/// Serve jobs for every rig in `rigs` until the session closes or one rig's service fails.
+/// Serve jobs for every rig in `rigs` until the session closes.
 pub async fn serve(session: &Session, rigs: &[RigId], config: &DaemonConfig) -> anyhow::Result<()> {
+    let journal = Arc::new(Mutex::new(Journal::open(&config.journal)?));
     let mut tasks = tokio::task::JoinSet::new();
     for rig in rigs {
-        let (session, rig, config) = (session.clone(), rig.clone(), config.clone());
-        tasks.spawn(async move { serve_rig(&session, &rig, &config).await });
+        let key = keys::controller_job(rig);
+        let jobs = session.declare_queryable(key.expr()).await.map_err(|e| anyhow::anyhow!("{}: {e}", key.expr()))?;
+        let alive = acr_net::declare_alive(session, AgentRole::Controller, &AgentId::from(rig)).await?;
+        info!(rig = %rig, key = %key.expr(), "controller serving jobs");
+        let (session, rig, config, journal) = (session.clone(), rig.clone(), config.clone(), journal.clone());
+        tasks.spawn(async move {
+            let _alive = alive;
+            while let Ok(query) = jobs.recv_async().await {
+                serve_job(&session, &rig, &key, query, &config, &journal).await;
+            }
+        });
     }
     while let Some(done) = tasks.join_next().await {
-        done??;
+        if let Err(e) = done {
+            warn!(error = %e, "a rig's job service ended");
+        }
     }
     Ok(())
 }
 
-async fn serve_rig(session: &Session, rig: &RigId, config: &DaemonConfig) -> anyhow::Result<()> {
-    let key = keys::controller_job(rig);
-    let jobs = session.declare_queryable(key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let _alive = acr_net::declare_alive(session, AgentRole::Controller, &AgentId::from(rig)).await?;
-    info!(rig = %rig, key = %key.expr(), "controller serving jobs");
-    while let Ok(query) = jobs.recv_async().await {
-        let req = match request::<JobRequest>(&query) {
-            Ok(r) if &r.rig == rig => r,
-            Ok(r) => {
-                let message = format!("job for rig {} sent to the controller of {rig}", r.rig);
-                reply_err(&query, &AgentError::new(message)).await?;
-                continue;
-            }
-            Err(e) => {
-                warn!(rig = %rig, error = %e, "malformed job request");
-                reply_err(&query, &AgentError::new(format!("malformed JobRequest: {e}"))).await?;
-                continue;
-            }
-        };
-        info!(rig = %rig, strategy = %req.strategy, "job started");
-        let outcome = match job_spec(req, config) {
-            Ok(spec) => relocalize(session, spec, &Watch::default()).await,
-            Err(e) => Err(e),
-        };
-        match outcome {
-            Ok(o) => {
-                let r = &o.report;
-                let result = JobResult {
+async fn serve_job(
+    session: &Session,
+    rig: &RigId,
+    key: &keys::Key,
+    query: Query,
+    config: &DaemonConfig,
+    journal: &Mutex<Journal>,
+) {
+    let req = match accept::<JobRequest>(&query, key, MAX_JOB_REQUEST_BYTES) {
+        Ok(r) => r,
+        Err(e) => {
+            warn!(rig = %rig, code = e.code.as_str(), error = %e.message, "job request refused");
+            return answer(&query, Err(e)).await;
+        }
+    };
+    let job = req.job;
+    let started = journal.lock().unwrap_or_else(|p| p.into_inner()).start(job);
+    match started {
+        Ok(true) => {}
+        Ok(false) => {
+            let message = format!("job {job} was started before; a job runs at most once (send a new id)");
+            warn!(rig = %rig, job, "job id seen before: refused");
+            return answer(&query, Err(AgentError::new(AgentErrorCode::JobSeen, message))).await;
+        }
+        Err(e) => return answer(&query, Err(AgentError::new(AgentErrorCode::Internal, format!("{e:#}")))).await,
+    }
+    info!(rig = %rig, job, strategy = %req.strategy, "job started");
+    let spec = match job_spec(req, config) {
+        Ok(spec) => spec,
+        Err(e) => return answer(&query, Err(AgentError::new(AgentErrorCode::JobFailed, format!("{e:#}")))).await,
+    };
+    // Its own task: a panic in the job is answered, not the end of the daemon.
+    let s = session.clone();
+    let run = tokio::spawn(async move { relocalize(&s, spec, &Watch::default()).await });
+    let result = match run.await {
+        Ok(Ok(o)) => {
+            let r = &o.report;
+            info!(rig = %rig, job, converged = r.converged, iterations = r.iterations, "job ended");
+            serde_json::to_string(r)
+                .map(|report_json| JobResult {
                     v: PROTOCOL_VERSION,
                     rig: rig.clone(),
+                    job,
                     converged: r.converged,
                     stop_reason: r.stop_reason.to_string(),
                     iterations: r.iterations,
                     final_afd_px: r.final_afd_px,
                     final_error_mm: r.final_error_mm,
                     final_error_deg: r.final_error_deg,
-                    report_json: serde_json::to_string(r)?,
-                };
-                info!(rig = %rig, converged = r.converged, iterations = r.iterations, "job ended");
-                reply(&query, &result).await?;
+                    report_json,
+                })
+                .map_err(|e| AgentError::new(AgentErrorCode::Internal, format!("job {job}'s report: {e}")))
+        }
+        Ok(Err(e)) => Err(AgentError::new(AgentErrorCode::JobFailed, format!("job {job} on rig {rig} failed: {e:#}"))),
+        Err(e) => Err(AgentError::new(AgentErrorCode::Internal, format!("job {job} on rig {rig} panicked: {e}"))),
+    };
+    answer(&query, result).await;
+}
+
+async fn answer(query: &Query, result: Result<JobResult, AgentError>) {
+    let sent = match result {
+        Ok(r) => reply(query, &r).await,
+        Err(e) => reply_err(query, &e).await,
+    };
+    if let Err(e) = sent {
+        warn!(error = %e, "job answer not sent (the client went away)");
+    }
+}
+
+/// How long to look for the rig's controller daemon before handing it a job.
+const DAEMON_LOOKUP: Duration = Duration::from_secs(5);
+
+/// What became of a job handed to a daemon.
+#[derive(Debug)]
+pub enum Handed {
+    /// The daemon ran it to its end.
+    Ended(Box<JobResult>),
+    /// The daemon refused it, or could not run it (the error says why; nothing of the job ran,
+    /// or its failure is in the message).
+    Refused(AgentError),
+    /// The daemon went away (or its answer never came) while the job ran: the outcome is unknown.
+    Unknown(String),
+}
+
+/// Hand `req` to its rig's controller daemon once, never again whatever happens, and wait for its
+/// end for at most `limit`. The daemon's liveliness token is watched: if it goes away before the
+/// answer, the job's outcome is [`Handed::Unknown`]. `Err` means no daemon was alive to hand it to.
+pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> anyhow::Result<Handed> {
+    let rig = &req.rig;
+    let daemon = keys::alive(AgentRole::Controller, &AgentId::from(rig)).expr();
+    if !acr_net::token_alive(session, &daemon, DAEMON_LOOKUP).await {
+        anyhow::bail!("no controller daemon is alive for rig {rig}: start one with `acr controller --rig {rig}`");
+    }
+    // A token on the daemon's key went away: the daemon's, or only its job's own (which ends
+    // before the answer is sent). Which it was is asked again below.
+    let (gone_tx, mut gone) = tokio::sync::mpsc::unbounded_channel::<()>();
+    let _watch = session
+        .liveliness()
+        .declare_subscriber(&daemon)
+        .callback(move |sample| {
+            if sample.kind() == zenoh::sample::SampleKind::Delete {
+                let _ = gone_tx.send(());
             }
-            Err(e) => reply_err(&query, &AgentError::new(format!("job on rig {rig} failed: {e:#}"))).await?,
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("watching the daemon's token {daemon}: {e}"))?;
+    let key = keys::controller_job(rig);
+    let answer = acr_net::query_once::<_, JobResult, AgentError>(session, &key, req, limit);
+    let mut answer = std::pin::pin!(answer);
+    loop {
+        tokio::select! {
+            a = &mut answer => return Ok(match a {
+                Ok(Ok(r)) => Handed::Ended(Box::new(r)),
+                Ok(Err(e)) => Handed::Refused(e),
+                Err(e) => Handed::Unknown(e.to_string()),
+            }),
+            Some(()) = gone.recv() => {
+                if !acr_net::token_alive(session, &daemon, DAEMON_LOOKUP).await {
+                    return Ok(Handed::Unknown("the controller daemon went away during the job".into()));
+                }
+            }
         }
     }
-    Ok(())
 }
 
 fn job_spec(req: JobRequest, config: &DaemonConfig) -> anyhow::Result<JobSpec> {
@@ -95,5 +195,5 @@ fn job_spec(req: JobRequest, config: &DaemonConfig) -> anyhow::Result<JobSpec> {
         estimator_wait: config.estimator_wait,
         profile: HandEyeProfile::Use { path, warm_start: true },
     };
-    Ok(JobSpec { rig: req.rig, reference: req.reference, intrinsics: req.reference_intrinsics, settings })
+    Ok(JobSpec { rig: req.rig, job: req.job, reference: req.reference, intrinsics: req.reference_intrinsics, settings })
 }

@@ -4,6 +4,8 @@
 //! requested on `controller/job` ([`daemon`]).
 
 pub mod daemon;
+mod journal;
+pub mod lease;
 mod reference;
 pub mod rig_io;
 mod runner;

@@ -13,10 +13,12 @@ use acr_net::{publish, query, query_all, QueryError};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
-    Frame, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered, ReferenceRegistration, RigId,
-    StateRequest, Truth, TruthRequest, PROTOCOL_VERSION,
+    Frame, Lease, LeaseOp, Method, MotionCommand, MotionResult, PlatformState, ReferenceRegistered,
+    ReferenceRegistration, RigId, StateRequest, Truth, TruthRequest, PROTOCOL_VERSION,
 };
 use zenoh::{Session, Wait};
+
+use crate::lease::{holder_name, LeaseKeeper, JOB_LEASE_TTL};
 
 /// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
 /// estimate includes feature extraction on the workstation; a motion includes settling.
@@ -60,17 +62,21 @@ pub struct ZenohRig {
     _status_queryable: Option<zenoh::query::Queryable<()>>,
     /// Print a progress line per iteration.
     pub progress: bool,
+    /// The lease the job holds, once taken.
+    lease: Option<LeaseKeeper>,
 }
 
 fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {
     move |e| match e {
-        QueryError::NoReply { timeout, .. } => IoError::Timeout { operation, after_ms: timeout.as_millis() as u64 },
+        QueryError::NoReply { timeout, .. } => {
+            IoError::Timeout { operation, after_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX) }
+        }
         other => IoError::Transport { operation, detail: other.to_string() },
     }
 }
 
 fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
-    move |e| IoError::Transport { operation, detail: e.message }
+    move |e| IoError::Refused { operation, code: e.code, message: e.message }
 }
 
 impl ZenohRig {
@@ -89,6 +95,7 @@ impl ZenohRig {
             last_status,
             _status_queryable: status_queryable,
             progress: false,
+            lease: None,
         }
     }
 
@@ -210,20 +217,18 @@ async fn serve_status(
     rig: &RigId,
     last: Arc<Mutex<Option<ControllerStatus>>>,
 ) -> Option<zenoh::query::Queryable<()>> {
-    let key = keys::controller_status(rig).expr();
+    let status_key = keys::controller_status(rig);
+    let key = status_key.expr();
     let declared = session
         .declare_queryable(&key)
         .callback(move |query| {
-            let sent = match acr_net::request::<StateRequest>(&query) {
+            let sent = match acr_net::accept::<StateRequest>(&query, &status_key, acr_net::MAX_SMALL_REQUEST_BYTES) {
                 // No status yet: no answer, as for a rig with no job.
                 Ok(_) => match lock(&last).clone() {
                     Some(status) => query.reply(query.key_expr().clone(), acr_protocol::encode(&status)).wait(),
                     None => Ok(()),
                 },
-                Err(e) => {
-                    let refusal = AgentError::new(format!("malformed StateRequest: {e}"));
-                    query.reply_err(acr_protocol::encode(&refusal)).wait()
-                }
+                Err(refusal) => query.reply_err(acr_protocol::encode(&refusal)).wait(),
             };
             if let Err(e) = sent {
                 tracing::warn!(error = %e, "controller status reply failed");
@@ -305,6 +310,29 @@ impl RigIo for ZenohRig {
         }
     }
 
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        match (op, self.lease.take()) {
+            (LeaseOp::Acquire, None) => {
+                let holder = holder_name(&self.session, &format!("a job on rig {}", self.rig));
+                let (lease, keeper) =
+                    LeaseKeeper::acquire(&self.session, &self.rig, job, holder, JOB_LEASE_TTL).await?;
+                self.lease = Some(keeper);
+                Ok(lease)
+            }
+            (LeaseOp::Acquire | LeaseOp::Renew, Some(keeper)) => {
+                let lease = keeper.refresh().await;
+                self.lease = Some(keeper);
+                lease
+            }
+            (LeaseOp::Release, Some(keeper)) => keeper.release().await,
+            (LeaseOp::Renew | LeaseOp::Release, None) => Err(IoError::Refused {
+                operation: "lease",
+                code: acr_protocol::AgentErrorCode::NotHolder,
+                message: format!("this job holds no lease on rig {}", self.rig),
+            }),
+        }
+    }
+
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {
         let key = keys::platform_move(&self.rig);
         let (session, limit) = (self.session.clone(), self.timeouts.motion);
@@ -342,21 +370,38 @@ pub async fn capture_frame(
     }
 }
 
-/// Send one hand motion (`before_from_after`) with the next free motion id.
+/// How long the lease of a single motion (`acr move`) lives without a renewal.
+const MOVE_LEASE_TTL: Duration = Duration::from_secs(5);
+
+/// Send one hand motion (`before_from_after`) as a job of its own: under a short lease of the
+/// rig (refused as `rig_busy` while a job holds it), with the next free motion id.
 pub async fn send_motion(
     session: &Session,
     rig: &RigId,
     hand_motion: &nalgebra::Isometry3<f64>,
     timeouts: &Timeouts,
 ) -> anyhow::Result<MotionResult> {
-    let id = platform_state(session, rig, timeouts.motion).await?.last_motion + 1;
+    let job = acr_protocol::random_id();
+    let holder = holder_name(session, &format!("acr move on rig {rig}"));
+    let (lease, keeper) = LeaseKeeper::acquire(session, rig, job, holder, MOVE_LEASE_TTL)
+        .await
+        .map_err(|e| anyhow::anyhow!("platform of rig {rig}: {e}"))?;
+    let Some(id) = lease.last_motion.checked_add(1).filter(|id| *id <= acr_protocol::MAX_ID) else {
+        anyhow::bail!("platform of rig {rig}: motion ids are exhausted after {}", lease.last_motion);
+    };
     let cmd = MotionCommand {
         v: PROTOCOL_VERSION,
         rig: rig.clone(),
         id,
+        job,
+        epoch: lease.epoch,
         hand_motion: acr_protocol::Pose::from_isometry(hand_motion),
     };
-    match query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await? {
+    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await;
+    if let Err(e) = keeper.release().await {
+        tracing::warn!(rig = %rig, error = %e, "the motion's lease was not released; it ends with its token");
+    }
+    match answer? {
         Ok(r) => Ok(r),
         Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
     }

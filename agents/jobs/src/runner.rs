@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use acr_controller::{
-    load_profile, save_profile, strategy_by_name, write_atomic, AcrDx, JobConfig, JobReport, RigIo, Strategy,
-    StrategyConfig,
+    load_profile, save_profile, strategy_by_name, AcrDx, JobConfig, JobReport, RigIo, Strategy, StrategyConfig,
 };
 use acr_protocol::keys::{self, AgentId, AgentRole};
 use acr_protocol::{
@@ -19,13 +18,15 @@ use acr_record::tap::Tap;
 use acr_record::{Recorder, Role};
 use zenoh::Session;
 
-use crate::rig_io::{platform_state, Timeouts, ZenohRig};
+use crate::rig_io::{Timeouts, ZenohRig};
 
 /// What a job is: which rig, where to (the reference), and how ([`JobSettings`]).
 #[derive(Clone, Debug)]
 pub struct JobSpec {
     /// The rig to move.
     pub rig: RigId,
+    /// The job's id (1..=2^53 - 1): its lease and every motion carry it.
+    pub job: u64,
     /// The reference image and the intrinsics of the camera that took it.
     pub reference: RgbImage,
     pub intrinsics: Intrinsics,
@@ -118,7 +119,7 @@ impl Outcome {
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
     let mut text = serde_json::to_vec_pretty(value)?;
     text.push(b'\n');
-    write_atomic(path, &text).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
+    acr_protocol::files::write_atomic(path, &text).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
 }
 
 /// Run one job to its end.
@@ -143,7 +144,7 @@ pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyh
     let mut zenoh_rig = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await;
     zenoh_rig.progress = watch.progress;
     let mut io = Tap::new(zenoh_rig, rig, watch.recorder.clone());
-    wait_for_estimator(session, &mut io, rig, &settings.strategy, settings.estimator_wait).await?;
+    wait_for_estimator(session, &mut io, rig, spec.job, &settings.strategy, settings.estimator_wait).await?;
     let features = io.inner.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
     if let Some(recorder) = &watch.recorder {
         recorder.message(&reference_key, Role::Reply, &ReferenceRegistered { v: PROTOCOL_VERSION, hash, features });
@@ -151,9 +152,7 @@ pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyh
     if watch.progress {
         println!("reference registered: {features} features");
     }
-    let state = platform_state(session, rig, timeouts.motion).await?;
-    let mut report =
-        acr_controller::run_job(&mut io, rig, strategy.as_mut(), &JobConfig::after(state.last_motion)).await;
+    let mut report = acr_controller::run_job(&mut io, rig, strategy.as_mut(), &JobConfig::job(spec.job)).await;
     io.inner.annotate(&mut report).await;
     if let (Some(x), HandEyeProfile::Use { path, .. }) = (&report.hand_eye, &settings.profile) {
         save_profile(path, x)?;
@@ -176,6 +175,7 @@ async fn wait_for_estimator(
     session: &Session,
     io: &mut impl RigIo,
     rig: &RigId,
+    job: u64,
     strategy: &str,
     wait: Duration,
 ) -> anyhow::Result<()> {
@@ -191,6 +191,7 @@ async fn wait_for_estimator(
                 v: PROTOCOL_VERSION,
                 rig: rig.clone(),
                 stamp_ns: acr_protocol::now_ns(),
+                job,
                 strategy: strategy.to_string(),
                 state: JobState::WaitingForEstimator,
                 iteration: 0,

@@ -1,64 +1,52 @@
-//! The platform agent: serves `platform/move` for one rig, executes each motion id at most once,
-//! refuses any motion past its own limits (step, workspace, rate: [`PlatformLimits`], whatever
-//! the controller asks) with a typed [`RefusalCode`], and publishes `platform/state`. The hardware (or the simulator) sits behind [`PlatformDriver`].
+//! The platform agent: serves `platform/move` for one rig and moves it for one job at a time.
+//! The job holding the platform's lease ([`lease`]) may move it; every command carries that job
+//! and the platform's epoch (new at every start), each id is executed at most once (a repeat with
+//! other content is a conflict), and nothing past the platform's own limits (step, workspace,
+//! rate: [`PlatformLimits`], whatever the controller asks) moves, each refusal with a typed
+//! [`RefusalCode`]. Drivers of real hardware keep their state across restarts ([`persist`]).
+//! The hardware (or the simulator) sits behind [`PlatformDriver`]. docs/safety.md.
 
-use std::collections::BTreeSet;
+pub mod agent;
+pub mod lease;
+mod limits;
+pub mod persist;
+mod refusal;
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use acr_protocol::{
-    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, RigId, PROTOCOL_VERSION,
+    AgentError, JobMotions, Lease, LeaseRequest, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose,
+    RigId, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
-use thiserror::Error;
-
-/// How many executed ids are remembered for duplicate detection; older ids are refused as stale.
-const REMEMBERED_IDS: usize = 1024;
-
-/// A motion platform: moves the hand by `before_from_after` in its own frame and settles.
-pub mod agent;
-mod limits;
 
 pub use agent::serve;
+pub use lease::LeaseBook;
 pub use limits::{LimitsConfig, LimitsError, PlatformLimits, DEFAULT_MAX_RATE_HZ};
+pub use persist::StateFileError;
+pub use refusal::{DriverError, Refusal};
 
+/// How many executed commands are remembered to tell a repeat from a conflict; older ids are
+/// refused as stale.
+const REMEMBERED_IDS: usize = 1024;
+/// How many jobs [`PlatformState::recent_jobs`] reports.
+const RECENT_JOBS: usize = 16;
+
+/// A motion platform: moves the hand by `before_from_after` in its own frame and settles.
 pub trait PlatformDriver: Send {
+    /// Execute one motion; `Err` says whether anything may have moved ([`DriverError`]).
     fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), DriverError>;
 }
 
-#[derive(Debug, Error)]
-#[error("platform driver: {0}")]
-pub struct DriverError(pub String);
-
-/// Why a command was refused. Nothing moves on a refusal.
-#[derive(Debug, Error, PartialEq)]
-pub enum Refusal {
-    #[error("motion id {id} is older than the last executed id {last} and was never executed")]
-    StaleId { id: u64, last: u64 },
-    #[error("step of {angle_deg:.2} deg / {length_mm:.1} mm exceeds the per-command limit of {max_deg:.2} deg / {max_mm:.1} mm")]
-    StepTooLarge { angle_deg: f64, length_mm: f64, max_deg: f64, max_mm: f64 },
-    #[error("motion would leave the workspace ({distance_mm:.1} mm, {angle_deg:.2} deg from home)")]
-    OutsideWorkspace { distance_mm: f64, angle_deg: f64 },
-    #[error("motion would leave the workspace box: {axis} = {position_mm:.1} mm from home, the box ends at ±{half_extent_mm:.1} mm")]
-    OutsideBox { axis: char, position_mm: f64, half_extent_mm: f64 },
-    #[error(
-        "motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms"
-    )]
-    RateExceeded { since_ms: f64, min_ms: f64, max_rate_hz: f64 },
-    #[error("{0}")]
-    Driver(String),
-}
-
-impl Refusal {
-    /// The code that travels in [`MotionResult::refusal`].
-    pub fn code(&self) -> RefusalCode {
-        match self {
-            Refusal::StaleId { .. } => RefusalCode::StaleId,
-            Refusal::StepTooLarge { .. } => RefusalCode::StepTooLarge,
-            Refusal::OutsideWorkspace { .. } | Refusal::OutsideBox { .. } => RefusalCode::OutsideWorkspace,
-            Refusal::RateExceeded { .. } => RefusalCode::RateExceeded,
-            Refusal::Driver(_) => RefusalCode::Driver,
-        }
-    }
+/// A platform that cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    Limits(#[from] LimitsError),
+    #[error(transparent)]
+    StateFile(#[from] StateFileError),
 }
 
 /// The platform's state machine, independent of the transport and of the clock (every command is
@@ -67,32 +55,79 @@ pub struct Platform<D> {
     rig: RigId,
     driver: D,
     limits: PlatformLimits,
+    /// This start's epoch: commands planned against another are refused.
+    epoch: u64,
     /// `home_from_hand` as commanded (the platform's odometry).
     odometry: Isometry3<f64>,
     last_motion: u64,
     /// When the last executed motion was accepted, for the rate limit.
     last_executed_at: Option<Instant>,
-    executed: BTreeSet<u64>,
+    /// Recent executed commands by id: their job and motion.
+    executed: BTreeMap<u64, (u64, Pose)>,
     motions_executed: u64,
+    leases: LeaseBook,
+    recent_jobs: VecDeque<JobMotions>,
+    /// A motion whose outcome the driver could not tell: nothing moves after it.
+    pose_unknown_after: Option<u64>,
+    state_file: Option<PathBuf>,
+    /// Set when the state file could not be written: nothing moves after it.
+    state_file_failed: Option<String>,
+    /// Where every executed motion is appended, for audits (`--motion-log`).
+    motion_log: Option<std::fs::File>,
 }
 
 impl<D: PlatformDriver> Platform<D> {
+    /// A platform starting at home with no history (the simulator, or hardware without a state file).
     pub fn new(rig: &RigId, driver: D, limits: PlatformLimits) -> Result<Self, LimitsError> {
         limits.validate()?;
         Ok(Platform {
             rig: rig.clone(),
             driver,
             limits,
+            epoch: acr_protocol::random_id(),
             odometry: Isometry3::identity(),
             last_motion: 0,
             last_executed_at: None,
-            executed: BTreeSet::new(),
+            executed: BTreeMap::new(),
             motions_executed: 0,
+            leases: LeaseBook::default(),
+            recent_jobs: VecDeque::new(),
+            pose_unknown_after: None,
+            state_file: None,
+            state_file_failed: None,
+            motion_log: None,
         })
+    }
+
+    /// Append every executed motion to `path` from now on: one JSON line each (`stamp_ns`, `rig`,
+    /// `epoch`, `job`, `id`, `hand_motion`), synced, so an audit sees what moved even after a crash.
+    pub fn with_motion_log(mut self, path: &std::path::Path) -> std::io::Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        self.motion_log = Some(std::fs::OpenOptions::new().create(true).append(true).open(path)?);
+        Ok(self)
+    }
+
+    /// A platform that keeps its last motion id, recent commands and odometry in `path` across
+    /// restarts (written after every executed motion; read back here if it exists).
+    pub fn with_state_file(rig: &RigId, driver: D, limits: PlatformLimits, path: PathBuf) -> Result<Self, StartError> {
+        let mut p = Platform::new(rig, driver, limits)?;
+        if let Some(saved) = persist::load(&path, rig)? {
+            p.last_motion = saved.last_motion;
+            p.odometry = saved.odometry.to_isometry();
+            p.executed = saved.executed.into_iter().map(|e| (e.id, (e.job, e.hand_motion))).collect();
+        }
+        p.state_file = Some(path);
+        Ok(p)
     }
 
     pub fn rig(&self) -> &RigId {
         &self.rig
+    }
+
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     pub fn last_motion(&self) -> u64 {
@@ -107,21 +142,71 @@ impl<D: PlatformDriver> Platform<D> {
         &self.limits
     }
 
+    /// The state now.
     pub fn state(&self) -> PlatformState {
+        self.state_at(Instant::now())
+    }
+
+    /// The state at `now` (whose lease is in force then).
+    pub fn state_at(&self, now: Instant) -> PlatformState {
         PlatformState {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             stamp_ns: acr_protocol::now_ns(),
+            epoch: self.epoch,
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.odometry),
+            lease: self.leases.holder(now),
+            recent_jobs: self.recent_jobs.iter().cloned().collect(),
         }
     }
 
-    /// The limits, in order: id, step, workspace (radius, angle, box), rate. A command that breaks
-    /// a geometric limit is told so even when it also comes too soon (waiting would not help it).
-    fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Isometry3<f64>, Refusal> {
-        if cmd.id < self.last_motion {
+    /// Take, renew or release the lease at `now`; `token_alive` says whether the holder's
+    /// liveliness token is there (for an acquisition).
+    pub fn lease_at(&mut self, req: &LeaseRequest, now: Instant, token_alive: bool) -> Result<Lease, AgentError> {
+        let held = self.leases.apply(req, now, token_alive)?;
+        Ok(Lease {
+            v: PROTOCOL_VERSION,
+            rig: self.rig.clone(),
+            job: req.job,
+            epoch: self.epoch,
+            last_motion: self.last_motion,
+            expires_in_ms: held.map_or(0, |h| u64::try_from(h.ttl.as_millis()).unwrap_or(u64::MAX)),
+        })
+    }
+
+    /// The holder's token of `job`'s lease went away: the lease ends now. Whether it held one.
+    pub fn token_gone(&mut self, job: u64) -> bool {
+        self.leases.token_gone(job)
+    }
+
+    /// The rules, in order: epoch, a repeated id (acknowledged or a conflict), whether any motion
+    /// is safe at all, lease, stale id, step, workspace (radius, angle, box), rate. A command that
+    /// breaks a geometric limit is told so even when it also comes too soon (waiting would not
+    /// help it). `Ok(None)` is a repeat: acknowledged, nothing moves.
+    fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Option<Isometry3<f64>>, Refusal> {
+        if cmd.epoch != self.epoch {
+            return Err(Refusal::Restarted { planned: cmd.epoch, now: self.epoch });
+        }
+        if let Some((job, motion)) = self.executed.get(&cmd.id) {
+            if *job == cmd.job && *motion == cmd.hand_motion {
+                return Ok(None);
+            }
+            return Err(Refusal::Conflict { id: cmd.id, job: *job });
+        }
+        if let Some(id) = self.pose_unknown_after {
+            return Err(Refusal::PoseUnknown { id });
+        }
+        if let Some(e) = &self.state_file_failed {
+            return Err(Refusal::StateFile(e.clone()));
+        }
+        match self.leases.current(now) {
+            None => return Err(Refusal::NoLease),
+            Some(h) if h.job != cmd.job => return Err(Refusal::Busy { holder: h.holder.clone(), job: h.job }),
+            Some(_) => {}
+        }
+        if cmd.id <= self.last_motion {
             return Err(Refusal::StaleId { id: cmd.id, last: self.last_motion });
         }
         let m = cmd.hand_motion.to_isometry();
@@ -161,228 +246,99 @@ impl<D: PlatformDriver> Platform<D> {
                 });
             }
         }
-        Ok(m)
+        Ok(Some(m))
     }
 
-    /// Execute `cmd` now unless it repeats an executed id or breaks a limit.
+    /// Execute `cmd` now unless a rule says no.
     pub fn handle(&mut self, cmd: &MotionCommand) -> MotionResult {
         self.handle_at(cmd, Instant::now())
     }
 
-    /// Execute `cmd`, received at `now`, unless it repeats an executed id or breaks a limit.
+    /// Execute `cmd`, received at `now`, unless a rule says no.
     pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
-        let (outcome, refusal) = if self.executed.contains(&cmd.id) {
-            (MotionOutcome::AlreadyExecuted, None)
-        } else {
-            match self.check(cmd, now).and_then(|m| {
-                self.driver.execute(&m).map_err(|e| Refusal::Driver(e.to_string()))?;
-                Ok(m)
-            }) {
-                Ok(m) => {
-                    self.odometry *= m;
-                    self.last_motion = cmd.id;
-                    self.last_executed_at = Some(now);
-                    self.motions_executed += 1;
-                    self.executed.insert(cmd.id);
-                    while self.executed.len() > REMEMBERED_IDS {
-                        self.executed.pop_first();
-                    }
+        let (outcome, refusal) = match self.check(cmd, now) {
+            Ok(None) => (MotionOutcome::AlreadyExecuted, None),
+            Ok(Some(m)) => match self.driver.execute(&m) {
+                Ok(()) => {
+                    self.executed_now(cmd, m, now);
                     (MotionOutcome::Executed, None)
                 }
-                Err(refusal) => (MotionOutcome::Refused, Some(refusal)),
-            }
+                Err(DriverError::Refused(e)) => (MotionOutcome::Refused, Some(Refusal::Driver(e))),
+                Err(DriverError::Unknown(e)) => {
+                    // The id is spent and nothing moves until a person has looked at the arm.
+                    self.pose_unknown_after = Some(cmd.id);
+                    self.last_motion = cmd.id;
+                    (MotionOutcome::Unknown, Some(Refusal::Driver(format!("outcome unknown: {e}"))))
+                }
+            },
+            Err(refusal) => (MotionOutcome::Refused, Some(refusal)),
         };
         MotionResult {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             id: cmd.id,
+            job: cmd.job,
+            epoch: self.epoch,
             outcome,
             refusal: refusal.as_ref().map(Refusal::code),
             reason: refusal.map(|r| r.to_string()).unwrap_or_default(),
-            state: self.state(),
+            state: self.state_at(now),
+        }
+    }
+
+    fn executed_now(&mut self, cmd: &MotionCommand, m: Isometry3<f64>, now: Instant) {
+        self.odometry *= m;
+        self.last_motion = cmd.id;
+        self.last_executed_at = Some(now);
+        self.motions_executed = self.motions_executed.saturating_add(1);
+        self.executed.insert(cmd.id, (cmd.job, cmd.hand_motion));
+        while self.executed.len() > REMEMBERED_IDS {
+            self.executed.pop_first();
+        }
+        self.leases.touch(cmd.job, now);
+        match self.recent_jobs.iter_mut().find(|j| j.job == cmd.job) {
+            Some(j) => {
+                j.executed = j.executed.saturating_add(1);
+                j.last_motion = cmd.id;
+            }
+            None => {
+                self.recent_jobs.push_back(JobMotions { job: cmd.job, executed: 1, last_motion: cmd.id });
+                while self.recent_jobs.len() > RECENT_JOBS {
+                    self.recent_jobs.pop_front();
+                }
+            }
+        }
+        if let Some(log) = &mut self.motion_log {
+            let line = serde_json::json!({
+                "stamp_ns": acr_protocol::now_ns(),
+                "rig": self.rig,
+                "epoch": self.epoch,
+                "job": cmd.job,
+                "id": cmd.id,
+                "hand_motion": cmd.hand_motion,
+            });
+            use std::io::Write;
+            if let Err(e) = writeln!(log, "{line}").and_then(|()| log.sync_data()) {
+                tracing::warn!(rig = %self.rig, error = %e, "motion log not written");
+            }
+        }
+        if let Some(path) = &self.state_file {
+            let saved = persist::Saved {
+                rig: self.rig.clone(),
+                last_motion: self.last_motion,
+                odometry: Pose::from_isometry(&self.odometry),
+                executed: self
+                    .executed
+                    .iter()
+                    .map(|(&id, &(job, hand_motion))| persist::Executed { id, job, hand_motion })
+                    .collect(),
+            };
+            if let Err(e) = persist::save(path, &saved) {
+                self.state_file_failed = Some(format!("{}: {e}", path.display()));
+            }
         }
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::Vector3;
-    use std::time::Duration;
-
-    #[derive(Default)]
-    struct Recorder(Vec<Isometry3<f64>>);
-
-    impl PlatformDriver for Recorder {
-        fn execute(&mut self, m: &Isometry3<f64>) -> Result<(), DriverError> {
-            self.0.push(*m);
-            Ok(())
-        }
-    }
-
-    fn cmd(id: u64, rot_deg: f64, mm: f64) -> MotionCommand {
-        MotionCommand {
-            v: PROTOCOL_VERSION,
-            rig: RigId::from_static("r1"),
-            id,
-            hand_motion: Pose::from_axis_angle(Vector3::z() * rot_deg.to_radians(), Vector3::x() * mm * 1e-3),
-        }
-    }
-
-    #[test]
-    fn a_repeated_id_moves_once() {
-        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), PlatformLimits::default()).unwrap();
-        let t = Instant::now();
-        assert_eq!(p.handle_at(&cmd(1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
-        // Repeated at once: a repeat is acknowledged, not rate-limited (it does not move).
-        let again = p.handle_at(&cmd(1, 5.0, 10.0), t);
-        assert_eq!((again.outcome, again.refusal), (MotionOutcome::AlreadyExecuted, None));
-        assert_eq!(p.driver().0.len(), 1);
-        assert_eq!(p.state().motions_executed, 1);
-    }
-
-    /// Each limit refuses with its own code, and a refusal reaches neither the driver nor the
-    /// odometry nor the last motion id.
-    #[test]
-    fn every_refusal_has_its_code_and_nothing_moves() {
-        let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.05, 0.05]), ..PlatformLimits::default() };
-        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
-        let t0 = Instant::now();
-        let first = p.handle_at(&cmd(5, 1.0, 1.0), t0);
-        assert_eq!((first.outcome, first.refusal, first.reason.as_str()), (MotionOutcome::Executed, None, ""));
-        let later = t0 + Duration::from_secs(1);
-        let cases = [
-            (cmd(3, 1.0, 1.0), later, RefusalCode::StaleId, "older"),
-            (cmd(6, 50.0, 0.0), later, RefusalCode::StepTooLarge, "per-command"),
-            (cmd(7, 0.0, 600.0), later, RefusalCode::StepTooLarge, "per-command"),
-            (cmd(8, 0.0, 60.0), later, RefusalCode::OutsideWorkspace, "box"),
-            (cmd(9, 1.0, 1.0), t0 + Duration::from_millis(50), RefusalCode::RateExceeded, "rate"),
-        ];
-        for (c, at, code, words) in cases {
-            let r = p.handle_at(&c, at);
-            assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(code)), "id {}: {}", c.id, r.reason);
-            assert!(r.reason.contains(words), "id {}: {}", c.id, r.reason);
-            assert_eq!(r.state.last_motion, 5);
-            assert_eq!(r.state.hand_pose, first.state.hand_pose, "odometry unchanged after id {}", c.id);
-        }
-        assert_eq!(p.driver().0.len(), 1, "no refusal reaches the driver");
-        assert_eq!(p.state().motions_executed, 1);
-    }
-
-    #[test]
-    fn a_failing_driver_is_a_driver_refusal() {
-        struct Broken;
-        impl PlatformDriver for Broken {
-            fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
-                Err(DriverError("axis 3 fault".into()))
-            }
-        }
-        let mut p = Platform::new(&RigId::from_static("r1"), Broken, PlatformLimits::default()).unwrap();
-        let r = p.handle(&cmd(1, 1.0, 1.0));
-        assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
-        assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
-        assert_eq!((p.last_motion(), p.state().motions_executed), (0, 0));
-    }
-
-    /// The interval runs from the last *executed* motion: refusals do not restart it, and a
-    /// motion exactly one interval later passes.
-    #[test]
-    fn rate_limit_counts_from_the_last_executed_motion() {
-        let limits = PlatformLimits { max_rate_hz: 2.0, ..PlatformLimits::default() };
-        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
-        let t0 = Instant::now();
-        let at = |ms| t0 + Duration::from_millis(ms);
-        assert_eq!(p.handle_at(&cmd(1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
-        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
-        assert_eq!(p.handle_at(&cmd(2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
-        assert_eq!(
-            p.handle_at(&cmd(2, 1.0, 1.0), at(500)).outcome,
-            MotionOutcome::Executed,
-            "the refused id may be sent again"
-        );
-        assert_eq!(p.handle_at(&cmd(3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
-        assert_eq!(p.driver().0.len(), 2);
-    }
-
-    #[test]
-    fn workspace_is_enforced_on_the_accumulated_pose() {
-        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), PlatformLimits::default()).unwrap();
-        let t0 = Instant::now();
-        for id in 1..=2 {
-            let at = t0 + Duration::from_secs(id);
-            assert_eq!(p.handle_at(&cmd(id, 0.0, 400.0), at).outcome, MotionOutcome::Executed);
-        }
-        let third = p.handle_at(&cmd(3, 0.0, 400.0), t0 + Duration::from_secs(3));
-        assert_eq!(third.refusal, Some(RefusalCode::OutsideWorkspace), "1.2 m from home is outside the 1 m workspace");
-        assert!((third.state.hand_pose.translation[0] - 0.8).abs() < 1e-12);
-    }
-
-    /// The box is checked per axis on the accumulated pose: two 30 mm steps along x leave a
-    /// 50 mm half extent, while the same path along a 100 mm axis stays inside.
-    #[test]
-    fn workspace_box_is_enforced_per_axis_on_the_accumulated_pose() {
-        let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.1, 0.1]), ..PlatformLimits::default() };
-        let mut p = Platform::new(&RigId::from_static("r1"), Recorder::default(), limits).unwrap();
-        let t0 = Instant::now();
-        let step = |id: u64, v: Vector3<f64>| MotionCommand {
-            v: PROTOCOL_VERSION,
-            rig: RigId::from_static("r1"),
-            id,
-            hand_motion: Pose::from_axis_angle(Vector3::zeros(), v),
-        };
-        let at = |s| t0 + Duration::from_secs(s);
-        assert_eq!(p.handle_at(&step(1, Vector3::x() * 0.03), at(1)).outcome, MotionOutcome::Executed);
-        let out = p.handle_at(&step(2, Vector3::x() * 0.03), at(2));
-        assert_eq!(out.refusal, Some(RefusalCode::OutsideWorkspace));
-        assert!(out.reason.contains("x = 60.0 mm") && out.reason.contains("50.0 mm"), "{}", out.reason);
-        assert_eq!(p.handle_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
-        assert_eq!(
-            p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal,
-            Some(RefusalCode::OutsideWorkspace),
-            "-110 mm on y"
-        );
-        assert_eq!(p.state().hand_pose.translation, [0.03, 0.06, 0.0]);
-    }
-
-    #[test]
-    fn limits_from_people_units() {
-        let cfg = LimitsConfig {
-            max_step_deg: Some(10.0),
-            max_step_mm: Some(100.0),
-            workspace_box_mm: Some([20.0, 30.0, 40.0]),
-            max_rate_hz: Some(4.0),
-            ..LimitsConfig::default()
-        };
-        let limits = cfg.limits().unwrap();
-        assert!((limits.max_step_rad - 10f64.to_radians()).abs() < 1e-15);
-        assert!((limits.max_step_m - 0.1).abs() < 1e-15);
-        assert_eq!(limits.workspace_box_m, Some([0.02, 0.03, 0.04]));
-        assert_eq!(limits.min_interval(), Duration::from_millis(250));
-        let d = PlatformLimits::default();
-        assert_eq!(
-            (limits.workspace_radius_m, limits.workspace_angle_rad),
-            (d.workspace_radius_m, d.workspace_angle_rad)
-        );
-        assert_eq!(LimitsConfig::default().limits().unwrap(), d, "an empty section keeps the defaults");
-    }
-
-    #[test]
-    fn limits_that_cannot_hold_are_refused() {
-        let bad = [
-            (LimitsConfig { max_step_deg: Some(0.0), ..Default::default() }, "max_step_deg"),
-            (LimitsConfig { max_step_mm: Some(-5.0), ..Default::default() }, "max_step_mm"),
-            (LimitsConfig { workspace_radius_mm: Some(f64::NAN), ..Default::default() }, "workspace_radius_mm"),
-            (LimitsConfig { workspace_angle_deg: Some(f64::INFINITY), ..Default::default() }, "workspace_angle_deg"),
-            (LimitsConfig { workspace_box_mm: Some([10.0, 0.0, 10.0]), ..Default::default() }, "workspace_box_mm[y]"),
-            (LimitsConfig { max_rate_hz: Some(-1.0), ..Default::default() }, "max_rate_hz"),
-        ];
-        for (cfg, field) in bad {
-            assert_eq!(cfg.limits().unwrap_err().field, field);
-        }
-        let zero_rate = PlatformLimits { max_rate_hz: 0.0, ..PlatformLimits::default() };
-        assert!(
-            Platform::new(&RigId::from_static("r1"), Recorder::default(), zero_rate).is_err(),
-            "a platform never runs with a broken limit"
-        );
-    }
-}
+mod tests;

@@ -28,7 +28,7 @@ pub struct Frame {
     pub depth: Option<DepthImage>,
 }
 
-message!(Frame, "Frame", |self| {
+message!(Frame, "Frame", rig, |self| {
     self.intrinsics.validate()?;
     self.rgb.validate()?;
     let (w, h) = (self.intrinsics.width, self.intrinsics.height);
@@ -57,4 +57,4 @@ pub struct CaptureRequest {
     pub with_depth: bool,
 }
 
-message!(CaptureRequest, "CaptureRequest", |self| { Ok(()) });
+message!(CaptureRequest, "CaptureRequest", rig, |self| { Ok(()) });

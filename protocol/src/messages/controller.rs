@@ -51,6 +51,8 @@ pub struct ControllerStatus {
     pub rig: RigId,
     /// When this was written, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
+    /// The job (its lease's id; 0 before it has one).
+    pub job: u64,
     /// The strategy: `acr-d`, `acr-dx`, `acr-b` or `acr-h`.
     pub strategy: String,
     /// Where the job stands.
@@ -71,7 +73,7 @@ pub struct ControllerStatus {
     pub message: String,
 }
 
-message!(ControllerStatus, "ControllerStatus", |self| {
+message!(ControllerStatus, "ControllerStatus", rig, |self| {
     for p in self.estimate.iter().chain(&self.motion) {
         p.validate()?;
     }
@@ -89,6 +91,8 @@ pub struct JobRequest {
     pub v: u16,
     /// The rig this message is about; it must be the rig of the key it travels on.
     pub rig: RigId,
+    /// The job's id (1..=2^53 - 1), chosen by the client: a daemon runs an id at most once.
+    pub job: u64,
     /// Intrinsics of the camera that took the reference.
     pub reference_intrinsics: Intrinsics,
     /// The reference image to return to.
@@ -101,7 +105,10 @@ pub struct JobRequest {
     pub max_iterations: u32,
 }
 
-message!(JobRequest, "JobRequest", |self| {
+message!(JobRequest, "JobRequest", rig, |self| {
+    if self.job == 0 || self.job > crate::MAX_ID {
+        return Err(ValidationError::IdOutOfRange { field: "job", id: self.job });
+    }
     self.reference_intrinsics.validate()?;
     self.reference.validate()?;
     if (self.reference.width, self.reference.height)
@@ -119,6 +126,8 @@ pub struct JobResult {
     pub v: u16,
     /// The rig this message is about; it must be the rig of the key it travels on.
     pub rig: RigId,
+    /// The job's id, as requested.
+    pub job: u64,
     /// Whether the job relocalized.
     pub converged: bool,
     /// Why the job stopped, for people.
@@ -136,7 +145,7 @@ pub struct JobResult {
     pub report_json: String,
 }
 
-message!(JobResult, "JobResult", |self| {
+message!(JobResult, "JobResult", rig, |self| {
     for v in [self.final_afd_px, self.final_error_mm, self.final_error_deg].into_iter().flatten() {
         check_finite("job result", v)?;
     }

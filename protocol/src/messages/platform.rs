@@ -1,4 +1,12 @@
-//! `rig/{rig}/platform/...`: motion commands, their results and the platform's state.
+//! `rig/{rig}/platform/...`: leases (who may move the rig), motion commands, their results and
+//! the platform's state.
+//!
+//! A rig moves for one job at a time: the job's holder takes the platform's lease
+//! ([`LeaseRequest`] on `platform/lease`), declares the liveliness token
+//! [`crate::keys::lease_token`] for as long as it holds it, and sends every [`MotionCommand`]
+//! under the lease's job id and the platform's epoch. The platform refuses a motion from anyone
+//! else (`rig_busy`), a motion planned against an earlier start of the platform
+//! (`platform_restarted`), and a repeated id with other content (`conflict`).
 
 use serde::{Deserialize, Serialize};
 
@@ -6,6 +14,18 @@ use super::message;
 use crate::keys::RigId;
 use crate::pose::Pose;
 use crate::ValidationError;
+
+/// Largest motion or job id: 2^53 - 1, the largest integer every JSON reader keeps exactly.
+pub const MAX_ID: u64 = (1 << 53) - 1;
+
+fn check_id(field: &'static str, id: u64) -> Result<(), ValidationError> {
+    match id {
+        0 if field == "id" => Err(ValidationError::ZeroMotionId),
+        0 => Err(ValidationError::IdOutOfRange { field, id }),
+        id if id > MAX_ID => Err(ValidationError::IdOutOfRange { field, id }),
+        _ => Ok(()),
+    }
+}
 
 /// A hand (platform) motion. `hand_motion` is `before_from_after`: the pose of the hand after
 /// the motion expressed in the hand frame before it, so `world_from_hand' = world_from_hand *
@@ -16,16 +36,20 @@ pub struct MotionCommand {
     pub v: u16,
     /// The rig this message is about; it must be the rig of the key it travels on.
     pub rig: RigId,
-    /// Non-zero, increasing per rig; a repeated id is acknowledged without moving again.
+    /// 1..=[`MAX_ID`], increasing per rig; the same id with the same content is acknowledged
+    /// without moving again, with other content refused as a conflict.
     pub id: u64,
+    /// The job whose lease this motion is sent under (1..=[`MAX_ID`]).
+    pub job: u64,
+    /// The platform epoch the motion was planned against ([`PlatformState::epoch`]).
+    pub epoch: u64,
     /// The motion, `before_from_after` in the hand frame.
     pub hand_motion: Pose,
 }
 
-message!(MotionCommand, "MotionCommand", |self| {
-    if self.id == 0 {
-        return Err(ValidationError::ZeroMotionId);
-    }
+message!(MotionCommand, "MotionCommand", rig, |self| {
+    check_id("id", self.id)?;
+    check_id("job", self.job)?;
     self.hand_motion.validate()
 });
 
@@ -35,18 +59,29 @@ message!(MotionCommand, "MotionCommand", |self| {
 pub enum MotionOutcome {
     /// Moved and settled.
     Executed,
-    /// This id had already been executed; nothing moved this time.
+    /// This id had already been executed with the same content; nothing moved this time.
     AlreadyExecuted,
     /// Refused (see `refusal` and `reason`); nothing moved.
     Refused,
+    /// The driver could not tell whether the hand moved (it died or hung mid-move): the job must
+    /// end, and the platform moves nothing more until it is restarted.
+    Unknown,
 }
 
-/// Which of its limits made a platform refuse a motion.
+/// Why a platform refused a motion. Nothing moved.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RefusalCode {
     /// The id is below the last executed one and was never executed.
     StaleId,
+    /// The id was executed with other content (another job, epoch or motion).
+    Conflict,
+    /// Another job holds the rig's lease (the reason names it).
+    RigBusy,
+    /// Nobody holds the rig's lease: take one before moving.
+    NoLease,
+    /// The command was planned against an earlier start of the platform (another epoch).
+    PlatformRestarted,
     /// The rotation or translation of this one command is over the per-command limit.
     StepTooLarge,
     /// The commanded pose after it would leave the workspace (radius, angle or box around home).
@@ -54,7 +89,7 @@ pub enum RefusalCode {
     /// It came sooner after the previous executed motion than the rate limit allows; the same
     /// command may be sent again later.
     RateExceeded,
-    /// The driver (the hardware) failed to execute it.
+    /// The driver (the hardware) failed to execute it, and nothing moved.
     Driver,
 }
 
@@ -63,6 +98,10 @@ impl RefusalCode {
     pub fn as_str(self) -> &'static str {
         match self {
             Self::StaleId => "stale_id",
+            Self::Conflict => "conflict",
+            Self::RigBusy => "rig_busy",
+            Self::NoLease => "no_lease",
+            Self::PlatformRestarted => "platform_restarted",
             Self::StepTooLarge => "step_too_large",
             Self::OutsideWorkspace => "outside_workspace",
             Self::RateExceeded => "rate_exceeded",
@@ -80,9 +119,14 @@ pub struct MotionResult {
     pub rig: RigId,
     /// The motion id.
     pub id: u64,
+    /// The job the command was sent under.
+    pub job: u64,
+    /// The platform's epoch (which may differ from the command's: see `platform_restarted`).
+    pub epoch: u64,
     /// What became of it.
     pub outcome: MotionOutcome,
-    /// Which limit refused the motion: present exactly when `outcome` is `Refused`.
+    /// Why the motion was refused (or why its outcome is unknown: `driver`): present exactly
+    /// when `outcome` is `Refused` or `Unknown`.
     pub refusal: Option<RefusalCode>,
     /// Why a motion was refused, for people; empty otherwise.
     pub reason: String,
@@ -90,12 +134,32 @@ pub struct MotionResult {
     pub state: PlatformState,
 }
 
-message!(MotionResult, "MotionResult", |self| {
-    if (self.outcome == MotionOutcome::Refused) != self.refusal.is_some() {
+message!(MotionResult, "MotionResult", rig, |self| {
+    if matches!(self.outcome, MotionOutcome::Refused | MotionOutcome::Unknown) != self.refusal.is_some() {
         return Err(ValidationError::RefusalMismatch);
     }
     self.state.validate()
 });
+
+/// Motions one job made, as the platform counts them.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct JobMotions {
+    /// The job.
+    pub job: u64,
+    /// Motions executed under it.
+    pub executed: u64,
+    /// Its last executed motion id (0 = none).
+    pub last_motion: u64,
+}
+
+/// Who holds a rig's lease.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LeaseHolder {
+    /// The job the lease is held for.
+    pub job: u64,
+    /// Who holds it, for people (e.g. `acr relocalize on host, pid 1234`).
+    pub holder: String,
+}
 
 /// The platform as it knows itself: its own odometry, never the camera's true pose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -106,15 +170,23 @@ pub struct PlatformState {
     pub rig: RigId,
     /// When this was written, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
-    /// Id of the last executed motion (0 = none yet).
+    /// Drawn anew at every start of the platform agent: a command planned against another epoch
+    /// is refused.
+    pub epoch: u64,
+    /// Id of the last executed motion (0 = none yet); kept across restarts by drivers with a
+    /// state file.
     pub last_motion: u64,
     /// Number of motions executed since the platform started.
     pub motions_executed: u64,
     /// `home_from_hand` as commanded: the composition of every executed hand motion.
     pub hand_pose: Pose,
+    /// The lease, if someone holds it now.
+    pub lease: Option<LeaseHolder>,
+    /// The motions of the most recent jobs since this start, newest last.
+    pub recent_jobs: Vec<JobMotions>,
 }
 
-message!(PlatformState, "PlatformState", |self| { self.hand_pose.validate() });
+message!(PlatformState, "PlatformState", rig, |self| { self.hand_pose.validate() });
 
 /// Ask for a current state: a platform's [`PlatformState`] on `platform/state`, or a running
 /// job's latest [`crate::ControllerStatus`] on `controller/status`.
@@ -126,4 +198,66 @@ pub struct StateRequest {
     pub rig: RigId,
 }
 
-message!(StateRequest, "StateRequest", |self| { Ok(()) });
+message!(StateRequest, "StateRequest", rig, |self| { Ok(()) });
+
+/// What a [`LeaseRequest`] asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeaseOp {
+    /// Take the lease for `job` (granted again to the same job while it holds it).
+    Acquire,
+    /// Extend the lease `job` holds by `ttl_ms` from now.
+    Renew,
+    /// Give it up: the job has ended.
+    Release,
+}
+
+/// Take, renew or give up a rig's lease, on `platform/lease`. Answered with a [`Lease`], or an
+/// [`crate::AgentError`] (`rig_busy` when another job holds it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LeaseRequest {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+    /// What to do.
+    pub op: LeaseOp,
+    /// The job (1..=[`MAX_ID`]), chosen by whoever runs it.
+    pub job: u64,
+    /// Who asks, for people.
+    pub holder: String,
+    /// How long the lease lasts without a renewal or a motion, milliseconds; at most
+    /// [`MAX_LEASE_MS`]. It also ends as soon as the holder's token
+    /// ([`crate::keys::lease_token`]) goes away.
+    pub ttl_ms: u64,
+}
+
+/// Longest lease without a renewal: one minute.
+pub const MAX_LEASE_MS: u64 = 60_000;
+
+message!(LeaseRequest, "LeaseRequest", rig, |self| {
+    check_id("job", self.job)?;
+    if self.ttl_ms == 0 || self.ttl_ms > MAX_LEASE_MS {
+        return Err(ValidationError::OutOfRange { field: "ttl_ms", value: self.ttl_ms as f64 });
+    }
+    Ok(())
+});
+
+/// A lease granted, renewed or released.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lease {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// The rig this message is about; it must be the rig of the key it travels on.
+    pub rig: RigId,
+    /// The job it is held for.
+    pub job: u64,
+    /// The platform's epoch: every motion under this lease carries it.
+    pub epoch: u64,
+    /// The platform's last executed motion: the job's motion ids continue after it.
+    pub last_motion: u64,
+    /// Milliseconds until it expires unless renewed (0 once released).
+    pub expires_in_ms: u64,
+}
+
+message!(Lease, "Lease", rig, |self| { check_id("job", self.job) });

@@ -19,7 +19,7 @@ pub struct TruthRequest {
     pub reference: String,
 }
 
-message!(TruthRequest, "TruthRequest", |self| { Ok(()) });
+message!(TruthRequest, "TruthRequest", rig, |self| { Ok(()) });
 
 /// Ground truth from the simulator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,7 +34,7 @@ pub struct Truth {
     pub hand_from_camera: Pose,
 }
 
-message!(Truth, "Truth", |self| {
+message!(Truth, "Truth", rig, |self| {
     self.ref_from_cur.validate()?;
     self.hand_from_camera.validate()
 });
@@ -49,7 +49,7 @@ pub struct SimHandRequest {
     pub rig: RigId,
 }
 
-message!(SimHandRequest, "SimHandRequest", |self| { Ok(()) });
+message!(SimHandRequest, "SimHandRequest", rig, |self| { Ok(()) });
 
 /// The simulated platform's true hand pose and the motion it follows, read together (no motion
 /// can execute between the two). Secret like [`Truth`]: never used to steer.
@@ -66,4 +66,4 @@ pub struct SimHand {
     pub home_from_hand: Pose,
 }
 
-message!(SimHand, "SimHand", |self| { self.home_from_hand.validate() });
+message!(SimHand, "SimHand", rig, |self| { self.home_from_hand.validate() });

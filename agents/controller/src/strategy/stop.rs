@@ -34,6 +34,19 @@ pub enum StopReason {
     MotionUnacknowledged { id: u64, attempts: u32, last_error: String },
     /// The job configuration is inconsistent.
     InvalidJob { detail: String },
+    /// Another job holds the rig (the message names it); nothing moved.
+    RigBusy { message: String },
+    /// The platform would not grant the lease (or could not be asked); nothing moved.
+    LeaseRefused { reason: String },
+    /// The job's lease ended before the job did (it expired, or its token went away).
+    LeaseLost { reason: String },
+    /// The platform restarted during the job: its next motion was planned for a pose the
+    /// platform no longer knows, so the job ends.
+    PlatformRestarted { reason: String },
+    /// The platform could not tell whether motion `id` happened: the job ends, nothing retried.
+    MotionOutcomeUnknown { id: u64, reason: String },
+    /// Motion ids reached 2^53 - 1 on this platform.
+    IdsExhausted { last: u64 },
 }
 
 impl fmt::Display for StopReason {
@@ -68,6 +81,14 @@ impl fmt::Display for StopReason {
                 write!(f, "motion {id} unacknowledged after {attempts} attempts; last: {last_error}")
             }
             Self::InvalidJob { detail } => write!(f, "invalid job: {detail}"),
+            Self::RigBusy { message } => write!(f, "rig busy: {message}"),
+            Self::LeaseRefused { reason } => write!(f, "the platform's lease was not granted: {reason}"),
+            Self::LeaseLost { reason } => write!(f, "the job lost the platform's lease: {reason}"),
+            Self::PlatformRestarted { reason } => write!(f, "the platform restarted during the job: {reason}"),
+            Self::MotionOutcomeUnknown { id, reason } => {
+                write!(f, "the outcome of motion {id} is unknown ({reason}); check the rig before the next job")
+            }
+            Self::IdsExhausted { last } => write!(f, "motion ids are exhausted after {last}"),
         }
     }
 }

@@ -1,0 +1,341 @@
+//! Unit tests of the platform's rules: leases, epochs, ids, limits, the state file.
+
+use super::*;
+use acr_protocol::{LeaseOp, RefusalCode, MAX_LEASE_MS};
+use nalgebra::Vector3;
+use std::time::Duration;
+
+#[derive(Default)]
+struct Recorder(Vec<Isometry3<f64>>);
+
+impl PlatformDriver for Recorder {
+    fn execute(&mut self, m: &Isometry3<f64>) -> Result<(), DriverError> {
+        self.0.push(*m);
+        Ok(())
+    }
+}
+
+/// The job every test's lease is held for.
+const JOB: u64 = 7;
+
+fn rig() -> RigId {
+    RigId::from_static("r1")
+}
+
+fn lease_request(op: LeaseOp, job: u64) -> LeaseRequest {
+    LeaseRequest { v: PROTOCOL_VERSION, rig: rig(), op, job, holder: format!("test job {job}"), ttl_ms: MAX_LEASE_MS }
+}
+
+/// A platform whose lease job [`JOB`] holds from `t0`.
+fn leased<D: PlatformDriver>(driver: D, limits: PlatformLimits, t0: Instant) -> Platform<D> {
+    let mut p = Platform::new(&rig(), driver, limits).unwrap();
+    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    p
+}
+
+/// A command of job [`JOB`] planned against `epoch`.
+fn cmd_of(epoch: u64, id: u64, rot_deg: f64, mm: f64) -> MotionCommand {
+    MotionCommand {
+        v: PROTOCOL_VERSION,
+        rig: rig(),
+        id,
+        job: JOB,
+        epoch,
+        hand_motion: Pose::from_axis_angle(Vector3::z() * rot_deg.to_radians(), Vector3::x() * mm * 1e-3),
+    }
+}
+
+#[test]
+fn a_repeated_id_moves_once() {
+    let t = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t);
+    let e = p.epoch();
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
+    // Repeated at once: a repeat is acknowledged, not rate-limited (it does not move).
+    let again = p.handle_at(&cmd_of(e, 1, 5.0, 10.0), t);
+    assert_eq!((again.outcome, again.refusal), (MotionOutcome::AlreadyExecuted, None));
+    assert_eq!(p.driver().0.len(), 1);
+    assert_eq!(p.state().motions_executed, 1);
+}
+
+/// Each limit refuses with its own code, and a refusal reaches neither the driver nor the
+/// odometry nor the last motion id.
+#[test]
+fn every_refusal_has_its_code_and_nothing_moves() {
+    let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.05, 0.05]), ..PlatformLimits::default() };
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), limits, t0);
+    let e = p.epoch();
+    let first = p.handle_at(&cmd_of(e, 5, 1.0, 1.0), t0);
+    assert_eq!((first.outcome, first.refusal, first.reason.as_str()), (MotionOutcome::Executed, None, ""));
+    let later = t0 + Duration::from_secs(1);
+    let cases = [
+        (cmd_of(e, 3, 1.0, 1.0), later, RefusalCode::StaleId, "older"),
+        (cmd_of(e, 6, 50.0, 0.0), later, RefusalCode::StepTooLarge, "per-command"),
+        (cmd_of(e, 7, 0.0, 600.0), later, RefusalCode::StepTooLarge, "per-command"),
+        (cmd_of(e, 8, 0.0, 60.0), later, RefusalCode::OutsideWorkspace, "box"),
+        (cmd_of(e, 9, 1.0, 1.0), t0 + Duration::from_millis(50), RefusalCode::RateExceeded, "rate"),
+    ];
+    for (c, at, code, words) in cases {
+        let r = p.handle_at(&c, at);
+        assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(code)), "id {}: {}", c.id, r.reason);
+        assert!(r.reason.contains(words), "id {}: {}", c.id, r.reason);
+        assert_eq!(r.state.last_motion, 5);
+        assert_eq!(r.state.hand_pose, first.state.hand_pose, "odometry unchanged after id {}", c.id);
+    }
+    assert_eq!(p.driver().0.len(), 1, "no refusal reaches the driver");
+    assert_eq!(p.state().motions_executed, 1);
+}
+
+#[test]
+fn a_failing_driver_is_a_driver_refusal() {
+    struct Broken;
+    impl PlatformDriver for Broken {
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
+            Err(DriverError::Refused("axis 3 fault".into()))
+        }
+    }
+    let mut p = leased(Broken, PlatformLimits::default(), Instant::now());
+    let r = p.handle(&cmd_of(p.epoch(), 1, 1.0, 1.0));
+    assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+    assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
+    assert_eq!((p.last_motion(), p.state().motions_executed), (0, 0));
+}
+
+/// The interval runs from the last *executed* motion: refusals do not restart it, and a
+/// motion exactly one interval later passes.
+#[test]
+fn rate_limit_counts_from_the_last_executed_motion() {
+    let limits = PlatformLimits { max_rate_hz: 2.0, ..PlatformLimits::default() };
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), limits, t0);
+    let e = p.epoch();
+    let at = |ms| t0 + Duration::from_millis(ms);
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
+    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(
+        p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(500)).outcome,
+        MotionOutcome::Executed,
+        "the refused id may be sent again"
+    );
+    assert_eq!(p.handle_at(&cmd_of(e, 3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(p.driver().0.len(), 2);
+}
+
+#[test]
+fn workspace_is_enforced_on_the_accumulated_pose() {
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    for id in 1..=2 {
+        let at = t0 + Duration::from_secs(id);
+        assert_eq!(p.handle_at(&cmd_of(e, id, 0.0, 400.0), at).outcome, MotionOutcome::Executed);
+    }
+    let third = p.handle_at(&cmd_of(e, 3, 0.0, 400.0), t0 + Duration::from_secs(3));
+    assert_eq!(third.refusal, Some(RefusalCode::OutsideWorkspace), "1.2 m from home is outside the 1 m workspace");
+    assert!((third.state.hand_pose.translation[0] - 0.8).abs() < 1e-12);
+}
+
+/// The box is checked per axis on the accumulated pose: two 30 mm steps along x leave a
+/// 50 mm half extent, while the same path along a 100 mm axis stays inside.
+#[test]
+fn workspace_box_is_enforced_per_axis_on_the_accumulated_pose() {
+    let limits = PlatformLimits { workspace_box_m: Some([0.05, 0.1, 0.1]), ..PlatformLimits::default() };
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), limits, t0);
+    let e = p.epoch();
+    let step = |id: u64, v: Vector3<f64>| MotionCommand {
+        hand_motion: Pose::from_axis_angle(Vector3::zeros(), v),
+        ..cmd_of(e, id, 0.0, 0.0)
+    };
+    let at = |s| t0 + Duration::from_secs(s);
+    assert_eq!(p.handle_at(&step(1, Vector3::x() * 0.03), at(1)).outcome, MotionOutcome::Executed);
+    let out = p.handle_at(&step(2, Vector3::x() * 0.03), at(2));
+    assert_eq!(out.refusal, Some(RefusalCode::OutsideWorkspace));
+    assert!(out.reason.contains("x = 60.0 mm") && out.reason.contains("50.0 mm"), "{}", out.reason);
+    assert_eq!(p.handle_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
+    assert_eq!(
+        p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal,
+        Some(RefusalCode::OutsideWorkspace),
+        "-110 mm on y"
+    );
+    assert_eq!(p.state().hand_pose.translation, [0.03, 0.06, 0.0]);
+}
+
+#[test]
+fn limits_from_people_units() {
+    let cfg = LimitsConfig {
+        max_step_deg: Some(10.0),
+        max_step_mm: Some(100.0),
+        workspace_box_mm: Some([20.0, 30.0, 40.0]),
+        max_rate_hz: Some(4.0),
+        ..LimitsConfig::default()
+    };
+    let limits = cfg.limits().unwrap();
+    assert!((limits.max_step_rad - 10f64.to_radians()).abs() < 1e-15);
+    assert!((limits.max_step_m - 0.1).abs() < 1e-15);
+    assert_eq!(limits.workspace_box_m, Some([0.02, 0.03, 0.04]));
+    assert_eq!(limits.min_interval(), Duration::from_millis(250));
+    let d = PlatformLimits::default();
+    assert_eq!((limits.workspace_radius_m, limits.workspace_angle_rad), (d.workspace_radius_m, d.workspace_angle_rad));
+    assert_eq!(LimitsConfig::default().limits().unwrap(), d, "an empty section keeps the defaults");
+}
+
+#[test]
+fn limits_that_cannot_hold_are_refused() {
+    let bad = [
+        (LimitsConfig { max_step_deg: Some(0.0), ..Default::default() }, "max_step_deg"),
+        (LimitsConfig { max_step_mm: Some(-5.0), ..Default::default() }, "max_step_mm"),
+        (LimitsConfig { workspace_radius_mm: Some(f64::NAN), ..Default::default() }, "workspace_radius_mm"),
+        (LimitsConfig { workspace_angle_deg: Some(f64::INFINITY), ..Default::default() }, "workspace_angle_deg"),
+        (LimitsConfig { workspace_box_mm: Some([10.0, 0.0, 10.0]), ..Default::default() }, "workspace_box_mm[y]"),
+        (LimitsConfig { max_rate_hz: Some(-1.0), ..Default::default() }, "max_rate_hz"),
+    ];
+    for (cfg, field) in bad {
+        assert_eq!(cfg.limits().unwrap_err().field, field);
+    }
+    let zero_rate = PlatformLimits { max_rate_hz: 0.0, ..PlatformLimits::default() };
+    assert!(
+        Platform::new(&RigId::from_static("r1"), Recorder::default(), zero_rate).is_err(),
+        "a platform never runs with a broken limit"
+    );
+}
+
+/// One job at a time: while job 7 holds the lease, another job can neither take it nor move the
+/// rig, and the refusal names the holder; a motion with no lease at all is refused too.
+#[test]
+fn only_the_lease_holder_moves_the_rig() {
+    let t0 = Instant::now();
+    let mut p = Platform::new(&rig(), Recorder::default(), PlatformLimits::default()).unwrap();
+    let e = p.epoch();
+    let no_lease = p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0);
+    assert_eq!(no_lease.refusal, Some(RefusalCode::NoLease), "{}", no_lease.reason);
+    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let other = p.lease_at(&lease_request(LeaseOp::Acquire, 8), t0, true).unwrap_err();
+    assert_eq!(other.code, acr_protocol::AgentErrorCode::RigBusy);
+    assert!(other.message.contains("test job 7") && other.message.contains("job 7"), "{other}");
+    let intruder = MotionCommand { job: 8, ..cmd_of(e, 1, 1.0, 1.0) };
+    let r = p.handle_at(&intruder, t0);
+    assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::RigBusy)));
+    assert!(r.reason.contains("test job 7"), "{}", r.reason);
+    assert_eq!(r.state.lease.as_ref().map(|l| l.job), Some(JOB));
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).outcome, MotionOutcome::Executed);
+    assert_eq!(p.driver().0.len(), 1, "only the holder's motion reached the driver");
+    // The holder may ask again (a retry of its own acquisition) without losing anything.
+    assert_eq!(p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap().last_motion, 1);
+    assert_eq!(p.state_at(t0).recent_jobs, vec![JobMotions { job: JOB, executed: 1, last_motion: 1 }]);
+}
+
+/// A lease ends with its release, with its holder's token, and with its expiry; after each the
+/// old job's motions are refused and another job may take the rig.
+#[test]
+fn a_lease_ends_by_release_token_or_expiry() {
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    p.lease_at(&lease_request(LeaseOp::Release, JOB), t0, true).unwrap();
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "released");
+    let missing = p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, false).unwrap_err();
+    assert_eq!(missing.code, acr_protocol::AgentErrorCode::TokenMissing, "no lease without the holder's token");
+
+    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    assert!(p.token_gone(JOB));
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "token gone");
+
+    let short = LeaseRequest { ttl_ms: 1000, ..lease_request(LeaseOp::Acquire, JOB) };
+    p.lease_at(&short, t0, true).unwrap();
+    let t1 = t0 + Duration::from_millis(999);
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t1).outcome, MotionOutcome::Executed, "still held");
+    // The motion renewed it: a full time to live from t1.
+    let t2 = t1 + Duration::from_millis(999);
+    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), t2).outcome, MotionOutcome::Executed, "renewed by the motion");
+    let t3 = t2 + Duration::from_millis(1000);
+    assert_eq!(p.handle_at(&cmd_of(e, 3, 1.0, 1.0), t3).refusal, Some(RefusalCode::NoLease), "expired");
+    let renew = p.lease_at(&lease_request(LeaseOp::Renew, JOB), t3, true).unwrap_err();
+    assert_eq!(renew.code, acr_protocol::AgentErrorCode::NotHolder, "an expired lease is not renewed");
+    p.lease_at(&lease_request(LeaseOp::Acquire, 8), t3, true).unwrap();
+    assert_eq!(p.state_at(t3).lease.map(|l| l.job), Some(8), "another job takes the rig once it is free");
+}
+
+/// A repeat of an executed id with the same content is acknowledged; with other content (motion
+/// or job) it is a conflict, not `already_executed`; a command planned against another epoch is
+/// refused as `platform_restarted`.
+#[test]
+fn repeats_conflicts_and_epochs() {
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::Executed);
+    assert_eq!(p.handle_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::AlreadyExecuted);
+    let other_motion = p.handle_at(&cmd_of(e, 1, 2.0, 6.0), t0);
+    assert_eq!((other_motion.outcome, other_motion.refusal), (MotionOutcome::Refused, Some(RefusalCode::Conflict)));
+    let other_job = p.handle_at(&MotionCommand { job: 9, ..cmd_of(e, 1, 2.0, 5.0) }, t0);
+    assert_eq!(other_job.refusal, Some(RefusalCode::Conflict));
+    let old_epoch = p.handle_at(&cmd_of(e.wrapping_add(1), 2, 1.0, 1.0), t0 + Duration::from_secs(1));
+    assert_eq!(old_epoch.refusal, Some(RefusalCode::PlatformRestarted), "{}", old_epoch.reason);
+    assert_eq!(old_epoch.epoch, e, "the result carries the platform's own epoch");
+    assert_eq!(p.driver().0.len(), 1);
+}
+
+/// A driver that cannot tell whether it moved spends the id and stops the platform: the result
+/// says `unknown`, and nothing moves again (not even the same id once more) until a restart.
+#[test]
+fn an_unknown_outcome_stops_the_platform() {
+    struct Lost;
+    impl PlatformDriver for Lost {
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
+            Err(DriverError::Unknown("the driver process died mid-move".into()))
+        }
+    }
+    let t0 = Instant::now();
+    let mut p = leased(Lost, PlatformLimits::default(), t0);
+    let e = p.epoch();
+    let r = p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0);
+    assert_eq!((r.outcome, r.refusal), (MotionOutcome::Unknown, Some(RefusalCode::Driver)));
+    assert!(r.reason.contains("died mid-move"), "{}", r.reason);
+    for (id, at) in [(1, 1), (2, 2)] {
+        let again = p.handle_at(&cmd_of(e, id, 1.0, 1.0), t0 + Duration::from_secs(at));
+        assert_eq!(again.refusal, Some(RefusalCode::Driver), "id {id}: {}", again.reason);
+        assert!(again.reason.contains("unknown"), "{}", again.reason);
+    }
+}
+
+/// With a state file the last id, the recent commands and the odometry survive a restart: the
+/// new start has a new epoch (so the old commands are refused as planned against the old one),
+/// an old id under the new epoch is stale or a repeat, never executed again, and the workspace
+/// is still measured from the old home.
+#[test]
+fn a_state_file_keeps_ids_and_home_across_restarts() {
+    let dir = std::env::temp_dir().join(format!("acr-platform-state-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let path = dir.join("r1.json");
+    let limits = PlatformLimits { workspace_radius_m: 0.5, ..PlatformLimits::default() };
+    let t0 = Instant::now();
+    let mut first = Platform::with_state_file(&rig(), Recorder::default(), limits.clone(), path.clone()).unwrap();
+    first.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let e1 = first.epoch();
+    for id in 1..=2 {
+        let r = first.handle_at(&cmd_of(e1, id, 0.0, 200.0), t0 + Duration::from_secs(id));
+        assert_eq!(r.outcome, MotionOutcome::Executed, "{}", r.reason);
+    }
+    drop(first);
+
+    let mut again = Platform::with_state_file(&rig(), Recorder::default(), limits, path.clone()).unwrap();
+    let e2 = again.epoch();
+    assert_ne!(e1, e2, "a new start, a new epoch");
+    assert_eq!(again.last_motion(), 2);
+    again.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let replayed = again.handle_at(&cmd_of(e1, 2, 0.0, 200.0), t0 + Duration::from_secs(10));
+    assert_eq!(replayed.refusal, Some(RefusalCode::PlatformRestarted), "a captured old command");
+    assert_eq!(again.handle_at(&cmd_of(e2, 2, 0.0, 200.0), t0).outcome, MotionOutcome::AlreadyExecuted);
+    assert_eq!(again.handle_at(&cmd_of(e2, 1, 0.0, 1.0), t0).refusal, Some(RefusalCode::Conflict));
+    let far = again.handle_at(&cmd_of(e2, 3, 0.0, 200.0), t0 + Duration::from_secs(11));
+    assert_eq!(far.refusal, Some(RefusalCode::OutsideWorkspace), "600 mm from the saved home: {}", far.reason);
+    assert!(again.driver().0.is_empty(), "nothing moved after the restart");
+
+    let other =
+        Platform::with_state_file(&RigId::from_static("r2"), Recorder::default(), PlatformLimits::default(), path);
+    assert!(matches!(other, Err(StartError::StateFile(StateFileError::OtherRig { .. }))), "another rig's file");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
