@@ -1,7 +1,8 @@
 //! Benchmarks and the lab they run in: simulated episodes in one process ([`lab`], also behind
 //! `acr demo`), the strategy suite ([`suite`]), what the transport costs ([`overhead`], against
 //! [`local_rig::LocalRig`], the same rig and estimator with no transport) and how one estimator
-//! serves many rigs ([`rigs`]); [`procs`] owns the child processes of the distributed ones.
+//! serves many rigs ([`rigs`]), motion safety under faults ([`soak`]); [`procs`] owns the child
+//! processes of the distributed ones.
 //! What each measures and the figures measured: docs/bench.md.
 
 pub mod lab;
@@ -10,6 +11,7 @@ pub mod overhead;
 pub mod procs;
 pub mod relay;
 pub mod rigs;
+pub mod soak;
 pub mod suite;
 
 /// Median of `v` (NaN when empty).

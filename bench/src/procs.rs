@@ -33,11 +33,11 @@ pub async fn interruptible(bench: impl Future<Output = anyhow::Result<ExitCode>>
 pub struct Children(Vec<(String, Child)>);
 
 impl Children {
-    fn spawn(&mut self, name: &str, mut command: Command) -> anyhow::Result<()> {
+    fn spawn(&mut self, name: &str, mut command: Command, stderr: Stdio) -> anyhow::Result<()> {
         let child = command
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .with_context(|| format!("starting {name}"))?;
         self.0.push((name.to_string(), child));
@@ -46,9 +46,17 @@ impl Children {
 
     /// Start this binary as `acr ARGS` plus the client arguments of `router`.
     pub fn acr(&mut self, name: &str, args: &[String], router: &Router) -> anyhow::Result<()> {
-        let mut command = Command::new(std::env::current_exe().context("locating the acr binary")?);
-        command.args(args).args(router.client_args()).env("ACR_LOG", CHILD_LOG);
-        self.spawn(name, command)
+        self.spawn(name, acr_command(args, router)?, Stdio::inherit())
+    }
+
+    /// As [`Children::acr`], its standard error appended to `log`.
+    pub fn acr_logged(&mut self, name: &str, args: &[String], router: &Router, log: &Path) -> anyhow::Result<()> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .with_context(|| format!("opening {}", log.display()))?;
+        self.spawn(name, acr_command(args, router)?, Stdio::from(file))
     }
 
     /// Stop one child by name.
@@ -87,6 +95,18 @@ impl Drop for Children {
     }
 }
 
+/// `acr ARGS` (this binary) as a client of `router`.
+fn acr_command(args: &[String], router: &Router) -> anyhow::Result<Command> {
+    let mut command = Command::new(std::env::current_exe().context("locating the acr binary")?);
+    command.args(args).args(router.client_args()).env("ACR_LOG", CHILD_LOG);
+    Ok(command)
+}
+
+/// A loopback port that was free a moment ago.
+pub fn free_port() -> anyhow::Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
 /// A `zenohd` listening on 127.0.0.1 with multicast scouting off.
 pub struct Router {
     pub endpoint: String,
@@ -95,11 +115,15 @@ pub struct Router {
 impl Router {
     /// Start `zenohd` on a free loopback port and wait until it accepts connections.
     pub fn start(children: &mut Children, zenohd: &Path) -> anyhow::Result<Router> {
-        let port = TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        Router::start_on(children, zenohd, free_port()?)
+    }
+
+    /// Start `zenohd` (the child `zenohd`) on loopback `port` and wait until it accepts connections.
+    pub fn start_on(children: &mut Children, zenohd: &Path, port: u16) -> anyhow::Result<Router> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let mut command = Command::new(zenohd);
         command.args(["-l", &endpoint, "--no-multicast-scouting"]).env("RUST_LOG", CHILD_LOG);
-        children.spawn("zenohd", command)?;
+        children.spawn("zenohd", command, Stdio::inherit())?;
         let deadline = Instant::now() + START_LIMIT;
         while TcpStream::connect(("127.0.0.1", port)).is_err() {
             children.check()?;

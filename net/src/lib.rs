@@ -18,6 +18,10 @@ use zenoh::Session;
 use acr_protocol::keys::{self, AgentId, AgentRole, Key};
 use acr_protocol::{decode, encode, AgentError, AgentErrorCode, DecodeError, Message};
 
+/// The largest message an agent accepts by default, MiB: a 1280x720 RGB-D frame (4.6 MB) and room.
+pub const DEFAULT_MAX_MESSAGE_MIB: u32 = 16;
+/// How long an agent waits for its router at start by default, seconds.
+pub const DEFAULT_ROUTER_WAIT_S: u32 = 30;
 /// Listening endpoint when none is given: loopback, a port the OS picks.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
 /// The payload of the error reply Zenoh itself sends when a query times out.
@@ -26,7 +30,7 @@ const ZENOH_TIMEOUT: &[u8] = b"Timeout";
 const RETRY_PAUSE: Duration = Duration::from_millis(100);
 
 /// The Zenoh arguments every `acr` subcommand takes.
-#[derive(Clone, Debug, Default, clap::Args)]
+#[derive(Clone, Debug, clap::Args)]
 pub struct ZenohArgs {
     /// A Zenoh JSON5 configuration file; the flags below override it.
     #[arg(short = 'c', long = "config")]
@@ -40,20 +44,53 @@ pub struct ZenohArgs {
     /// Endpoint to listen on (repeatable); default tcp/127.0.0.1:0 for peers.
     #[arg(short = 'l', long = "listen")]
     pub listen: Vec<String>,
-    /// Disable multicast scouting (peers then meet only through -e or a router).
+    /// Discover peers by multicast scouting on the loopback interface (off by default: peers meet
+    /// through -e or a router, and nothing answers discovery probes).
+    #[arg(long = "multicast-scouting", conflicts_with = "no_multicast_scouting")]
+    pub multicast_scouting: bool,
+    /// No multicast scouting: the default, accepted for scripts that say so.
     #[arg(long = "no-multicast-scouting")]
     pub no_multicast_scouting: bool,
+    /// The largest message this agent accepts, MiB: a 1280x720 RGB-D frame is 4.6 MB, and each
+    /// pixel more is 5 bytes. Anything larger is dropped by the transport before it is read.
+    #[arg(long = "max-message-mib", default_value_t = DEFAULT_MAX_MESSAGE_MIB, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    pub max_message_mib: u32,
+    /// How long to wait for the router (-e) to be reachable at start, seconds, trying again
+    /// meanwhile; 0 gives up at once.
+    #[arg(long = "router-wait", default_value_t = DEFAULT_ROUTER_WAIT_S)]
+    pub router_wait_s: u32,
     /// Allow listening beyond loopback without authentication (anyone who reaches the port could
     /// then command the platform): refused unless given.
     #[arg(long = "insecure")]
     pub insecure: bool,
 }
 
+impl Default for ZenohArgs {
+    fn default() -> Self {
+        ZenohArgs {
+            config: None,
+            mode: None,
+            connect: Vec::new(),
+            listen: Vec::new(),
+            multicast_scouting: false,
+            no_multicast_scouting: false,
+            max_message_mib: DEFAULT_MAX_MESSAGE_MIB,
+            router_wait_s: DEFAULT_ROUTER_WAIT_S,
+            insecure: false,
+        }
+    }
+}
+
 impl ZenohArgs {
     /// Arguments for a process-local session used by tests and `acr demo`: loopback only, no
     /// scouting, so nothing leaves the machine and nothing from outside joins.
     pub fn isolated() -> Self {
-        ZenohArgs { no_multicast_scouting: true, ..Default::default() }
+        ZenohArgs::default()
+    }
+
+    /// Arguments of a client of the router at `endpoint`.
+    pub fn client_of(endpoint: &str) -> Self {
+        ZenohArgs { mode: Some("client".into()), connect: vec![endpoint.to_string()], ..ZenohArgs::default() }
     }
 
     /// The Zenoh configuration these arguments describe.
@@ -79,10 +116,20 @@ impl ZenohArgs {
         if !self.connect.is_empty() {
             set(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?)?;
         }
-        if self.no_multicast_scouting {
-            set(&mut config, "scouting/multicast/enabled", "false".into())?;
-        } else if self.config.is_none() {
+        if self.multicast_scouting {
+            set(&mut config, "scouting/multicast/enabled", "true".into())?;
             set(&mut config, "scouting/multicast/interface", "\"lo\"".into())?;
+        } else if self.config.is_none() || self.no_multicast_scouting {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        }
+        let max_bytes = u64::from(self.max_message_mib) << 20;
+        set(&mut config, "transport/link/rx/max_message_size", max_bytes.to_string())?;
+        if !self.connect.is_empty() {
+            // Keep trying to reach the router for a while instead of failing at once.
+            let wait_ms = u64::from(self.router_wait_s) * 1000;
+            let per_mode = format!("{{ router: {wait_ms}, peer: {wait_ms}, client: {wait_ms} }}");
+            set(&mut config, "connect/timeout_ms", per_mode)?;
+            set(&mut config, "connect/exit_on_failure", "{ router: false, peer: false, client: true }".into())?;
         }
         Ok(config)
     }
@@ -92,7 +139,24 @@ impl ZenohArgs {
         if !self.insecure {
             check_exposure(&config)?;
         }
-        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening Zenoh session: {e}"))
+        if !self.connect.is_empty() && self.router_wait_s > 0 {
+            tracing::info!(endpoints = ?self.connect, wait_s = self.router_wait_s, "connecting to the router");
+        }
+        zenoh::open(config).await.map_err(|e| {
+            let text = e.to_string();
+            // Zenoh's message ends with the source location of its error: not for people.
+            let text = text.split(" at /").next().unwrap_or(&text).trim_end_matches('.').to_string();
+            if self.connect.is_empty() {
+                anyhow::anyhow!("opening the Zenoh session: {text}")
+            } else {
+                anyhow::anyhow!(
+                    "no router answered at {} within {} s ({text}): is zenohd running there, and reachable? \
+                     (--router-wait sets how long to wait)",
+                    self.connect.join(", "),
+                    self.router_wait_s
+                )
+            }
+        })
     }
 }
 

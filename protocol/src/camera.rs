@@ -8,6 +8,10 @@ use crate::ValidationError;
 /// Largest accepted image side in pixels (8K); anything bigger is a corrupt or hostile header.
 pub const MAX_IMAGE_SIDE: u32 = 8192;
 
+/// Where a principal point may lie, as a fraction of the image's width (for `cx`) and height
+/// (`cy`): the middle half. Real cameras put it within a few percent of the centre.
+pub const PRINCIPAL_POINT_SPAN: std::ops::RangeInclusive<f64> = 0.25..=0.75;
+
 /// Pinhole intrinsics in pixels for an image of `width` x `height`.
 ///
 /// `distortion` holds OpenCV's coefficients `k1 k2 p1 p2 [k3 [k4 k5 k6]]`: 0, 4, 5 or 8 values;
@@ -44,6 +48,17 @@ impl Intrinsics {
             if !v.is_finite() {
                 return Err(ValidationError::BadIntrinsics { field: name, value: v });
             }
+        }
+        // A principal point outside the middle half of the image is intrinsics of another image
+        // size (640x480 ones on a 320x240 image, say): every pose from it would be wrong.
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        if !(PRINCIPAL_POINT_SPAN.contains(&(self.cx / w)) && PRINCIPAL_POINT_SPAN.contains(&(self.cy / h))) {
+            return Err(ValidationError::PrincipalPointOutside {
+                cx: self.cx,
+                cy: self.cy,
+                width: self.width,
+                height: self.height,
+            });
         }
         if !matches!(self.distortion.len(), 0 | 4 | 5 | 8) {
             return Err(ValidationError::BadDistortion { len: self.distortion.len() });

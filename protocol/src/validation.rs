@@ -33,6 +33,20 @@ pub enum ValidationError {
         /// Its value.
         value: f64,
     },
+    /// A principal point far from the image's centre: intrinsics of another image size.
+    #[error(
+        "principal point ({cx}, {cy}) is outside the middle half of a {width}x{height} image: intrinsics of another image size?"
+    )]
+    PrincipalPointOutside {
+        /// Principal point x, pixels.
+        cx: f64,
+        /// Principal point y, pixels.
+        cy: f64,
+        /// Image width, pixels.
+        width: u32,
+        /// Image height, pixels.
+        height: u32,
+    },
     /// The distortion has a number of coefficients OpenCV does not know.
     #[error("distortion has {len} coefficients; expected 0, 4, 5 or 8")]
     BadDistortion {

@@ -14,13 +14,14 @@ fn pose() -> impl Strategy<Value = Pose> {
 }
 
 fn intrinsics(w: u32, h: u32) -> impl Strategy<Value = Intrinsics> {
-    (1.0f64..2000.0, 1.0f64..2000.0, -10.0f64..700.0, -10.0f64..700.0, prop::sample::select(vec![0usize, 4, 5, 8]))
-        .prop_flat_map(move |(fx, fy, cx, cy, n)| {
+    // The principal point anywhere in the middle half of the image, as validation requires.
+    (1.0f64..2000.0, 1.0f64..2000.0, 0.25f64..=0.75, 0.25f64..=0.75, prop::sample::select(vec![0usize, 4, 5, 8]))
+        .prop_flat_map(move |(fx, fy, u, v, n)| {
             prop::collection::vec(-2.0f64..2.0, n).prop_map(move |distortion| Intrinsics {
                 fx,
                 fy,
-                cx,
-                cy,
+                cx: u * f64::from(w),
+                cy: v * f64::from(h),
                 width: w,
                 height: h,
                 distortion,

@@ -194,6 +194,19 @@ fn rig_ids_that_would_break_a_key_are_refused() {
     assert_eq!(decode::<MotionCommand>(&bytes).unwrap().rig, "r1");
 }
 
+/// Intrinsics of another image size (640x480 ones on a 320x240 image) are refused, not turned
+/// into a pose.
+#[test]
+fn intrinsics_that_do_not_fit_the_image_are_refused() {
+    let mut f = small_frame();
+    f.intrinsics.cx = 2.0; // the right edge of a 2-pixel-wide image: out of the middle half
+    assert!(matches!(invalid(&f), ValidationError::PrincipalPointOutside { .. }));
+    let k = Intrinsics { fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, width: 320, height: 240, distortion: vec![] };
+    assert!(matches!(k.validate(), Err(ValidationError::PrincipalPointOutside { .. })));
+    let fits = Intrinsics { width: 640, height: 480, ..k };
+    assert_eq!(fits.validate(), Ok(()));
+}
+
 #[test]
 fn motion_id_zero_is_refused() {
     let mut m = motion();

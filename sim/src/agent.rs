@@ -129,9 +129,13 @@ pub async fn serve_platform(
     rig_id: &RigId,
     rig: Rig,
     limits: PlatformLimits,
+    motion_log: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let platform =
-        Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
+    let mut platform = Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?;
+    if let Some(path) = motion_log {
+        platform = platform.with_motion_log(path).map_err(|e| anyhow::anyhow!("motion log {}: {e}", path.display()))?;
+    }
+    let platform = Arc::new(Mutex::new(platform));
     let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_net::declare_alive(session, AgentRole::Platform, &AgentId::from(rig_id)).await?;

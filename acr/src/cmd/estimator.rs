@@ -3,6 +3,7 @@
 use std::process::ExitCode;
 
 use acr_estimator::agent::{serve, AgentConfig};
+use acr_estimator::screen::Budget;
 use acr_estimator::EstimatorConfig;
 use acr_net::ZenohArgs;
 use acr_protocol::AgentId;
@@ -30,6 +31,12 @@ pub struct EstimatorArgs {
     /// ORB instead of SIFT: the documented fast setting.
     #[arg(long)]
     pub fast: bool,
+    /// Most pixels in one image (frame or reference); a larger one is refused as frame_too_large.
+    #[arg(long, default_value_t = Budget::default().max_pixels)]
+    pub max_pixels: u64,
+    /// Most MiB of requests waiting in the queue; one more is answered busy.
+    #[arg(long, default_value_t = (Budget::default().max_queued_bytes >> 20) as u64 + 1)]
+    pub max_queued_mib: u64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -41,6 +48,10 @@ pub async fn run(args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
         queue: args.queue,
         cache_capacity: args.cache,
         opencv_threads: args.opencv_threads.map(|n| n as usize),
+        budget: Budget {
+            max_pixels: args.max_pixels,
+            max_queued_bytes: usize::try_from(args.max_queued_mib << 20).unwrap_or(usize::MAX),
+        },
         estimator: if args.fast { EstimatorConfig::fast() } else { EstimatorConfig::default() },
     };
     let session = args.zenoh.open().await?;

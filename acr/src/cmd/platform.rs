@@ -28,6 +28,9 @@ pub struct PlatformArgs {
     /// Rig configuration (TOML) with the platform's `[limits]`; defaults without it.
     #[arg(long)]
     pub rig_config: Option<PathBuf>,
+    /// Append every executed motion to this file, one JSON line each (an audit trail).
+    #[arg(long)]
+    pub motion_log: Option<PathBuf>,
     /// How the simulated rig is built (`--driver sim`); give its camera the same.
     #[command(flatten)]
     pub sim: RigArgs,
@@ -40,5 +43,9 @@ pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
     let PlatformDriverKind::Sim = args.driver;
     let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
     let session = args.zenoh.open().await?;
-    serve_until_signal(session.clone(), acr_sim::agent::serve_platform(&session, &args.rig, rig, limits)).await
+    serve_until_signal(
+        session.clone(),
+        acr_sim::agent::serve_platform(&session, &args.rig, rig, limits, args.motion_log.as_deref()),
+    )
+    .await
 }

@@ -3,7 +3,7 @@
 //! behind a bounded queue. A full queue answers `Busy` at once; an unknown reference answers
 //! `UnknownReference` (after a restart) so the controller registers again.
 
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
@@ -17,6 +17,7 @@ use tracing::{info, warn};
 use zenoh::query::Query;
 use zenoh::Wait;
 
+use crate::screen::{self, Budget};
 use crate::{estimate, EstimatorConfig, ReferenceCache, ReferenceFeatures};
 
 /// Agent settings.
@@ -36,6 +37,9 @@ pub struct AgentConfig {
     /// on its own worker's thread: the most requests per second when several rigs share it
     /// (docs/bench.md, `acr bench rigs`).
     pub opencv_threads: Option<usize>,
+    /// How much it takes on: pixels per image, bytes waiting in the queue.
+    #[serde(default)]
+    pub budget: Budget,
     pub estimator: EstimatorConfig,
 }
 
@@ -47,6 +51,7 @@ impl Default for AgentConfig {
             queue: 8,
             cache_capacity: 64,
             opencv_threads: None,
+            budget: Budget::default(),
             estimator: EstimatorConfig::default(),
         }
     }
@@ -57,10 +62,17 @@ enum Job {
     Estimate(Query, EstimateRequest),
 }
 
+/// A job with the bytes its request took, for the queue's byte budget.
+struct Queued {
+    job: Job,
+    bytes: usize,
+}
+
 /// What the estimator is doing, for `estimator/status`.
 #[derive(Default)]
 struct Load {
     queued: AtomicU32,
+    queued_bytes: AtomicUsize,
     working: AtomicU32,
     answered: AtomicU64,
 }
@@ -78,7 +90,7 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     }
     let cache = Arc::new(ReferenceCache::new(config.cache_capacity));
     let estimator = Arc::new(config.estimator.clone());
-    let (tx, rx) = sync_channel::<Job>(config.queue);
+    let (tx, rx) = sync_channel::<Queued>(config.queue);
     let rx = Arc::new(Mutex::new(rx));
     let load = Arc::new(Load::default());
     let handles: Vec<_> = (0..workers)
@@ -91,7 +103,8 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
         .collect::<Result<_, _>>()?;
 
     let reference_keys = format!("{}/estimator/reference/*", keys::ROOT);
-    let estimate_key = keys::estimator_estimate().expr();
+    let estimate_key_parsed = keys::estimator_estimate();
+    let estimate_key = estimate_key_parsed.expr();
     let references = session.declare_queryable(&reference_keys).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let estimates = session.declare_queryable(&estimate_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let statuses =
@@ -102,11 +115,13 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     loop {
         let job = tokio::select! {
             q = references.recv_async() => match q {
-                Ok(q) => registration_job(q),
+                Ok(q) => screened(q, |q| screen::registration(q, &config.budget).map(|(r, n)| (Job::Register(q.clone(), r), n))),
                 Err(_) => break,
             },
             q = estimates.recv_async() => match q {
-                Ok(q) => estimate_job(q),
+                Ok(q) => screened(q, |q| {
+                    screen::estimate(q, &estimate_key_parsed, &config.budget).map(|(r, n)| (Job::Estimate(q.clone(), r), n))
+                }),
                 Err(_) => break,
             },
             q = statuses.recv_async() => match q {
@@ -118,7 +133,7 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
             },
         };
         if let Some(job) = job {
-            submit(&tx, job, &load);
+            submit(&tx, job, &load, config.budget.max_queued_bytes);
         }
     }
     drop(tx);
@@ -128,41 +143,21 @@ pub async fn serve(session: &zenoh::Session, config: AgentConfig) -> anyhow::Res
     Ok(())
 }
 
-fn registration_job(query: Query) -> Option<Job> {
-    let reg = match request::<ReferenceRegistration>(&query) {
-        Ok(r) => r,
+/// The job a query asks for, or nothing when `screen` refused it (and said why).
+fn screened(query: Query, screen: impl FnOnce(&Query) -> Result<(Job, usize), EstimateError>) -> Option<Queued> {
+    match screen(&query) {
+        Ok((job, bytes)) => Some(Queued { job, bytes }),
         Err(e) => {
-            return refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed ReferenceRegistration: {e}"))
-        }
-    };
-    match keys::Key::parse(query.key_expr().as_str()) {
-        Ok(keys::Key::EstimatorReference { hash }) if hash == reg.hash => Some(Job::Register(query, reg)),
-        _ => {
-            let msg = format!("registration key {} does not carry the image's hash {}", query.key_expr(), reg.hash);
-            refuse(query, EstimateErrorCode::InvalidFrame, msg)
+            warn!(key = %query.key_expr(), code = e.code.as_str(), error = %e.message, "refused");
+            reply_err(&query, &e);
+            None
         }
     }
-}
-
-fn estimate_job(query: Query) -> Option<Job> {
-    match request::<EstimateRequest>(&query) {
-        Ok(r) => Some(Job::Estimate(query, r)),
-        Err(e) => refuse(query, EstimateErrorCode::InvalidFrame, format!("malformed EstimateRequest: {e}")),
-    }
-}
-
-fn refuse(query: Query, code: EstimateErrorCode, message: String) -> Option<Job> {
-    warn!(key = %query.key_expr(), %message, "refused");
-    reply_err(&query, &EstimateError::new(code, message));
-    None
 }
 
 fn answer_status(query: &Query, config: &AgentConfig, workers: usize, cache: &ReferenceCache, load: &Load) {
     if let Err(e) = request::<EstimatorStatusRequest>(query) {
-        reply_err(
-            query,
-            &EstimateError::new(EstimateErrorCode::InvalidFrame, format!("malformed status request: {e}")),
-        );
+        reply_err(query, &screen::refusal("EstimatorStatusRequest", &e));
         return;
     }
     let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
@@ -179,28 +174,39 @@ fn answer_status(query: &Query, config: &AgentConfig, workers: usize, cache: &Re
     reply_ok(query, &status);
 }
 
-fn submit(tx: &SyncSender<Job>, job: Job, load: &Load) {
+fn submit(tx: &SyncSender<Queued>, queued: Queued, load: &Load, max_bytes: usize) {
+    let refuse = |queued: &Queued, why: &str| {
+        let query = match &queued.job {
+            Job::Register(q, _) | Job::Estimate(q, _) => q,
+        };
+        reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, format!("estimator {why}; retry later")));
+    };
     // Counted before it is sent, so that a worker taking it at once never counts below zero.
+    let bytes = queued.bytes;
+    let before = load.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
+    if before > 0 && before + bytes > max_bytes {
+        load.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
+        return refuse(&queued, "queue holds its budget of bytes");
+    }
     load.queued.fetch_add(1, Ordering::Relaxed);
-    match tx.try_send(job) {
+    match tx.try_send(queued) {
         Ok(()) => {}
-        Err(TrySendError::Full(job) | TrySendError::Disconnected(job)) => {
-            let query = match &job {
-                Job::Register(q, _) | Job::Estimate(q, _) => q,
-            };
+        Err(TrySendError::Full(queued) | TrySendError::Disconnected(queued)) => {
             load.queued.fetch_sub(1, Ordering::Relaxed);
-            reply_err(query, &EstimateError::new(EstimateErrorCode::Busy, "estimator queue is full; retry later"));
+            load.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
+            refuse(&queued, "queue is full");
         }
     }
 }
 
-fn worker(rx: &Mutex<Receiver<Job>>, cache: &ReferenceCache, config: &EstimatorConfig, load: &Load) {
+fn worker(rx: &Mutex<Receiver<Queued>>, cache: &ReferenceCache, config: &EstimatorConfig, load: &Load) {
     loop {
-        let job = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
-            Ok(job) => job,
+        let Queued { job, bytes } = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
+            Ok(queued) => queued,
             Err(_) => return,
         };
         load.queued.fetch_sub(1, Ordering::Relaxed);
+        load.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
         load.working.fetch_add(1, Ordering::Relaxed);
         work(job, cache, config);
         load.working.fetch_sub(1, Ordering::Relaxed);

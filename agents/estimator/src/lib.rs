@@ -34,6 +34,7 @@ pub mod features;
 pub mod geometry;
 pub mod io;
 pub mod matching;
+pub mod screen;
 mod validation;
 
 pub use cache::ReferenceCache;

@@ -173,10 +173,25 @@ pub enum EstimateErrorCode {
     Degenerate,
     /// The estimator does not know the reference (register it again).
     UnknownReference,
-    /// The request or its frame is malformed or invalid.
+    /// The request decoded, but its frame or image is invalid (sizes, lengths, non-finite numbers).
     InvalidFrame,
-    /// The intrinsics are missing or unusable.
+    /// The intrinsics are missing or unusable for this method.
     MissingIntrinsics,
+    /// The intrinsics are invalid: non-finite or non-positive focal lengths, a principal point
+    /// that does not fit the image, a distortion of an unknown length.
+    BadIntrinsics,
+    /// The request is in a protocol version this estimator does not speak.
+    UnsupportedVersion,
+    /// The payload is not a request of the expected type (not CBOR, a field missing or mistyped).
+    Malformed,
+    /// The request names a method this estimator does not know.
+    UnknownMethod,
+    /// A reference whose hash is not that of its content, or not the one in its key.
+    HashMismatch,
+    /// The frame or reference has more pixels than this estimator accepts (`--max-pixels`).
+    FrameTooLarge,
+    /// The query came through a wildcard or on a key this estimator does not serve as such.
+    WrongKey,
     /// The estimator's queue is full; ask again later.
     Busy,
     /// The estimator failed on its own account.
@@ -195,6 +210,13 @@ impl EstimateErrorCode {
             Self::UnknownReference => "unknown_reference",
             Self::InvalidFrame => "invalid_frame",
             Self::MissingIntrinsics => "missing_intrinsics",
+            Self::BadIntrinsics => "bad_intrinsics",
+            Self::UnsupportedVersion => "unsupported_version",
+            Self::Malformed => "malformed",
+            Self::UnknownMethod => "unknown_method",
+            Self::HashMismatch => "hash_mismatch",
+            Self::FrameTooLarge => "frame_too_large",
+            Self::WrongKey => "wrong_key",
             Self::Busy => "busy",
             Self::Internal => "internal",
         }

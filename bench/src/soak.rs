@@ -1,0 +1,404 @@
+//! `acr bench soak`: relocalization jobs on two rigs, handed to a controller daemon, while faults
+//! come at seeded random moments: the estimator, a rig's platform, the daemon and the router
+//! killed and started again, and the agents' link to the router cut for a few seconds. Counted
+//! at the end from the platforms' motion logs and the children's standard error: jobs converged,
+//! failed with a reason, or of unknown outcome; motions executed twice, motions for a job that
+//! had ended, panics. The last three must be 0 (docs/safety.md); the exit code says whether
+//! they were.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use acr_jobs::daemon::{hand_over, Handed};
+use acr_jobs::{capture_frame, send_motion, Timeouts};
+use acr_protocol::{JobRequest, MotionOutcome, RigId, PROTOCOL_VERSION};
+use clap::Args;
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+use zenoh::Session;
+
+use crate::procs::{find_zenohd, free_port, Children, Router};
+use crate::relay::{Impairment, Relay};
+
+/// The two rigs of the soak.
+const RIGS: [&str; 2] = ["soak1", "soak2"];
+/// How long a job may take before the soak stops waiting for it.
+const JOB_LIMIT: Duration = Duration::from_secs(180);
+/// Attempts at the capture and the move that start a job, through the faults.
+const SETUP_ATTEMPTS: u32 = 8;
+const SETUP_PAUSE: Duration = Duration::from_secs(1);
+/// How long a killed agent stays down.
+const DOWN: Duration = Duration::from_millis(800);
+
+#[derive(Args, Debug)]
+pub struct SoakArgs {
+    /// Jobs in all, shared between the two rigs.
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub jobs: u32,
+    /// Seed of the fault schedule (which fault, when).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Mean time between faults, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub fault_every_s: f64,
+    /// Stop after this long in all, seconds, whatever is left.
+    #[arg(long, default_value_t = 1200)]
+    pub limit_s: u64,
+    /// The Zenoh router binary (default: `zenohd` on PATH, else in ~/.cargo/bin).
+    #[arg(long)]
+    pub zenohd: Option<PathBuf>,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What a fault does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Fault {
+    RestartEstimator,
+    RestartPlatform,
+    RestartDaemon,
+    RestartRouter,
+    CutLink,
+}
+
+const FAULTS: [Fault; 5] =
+    [Fault::RestartEstimator, Fault::RestartPlatform, Fault::RestartDaemon, Fault::RestartRouter, Fault::CutLink];
+
+/// How one job ended.
+#[derive(Clone, Debug, Serialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+enum Outcome {
+    Converged { iterations: u32 },
+    Failed { reason: String },
+    Refused { code: String, message: String },
+    Unknown { why: String },
+    NotStarted { why: String },
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct JobRecord {
+    rig: String,
+    job: u64,
+    started_ns: u64,
+    ended_ns: u64,
+    #[serde(flatten)]
+    outcome: Outcome,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct FaultRecord {
+    at_ns: u64,
+    fault: Fault,
+    target: String,
+}
+
+/// One line of a platform's motion log.
+#[derive(serde::Deserialize)]
+struct Logged {
+    stamp_ns: u64,
+    rig: String,
+    job: u64,
+    id: u64,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Counts {
+    converged: u32,
+    failed: u32,
+    refused: u32,
+    unknown: u32,
+    not_started: u32,
+    motions_executed: u64,
+    executed_twice: u64,
+    executed_after_job_end: u64,
+    panics: u64,
+}
+
+/// The agents of the soak and how to start each again.
+struct Agents {
+    children: Children,
+    zenohd: PathBuf,
+    router_port: u16,
+    /// What the agents connect to: the relay in front of the router.
+    via_relay: Router,
+    commands: BTreeMap<String, Vec<String>>,
+    logs: PathBuf,
+}
+
+impl Agents {
+    fn start(&mut self, name: &str) -> anyhow::Result<()> {
+        let args = self.commands.get(name).ok_or_else(|| anyhow::anyhow!("no agent {name}"))?.clone();
+        let log = self.logs.join(format!("{name}.stderr"));
+        self.children.acr_logged(name, &args, &self.via_relay, &log)
+    }
+
+    fn restart_router(&mut self) -> anyhow::Result<()> {
+        self.children.stop("zenohd");
+        std::thread::sleep(DOWN);
+        Router::start_on(&mut self.children, &self.zenohd, self.router_port).map(|_| ())
+    }
+}
+
+pub async fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(args.fault_every_s.is_finite() && args.fault_every_s > 0.0, "--fault-every-s must be positive");
+    let dir = std::env::temp_dir().join(format!("acr-soak-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let result = soak(args, &dir).await;
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
+    let zenohd = find_zenohd(args.zenohd.as_deref())?;
+    let mut children = Children::default();
+    let router_port = free_port()?;
+    let router = Router::start_on(&mut children, &zenohd, router_port)?;
+    let relay_port = free_port()?;
+    let relay = Relay::start(relay_port, router_port, Impairment::NONE).await?;
+    let mut commands = BTreeMap::new();
+    commands.insert("estimator".to_string(), ["estimator", "--id", "soak"].map(String::from).to_vec());
+    let journal = dir.join("jobs.log");
+    let mut daemon = vec!["controller".to_string(), "--journal".into(), journal.display().to_string()];
+    for rig in RIGS {
+        daemon.extend(["--rig".into(), rig.into()]);
+        let log = dir.join(format!("{rig}.motions"));
+        let sim = ["--rig", rig, "--driver", "sim", "--scene", "wall", "--seed", "3"].map(String::from);
+        let platform =
+            [&["platform".to_string()][..], &sim, &["--motion-log".into(), log.display().to_string()]].concat();
+        commands.insert(format!("platform-{rig}"), platform);
+        commands.insert(format!("camera-{rig}"), [&["camera".to_string()][..], &sim].concat());
+    }
+    commands.insert("controller".to_string(), daemon);
+    let via_relay = Router { endpoint: format!("tcp/127.0.0.1:{relay_port}") };
+    let mut agents = Agents { children, zenohd, router_port, via_relay, commands, logs: dir.to_path_buf() };
+    for name in agents.commands.keys().cloned().collect::<Vec<_>>() {
+        agents.start(&name)?;
+    }
+    let session = router.session().await?;
+    let agents = Arc::new(Mutex::new(agents));
+    let relay = Arc::new(relay);
+
+    let deadline = Instant::now() + Duration::from_secs(args.limit_s);
+    let faults = Arc::new(Mutex::new(Vec::new()));
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let chaos = {
+        let (agents, relay, faults, stop) = (agents.clone(), relay.clone(), faults.clone(), stop.clone());
+        let (seed, every) = (args.seed, args.fault_every_s);
+        tokio::spawn(async move { chaos(agents, relay, faults, stop, seed, every).await })
+    };
+    let mut tasks = tokio::task::JoinSet::new();
+    for (i, rig) in RIGS.iter().enumerate() {
+        let jobs = args.jobs / 2 + u32::from(i < (args.jobs % 2) as usize);
+        let (session, rig) = (session.clone(), RigId::new(*rig)?);
+        tasks.spawn(async move { jobs_on(&session, &rig, jobs, deadline).await });
+    }
+    let mut records = Vec::new();
+    while let Some(done) = tasks.join_next().await {
+        records.extend(done??);
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    chaos.await??;
+    relay.cut(false);
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    // Every agent stops here, so that its logs are complete.
+    drop(Arc::try_unwrap(agents).map_err(|_| anyhow::anyhow!("the fault task still holds the agents"))?);
+    let faults = faults.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    let counts = count(&records, dir)?;
+    report(args, &records, &faults, &counts);
+    if let Some(path) = &args.json {
+        let value = serde_json::json!({ "jobs": records, "faults": faults, "counts": counts, "seed": args.seed });
+        acr_jobs::write_json(path, &value)?;
+    }
+    let safe = counts.executed_twice == 0 && counts.executed_after_job_end == 0 && counts.panics == 0;
+    Ok(if safe { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// Faults at seeded random moments (exponential gaps around `every` seconds) until `stop`.
+async fn chaos(
+    agents: Arc<Mutex<Agents>>,
+    relay: Arc<Relay>,
+    faults: Arc<Mutex<Vec<FaultRecord>>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    seed: u64,
+    every: f64,
+) -> anyhow::Result<()> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    loop {
+        let gap = -every * (1.0 - rng.random::<f64>()).ln();
+        let wake = Instant::now() + Duration::from_secs_f64(gap.min(every * 4.0));
+        while Instant::now() < wake {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                return Ok(());
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let fault = FAULTS[rng.random_range(0..FAULTS.len())];
+        let rig = RIGS[rng.random_range(0..RIGS.len())];
+        let target = match fault {
+            Fault::RestartEstimator => "estimator".to_string(),
+            Fault::RestartPlatform => format!("platform-{rig}"),
+            Fault::RestartDaemon => "controller".to_string(),
+            Fault::RestartRouter => "zenohd".to_string(),
+            Fault::CutLink => "link".to_string(),
+        };
+        faults.lock().unwrap_or_else(|p| p.into_inner()).push(FaultRecord {
+            at_ns: acr_protocol::now_ns(),
+            fault,
+            target: target.clone(),
+        });
+        tracing::info!(?fault, target, "fault");
+        match fault {
+            Fault::CutLink => {
+                relay.cut(true);
+                tokio::time::sleep(Duration::from_secs_f64(rng.random_range(1.0..4.0))).await;
+                relay.cut(false);
+            }
+            Fault::RestartRouter => {
+                let a = agents.clone();
+                tokio::task::spawn_blocking(move || a.lock().unwrap_or_else(|p| p.into_inner()).restart_router())
+                    .await??;
+            }
+            _ => {
+                agents.lock().unwrap_or_else(|p| p.into_inner()).children.stop(&target);
+                tokio::time::sleep(DOWN).await;
+                agents.lock().unwrap_or_else(|p| p.into_inner()).start(&target)?;
+            }
+        }
+    }
+}
+
+/// `jobs` jobs one after the other on `rig`: a reference, a move away, the job handed to the daemon.
+async fn jobs_on(session: &Session, rig: &RigId, jobs: u32, deadline: Instant) -> anyhow::Result<Vec<JobRecord>> {
+    let timeouts = Timeouts::default();
+    let mut records = Vec::new();
+    for _ in 0..jobs {
+        if Instant::now() > deadline {
+            break;
+        }
+        let job = acr_protocol::random_id();
+        let started_ns = acr_protocol::now_ns();
+        let outcome = match setup(session, rig, &timeouts).await {
+            Err(why) => Outcome::NotStarted { why },
+            Ok(reference) => {
+                let req = JobRequest {
+                    v: PROTOCOL_VERSION,
+                    rig: rig.clone(),
+                    job,
+                    reference_intrinsics: reference.intrinsics,
+                    reference: reference.rgb,
+                    strategy: "acr-d".into(),
+                    afd_threshold_px: acr_controller::StrategyConfig::default().afd_threshold_px,
+                    max_iterations: 15,
+                };
+                match hand_over(session, &req, JOB_LIMIT).await {
+                    Ok(Handed::Ended(r)) if r.converged => Outcome::Converged { iterations: r.iterations },
+                    Ok(Handed::Ended(r)) => Outcome::Failed { reason: r.stop_reason },
+                    Ok(Handed::Refused(e)) => Outcome::Refused { code: e.code.as_str().into(), message: e.message },
+                    Ok(Handed::Unknown(why)) => Outcome::Unknown { why },
+                    Err(e) => Outcome::NotStarted { why: format!("{e:#}") },
+                }
+            }
+        };
+        records.push(JobRecord { rig: rig.to_string(), job, started_ns, ended_ns: acr_protocol::now_ns(), outcome });
+    }
+    Ok(records)
+}
+
+/// A reference where the rig is, and a move away from it, through whatever fault is on.
+async fn setup(session: &Session, rig: &RigId, timeouts: &Timeouts) -> Result<acr_protocol::Frame, String> {
+    let motion = acr_jobs::hand_motion(6.0, [1.0, 2.0, 0.0], [40.0, -20.0, 30.0]).map_err(|e| e.to_string())?;
+    let mut last = String::new();
+    for _ in 0..SETUP_ATTEMPTS {
+        match capture_frame(session, rig, false, timeouts).await {
+            Ok(reference) => match send_motion(session, rig, &motion, timeouts).await {
+                Ok(r) if r.outcome == MotionOutcome::Executed => return Ok(reference),
+                Ok(r) => last = format!("the move away: {:?} {}", r.outcome, r.reason),
+                Err(e) => last = format!("the move away: {e:#}"),
+            },
+            Err(e) => last = format!("the reference: {e:#}"),
+        }
+        tokio::time::sleep(SETUP_PAUSE).await;
+    }
+    Err(last)
+}
+
+fn count(records: &[JobRecord], dir: &Path) -> anyhow::Result<Counts> {
+    let mut c = Counts::default();
+    for r in records {
+        match &r.outcome {
+            Outcome::Converged { .. } => c.converged += 1,
+            Outcome::Failed { .. } => c.failed += 1,
+            Outcome::Refused { .. } => c.refused += 1,
+            Outcome::Unknown { .. } => c.unknown += 1,
+            Outcome::NotStarted { .. } => c.not_started += 1,
+        }
+    }
+    let ended: HashMap<u64, u64> = records.iter().map(|r| (r.job, r.ended_ns)).collect();
+    let mut seen: HashMap<(String, u64, u64), u32> = HashMap::new();
+    for rig in RIGS {
+        let path = dir.join(format!("{rig}.motions"));
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => anyhow::bail!("{}: {e}", path.display()),
+        };
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            let m: Logged =
+                serde_json::from_str(line).map_err(|e| anyhow::anyhow!("{}: {e}: {line}", path.display()))?;
+            c.motions_executed += 1;
+            let n = seen.entry((m.rig, m.job, m.id)).or_default();
+            *n += 1;
+            if *n > 1 {
+                c.executed_twice += 1;
+            }
+            if ended.get(&m.job).is_some_and(|end| m.stamp_ns > *end) {
+                c.executed_after_job_end += 1;
+            }
+        }
+    }
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.extension().is_some_and(|e| e == "stderr") {
+            let text = std::fs::read_to_string(&path)?;
+            c.panics += text.matches("panicked at").count() as u64;
+        }
+    }
+    Ok(c)
+}
+
+fn report(args: &SoakArgs, records: &[JobRecord], faults: &[FaultRecord], c: &Counts) {
+    let mut by_kind: BTreeMap<Fault, u32> = BTreeMap::new();
+    for f in faults {
+        *by_kind.entry(f.fault).or_default() += 1;
+    }
+    let kinds: Vec<String> = by_kind.iter().map(|(k, n)| format!("{k:?} {n}")).collect();
+    println!(
+        "soak: {} jobs on {} rigs, seed {}, {} faults ({})",
+        records.len(),
+        RIGS.len(),
+        args.seed,
+        faults.len(),
+        kinds.join(", ")
+    );
+    println!(
+        "  jobs: {} converged, {} failed with a reason, {} refused, {} of unknown outcome, {} not started",
+        c.converged, c.failed, c.refused, c.unknown, c.not_started
+    );
+    for r in records {
+        match &r.outcome {
+            Outcome::Converged { iterations } => println!("    {} job {}: converged in {iterations}", r.rig, r.job),
+            Outcome::Failed { reason } => println!("    {} job {}: failed: {reason}", r.rig, r.job),
+            Outcome::Refused { code, message } => println!("    {} job {}: refused ({code}): {message}", r.rig, r.job),
+            Outcome::Unknown { why } => println!("    {} job {}: outcome unknown: {why}", r.rig, r.job),
+            Outcome::NotStarted { why } => println!("    {} job {}: not started: {why}", r.rig, r.job),
+        }
+    }
+    println!("  motions executed: {}", c.motions_executed);
+    println!("  motions executed twice: {} (must be 0)", c.executed_twice);
+    println!("  motions for a job that had ended: {} (must be 0)", c.executed_after_job_end);
+    println!("  panics: {} (must be 0)", c.panics);
+}
