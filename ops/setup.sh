@@ -1,11 +1,17 @@
 #!/usr/bin/env bash
 # Installs what acr builds against (OpenCV 4.6 with clang for the bindings) and, with --tests,
 # what its tests run against too (the Zenoh router zenohd at the zenoh crate's version, the Python
-# MCAP reader and the font of the report plots).
+# MCAP reader, the font of the report plots, and a Python venv with rosbags and eclipse-zenoh for
+# the ROS 2 compatibility tests).
 # Idempotent and quick when everything is there: it checks before touching apt or cargo.
 set -euo pipefail
 ZENOHD_VERSION=1.10.2
 PYTHON_MCAP_VERSION=1.6.0
+# The ROS 2 compatibility tests check acr's bytes against implementations it did not write:
+# rosbags (CDR, RIHS01 type hashes), eclipse-zenoh (the Zenoh Python binding) and xxhash, in a venv
+# of their own (tests/support.rs finds it at the same path; ACR_TEST_VENV overrides it).
+ROS_TEST_PACKAGES=(rosbags==0.11.9 eclipse-zenoh==1.10.2 xxhash==3.5.0)
+ROS_TEST_VENV="${ACR_TEST_VENV:-$HOME/.cache/acr/test-venv}"
 with_tests=0
 for arg in "$@"; do
   case "$arg" in
@@ -36,5 +42,10 @@ if [ $with_tests -eq 1 ]; then
   if ! python3 -c "import mcap" 2>/dev/null; then
     echo "ops/setup.sh: installing the Python mcap reader $PYTHON_MCAP_VERSION" >&2
     python3 -m pip install --quiet "mcap==$PYTHON_MCAP_VERSION"
+  fi
+  if ! "$ROS_TEST_VENV/bin/python" -c "import rosbags, zenoh, xxhash" 2>/dev/null; then
+    echo "ops/setup.sh: installing ${ROS_TEST_PACKAGES[*]} into $ROS_TEST_VENV" >&2
+    python3 -m venv "$ROS_TEST_VENV"
+    "$ROS_TEST_VENV/bin/python" -m pip install --quiet "${ROS_TEST_PACKAGES[@]}"
   fi
 fi
