@@ -46,7 +46,8 @@ impl LocalRig {
     /// A frame after the platform's last motion, as `camera/capture` would serve it.
     pub fn frame(&mut self, with_depth: bool) -> anyhow::Result<Frame> {
         let start = Instant::now();
-        let frame = self.camera.capture(self.platform.last_motion(), with_depth)?;
+        let after = acr_camera::Acknowledged { motion: self.platform.last_motion(), at_ns: None };
+        let frame = self.camera.capture(&after, with_depth)?;
         self.render_ms.push(start.elapsed().as_secs_f64() * 1e3);
         Ok(frame)
     }

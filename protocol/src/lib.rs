@@ -20,7 +20,9 @@ pub use messages::estimator::{
     Estimate, EstimateError, EstimateErrorCode, EstimateRequest, Method, ReferenceRegistered, ReferenceRegistration,
     StageTimings,
 };
-pub use messages::platform::{MotionCommand, MotionOutcome, MotionResult, PlatformState, RefusalCode, StateRequest};
+pub use messages::platform::{
+    ExecutionError, MotionCommand, MotionOutcome, MotionResult, PlatformState, RefusalCode, StateRequest,
+};
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};
 pub use messages::{AgentError, Message};
 pub use pose::Pose;

@@ -56,7 +56,15 @@ fn frame() -> impl Strategy<Value = Frame> {
 
 fn state() -> impl Strategy<Value = PlatformState> {
     (rig(), any::<u64>(), any::<u64>(), any::<u64>(), pose()).prop_map(|(rig, stamp_ns, last_motion, n, hand_pose)| {
-        PlatformState { v: PROTOCOL_VERSION, rig, stamp_ns, last_motion, motions_executed: n, hand_pose }
+        PlatformState {
+            v: PROTOCOL_VERSION,
+            rig,
+            stamp_ns,
+            last_motion,
+            motions_executed: n,
+            hand_pose,
+            acknowledged_ns: Some(stamp_ns / 2),
+        }
     })
 }
 
@@ -104,12 +112,13 @@ proptest! {
     fn motion_result_round_trips(
         s in state(),
         id in any::<u64>(),
-        outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused]),
+        outcome in prop::sample::select(vec![MotionOutcome::Executed, MotionOutcome::AlreadyExecuted, MotionOutcome::Refused, MotionOutcome::Unknown]),
         code in refusal_code(),
         reason in ".{0,40}",
     ) {
         let refusal = (outcome == MotionOutcome::Refused).then_some(code);
-        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, refusal, reason, state: s });
+        let execution_error = (outcome == MotionOutcome::Executed).then_some(ExecutionError { translation_m: 1e-4, rotation_rad: 2e-4 });
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id, outcome, refusal, reason, state: s, execution_error });
     }
 
     /// A refusal code travels exactly with a refused outcome; either without the other is invalid.
@@ -120,7 +129,7 @@ proptest! {
         code in refusal_code(),
     ) {
         let refusal = (outcome != MotionOutcome::Refused).then_some(code);
-        let bad = MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id: 1, outcome, refusal, reason: String::new(), state: s };
+        let bad = MotionResult { v: PROTOCOL_VERSION, rig: s.rig.clone(), id: 1, outcome, refusal, reason: String::new(), state: s, execution_error: None };
         prop_assert_eq!(
             decode::<MotionResult>(&encode(&bad)),
             Err(DecodeError::Invalid { message: "MotionResult", source: ValidationError::RefusalMismatch })

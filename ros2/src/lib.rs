@@ -15,3 +15,5 @@ pub mod node;
 pub use keys::{Distro, Domain, Namespace, NodeName, Qos, TopicName};
 pub use msg::RosMessage;
 pub use node::{Graph, Node, NodeError, Publisher, Received, Subscription};
+pub mod image;
+pub mod tf;

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
+use acr_camera::{AckError, Acknowledged, Camera, CameraDriver, Capture, MotionAcks};
 use acr_net::{query, reply, reply_err, request};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
 use acr_protocol::keys::AgentRole;
@@ -72,7 +72,7 @@ impl SimRig {
 pub struct SimDriver(pub Arc<Mutex<SimRig>>);
 
 impl CameraDriver for SimDriver {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
         let mut sim = lock(&self.0);
         let (rgb, depth) = sim.rig.capture(with_depth);
         let intrinsics = sim.rig.intrinsics().clone();
@@ -81,14 +81,14 @@ impl CameraDriver for SimDriver {
         while sim.captures.len() > REMEMBERED_CAPTURES {
             sim.captures.pop_front();
         }
-        Ok(Capture { intrinsics, rgb, depth })
+        Ok(Capture { intrinsics, rgb, depth, stamp_ns: None })
     }
 }
 
 impl PlatformDriver for SimDriver {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), acr_platform::DriverError> {
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<acr_platform::Executed, acr_platform::DriverError> {
         lock(&self.0).rig.execute(hand_motion);
-        Ok(())
+        Ok(acr_platform::Executed::default())
     }
 }
 

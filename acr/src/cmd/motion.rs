@@ -36,8 +36,21 @@ pub async fn run(args: &MoveArgs) -> anyhow::Result<ExitCode> {
             eprintln!("motion {} refused ({code}): {}", result.id, result.reason);
             Ok(ExitCode::FAILURE)
         }
+        MotionOutcome::Unknown => {
+            eprintln!("motion {}: outcome unknown (the hand may have moved): {}", result.id, result.reason);
+            Ok(ExitCode::FAILURE)
+        }
         MotionOutcome::Executed => {
-            println!("motion {} executed on rig {}", result.id, args.rig);
+            match result.execution_error {
+                Some(e) => println!(
+                    "motion {} executed on rig {} (ended {:.2} mm, {:.3} deg from its goal)",
+                    result.id,
+                    args.rig,
+                    e.translation_m * 1e3,
+                    e.rotation_rad.to_degrees()
+                ),
+                None => println!("motion {} executed on rig {}", result.id, args.rig),
+            }
             Ok(ExitCode::SUCCESS)
         }
         MotionOutcome::AlreadyExecuted => {

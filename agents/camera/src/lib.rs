@@ -29,11 +29,24 @@ pub struct Capture {
     pub intrinsics: Intrinsics,
     pub rgb: RgbImage,
     pub depth: Option<DepthImage>,
+    /// When the images were taken (ns since the epoch), if the driver knows; else the frame is
+    /// stamped with the time of the capture call.
+    pub stamp_ns: Option<u64>,
+}
+
+/// The acknowledgement a capture must follow: motion `motion` (0 = none), acknowledged at
+/// `at_ns` (ns since the epoch, platform clock) when known.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Acknowledged {
+    pub motion: u64,
+    pub at_ns: Option<u64>,
 }
 
 /// An RGB-D camera (or the simulator's renderer).
 pub trait CameraDriver: Send {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, DriverError>;
+    /// Images taken after `after` (a live camera waits for them: the platform has settled when
+    /// this is called, but frames already in flight were exposed before).
+    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError>;
 }
 
 #[derive(Debug, Error)]
@@ -49,6 +62,11 @@ pub struct AckError(pub String);
 pub trait MotionAcks: Send + Sync + 'static {
     /// The last acknowledged motion id (0 = none), taking at most `timeout` to find out.
     fn last_motion(&self, timeout: Duration) -> impl Future<Output = Result<u64, AckError>> + Send;
+
+    /// The last acknowledged motion and, if the source says, when it was acknowledged.
+    fn last_ack(&self, timeout: Duration) -> impl Future<Output = Result<Acknowledged, AckError>> + Send {
+        async move { Ok(Acknowledged { motion: self.last_motion(timeout).await?, at_ns: None }) }
+    }
 
     /// Whether the answer can still grow. A camera without a platform never sees a motion, so a
     /// capture after one is refused at once instead of after [`FRESHNESS_WAIT`].
@@ -92,13 +110,24 @@ impl PlatformStateAcks {
     }
 }
 
-impl MotionAcks for PlatformStateAcks {
-    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+impl PlatformStateAcks {
+    async fn state(&self, timeout: Duration) -> Result<PlatformState, AckError> {
         match query::<_, PlatformState, AgentError>(&self.session, &self.key, &self.request, timeout).await {
-            Ok(Ok(state)) => Ok(state.last_motion),
+            Ok(Ok(state)) => Ok(state),
             Ok(Err(e)) => Err(AckError(format!("the platform refused a state request: {e}"))),
             Err(e) => Err(AckError(e.to_string())),
         }
+    }
+}
+
+impl MotionAcks for PlatformStateAcks {
+    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+        Ok(self.state(timeout).await?.last_motion)
+    }
+
+    async fn last_ack(&self, timeout: Duration) -> Result<Acknowledged, AckError> {
+        let state = self.state(timeout).await?;
+        Ok(Acknowledged { motion: state.last_motion, at_ns: state.acknowledged_ns })
     }
 }
 
@@ -118,16 +147,16 @@ impl<D: CameraDriver> Camera<D> {
         &self.rig
     }
 
-    /// Capture a frame taken after motion `after_motion` (the caller guarantees it has settled).
-    pub fn capture(&mut self, after_motion: u64, with_depth: bool) -> Result<Frame, DriverError> {
-        let c = self.driver.capture(with_depth)?;
+    /// Capture a frame taken after acknowledgement `after` (the caller guarantees it happened).
+    pub fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Frame, DriverError> {
+        let c = self.driver.capture(after, with_depth)?;
         self.seq += 1;
         let frame = Frame {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             seq: self.seq,
-            stamp_ns: acr_protocol::now_ns(),
-            after_motion,
+            stamp_ns: c.stamp_ns.unwrap_or_else(acr_protocol::now_ns),
+            after_motion: after.motion,
             intrinsics: c.intrinsics,
             rgb: c.rgb,
             depth: c.depth,
@@ -173,7 +202,7 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
             }
         };
         let cam = camera.clone();
-        match tokio::task::spawn_blocking(move || lock(&cam).capture(acked, req.with_depth)).await? {
+        match tokio::task::spawn_blocking(move || lock(&cam).capture(&acked, req.with_depth)).await? {
             Ok(frame) => {
                 reply(&query, &frame).await?;
                 let sent = frames.publish(&frame).await?;
@@ -185,16 +214,20 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     Ok(())
 }
 
-/// The last acknowledged motion once it is at least `wanted`, waiting up to [`FRESHNESS_WAIT`];
-/// else why not.
-async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, String> {
+/// The last acknowledgement once its motion is at least `wanted`, waiting up to
+/// [`FRESHNESS_WAIT`]; else why not. When the source does not say when a motion was
+/// acknowledged, the time it was learnt stands in (later than the truth: a settle time counted
+/// from it is never too short).
+async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<Acknowledged, String> {
     let deadline = Instant::now() + FRESHNESS_WAIT;
     loop {
         // A query is always given at least one poll interval, so the last one can still answer.
         let left = deadline.saturating_duration_since(Instant::now()).max(FRESHNESS_POLL);
-        let acked = acks.last_motion(left).await.map_err(|e| format!("motion {wanted} not confirmed: {e}"))?;
+        let ack = acks.last_ack(left).await.map_err(|e| format!("motion {wanted} not confirmed: {e}"))?;
+        let acked = ack.motion;
         if acked >= wanted {
-            return Ok(acked);
+            let at_ns = ack.at_ns.or_else(|| (acked > 0).then(acr_protocol::now_ns));
+            return Ok(Acknowledged { motion: acked, at_ns });
         }
         if !acks.can_advance() {
             return Err(format!(
@@ -227,13 +260,16 @@ mod tests {
     #[tokio::test]
     async fn a_capture_waits_for_nothing_once_its_motion_is_acknowledged() {
         let acks = Arc::new(AtomicU64::new(3));
-        assert_eq!(acknowledged(&acks, 2).await, Ok(3), "stamped with the latest acknowledgement");
-        assert_eq!(acknowledged(&acks, 3).await, Ok(3));
+        let before = acr_protocol::now_ns();
+        let got = acknowledged(&acks, 2).await.unwrap();
+        assert_eq!(got.motion, 3, "stamped with the latest acknowledgement");
+        assert!(got.at_ns.unwrap() >= before, "an unknown acknowledgement time is the time it was learnt");
+        assert_eq!(acknowledged(&acks, 3).await.unwrap().motion, 3);
     }
 
     #[tokio::test]
     async fn without_a_platform_only_motion_zero_is_served() {
-        assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(0));
+        assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(Acknowledged { motion: 0, at_ns: None }));
         let err = acknowledged(&NoPlatform, 1).await.unwrap_err();
         assert!(err.contains("no platform"), "{err}");
     }

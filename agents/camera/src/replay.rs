@@ -4,7 +4,7 @@ use std::collections::VecDeque;
 
 use acr_protocol::Frame;
 
-use crate::{CameraDriver, Capture, DriverError};
+use crate::{Acknowledged, CameraDriver, Capture, DriverError};
 
 /// A recording's frames, served in recorded order, each once. [`Camera`] gives them a fresh seq,
 /// stamp and acknowledged motion.
@@ -21,12 +21,17 @@ impl Replayed {
 }
 
 impl CameraDriver for Replayed {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError> {
         let frame = self.frames.pop_front().ok_or_else(|| {
             DriverError(format!("recording exhausted: all {} recorded frames have been served", self.served))
         })?;
         self.served += 1;
         // A frame recorded without depth stays RGB-only, as a camera without depth would answer.
-        Ok(Capture { intrinsics: frame.intrinsics, rgb: frame.rgb, depth: frame.depth.filter(|_| with_depth) })
+        Ok(Capture {
+            intrinsics: frame.intrinsics,
+            rgb: frame.rgb,
+            depth: frame.depth.filter(|_| with_depth),
+            stamp_ns: None,
+        })
     }
 }

@@ -306,6 +306,10 @@ impl<'a, I: RigIo> Job<'a, I> {
                         last_error = format!("refused (rate_exceeded): {}", result.reason);
                     }
                     MotionOutcome::Refused => return Err(StopReason::MotionRefused { id, reason: result.reason }),
+                    // Whether the hand moved is unknown: sending the id again could move it twice.
+                    MotionOutcome::Unknown => {
+                        return Err(StopReason::MotionOutcomeUnknown { id, reason: result.reason })
+                    }
                 },
                 Err(e) => last_error = e.to_string(),
             }

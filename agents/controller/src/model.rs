@@ -263,6 +263,7 @@ impl ModelRig {
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.home_from_hand),
+            acknowledged_ns: None,
         }
     }
 }
@@ -333,6 +334,7 @@ impl RigIo for ModelRig {
             refusal: None,
             reason: String::new(),
             state: self.platform_state(),
+            execution_error: None,
         })
     }
 

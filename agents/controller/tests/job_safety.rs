@@ -107,6 +107,7 @@ impl RigIo for FaultyRig {
                 refusal: Some(acr_protocol::RefusalCode::OutsideWorkspace),
                 reason,
                 state,
+                execution_error: None,
             });
         }
         if self.faults.rate_limited > 0 {
@@ -120,6 +121,7 @@ impl RigIo for FaultyRig {
                 refusal: Some(acr_protocol::RefusalCode::RateExceeded),
                 reason: "too soon".into(),
                 state,
+                execution_error: None,
             });
         }
         let result = self.inner.execute(command).await?;

@@ -59,6 +59,9 @@ pub async fn serve<D: PlatformDriver + 'static>(
                 let code = result.refusal.map_or("", RefusalCode::as_str);
                 warn!(rig = %rig, id = result.id, code, reason = %result.reason, "motion refused")
             }
+            MotionOutcome::Unknown => {
+                warn!(rig = %rig, id = result.id, reason = %result.reason, "motion outcome unknown")
+            }
         }
         reply(&query, &result).await?;
         publish(session, &state_key, &result.state).await?;

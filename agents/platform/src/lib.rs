@@ -1,12 +1,15 @@
 //! The platform agent: serves `platform/move` for one rig, executes each motion id at most once,
 //! refuses any motion past its own limits (step, workspace, rate: [`PlatformLimits`], whatever
-//! the controller asks) with a typed [`RefusalCode`], and publishes `platform/state`. The hardware (or the simulator) sits behind [`PlatformDriver`].
+//! the controller asks) with a typed [`RefusalCode`], and publishes `platform/state`. The hardware
+//! (or the simulator) sits behind [`PlatformDriver`]. An id that reached the driver and failed
+//! is spent: it is answered again from memory, never given to the driver twice.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
 use acr_protocol::{
-    MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, RigId, PROTOCOL_VERSION,
+    ExecutionError, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, RefusalCode, RigId,
+    PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use thiserror::Error;
@@ -16,18 +19,40 @@ const REMEMBERED_IDS: usize = 1024;
 
 /// A motion platform: moves the hand by `before_from_after` in its own frame and settles.
 pub mod agent;
+pub mod exec;
 mod limits;
 
 pub use agent::serve;
 pub use limits::{LimitsConfig, LimitsError, PlatformLimits, DEFAULT_MAX_RATE_HZ};
 
 pub trait PlatformDriver: Send {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), DriverError>;
+    /// Move the hand by `hand_motion` (`before_from_after` in the hand frame) and return once it
+    /// settled, with what the driver measured of it.
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, DriverError>;
 }
 
-#[derive(Debug, Error)]
-#[error("platform driver: {0}")]
-pub struct DriverError(pub String);
+/// What a driver measured of a motion it executed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Executed {
+    /// The goal against the pose reached, if the driver can see where the hand is.
+    pub error: Option<ExecutionError>,
+}
+
+/// A motion the driver did not execute, by what may have happened to the hand.
+#[derive(Debug, Error, PartialEq)]
+pub enum DriverError {
+    /// Refused before anything reached the hardware: nothing moved, the id may be sent again.
+    #[error("platform driver: {0}")]
+    NotSent(String),
+    /// Sent, and not completed (a goal not reached in time): the hand may have moved part of the
+    /// way. Refused with the `driver` code; the id is spent.
+    #[error("platform driver: {0}")]
+    Failed(String),
+    /// Sent, and the driver cannot tell what happened (it died or hung mid-move): the outcome
+    /// is `unknown`; the id is spent.
+    #[error("platform driver: outcome unknown: {0}")]
+    Unknown(String),
+}
 
 /// Why a command was refused. Nothing moves on a refusal.
 #[derive(Debug, Error, PartialEq)]
@@ -44,8 +69,6 @@ pub enum Refusal {
         "motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms"
     )]
     RateExceeded { since_ms: f64, min_ms: f64, max_rate_hz: f64 },
-    #[error("{0}")]
-    Driver(String),
 }
 
 impl Refusal {
@@ -56,7 +79,6 @@ impl Refusal {
             Refusal::StepTooLarge { .. } => RefusalCode::StepTooLarge,
             Refusal::OutsideWorkspace { .. } | Refusal::OutsideBox { .. } => RefusalCode::OutsideWorkspace,
             Refusal::RateExceeded { .. } => RefusalCode::RateExceeded,
-            Refusal::Driver(_) => RefusalCode::Driver,
         }
     }
 }
@@ -73,7 +95,11 @@ pub struct Platform<D> {
     /// When the last executed motion was accepted, for the rate limit.
     last_executed_at: Option<Instant>,
     executed: BTreeSet<u64>,
+    /// Ids that reached the driver and failed, with their answer: never sent to it again.
+    spent: BTreeMap<u64, (MotionOutcome, String)>,
     motions_executed: u64,
+    /// When `last_motion` was executed or spent, ns since the epoch.
+    acknowledged_ns: Option<u64>,
 }
 
 impl<D: PlatformDriver> Platform<D> {
@@ -87,7 +113,9 @@ impl<D: PlatformDriver> Platform<D> {
             last_motion: 0,
             last_executed_at: None,
             executed: BTreeSet::new(),
+            spent: BTreeMap::new(),
             motions_executed: 0,
+            acknowledged_ns: None,
         })
     }
 
@@ -115,6 +143,7 @@ impl<D: PlatformDriver> Platform<D> {
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.odometry),
+            acknowledged_ns: self.acknowledged_ns,
         }
     }
 
@@ -169,27 +198,46 @@ impl<D: PlatformDriver> Platform<D> {
         self.handle_at(cmd, Instant::now())
     }
 
-    /// Execute `cmd`, received at `now`, unless it repeats an executed id or breaks a limit.
+    /// Execute `cmd`, received at `now`, unless it repeats an executed or spent id or breaks a
+    /// limit.
     pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
-        let (outcome, refusal) = if self.executed.contains(&cmd.id) {
-            (MotionOutcome::AlreadyExecuted, None)
+        let mut execution_error = None;
+        let (outcome, refusal, reason) = if self.executed.contains(&cmd.id) {
+            (MotionOutcome::AlreadyExecuted, None, String::new())
+        } else if let Some((outcome, reason)) = self.spent.get(&cmd.id) {
+            let refusal = (*outcome == MotionOutcome::Refused).then_some(RefusalCode::Driver);
+            (*outcome, refusal, format!("{reason} (id {} is spent: not sent to the driver again)", cmd.id))
         } else {
-            match self.check(cmd, now).and_then(|m| {
-                self.driver.execute(&m).map_err(|e| Refusal::Driver(e.to_string()))?;
-                Ok(m)
-            }) {
-                Ok(m) => {
-                    self.odometry *= m;
-                    self.last_motion = cmd.id;
-                    self.last_executed_at = Some(now);
-                    self.motions_executed += 1;
-                    self.executed.insert(cmd.id);
-                    while self.executed.len() > REMEMBERED_IDS {
-                        self.executed.pop_first();
+            match self.check(cmd, now) {
+                Err(refusal) => (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string()),
+                Ok(m) => match self.driver.execute(&m) {
+                    Ok(done) => {
+                        execution_error = done.error;
+                        self.odometry *= m;
+                        self.motions_executed += 1;
+                        self.executed.insert(cmd.id);
+                        while self.executed.len() > REMEMBERED_IDS {
+                            self.executed.pop_first();
+                        }
+                        self.consume(cmd.id, now);
+                        (MotionOutcome::Executed, None, String::new())
                     }
-                    (MotionOutcome::Executed, None)
-                }
-                Err(refusal) => (MotionOutcome::Refused, Some(refusal)),
+                    Err(DriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why),
+                    Err(e) => {
+                        let (outcome, refusal, why) = match e {
+                            DriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
+                            DriverError::Failed(why) | DriverError::NotSent(why) => {
+                                (MotionOutcome::Refused, Some(RefusalCode::Driver), why)
+                            }
+                        };
+                        self.spent.insert(cmd.id, (outcome, why.clone()));
+                        while self.spent.len() > REMEMBERED_IDS {
+                            self.spent.pop_first();
+                        }
+                        self.consume(cmd.id, now);
+                        (outcome, refusal, why)
+                    }
+                },
             }
         };
         MotionResult {
@@ -197,10 +245,19 @@ impl<D: PlatformDriver> Platform<D> {
             rig: self.rig.clone(),
             id: cmd.id,
             outcome,
-            refusal: refusal.as_ref().map(Refusal::code),
-            reason: refusal.map(|r| r.to_string()).unwrap_or_default(),
+            refusal,
+            reason,
             state: self.state(),
+            execution_error,
         }
+    }
+
+    /// `id` reached the driver at `now` (executed or spent): later ids count from it, and the
+    /// rate limit from now.
+    fn consume(&mut self, id: u64, now: Instant) {
+        self.last_motion = self.last_motion.max(id);
+        self.last_executed_at = Some(now);
+        self.acknowledged_ns = Some(acr_protocol::now_ns());
     }
 }
 
@@ -214,9 +271,9 @@ mod tests {
     struct Recorder(Vec<Isometry3<f64>>);
 
     impl PlatformDriver for Recorder {
-        fn execute(&mut self, m: &Isometry3<f64>) -> Result<(), DriverError> {
+        fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
             self.0.push(*m);
-            Ok(())
+            Ok(Executed::default())
         }
     }
 
@@ -273,8 +330,8 @@ mod tests {
     fn a_failing_driver_is_a_driver_refusal() {
         struct Broken;
         impl PlatformDriver for Broken {
-            fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
-                Err(DriverError("axis 3 fault".into()))
+            fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, DriverError> {
+                Err(DriverError::NotSent("axis 3 fault".into()))
             }
         }
         let mut p = Platform::new(&RigId::from_static("r1"), Broken, PlatformLimits::default()).unwrap();
@@ -282,6 +339,41 @@ mod tests {
         assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
         assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
         assert_eq!((p.last_motion(), p.state().motions_executed), (0, 0));
+    }
+
+    /// A motion that reached the driver and failed is spent: a repeat is answered from memory
+    /// without calling the driver, an unknown outcome stays unknown, and the next id proceeds.
+    #[test]
+    fn a_failed_or_unknown_motion_is_never_sent_twice() {
+        #[derive(Default)]
+        struct Flaky(Vec<u64>, Vec<DriverError>);
+        impl PlatformDriver for Flaky {
+            fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
+                self.0.push((m.translation.vector.x * 1e3).round() as u64);
+                match self.1.pop() {
+                    Some(e) => Err(e),
+                    None => Ok(Executed::default()),
+                }
+            }
+        }
+        let faults = vec![DriverError::Unknown("child died".into()), DriverError::Failed("goal not reached".into())];
+        let mut p =
+            Platform::new(&RigId::from_static("r1"), Flaky(Vec::new(), faults), PlatformLimits::default()).unwrap();
+        let t0 = Instant::now();
+        let at = |s| t0 + Duration::from_secs(s);
+        let failed = p.handle_at(&cmd(1, 0.0, 1.0), at(1));
+        assert_eq!((failed.outcome, failed.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+        let again = p.handle_at(&cmd(1, 0.0, 1.0), at(2));
+        assert_eq!((again.outcome, again.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+        assert!(again.reason.contains("goal not reached") && again.reason.contains("spent"), "{}", again.reason);
+        let unknown = p.handle_at(&cmd(2, 0.0, 2.0), at(3));
+        assert_eq!((unknown.outcome, unknown.refusal), (MotionOutcome::Unknown, None));
+        assert_eq!(p.handle_at(&cmd(2, 0.0, 2.0), at(4)).outcome, MotionOutcome::Unknown);
+        assert_eq!(p.handle_at(&cmd(3, 0.0, 3.0), at(5)).outcome, MotionOutcome::Executed);
+        assert_eq!(p.driver().0, vec![1, 2, 3], "each id reached the driver once");
+        let state = p.state();
+        assert_eq!((state.last_motion, state.motions_executed), (3, 1), "spent ids count as consumed, not executed");
+        assert!(state.acknowledged_ns.is_some());
     }
 
     /// The interval runs from the last *executed* motion: refusals do not restart it, and a

@@ -39,6 +39,9 @@ pub enum MotionOutcome {
     AlreadyExecuted,
     /// Refused (see `refusal` and `reason`); nothing moved.
     Refused,
+    /// The driver cannot say whether the hand moved (a driver process died or hung mid-move;
+    /// see `reason`). The id is spent: the platform never executes it, and a job ends here.
+    Unknown,
 }
 
 /// Which of its limits made a platform refuse a motion.
@@ -88,14 +91,32 @@ pub struct MotionResult {
     pub reason: String,
     /// The platform's state after it.
     pub state: PlatformState,
+    /// How far the hand ended from the goal, when the driver measures it (ROS 2 arms: the goal
+    /// against the hand pose TF reports once the motion settled); absent otherwise.
+    #[serde(default)]
+    pub execution_error: Option<ExecutionError>,
 }
 
 message!(MotionResult, "MotionResult", |self| {
     if (self.outcome == MotionOutcome::Refused) != self.refusal.is_some() {
         return Err(ValidationError::RefusalMismatch);
     }
+    if let Some(e) = &self.execution_error {
+        super::check_finite("execution_error.translation_m", e.translation_m)?;
+        super::check_finite("execution_error.rotation_rad", e.rotation_rad)?;
+    }
     self.state.validate()
 });
+
+/// The hand's pose reached against the goal: `goal_from_reached`'s translation length and
+/// rotation angle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExecutionError {
+    /// Metres.
+    pub translation_m: f64,
+    /// Radians.
+    pub rotation_rad: f64,
+}
 
 /// The platform as it knows itself: its own odometry, never the camera's true pose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -112,6 +133,11 @@ pub struct PlatformState {
     pub motions_executed: u64,
     /// `home_from_hand` as commanded: the composition of every executed hand motion.
     pub hand_pose: Pose,
+    /// When `last_motion` was acknowledged (it settled), nanoseconds since the Unix epoch on the
+    /// platform's clock; absent before the first motion and from platforms that do not say. A
+    /// camera counts its settle time from here.
+    #[serde(default)]
+    pub acknowledged_ns: Option<u64>,
 }
 
 message!(PlatformState, "PlatformState", |self| { self.hand_pose.validate() });

@@ -30,6 +30,9 @@ pub enum StopReason {
     UnknownReference { message: String },
     /// The platform refused motion `id`.
     MotionRefused { id: u64, reason: String },
+    /// The platform cannot say whether motion `id` moved the hand (its driver died or hung
+    /// mid-move); the job ends rather than send it again.
+    MotionOutcomeUnknown { id: u64, reason: String },
     /// Motion `id` was sent `attempts` times without an acknowledgement: the platform state is unknown.
     MotionUnacknowledged { id: u64, attempts: u32, last_error: String },
     /// The job configuration is inconsistent.
@@ -64,6 +67,9 @@ impl fmt::Display for StopReason {
             }
             Self::UnknownReference { message } => write!(f, "estimator does not know the reference: {message}"),
             Self::MotionRefused { id, reason } => write!(f, "platform refused motion {id}: {reason}"),
+            Self::MotionOutcomeUnknown { id, reason } => {
+                write!(f, "the outcome of motion {id} is unknown (not sent again): {reason}")
+            }
             Self::MotionUnacknowledged { id, attempts, last_error } => {
                 write!(f, "motion {id} unacknowledged after {attempts} attempts; last: {last_error}")
             }
