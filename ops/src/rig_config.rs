@@ -1,5 +1,6 @@
 //! Rig configuration files (TOML): what a rig's agents must know about its hardware, read once at
-//! start. Today the platform's `[limits]` (docs/deploy.md, ops/rig.example.toml); unknown
+//! start: the platform's `[limits]` (docs/deploy.md, ops/rig.example.toml) and how its camera
+//! and arm are reached in a ROS 2 system, `[ros2]` (docs/ros2.md); unknown
 //! sections and fields are refused, so a typo never silently leaves a default limit in place.
 
 use std::path::Path;
@@ -14,6 +15,9 @@ pub struct RigFile {
     /// The platform's limits in people's units; absent fields keep the defaults.
     #[serde(default)]
     pub limits: LimitsConfig,
+    /// Topics, frames and tolerances of a ROS 2 camera and arm; the flags of the same names win.
+    #[serde(default)]
+    pub ros2: acr_ros2::config::Ros2Config,
 }
 
 impl RigFile {
@@ -22,13 +26,19 @@ impl RigFile {
     }
 }
 
-/// The platform limits of `path`, or the defaults when no file is given.
-pub fn limits(path: Option<&Path>) -> anyhow::Result<PlatformLimits> {
-    let Some(path) = path else { return Ok(PlatformLimits::default()) };
+/// The rig configuration of `path`, or an empty one (every default) when no file is given.
+pub fn load(path: Option<&Path>) -> anyhow::Result<RigFile> {
+    let Some(path) = path else { return Ok(RigFile::default()) };
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading rig configuration {}", path.display()))?;
-    let file = RigFile::parse(&text).with_context(|| format!("rig configuration {}", path.display()))?;
-    file.limits.limits().with_context(|| format!("rig configuration {}", path.display()))
+    RigFile::parse(&text).with_context(|| format!("rig configuration {}", path.display()))
+}
+
+/// The platform limits of `path`, or the defaults when no file is given.
+pub fn limits(path: Option<&Path>) -> anyhow::Result<PlatformLimits> {
+    let file = load(path)?;
+    let where_ = || format!("rig configuration {}", path.map(|p| p.display().to_string()).unwrap_or_default());
+    file.limits.limits().with_context(where_)
 }
 
 #[cfg(test)]
@@ -42,6 +52,9 @@ mod tests {
         assert_eq!(limits.workspace_box_m, Some([0.3, 0.3, 0.2]));
         assert_eq!(limits.max_rate_hz, 10.0);
         assert!((limits.max_step_m - 0.25).abs() < 1e-15);
+        let arm = file.ros2.arm().unwrap();
+        assert_eq!((arm.base_frame.as_str(), arm.hand_frame.as_str()), ("base_link", "tool0"));
+        assert_eq!(file.ros2.camera().unwrap().settle.as_millis(), 150);
     }
 
     #[test]

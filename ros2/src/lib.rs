@@ -17,3 +17,8 @@ pub use msg::RosMessage;
 pub use node::{Graph, Node, NodeError, Publisher, Received, Subscription};
 pub mod image;
 pub mod tf;
+pub mod camera;
+pub mod arm;
+pub mod config;
+pub mod agent;
+pub mod bag;

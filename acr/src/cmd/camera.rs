@@ -1,6 +1,7 @@
 //! `acr camera`: the camera agent of one rig as its own process, behind a driver. `--driver sim`
 //! renders the simulated rig from the true hand pose its `acr platform --driver sim` gives, and
-//! serves `sim/truth`; `--driver replay` serves a recording's frames of the rig, one per capture.
+//! serves `sim/truth`; `--driver replay` serves a recording's frames of the rig, one per capture
+//! (an acr recording or a ROS 2 bag); `--driver ros2` serves a ROS 2 RGB-D camera's topics.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,6 +12,7 @@ use acr_camera::{Camera, NoPlatform, PlatformStateAcks};
 use acr_net::ZenohArgs;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{AgentId, RigId};
+use acr_ros2::config::Ros2Config;
 use acr_sim::args::RigArgs;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
@@ -23,6 +25,8 @@ pub enum CameraDriverKind {
     Sim,
     /// Serve the rig's frames from a recording (`--recording`).
     Replay,
+    /// A ROS 2 RGB-D camera: colour, registered depth and camera_info topics (docs/ros2.md).
+    Ros2,
 }
 
 #[derive(Args, Debug)]
@@ -31,16 +35,23 @@ pub struct CameraArgs {
     pub rig: RigId,
     #[arg(long, value_enum)]
     pub driver: CameraDriverKind,
-    /// The MCAP recording to serve (`--driver replay`), e.g. from `acr demo --record`.
+    /// The recording to serve (`--driver replay`): an acr MCAP recording (e.g. from `acr demo
+    /// --record`) or a ROS 2 bag (MCAP, as `ros2 bag record -s mcap` writes; the colour, depth and
+    /// camera_info topics as for `--driver ros2`).
     #[arg(long, required_if_eq("driver", "replay"))]
     pub recording: Option<PathBuf>,
-    /// Serve without a platform (`--driver replay`): no motion is ever acknowledged, so frames
-    /// are stamped after motion 0 and a capture after any later motion is refused.
+    /// Serve without a platform: no motion is ever acknowledged, so frames are stamped after
+    /// motion 0 and a capture after any later motion is refused.
     #[arg(long)]
     pub no_platform: bool,
+    /// Rig configuration (TOML); its `[ros2]` section for `--driver ros2`.
+    #[arg(long)]
+    pub rig_config: Option<PathBuf>,
     /// How the simulated rig is built (`--driver sim`); give its platform the same.
     #[command(flatten)]
     pub sim: RigArgs,
+    #[command(flatten)]
+    pub ros2: Ros2Config,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -49,7 +60,7 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
     match args.driver {
         CameraDriverKind::Sim => {
             if args.no_platform {
-                anyhow::bail!("--no-platform is for --driver replay: a sim camera renders where its sim platform says");
+                anyhow::bail!("--no-platform is for --driver replay and ros2: a sim camera renders where its sim platform says");
             }
             let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
             let session = args.zenoh.open().await?;
@@ -57,8 +68,14 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
         }
         CameraDriverKind::Replay => {
             let path = args.recording.as_ref().ok_or_else(|| anyhow::anyhow!("--driver replay needs --recording"))?;
-            let contents = acr_record::read(path)?;
-            let frames = acr_record::camera_frames(&contents, &args.rig)?;
+            let ros2 = args.ros2.over(&acr_ops::rig_config::load(args.rig_config.as_deref())?.ros2);
+            let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+            let frames = if acr_ros2::bag::is_ros2(&bytes)? {
+                acr_ros2::bag::frames_of(&bytes, &args.rig, &ros2)
+                    .map_err(|e| anyhow::anyhow!("ROS 2 bag {}: {e:#}", path.display()))?
+            } else {
+                acr_record::camera_frames(&acr_record::read(path)?, &args.rig)?
+            };
             if frames.is_empty() {
                 anyhow::bail!("{} holds no frames of rig {}", path.display(), args.rig);
             }
@@ -71,6 +88,19 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
                     acr_camera::serve(&session, camera, NoPlatform).await
                 } else {
                     acr_camera::serve(&session, camera, PlatformStateAcks::new(session.clone(), &args.rig)).await
+                }
+            };
+            serve_until_signal(session.clone(), serve).await
+        }
+        CameraDriverKind::Ros2 => {
+            let ros2 = args.ros2.over(&acr_ops::rig_config::load(args.rig_config.as_deref())?.ros2);
+            let session = args.zenoh.open().await?;
+            let serve = async {
+                if args.no_platform {
+                    acr_ros2::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await
+                } else {
+                    let acks = PlatformStateAcks::new(session.clone(), &args.rig);
+                    acr_ros2::agent::serve_camera(&session, &args.rig, &ros2, acks).await
                 }
             };
             serve_until_signal(session.clone(), serve).await

@@ -1,12 +1,20 @@
 //! `acr platform`: the platform agent of one rig as its own process, behind a driver. With
 //! `--driver sim` it is the simulated rig's platform (same rig arguments and seeds as `acr sim`) and
-//! also tells the rig's sim camera the true hand pose on `sim/hand`.
+//! also tells the rig's sim camera the true hand pose on `sim/hand`; `--driver ros2` moves a ROS 2
+//! arm (goals on a topic, the hand from TF); `--driver exec -- COMMAND` talks JSON lines to a child
+//! process (docs/drivers.md).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use acr_net::ZenohArgs;
-use acr_protocol::RigId;
+use acr_platform::exec::{ExecDriver, ExecTimeouts};
+use acr_platform::Platform;
+use acr_protocol::keys::AgentRole;
+use acr_protocol::{AgentId, RigId};
+use acr_ros2::config::Ros2Config;
 use acr_sim::args::RigArgs;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
@@ -17,6 +25,10 @@ use super::serve_until_signal;
 pub enum PlatformDriverKind {
     /// The simulated rig's platform: motions with their execution noise.
     Sim,
+    /// A ROS 2 arm: PoseStamped goals, the hand pose from TF (docs/ros2.md).
+    Ros2,
+    /// A child process speaking JSON lines: `--driver exec -- COMMAND [ARGS]` (docs/drivers.md).
+    Exec,
 }
 
 #[derive(Args, Debug)]
@@ -25,20 +37,55 @@ pub struct PlatformArgs {
     pub rig: RigId,
     #[arg(long, value_enum)]
     pub driver: PlatformDriverKind,
-    /// Rig configuration (TOML) with the platform's `[limits]`; defaults without it.
+    /// Rig configuration (TOML) with the platform's `[limits]` (and `[ros2]`); defaults without it.
     #[arg(long)]
     pub rig_config: Option<PathBuf>,
+    /// `--driver exec`: how long the child may take to answer one move, settling included, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub exec_timeout_s: f64,
+    /// `--driver exec`: send `home` to the child once it has started.
+    #[arg(long)]
+    pub home: bool,
+    /// `--driver exec`: the child's command and arguments, after `--`.
+    #[arg(last = true)]
+    pub exec: Vec<String>,
     /// How the simulated rig is built (`--driver sim`); give its camera the same.
     #[command(flatten)]
     pub sim: RigArgs,
+    #[command(flatten)]
+    pub ros2: Ros2Config,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
 pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
+    let file = acr_ops::rig_config::load(args.rig_config.as_deref())?;
     let limits = acr_ops::rig_config::limits(args.rig_config.as_deref())?;
-    let PlatformDriverKind::Sim = args.driver;
-    let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
-    let session = args.zenoh.open().await?;
-    serve_until_signal(session.clone(), acr_sim::agent::serve_platform(&session, &args.rig, rig, limits)).await
+    if !matches!(args.driver, PlatformDriverKind::Exec) && !args.exec.is_empty() {
+        anyhow::bail!("a command after -- is for --driver exec");
+    }
+    match args.driver {
+        PlatformDriverKind::Sim => {
+            let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
+            let session = args.zenoh.open().await?;
+            serve_until_signal(session.clone(), acr_sim::agent::serve_platform(&session, &args.rig, rig, limits)).await
+        }
+        PlatformDriverKind::Ros2 => {
+            let ros2 = args.ros2.over(&file.ros2);
+            let session = args.zenoh.open().await?;
+            serve_until_signal(session.clone(), acr_ros2::agent::serve_arm(&session, &args.rig, &ros2, limits)).await
+        }
+        PlatformDriverKind::Exec => {
+            anyhow::ensure!(
+                args.exec_timeout_s.is_finite() && args.exec_timeout_s > 0.0,
+                "--exec-timeout-s must be above zero"
+            );
+            let timeouts = ExecTimeouts { motion: Duration::from_secs_f64(args.exec_timeout_s), ..Default::default() };
+            let driver = ExecDriver::start(args.exec.clone(), timeouts, args.home)?;
+            let platform = Arc::new(Mutex::new(Platform::new(&args.rig, driver, limits)?));
+            let session = args.zenoh.open().await?;
+            let _alive = acr_net::declare_alive(&session, AgentRole::Platform, &AgentId::from(&args.rig)).await?;
+            serve_until_signal(session.clone(), acr_platform::serve(&session, platform, |_| {})).await
+        }
+    }
 }
