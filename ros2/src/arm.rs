@@ -152,8 +152,10 @@ impl RosArm {
                 Ok(hand) if hand.received_ns > sent_ns && hand.received_ns != last_update_ns => {
                     last_update_ns = hand.received_ns;
                     let off = base_from_goal.inverse() * hand.base_from_hand;
-                    let error =
-                        ExecutionError { translation_m: off.translation.vector.norm(), rotation_rad: off.rotation.angle() };
+                    let error = ExecutionError {
+                        translation_m: off.translation.vector.norm(),
+                        rotation_rad: off.rotation.angle(),
+                    };
                     let within = error.translation_m <= s.tolerance_m && error.rotation_rad <= s.tolerance_rad;
                     settled = if within { settled + 1 } else { 0 };
                     last_seen = Some((hand, error));

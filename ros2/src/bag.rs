@@ -91,7 +91,8 @@ pub fn frames_of(bytes: &[u8], rig: &RigId, config: &Ros2Config) -> anyhow::Resu
         let depth = to_depth(&depth.msg, settings.depth_topic.as_str())?;
         let intrinsics = to_intrinsics(&info.msg, settings.info_topic.as_str())?;
         anyhow::ensure!(
-            (depth.width, depth.height) == (rgb.width, rgb.height) && (intrinsics.width, intrinsics.height) == (rgb.width, rgb.height),
+            (depth.width, depth.height) == (rgb.width, rgb.height)
+                && (intrinsics.width, intrinsics.height) == (rgb.width, rgb.height),
             "colour {}x{}, depth {}x{}, camera_info {}x{}: depth must be registered to colour",
             rgb.width,
             rgb.height,

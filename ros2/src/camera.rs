@@ -54,7 +54,9 @@ impl CameraSettings {
 pub enum RosCameraError {
     #[error("topic {topic} stalled: nothing received for {silent_ms} ms (waited {waited_ms} ms for a fresh message)")]
     Stalled { topic: String, silent_ms: u64, waited_ms: u64 },
-    #[error("topic {topic} has received nothing since acr subscribed (is it published, in this domain and namespace?)")]
+    #[error(
+        "topic {topic} has received nothing since acr subscribed (is it published, in this domain and namespace?)"
+    )]
     NeverReceived { topic: String },
     #[error("topic {topic}: the newest stamp {newest_ms} ms is before the {needed_ms} ms the motion's acknowledgement plus settle time needs (stamps in ms since the epoch; are the clocks synchronised?)")]
     StaleStamps { topic: String, newest_ms: u64, needed_ms: u64 },
@@ -213,7 +215,9 @@ impl RosCamera {
             if !with_depth {
                 return Some((color.clone(), None, info));
             }
-            if let Some(depth) = Self::fresh(&s.depth, asked_ns, stamp_min).find(|d| d.stamp_ns.abs_diff(color.stamp_ns) <= tolerance) {
+            if let Some(depth) =
+                Self::fresh(&s.depth, asked_ns, stamp_min).find(|d| d.stamp_ns.abs_diff(color.stamp_ns) <= tolerance)
+            {
                 return Some((color.clone(), Some(depth.clone()), info));
             }
         }
@@ -261,7 +265,14 @@ impl RosCamera {
     }
 
     /// Why no set was found: the first topic that is silent, then stamps, then synchronisation.
-    fn diagnose(&self, s: &Streams, asked_ns: u64, stamp_min: u64, with_depth: bool, waited: Duration) -> RosCameraError {
+    fn diagnose(
+        &self,
+        s: &Streams,
+        asked_ns: u64,
+        stamp_min: u64,
+        with_depth: bool,
+        waited: Duration,
+    ) -> RosCameraError {
         let st = &self.settings;
         let now = acr_protocol::now_ns();
         let waited_ms = waited.as_millis() as u64;

@@ -192,7 +192,12 @@ mod tests {
 
     #[test]
     fn flags_over_file_over_defaults() {
-        let file = Ros2Config { domain: Some(7), color_topic: Some("rgb".into()), ros_namespace: Some("r1".into()), ..Default::default() };
+        let file = Ros2Config {
+            domain: Some(7),
+            color_topic: Some("rgb".into()),
+            ros_namespace: Some("r1".into()),
+            ..Default::default()
+        };
         let flags = Ros2Config { domain: Some(3), tolerance_mm: Some(0.5), ..Default::default() };
         let merged = flags.over(&file);
         assert_eq!(merged.domain, Some(3));
@@ -215,7 +220,8 @@ mod tests {
             (Ros2Config { domain: Some(300), ..Default::default() }, "domain"),
         ];
         for (cfg, field) in bad {
-            let err = cfg.camera().and_then(|_| cfg.arm()).and_then(|_| cfg.graph().map(|_| cfg.arm().unwrap())).unwrap_err();
+            let err =
+                cfg.camera().and_then(|_| cfg.arm()).and_then(|_| cfg.graph().map(|_| cfg.arm().unwrap())).unwrap_err();
             assert!(err.to_string().contains(field), "{field}: {err}");
         }
     }

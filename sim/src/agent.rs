@@ -27,7 +27,7 @@ const REMEMBERED_CAPTURES: usize = 256;
 
 /// One simulated rig shared by its camera, platform and truth services.
 pub struct SimRig {
-    rig: Rig,
+    pub(crate) rig: Rig,
     /// (reference hash of a served frame, world_from_camera when it was taken), newest last.
     captures: VecDeque<(String, Isometry3<f64>)>,
 }
@@ -35,6 +35,14 @@ pub struct SimRig {
 impl SimRig {
     pub fn new(rig: Rig) -> Self {
         SimRig { rig, captures: VecDeque::new() }
+    }
+
+    /// Remember that the frame of `hash` was taken from `world_from_camera` (for `sim/truth`).
+    pub(crate) fn remember(&mut self, hash: String, world_from_camera: Isometry3<f64>) {
+        self.captures.push_back((hash, world_from_camera));
+        while self.captures.len() > REMEMBERED_CAPTURES {
+            self.captures.pop_front();
+        }
     }
 
     /// Ground truth relative to the pose a served frame (named by its hash) was taken from.
@@ -77,10 +85,7 @@ impl CameraDriver for SimDriver {
         let (rgb, depth) = sim.rig.capture(with_depth);
         let intrinsics = sim.rig.intrinsics().clone();
         let pose = sim.rig.world_from_camera();
-        sim.captures.push_back((reference_hash(&intrinsics, &rgb), pose));
-        while sim.captures.len() > REMEMBERED_CAPTURES {
-            sim.captures.pop_front();
-        }
+        sim.remember(reference_hash(&intrinsics, &rgb), pose);
         Ok(Capture { intrinsics, rgb, depth, stamp_ns: None })
     }
 }
@@ -206,7 +211,7 @@ impl MotionAcks for SimHandAcks {
 
 /// Where `sim/truth` finds the current hand pose.
 #[derive(Clone, Copy)]
-enum Hand {
+pub(crate) enum Hand {
     /// In the served rig itself (the platform runs in this process).
     Here,
     /// On the rig's sim platform, asked on `sim/hand` for each answer (the camera's own copy is
@@ -217,7 +222,7 @@ enum Hand {
 /// How long a truth answer may wait for the sim platform's hand pose.
 const HAND_WAIT: Duration = Duration::from_secs(2);
 
-async fn serve_truth(
+pub(crate) async fn serve_truth(
     session: &zenoh::Session,
     rig_id: &RigId,
     sim: Arc<Mutex<SimRig>>,

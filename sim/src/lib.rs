@@ -11,6 +11,8 @@ pub mod io;
 pub mod noise;
 pub mod render;
 pub mod rig;
+#[cfg(feature = "agent")]
+pub mod ros2_rig;
 pub mod scene;
 mod texture;
 

@@ -60,7 +60,9 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
     match args.driver {
         CameraDriverKind::Sim => {
             if args.no_platform {
-                anyhow::bail!("--no-platform is for --driver replay and ros2: a sim camera renders where its sim platform says");
+                anyhow::bail!(
+                    "--no-platform is for --driver replay and ros2: a sim camera renders where its sim platform says"
+                );
             }
             let rig = Rig::new(args.sim.config(0)?).map_err(|e| anyhow::anyhow!("rig {}: {e}", args.rig))?;
             let session = args.zenoh.open().await?;

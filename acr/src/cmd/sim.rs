@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use acr_net::ZenohArgs;
 use acr_protocol::{Pose, RigId};
+use acr_ros2::config::Ros2Config;
 use acr_sim::args::RigArgs;
+use acr_sim::ros2_rig::Ros2RigOptions;
 use acr_sim::{Rig, Scene};
 use clap::{Args, Subcommand};
 
@@ -23,8 +25,35 @@ pub struct SimArgs {
     pub rig_config: Option<PathBuf>,
     #[command(flatten)]
     pub rig: RigArgs,
+    /// Speak ROS 2 instead of acr's keys: publish camera topics and TF, follow PoseStamped goals
+    /// (a rig for `acr camera --driver ros2` and `acr platform --driver ros2`; docs/ros2.md).
+    /// Serves one rig.
+    #[arg(long)]
+    pub ros2: bool,
+    #[command(flatten)]
+    pub ros2_rig: Ros2RigArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+/// How `acr sim --ros2` behaves.
+#[derive(Args, Debug)]
+pub struct Ros2RigArgs {
+    /// Camera frames per second.
+    #[arg(long, default_value_t = 10.0)]
+    pub ros2_fps: f64,
+    /// TF messages per second.
+    #[arg(long, default_value_t = 50.0)]
+    pub ros2_tf_hz: f64,
+    /// How long the arm takes to reach a goal, ms.
+    #[arg(long, default_value_t = 300)]
+    pub ros2_motion_ms: u64,
+    /// Goals farther than this from home are ignored (out of reach), mm.
+    #[arg(long, default_value_t = 800.0)]
+    pub ros2_reach_mm: f64,
+    /// Topics, frames and domain, as `acr camera/platform --driver ros2` take them.
+    #[command(flatten)]
+    pub topics: Ros2Config,
 }
 
 #[derive(Subcommand, Debug)]
@@ -52,6 +81,20 @@ pub async fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
         anyhow::bail!("unknown scene {:?}; built-in scenes are {:?}", args.rig.scene, Scene::NAMES);
     }
     let limits = acr_ops::rig_config::limits(args.rig_config.as_deref())?;
+    if args.ros2 {
+        let [rig] = args.rigs.as_slice() else { anyhow::bail!("acr sim --ros2 serves one rig") };
+        let r = &args.ros2_rig;
+        let opts = Ros2RigOptions {
+            ros2: r.topics.clone(),
+            fps: r.ros2_fps,
+            tf_hz: r.ros2_tf_hz,
+            motion_time: std::time::Duration::from_millis(r.ros2_motion_ms),
+            reach_m: r.ros2_reach_mm * 1e-3,
+        };
+        let sim = Rig::new(args.rig.config(0)?)?;
+        let session = args.zenoh.open().await?;
+        return super::serve_until_signal(session.clone(), acr_sim::ros2_rig::serve(&session, rig, sim, opts)).await;
+    }
     let session = args.zenoh.open().await?;
     let mut rigs = tokio::task::JoinSet::new();
     for (i, rig) in args.rigs.iter().enumerate() {
