@@ -229,3 +229,187 @@ fn acr_cdr_hashes_and_gids_are_those_of_rosbags_and_xxhash() {
         assert_eq!(answer["gids"][token].as_str().unwrap(), hex(&keys::gid(token)), "{token}");
     }
 }
+
+const JOB_LIMIT: Duration = Duration::from_secs(300);
+const QUICK: Duration = Duration::from_secs(60);
+const ANSWER: Duration = Duration::from_secs(20);
+/// As in e2e.rs: ACR-D stops at AFD < 0.5 px, which at 640x480 (~554 px focal length) and 1-2 m
+/// is 1-2 mm of camera motion. The ROS path adds 1 mm depth steps (16UC1) and the arm's 1 mm /
+/// 0.1 degree goal tolerance, both below what the AFD threshold already allows.
+const MAX_FINAL_ERROR_MM: f64 = 2.0;
+const MAX_FINAL_ERROR_DEG: f64 = 0.1;
+
+/// A simulated ROS 2 rig (`acr sim --ros2`), with a stdin for fault commands; killed on drop.
+struct RosRig(std::process::Child);
+
+impl RosRig {
+    fn start(extra: &[&str], zenoh: &[String]) -> RosRig {
+        let mut a = args(&["sim", "--ros2", "--rig", "q1", "--scene", "shelf", "--seed", "4"]);
+        a.extend(args(extra));
+        a.extend(zenoh.iter().cloned());
+        let child =
+            acr().args(&a).stdin(Stdio::piped()).stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().unwrap();
+        RosRig(child)
+    }
+
+    fn fault(&mut self, line: &str) {
+        let stdin = self.0.stdin.as_mut().unwrap();
+        writeln!(stdin, "{line}").unwrap();
+        stdin.flush().unwrap();
+    }
+
+    fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for RosRig {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+fn platform_state(client: &Client, rig: &str) -> acr_protocol::PlatformState {
+    let req = acr_protocol::StateRequest { v: acr_protocol::PROTOCOL_VERSION, rig: rig_id(rig) };
+    client.ask(&acr_protocol::keys::platform_state(&rig_id(rig)), &req, ANSWER).expect("a platform state")
+}
+
+/// Camera and platform agents of rig q1 on the ROS 2 rig, each a client of the router.
+fn ros_agents(z: &[String], platform_extra: &[&str]) -> (Agent, Agent) {
+    let mut platform = args(&["platform", "--rig", "q1", "--driver", "ros2"]);
+    platform.extend(args(platform_extra));
+    let platform = Agent::start(&[platform, z.to_vec()].concat());
+    let camera = Agent::start(&[args(&["camera", "--rig", "q1", "--driver", "ros2"]), z.to_vec()].concat());
+    (platform, camera)
+}
+
+/// zenohd; a simulated RGB-D camera on a ROS 2 arm speaking only ROS 2 topics (camera images and
+/// TF out, PoseStamped goals in, 300 ms per motion, the sim's execution error); acr's ros2 camera
+/// and platform drivers and an estimator: ACR-D converges within the e2e bounds, then, moved away
+/// again, acr-dx (learning the hand-eye transform from nothing) converges too. Every motion id is
+/// executed once: the platform's count equals its last id.
+#[test]
+fn acr_d_and_acr_dx_converge_on_a_ros2_camera_and_arm_through_zenohd() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _rig = RosRig::start(&[], &z);
+    let (_platform, _camera) = ros_agents(&z, &[]);
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "e-ros"]), z.clone()].concat());
+    let scratch = Scratch::new("ros2-converge");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "q1", "--out", &reference]), z.clone()].concat(), QUICK);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let mut executed = 0;
+    for (strategy, extra) in [("acr-d", vec![]), ("acr-dx", vec!["--forget-hand-eye", "--profile-dir"])] {
+        let mv = args(&["move", "--rig", "q1", "--rotate-deg", "10", "--axis", "1,2,0", "--translate-mm", "60,-30,40"]);
+        let out = run(&[mv, z.clone()].concat(), QUICK);
+        assert!(out.status.success(), "move: {}", describe(&out));
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(said.contains("from its goal"), "the arm's execution error is reported: {said}");
+        let summary = scratch.path(&format!("{strategy}.json"));
+        let mut reloc =
+            args(&["relocalize", "--rig", "q1", "--reference", &reference, "--json", &summary, "--strategy", strategy]);
+        reloc.extend(args(&extra));
+        if !extra.is_empty() {
+            reloc.push(scratch.path("profiles"));
+        }
+        let out = run(&[reloc, z.clone()].concat(), JOB_LIMIT);
+        assert!(out.status.success(), "{strategy}: {}", describe(&out));
+        let s = json(&summary);
+        assert_eq!(s["converged"], true, "{strategy}: {s}");
+        assert!(
+            s["final_error_mm"].as_f64().expect("true error from sim/truth") < MAX_FINAL_ERROR_MM,
+            "{strategy}: {s}"
+        );
+        assert!(s["final_error_deg"].as_f64().unwrap() < MAX_FINAL_ERROR_DEG, "{strategy}: {s}");
+        executed += 1 + s["iterations"].as_u64().unwrap();
+    }
+    let client = Client::connect(port);
+    let state = platform_state(&client, "q1");
+    assert_eq!((state.motions_executed, state.last_motion), (executed, executed), "each motion id executed once");
+}
+
+/// Faults on the ROS side end in typed errors, and nothing moves twice: a stalled depth topic is
+/// a capture error naming the topic (never an old frame) and recovers when the topic resumes;
+/// stale TF refuses a motion before any goal is published (the id is not used up); a goal out of
+/// the arm's reach is refused with the `driver` code after the move timeout, and sent again it is
+/// answered from memory; a killed ROS rig ends a running job with a typed error.
+#[test]
+fn ros2_faults_end_in_typed_errors_and_nothing_moves_twice() {
+    use acr_protocol::*;
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let mut rig = RosRig::start(&["--ros2-reach-mm", "100"], &z);
+    let (_platform, _camera) = ros_agents(&z, &["--move-timeout-s", "2"]);
+    let client = Client::connect(port);
+    let capture = |after_motion| {
+        let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("q1"), after_motion, with_depth: true };
+        client.ask::<_, Frame>(&keys::camera_capture(&rig_id("q1")), &req, ANSWER)
+    };
+    let motion = |id, mm: f64| {
+        let cmd = MotionCommand {
+            v: PROTOCOL_VERSION,
+            rig: rig_id("q1"),
+            id,
+            hand_motion: Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3),
+        };
+        client.ask::<_, MotionResult>(&keys::platform_move(&rig_id("q1")), &cmd, ANSWER).expect("a motion result")
+    };
+    let first = capture(0).expect("a frame once the rig publishes");
+    assert_eq!(first.rgb.width, 640);
+
+    rig.fault("stall depth");
+    std::thread::sleep(Duration::from_millis(300));
+    let stalled = capture(0).expect_err("no fresh depth");
+    assert!(
+        stalled.message.contains("/camera/aligned_depth_to_color/image_raw") && stalled.message.contains("stalled"),
+        "{stalled}"
+    );
+    rig.fault("resume depth");
+    let fresh = capture(0).expect("depth is back");
+    assert!(fresh.stamp_ns > first.stamp_ns && fresh.depth.is_some());
+
+    rig.fault("stall tf");
+    std::thread::sleep(Duration::from_millis(800));
+    let stale = motion(1, 10.0);
+    assert_eq!((stale.outcome, stale.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)), "{}", stale.reason);
+    assert!(stale.reason.contains("stale"), "{}", stale.reason);
+    assert_eq!((stale.state.last_motion, stale.state.motions_executed), (0, 0), "nothing sent, nothing used up");
+    rig.fault("resume tf");
+    std::thread::sleep(Duration::from_millis(300));
+    let moved = motion(1, 10.0);
+    assert_eq!(moved.outcome, MotionOutcome::Executed, "{}", moved.reason);
+    let e = moved.execution_error.expect("the ROS arm measures its execution error");
+    assert!(e.translation_m <= 1e-3 && e.rotation_rad <= 0.1f64.to_radians(), "{e:?}");
+
+    let far = motion(2, 150.0);
+    assert_eq!((far.outcome, far.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)), "{}", far.reason);
+    assert!(far.reason.contains("not reached"), "{}", far.reason);
+    let again = motion(2, 150.0);
+    assert!(again.reason.contains("spent"), "a repeat is not sent to the arm again: {}", again.reason);
+    assert_eq!((again.state.last_motion, again.state.motions_executed), (2, 1));
+
+    // A job running when the ROS side dies ends with a typed error, not a hang or a guess.
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "e-ros-kill"]), z.clone()].concat());
+    let scratch = Scratch::new("ros2-kill");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "q1", "--out", &reference]), z.clone()].concat(), QUICK);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let summary = scratch.path("summary.json");
+    let mut job = Watched::start(
+        &[args(&["relocalize", "--rig", "q1", "--reference", &reference, "--json", &summary]), z.clone()].concat(),
+    );
+    job.wait_for("reference registered", QUICK);
+    rig.kill();
+    let (status, _) = job.wait(JOB_LIMIT);
+    assert!(!status.success(), "a job without its ROS rig cannot succeed");
+    let s = json(&summary);
+    assert_eq!(s["converged"], false);
+    let reason = s["stop_reason"].to_string();
+    assert!(reason.contains("stalled") || reason.contains("stale"), "{reason}");
+    let state = platform_state(&client, "q1");
+    assert!(state.motions_executed <= state.last_motion, "no id executed twice: {state:?}");
+}

@@ -98,12 +98,12 @@ impl Arm {
         if self.last_goal.as_ref().is_some_and(same) {
             return;
         }
+        self.last_goal = Some(goal);
         if goal.translation.vector.norm() > reach_m {
             warn!(distance_mm = goal.translation.vector.norm() * 1e3, "goal out of reach: ignored");
             return;
         }
         let from = self.hand();
-        self.last_goal = Some(goal);
         self.moving = Some(Moving { from, goal, start: Instant::now() });
     }
 }
