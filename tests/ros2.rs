@@ -413,3 +413,81 @@ fn ros2_faults_end_in_typed_errors_and_nothing_moves_twice() {
     let state = platform_state(&client, "q1");
     assert!(state.motions_executed <= state.last_motion, "no id executed twice: {state:?}");
 }
+
+/// tests/ros2/ros_peer.py in `mode` for `seconds`, a client of the router on `port`: a ROS 2 node
+/// written without acr. Its stdout lines (JSON) come through the receiver; killed on drop.
+fn ros_peer(mode: &str, port: u16, seconds: u32) -> (Guard, std::sync::mpsc::Receiver<serde_json::Value>) {
+    let mut child = ros_python()
+        .arg(ros_script("ros_peer.py"))
+        .args([mode, &port.to_string(), &seconds.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("python");
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(serde_json::from_str(&line).unwrap_or(serde_json::Value::String(line))).is_err() {
+                break;
+            }
+        }
+    });
+    let ready = rx.recv_timeout(QUICK).expect("ros_peer.py started");
+    assert_eq!(ready["ready"], true, "{ready}");
+    (Guard(child), rx)
+}
+
+/// A camera published by a node acr did not write (rosbags CDR, keys, attachment and GID built in
+/// Python from the rmw_zenoh rules): `acr camera --driver ros2` serves its bgr8 image with padded
+/// rows as RGB, its 16UC1 depth in millimetres, and its rational_polynomial camera model.
+#[test]
+fn acr_reads_a_camera_published_by_python_rosbags_and_zenoh() {
+    use acr_protocol::*;
+    let port = free_port();
+    let _router = Router::start(port);
+    let (_peer, _lines) = ros_peer("camera", port, 60);
+    let z = client_of(port);
+    let _camera = Agent::start(&[args(&["camera", "--rig", "p1", "--driver", "ros2", "--no-platform"]), z].concat());
+    let client = Client::connect(port);
+    let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("p1"), after_motion: 0, with_depth: true };
+    let frame: Frame = client.ask(&keys::camera_capture(&rig_id("p1")), &req, ANSWER).expect("a frame");
+    assert_eq!((frame.rgb.width, frame.rgb.height), (8, 6));
+    for (x, y) in [(0, 0), (7, 5), (3, 2)] {
+        assert_eq!(frame.rgb.pixel(x, y), [100, y as u8, x as u8], "bgr8 ({x}, {y}) as RGB");
+        let depth = frame.depth.as_ref().unwrap();
+        assert_eq!(depth.metres(x, y), Some(f64::from(1000 + 10 * x + y) / 1000.0), "depth ({x}, {y})");
+    }
+    let k = &frame.intrinsics;
+    assert_eq!((k.fx, k.fy, k.cx, k.cy), (5.5, 5.25, 3.5, 2.5));
+    assert_eq!(k.distortion, vec![0.1, -0.2, 0.001, 0.002, 0.01, 0.3, 0.02, 0.003]);
+}
+
+/// An arm written without acr (TF published from Python, goals decoded with rosbags) takes
+/// `acr move`'s goal: a PoseStamped in base_link at the commanded pose, with the 33-byte
+/// attachment whose GID is the XXH3-128 of acr's goal publisher token in the ROS graph, where
+/// acr's platform node is listed by name; the motion is acknowledged once TF shows the hand there.
+#[test]
+fn an_arm_in_python_takes_goals_from_acr_platform() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let (_peer, lines) = ros_peer("arm", port, 60);
+    let z = client_of(port);
+    let _platform = Agent::start(&[args(&["platform", "--rig", "p2", "--driver", "ros2"]), z.clone()].concat());
+    let out = run(&[args(&["move", "--rig", "p2", "--translate-mm", "10,-5,2"]), z].concat(), QUICK);
+    assert!(out.status.success(), "move: {}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("ended 0.00 mm"), "{}", describe(&out));
+    let goal = lines.recv_timeout(ANSWER).expect("the peer saw a goal");
+    assert_eq!(goal["attachment_len"], 33, "{goal}");
+    assert_eq!(goal["gid_in_graph"], true, "{goal}");
+    assert_eq!(goal["payload_reencodes"], true, "{goal}");
+    assert_eq!(goal["frame_id"], "base_link");
+    assert!(goal["seq"].as_i64().unwrap() >= 1, "{goal}");
+    assert!(goal["stamp_age_s"].as_f64().unwrap().abs() < 5.0, "source timestamp is now: {goal}");
+    let p: Vec<f64> = goal["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    for (got, want) in p.iter().zip([0.010, -0.005, 0.002]) {
+        assert!((got - want).abs() < 1e-12, "{p:?}");
+    }
+    assert!(goal["nodes"].as_array().unwrap().iter().any(|n| n == "acr_platform_p2"), "{goal}");
+}
