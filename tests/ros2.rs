@@ -491,3 +491,38 @@ fn an_arm_in_python_takes_goals_from_acr_platform() {
     }
     assert!(goal["nodes"].as_array().unwrap().iter().any(|n| n == "acr_platform_p2"), "{goal}");
 }
+
+/// `acr demo --ros2`, watched from a ROS 2 node written without acr: the reference and the frames
+/// arrive as rgb8 Images, the estimates as PoseStamped in the reference camera's frame, and the
+/// controller's statuses as DiagnosticArray key/values ending in `converged`; every message
+/// carries rmw_zenoh's 33-byte attachment.
+#[test]
+fn a_job_is_visible_to_ros2_tools_with_ros2() {
+    let scratch = Scratch::new("ros2-watch");
+    let port = free_port();
+    let _router = Router::start(port);
+    let (_peer, lines) = ros_peer("watch", port, 240);
+    // The demo runs its own agents in one process; its session joins the router as a peer.
+    let demo = args(&["demo", "--ros2", "--out", &scratch.path("demo"), "-e", &format!("tcp/127.0.0.1:{port}")]);
+    let out = run(&demo, JOB_LIMIT);
+    assert!(out.status.success(), "demo: {}", describe(&out));
+    let seen = lines.recv_timeout(QUICK).expect("the watcher's summary");
+    let count = |topic: &str| seen[topic].as_array().unwrap().last().unwrap()["count"].as_u64().unwrap();
+    assert!(count("reference") >= 1 && count("frame") >= 2 && count("estimate") >= 2 && count("status") >= 3, "{seen}");
+    for topic in ["reference", "frame"] {
+        let img = &seen[topic][0];
+        assert_eq!(
+            (img["encoding"].as_str(), img["width"].as_u64(), img["bytes"].as_u64()),
+            (Some("rgb8"), Some(640), Some(640 * 480 * 3)),
+            "{topic}: {img}"
+        );
+    }
+    assert_eq!(seen["estimate"][0]["frame_id"], "acr_reference");
+    let statuses = seen["status"].as_array().unwrap();
+    let last = &statuses[statuses.len() - 2];
+    assert_eq!(last["values"]["state"], "converged", "{seen}");
+    assert_eq!(last["name"], "acr/demo");
+    for topic in ["reference", "frame", "estimate", "status"] {
+        assert_eq!(seen[topic][0]["attachment_len"], 33, "{topic}");
+    }
+}

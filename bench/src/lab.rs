@@ -42,7 +42,13 @@ pub struct Lab {
 
 impl Lab {
     pub async fn start() -> anyhow::Result<Lab> {
-        let session = ZenohArgs::isolated().open().await?;
+        Self::start_connected(Vec::new()).await
+    }
+
+    /// A lab whose session also connects to `endpoints` (a router, e.g. the ROS 2 system's, for
+    /// `acr demo --ros2`); otherwise as isolated as [`Lab::start`]: loopback, no scouting.
+    pub async fn start_connected(endpoints: Vec<String>) -> anyhow::Result<Lab> {
+        let session = ZenohArgs { connect: endpoints, ..ZenohArgs::isolated() }.open().await?;
         let s = session.clone();
         let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, AgentConfig::default()).await });
         Ok(Lab { session, estimator })

@@ -74,6 +74,40 @@ pub struct Ros2Config {
     pub tf_max_age_ms: Option<f64>,
 }
 
+/// `--ros2` on the tools that run jobs: show the job to ROS 2 tools ([`crate::monitor`]).
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct MonitorArgs {
+    /// Publish the job to ROS 2 tools: reference and latest frame (sensor_msgs/Image), estimate
+    /// (geometry_msgs/PoseStamped), status (diagnostic_msgs/DiagnosticArray) under /acr/RIG/.
+    #[arg(long)]
+    pub ros2: bool,
+    /// ROS_DOMAIN_ID for --ros2 [default: 0].
+    #[arg(long, requires = "ros2")]
+    pub ros2_domain: Option<u32>,
+    /// jazzy or humble, for --ros2 [default: jazzy].
+    #[arg(long, requires = "ros2")]
+    pub ros2_distro: Option<String>,
+    /// Namespace of the published topics, for --ros2 [default: /].
+    #[arg(long, requires = "ros2")]
+    pub ros2_namespace: Option<String>,
+}
+
+impl MonitorArgs {
+    /// The ROS graph to publish in, if `--ros2`.
+    pub fn graph(&self) -> Result<Option<Graph>, ConfigError> {
+        if !self.ros2 {
+            return Ok(None);
+        }
+        let cfg = Ros2Config {
+            domain: self.ros2_domain,
+            ros_distro: self.ros2_distro.clone(),
+            ros_namespace: self.ros2_namespace.clone(),
+            ..Ros2Config::default()
+        };
+        cfg.graph().map(Some)
+    }
+}
+
 /// A `[ros2]` setting that cannot be used.
 #[derive(Debug, Error, PartialEq)]
 pub enum ConfigError {

@@ -21,4 +21,5 @@ pub mod bag;
 pub mod camera;
 pub mod config;
 pub mod image;
+pub mod monitor;
 pub mod tf;

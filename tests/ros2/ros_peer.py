@@ -5,6 +5,8 @@ and GIDs built here from the rmw_zenoh rules, over the eclipse-zenoh binding.
     ros_peer.py arm PORT SECONDS      publish TF base_link -> tool0 at 50 Hz; take PoseStamped
                                       goals on /acr/hand_goal, check them, jump there; print one
                                       JSON line per new goal
+    ros_peer.py watch PORT SECONDS    subscribe to acr's /acr/demo/{reference,frame,estimate,status};
+                                      print what arrived once a status says the job ended
 
 Domain 0, Jazzy type hashes. Exits after SECONDS.
 """
@@ -142,6 +144,41 @@ def arm(session, zid, seconds):
     del sub
 
 
+def watch(session, zid, seconds):
+    topics = {
+        "reference": "sensor_msgs/msg/Image",
+        "frame": "sensor_msgs/msg/Image",
+        "estimate": "geometry_msgs/msg/PoseStamped",
+        "status": "diagnostic_msgs/msg/DiagnosticArray",
+    }
+    seen = {name: [] for name in topics}
+    done = threading.Event()
+
+    def on(name, ros_type):
+        def cb(sample):
+            att = sample.attachment.to_bytes() if sample.attachment is not None else b""
+            msg = STORE.deserialize_cdr(sample.payload.to_bytes(), ros_type)
+            if name in ("reference", "frame"):
+                item = {"encoding": msg.encoding, "width": msg.width, "height": msg.height, "bytes": len(msg.data)}
+            elif name == "estimate":
+                item = {"frame_id": msg.header.frame_id, "z": msg.pose.position.z}
+            else:
+                st = msg.status[0]
+                item = {"name": st.name, "level": int(st.level), "values": {kv.key: kv.value for kv in st.values}}
+                if item["values"].get("state") in ("converged", "failed"):
+                    done.set()
+            item["attachment_len"] = len(att)
+            seen[name].append(item)
+
+        return cb
+
+    subs = [session.declare_subscriber(key(f"/acr/demo/{n}", t), on(n, t)) for n, t in topics.items()]
+    done.wait(seconds)
+    time.sleep(0.5)
+    print(json.dumps({name: items[-3:] + [{"count": len(items)}] for name, items in seen.items()}), flush=True)
+    del subs
+
+
 def main():
     mode, port, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     conf = zenoh.Config()
@@ -152,7 +189,7 @@ def main():
         zid = str(session.zid())
         node = session.liveliness().declare_token(f"@ros2_lv/0/{zid}/0/0/NN/%/%/ros_peer")
         print(json.dumps({"ready": True}), flush=True)
-        {"camera": camera, "arm": arm}[mode](session, zid, seconds)
+        {"camera": camera, "arm": arm, "watch": watch}[mode](session, zid, seconds)
         del node
 
 

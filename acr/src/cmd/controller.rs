@@ -8,6 +8,7 @@ use std::time::Duration;
 use acr_jobs::daemon::{serve, DaemonConfig};
 use acr_net::ZenohArgs;
 use acr_protocol::RigId;
+use acr_ros2::config::MonitorArgs;
 use clap::Args;
 
 #[derive(Args, Debug)]
@@ -22,6 +23,8 @@ pub struct ControllerArgs {
     #[arg(long, default_value_t = 60)]
     pub estimator_wait: u64,
     #[command(flatten)]
+    pub ros2: MonitorArgs,
+    #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
@@ -29,6 +32,7 @@ pub async fn run(args: &ControllerArgs) -> anyhow::Result<ExitCode> {
     let config = DaemonConfig {
         profile_dir: args.profile_dir.clone(),
         estimator_wait: Duration::from_secs(args.estimator_wait),
+        ros2: args.ros2.graph()?,
     };
     let session = args.zenoh.open().await?;
     super::serve_until_signal(session.clone(), serve(&session, &args.rigs, &config)).await

@@ -8,6 +8,7 @@ use acr_bench::lab::{EpisodePlan, Lab, Perturbation};
 use acr_jobs::{HandEyeProfile, Watch};
 use acr_protocol::RigId;
 use acr_record::Recording;
+use acr_ros2::config::MonitorArgs;
 use acr_sim::args::RigArgs;
 use clap::Args;
 
@@ -29,6 +30,12 @@ pub struct DemoArgs {
     pub job: JobArgs,
     #[command(flatten)]
     pub perturbation: Perturbation,
+    #[command(flatten)]
+    pub ros2: MonitorArgs,
+    /// Also connect to this Zenoh endpoint (repeatable), e.g. the router of a ROS 2 system for
+    /// --ros2 (tcp/127.0.0.1:7447); the demo is otherwise isolated on loopback.
+    #[arg(short = 'e', long = "connect")]
+    pub connect: Vec<String>,
 }
 
 pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
@@ -39,8 +46,9 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         None => args.job.settings_with(HandEyeProfile::Ignore),
     };
     let recording = args.record.as_deref().map(Recording::create).transpose()?;
-    let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
-    let lab = Lab::start().await?;
+    let watch =
+        Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder), ros2: args.ros2.graph()? };
+    let lab = Lab::start_connected(args.connect.clone()).await?;
     let reference = args.out.join("reference.png");
     let plan = EpisodePlan {
         perturbation: &args.perturbation,

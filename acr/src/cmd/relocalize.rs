@@ -13,6 +13,7 @@ use acr_jobs::{
 use acr_net::ZenohArgs;
 use acr_protocol::{keys, Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
+use acr_ros2::config::MonitorArgs;
 use clap::Args;
 use zenoh::Session;
 
@@ -38,6 +39,8 @@ pub struct RelocalizeArgs {
     /// here; its progress is on `controller/status`.
     #[arg(long, conflicts_with_all = ["record", "out"])]
     pub via_controller: bool,
+    #[command(flatten)]
+    pub ros2: MonitorArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -180,7 +183,8 @@ pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
         return code;
     }
     let recording = args.record.as_deref().map(Recording::create).transpose()?;
-    let watch = Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder) };
+    let watch =
+        Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder), ros2: args.ros2.graph()? };
     let spec = JobSpec { rig: args.rig.clone(), reference, intrinsics, settings: args.job.settings(&args.rig)? };
     let outcome = relocalize(&session, spec, &watch).await;
     session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;

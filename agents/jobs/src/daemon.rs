@@ -21,6 +21,8 @@ pub struct DaemonConfig {
     pub profile_dir: Option<PathBuf>,
     /// How long a job waits for an estimator to come up.
     pub estimator_wait: Duration,
+    /// Publish each job to ROS 2 tools, in this ROS graph.
+    pub ros2: Option<acr_ros2::Graph>,
 }
 
 /// Serve jobs for every rig in `rigs` until the session closes or one rig's service fails.
@@ -57,7 +59,7 @@ async fn serve_rig(session: &Session, rig: &RigId, config: &DaemonConfig) -> any
         };
         info!(rig = %rig, strategy = %req.strategy, "job started");
         let outcome = match job_spec(req, config) {
-            Ok(spec) => relocalize(session, spec, &Watch::default()).await,
+            Ok(spec) => relocalize(session, spec, &Watch { ros2: config.ros2.clone(), ..Watch::default() }).await,
             Err(e) => Err(e),
         };
         match outcome {

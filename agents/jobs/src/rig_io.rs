@@ -57,6 +57,8 @@ pub struct ZenohRig {
     last_status: Option<ControllerStatus>,
     /// Print a progress line per iteration.
     pub progress: bool,
+    /// Show the job to ROS 2 tools (frames, estimates, statuses).
+    pub ros2: Option<std::sync::Arc<acr_ros2::monitor::Monitor>>,
 }
 
 fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {
@@ -83,6 +85,7 @@ impl ZenohRig {
             truth_per_frame: true,
             last_status: None,
             progress: false,
+            ros2: None,
         }
     }
 
@@ -227,6 +230,9 @@ impl RigIo for ZenohRig {
                 self.truth.insert(frame.seq, t);
             }
         }
+        if let Some(m) = &self.ros2 {
+            m.frame(&frame).await;
+        }
         Ok(frame)
     }
 
@@ -246,7 +252,12 @@ impl RigIo for ZenohRig {
                 .await
                 .map_err(|e| EstimateFailure::Io(transport("estimate")(e)))?;
             match answer {
-                Ok(e) => return Ok(e),
+                Ok(e) => {
+                    if let Some(m) = &self.ros2 {
+                        m.estimate(&e, frame.stamp_ns).await;
+                    }
+                    return Ok(e);
+                }
                 // The estimator restarted or a standby took over: register again, once.
                 Err(e) if e.code == EstimateErrorCode::UnknownReference && !registered_again => {
                     tracing::info!(rig = %self.rig, "estimator lost the reference; registering again");
@@ -272,6 +283,9 @@ impl RigIo for ZenohRig {
         self.last_status = Some(status.clone());
         if self.progress {
             print_progress(status);
+        }
+        if let Some(m) = &self.ros2 {
+            m.status(status).await;
         }
         if let Err(e) = publish(&self.session, &keys::controller_status(&self.rig), status).await {
             tracing::warn!(rig = %self.rig, error = %e, "status not published");

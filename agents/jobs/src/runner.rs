@@ -78,6 +78,8 @@ impl JobSettings {
 pub struct Watch {
     pub progress: bool,
     pub recorder: Option<Recorder>,
+    /// Publish the job to ROS 2 tools (docs/ros2.md), in this ROS graph.
+    pub ros2: Option<acr_ros2::Graph>,
 }
 
 /// A finished job: the controller's report (with truth for sim rigs), for sim rigs the camera's
@@ -142,6 +144,11 @@ pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyh
     }
     let mut zenoh_rig = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await;
     zenoh_rig.progress = watch.progress;
+    if let Some(graph) = &watch.ros2 {
+        let monitor = acr_ros2::monitor::Monitor::start(session, graph, rig).await?;
+        monitor.reference(&spec.reference).await;
+        zenoh_rig.ros2 = Some(std::sync::Arc::new(monitor));
+    }
     let mut io = Tap::new(zenoh_rig, rig, watch.recorder.clone());
     wait_for_estimator(session, &mut io, rig, &settings.strategy, settings.estimator_wait).await?;
     let features = io.inner.register().await.map_err(|e| anyhow::anyhow!("registering the reference: {e}"))?;
