@@ -526,3 +526,29 @@ fn a_job_is_visible_to_ros2_tools_with_ros2() {
         assert_eq!(seen[topic][0]["attachment_len"], 33, "{topic}");
     }
 }
+
+/// A ROS 2 bag written by rosbags (MCAP, `ros2msg` schemas, `cdr` messages) served by `acr camera
+/// --driver replay`: each colour image with the depth 3 ms after it (32FC1 metres to u16) and the
+/// plumb_bob camera model, in stamp order, then an error once the bag is exhausted.
+#[test]
+fn a_ros2_bag_is_replayed_as_a_camera() {
+    use acr_protocol::*;
+    let scratch = Scratch::new("ros2-bag");
+    let out = ros_python().arg(ros_script("make_bag.py")).arg(&scratch.0).output().unwrap();
+    assert!(out.status.success(), "make_bag.py: {}", describe(&out));
+    let bag = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let port = free_port();
+    let camera = args(&["camera", "--rig", "b1", "--driver", "replay", "--recording", &bag, "--no-platform", "-l"]);
+    let _camera = Agent::start(&[camera, vec![format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]].concat());
+    let client = Client::connect(port);
+    let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("b1"), after_motion: 0, with_depth: true };
+    for i in 0..3u8 {
+        let f: Frame = client.ask(&keys::camera_capture(&rig_id("b1")), &req, ANSWER).unwrap_or_else(|e| panic!("frame {i}: {e}"));
+        assert_eq!(f.rgb.pixel(5, 4), [5, 4, i], "frame {i} in stamp order");
+        let d = f.depth.unwrap();
+        assert_eq!(d.metres(2, 2), Some(0.5 + 0.25 * f64::from(i)));
+        assert_eq!((f.intrinsics.fx, f.intrinsics.cy, f.intrinsics.distortion.len()), (6.0, 3.0, 5));
+    }
+    let done = client.ask::<_, Frame>(&keys::camera_capture(&rig_id("b1")), &req, ANSWER).expect_err("exhausted");
+    assert!(done.message.contains("exhausted"), "{done}");
+}
