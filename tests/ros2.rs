@@ -539,11 +539,13 @@ fn a_ros2_bag_is_replayed_as_a_camera() {
     let bag = String::from_utf8(out.stdout).unwrap().trim().to_string();
     let port = free_port();
     let camera = args(&["camera", "--rig", "b1", "--driver", "replay", "--recording", &bag, "--no-platform", "-l"]);
-    let _camera = Agent::start(&[camera, vec![format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]].concat());
+    let _camera =
+        Agent::start(&[camera, vec![format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]].concat());
     let client = Client::connect(port);
     let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("b1"), after_motion: 0, with_depth: true };
     for i in 0..3u8 {
-        let f: Frame = client.ask(&keys::camera_capture(&rig_id("b1")), &req, ANSWER).unwrap_or_else(|e| panic!("frame {i}: {e}"));
+        let f: Frame =
+            client.ask(&keys::camera_capture(&rig_id("b1")), &req, ANSWER).unwrap_or_else(|e| panic!("frame {i}: {e}"));
         assert_eq!(f.rgb.pixel(5, 4), [5, 4, i], "frame {i} in stamp order");
         let d = f.depth.unwrap();
         assert_eq!(d.metres(2, 2), Some(0.5 + 0.25 * f64::from(i)));

@@ -1,7 +1,7 @@
 //! Benchmarks and the lab they run in: simulated episodes in one process ([`lab`], also behind
 //! `acr demo`), the strategy suite ([`suite`]), what the transport costs ([`overhead`], against
 //! [`local_rig::LocalRig`], the same rig and estimator with no transport) and how one estimator
-//! serves many rigs ([`rigs`]); [`procs`] owns the child processes of the distributed ones.
+//! serves many rigs ([`rigs`]), what ROS 2 topics add to a frame ([`ros2_latency`]); [`procs`] owns the child processes of the distributed ones.
 //! What each measures and the figures measured: docs/bench.md.
 
 pub mod lab;
@@ -9,6 +9,7 @@ pub mod local_rig;
 pub mod overhead;
 pub mod procs;
 pub mod rigs;
+pub mod ros2_latency;
 pub mod suite;
 
 /// Median of `v` (NaN when empty).

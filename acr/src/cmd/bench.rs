@@ -4,7 +4,7 @@
 
 use std::process::ExitCode;
 
-use acr_bench::{overhead, procs, rigs, suite};
+use acr_bench::{overhead, procs, rigs, ros2_latency, suite};
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -22,6 +22,8 @@ pub enum BenchCommand {
     Overhead(overhead::OverheadArgs),
     /// One estimator, 1..N rigs as closed-loop clients: requests per second and fairness.
     Rigs(rigs::RigsArgs),
+    /// Latency of a 640x480 RGB-D frame from ROS 2 topics to an acr frame, against plain Zenoh.
+    Ros2(ros2_latency::Ros2LatencyArgs),
 }
 
 pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
@@ -29,5 +31,6 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         None => suite::run(&args.suite).await,
         Some(BenchCommand::Overhead(a)) => procs::interruptible(overhead::run(a)).await,
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
+        Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
     }
 }
