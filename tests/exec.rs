@@ -4,6 +4,7 @@
 //! relocalization through the driver is a real closed loop. Every process is killed when the
 //! test ends; the HTTP server's threads end with the test process.
 
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 mod support;
 
 use std::io::{BufRead, BufReader, Write};

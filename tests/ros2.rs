@@ -3,6 +3,7 @@
 //! peers would use), from the venv `ops/setup.sh --tests` makes. Network traffic stays on
 //! loopback (a zenohd on 127.0.0.1); every process is killed when its test ends.
 
+#![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 mod support;
 
 use std::io::Write;

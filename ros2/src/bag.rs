@@ -17,13 +17,9 @@ pub const CDR_ENCODING: &str = "cdr";
 
 /// Whether the MCAP in `bytes` holds ROS 2 messages (any `cdr` channel).
 pub fn is_ros2(bytes: &[u8]) -> anyhow::Result<bool> {
-    for message in mcap::MessageStream::new(bytes).context("not an MCAP file")? {
-        match message {
-            Ok(m) => return Ok(m.channel.message_encoding == CDR_ENCODING),
-            Err(_) => break,
-        }
-    }
-    Ok(false)
+    // ROS 2 bags hold nothing else: the first message tells.
+    let first = mcap::MessageStream::new(bytes).context("not an MCAP file")?.next();
+    Ok(matches!(first, Some(Ok(m)) if m.channel.message_encoding == CDR_ENCODING))
 }
 
 struct Stamped<T> {

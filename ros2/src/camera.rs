@@ -197,7 +197,7 @@ impl RosCamera {
         }
     }
 
-    fn fresh<'a>(q: &'a VecDeque<Arrived>, asked_ns: u64, stamp_min: u64) -> impl Iterator<Item = &'a Arrived> {
+    fn fresh(q: &VecDeque<Arrived>, asked_ns: u64, stamp_min: u64) -> impl Iterator<Item = &Arrived> {
         q.iter().rev().filter(move |a| a.received_ns >= asked_ns && a.stamp_ns >= stamp_min)
     }
 

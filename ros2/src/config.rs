@@ -190,7 +190,7 @@ impl Ros2Config {
             sync_tolerance: ms("sync_tolerance_ms", self.sync_tolerance_ms, 10.0)?,
             settle: match self.settle_ms {
                 // Zero is a valid settle time: a camera that never shows motion blur.
-                Some(v) if v == 0.0 => Duration::ZERO,
+                Some(0.0) => Duration::ZERO,
                 v => ms("settle_ms", v, CameraSettings::DEFAULT_SETTLE.as_secs_f64() * 1e3)?,
             },
             stall_timeout: ms("stall_timeout_ms", self.stall_timeout_ms, 2000.0)?,

@@ -37,12 +37,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Simulated rigs (camera + platform with a hidden hand-eye transform), or `sim render`.
-    Sim(sim::SimArgs),
+    Sim(Box<sim::SimArgs>),
     /// The camera agent of one rig, alone: `--driver sim` (with `acr platform --driver sim`) or
     /// `--driver replay` (a recording's frames).
-    Camera(camera::CameraArgs),
+    Camera(Box<camera::CameraArgs>),
     /// The platform agent of one rig, alone, enforcing the limits of `--rig-config`.
-    Platform(platform::PlatformArgs),
+    Platform(Box<platform::PlatformArgs>),
     /// The estimator agent: reference registration and relative-pose estimates for every rig.
     #[cfg(feature = "estimator")]
     Estimator(estimator::EstimatorArgs),
