@@ -333,3 +333,62 @@ impl CameraDriver for RosCamera {
         self.capture_after(after, with_depth).map_err(|e| DriverError(e.to_string()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn arrived(stamp_ms: u64, received_ms: u64) -> Arrived {
+        Arrived { stamp_ns: stamp_ms * 1_000_000, received_ns: received_ms * 1_000_000, payload: Arc::new(Vec::new()) }
+    }
+
+    fn camera() -> RosCamera {
+        let settings = CameraSettings {
+            color_topic: TopicName::from_static(CameraSettings::DEFAULT_COLOR),
+            depth_topic: TopicName::from_static(CameraSettings::DEFAULT_DEPTH),
+            info_topic: TopicName::from_static(CameraSettings::DEFAULT_INFO),
+            sync_tolerance: Duration::from_millis(10),
+            settle: Duration::from_millis(100),
+            stall_timeout: Duration::from_secs(2),
+        };
+        RosCamera { settings, shared: Arc::new(Shared::default()), _subscriptions: Vec::new() }
+    }
+
+    /// A capture asked at 1000 ms after a motion acknowledged at 900 ms with a 100 ms settle
+    /// time: only images stamped from 1000 ms and received from 1000 ms count, colour and depth
+    /// within 10 ms of each other, the newest such pair wins, and without depth colour alone.
+    #[test]
+    fn only_fresh_synchronised_images_are_taken() {
+        let cam = camera();
+        let ms = 1_000_000;
+        let (asked, stamp_min) = (1000 * ms, 1000 * ms);
+        let mut s = Streams { info: Some(arrived(0, 0)), ..Streams::default() };
+        // In flight when the motion settled: stamped before, received after the request.
+        s.color.push_back(arrived(990, 1005));
+        s.depth.push_back(arrived(991, 1006));
+        assert!(cam.pick(&s, asked, stamp_min, true).is_none(), "exposed before the settle time ended");
+        s.color.push_back(arrived(1010, 1020));
+        s.depth.push_back(arrived(1025, 1030));
+        assert!(cam.pick(&s, asked, stamp_min, true).is_none(), "15 ms apart is two frames");
+        let (c, _, _) = cam.pick(&s, asked, stamp_min, false).unwrap();
+        assert_eq!(c.stamp_ns, 1010 * ms, "colour alone when no depth is asked for");
+        s.color.push_back(arrived(1043, 1050));
+        s.depth.push_back(arrived(1044, 1052));
+        let (c, d, _) = cam.pick(&s, asked, stamp_min, true).unwrap();
+        assert_eq!((c.stamp_ns, d.unwrap().stamp_ns), (1043 * ms, 1044 * ms));
+        // The same images for a request made later are old: nothing, and the colour topic stalled.
+        (s.last_color_ns, s.last_depth_ns, s.last_info_ns) = (Some(1050 * ms), Some(1052 * ms), Some(1050 * ms));
+        assert!(cam.pick(&s, 2000 * ms, stamp_min, true).is_none());
+        let err = cam.diagnose(&s, 2000 * ms, stamp_min, true, Duration::from_secs(2));
+        assert!(
+            matches!(err, RosCameraError::Stalled { ref topic, .. } if topic == CameraSettings::DEFAULT_COLOR),
+            "{err}"
+        );
+        s.info = None;
+        s.last_info_ns = None;
+        s.last_color_ns = Some(2100 * ms);
+        s.last_depth_ns = Some(2100 * ms);
+        let err = cam.diagnose(&s, 2000 * ms, stamp_min, true, Duration::from_secs(2));
+        assert!(err.to_string().contains(CameraSettings::DEFAULT_INFO), "{err}");
+    }
+}

@@ -9,7 +9,8 @@
 //! | `estimate` | geometry_msgs/PoseStamped | `ref_from_cur`: the current camera in the reference camera's frame `acr_reference` (OpenCV axes: x right, y down, z forward) |
 //! | `status` | diagnostic_msgs/DiagnosticArray | the controller's state, iteration, AFD, bounds, motion |
 //!
-//! Images are encoded only while somebody subscribes. Best effort: a failed publication is
+//! Images are encoded only while somebody subscribes; the reference goes out again with every
+//! frame, so a viewer that joins mid-job gets it too. Best effort: a failed publication is
 //! logged, never a reason to stop a job.
 
 use acr_protocol::{ControllerStatus, Estimate, Frame, JobState, RgbImage, RigId};
@@ -26,6 +27,7 @@ pub const CAMERA_FRAME: &str = "acr_camera";
 
 pub struct Monitor {
     rig: RigId,
+    reference_image: std::sync::Mutex<Option<RgbImage>>,
     _node: Node,
     reference: Publisher<Image>,
     frame: Publisher<Image>,
@@ -47,7 +49,8 @@ impl Monitor {
         let reliable = Qos::reliable(10);
         Ok(Monitor {
             rig: rig.clone(),
-            reference: node.publisher(&topic("reference")?, Qos { transient_local: false, ..reliable }).await?,
+            reference_image: std::sync::Mutex::new(None),
+            reference: node.publisher(&topic("reference")?, reliable).await?,
             frame: node.publisher(&topic("frame")?, reliable).await?,
             estimate: node.publisher(&topic("estimate")?, reliable).await?,
             status: node.publisher(&topic("status")?, reliable).await?,
@@ -55,9 +58,16 @@ impl Monitor {
         })
     }
 
+    /// The job's reference: published now and with every frame.
     pub async fn reference(&self, image: &RgbImage) {
-        if self.reference.matched().await {
-            let msg = from_rgb(image, Header::new(acr_protocol::now_ns(), REFERENCE_FRAME));
+        *self.reference_image.lock().unwrap_or_else(|p| p.into_inner()) = Some(image.clone());
+        self.publish_reference().await;
+    }
+
+    async fn publish_reference(&self) {
+        let image = self.reference_image.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        if let (Some(image), true) = (image, self.reference.matched().await) {
+            let msg = from_rgb(&image, Header::new(acr_protocol::now_ns(), REFERENCE_FRAME));
             warn_on("reference", self.reference.put(&msg).await);
         }
     }
@@ -67,6 +77,7 @@ impl Monitor {
             let msg = from_rgb(&frame.rgb, Header::new(frame.stamp_ns, CAMERA_FRAME));
             warn_on("frame", self.frame.put(&msg).await);
         }
+        self.publish_reference().await;
     }
 
     pub async fn estimate(&self, estimate: &Estimate, stamp_ns: u64) {
