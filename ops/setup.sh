@@ -20,8 +20,9 @@ for arg in "$@"; do
   esac
 done
 # fonts-dejavu-core: the font of the report plots; openssl: certificates of `acr ops secure`;
-# iproute2: the network namespaces of ops/netns.
+# iproute2: the network namespaces of ops/netns; python3-venv: the ROS 2 tests' venv.
 packages=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core openssl iproute2)
+[ $with_tests -eq 1 ] && packages+=(python3-venv)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
