@@ -22,8 +22,8 @@ pub use messages::estimator::{
     ReferenceRegistered, ReferenceRegistration, StageTimings,
 };
 pub use messages::platform::{
-    JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult, PlatformState,
-    RefusalCode, StateRequest, MAX_ID, MAX_LEASE_MS,
+    ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
+    PlatformState, RefusalCode, StateRequest, MAX_ID, MAX_LEASE_MS,
 };
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};
 pub use messages::{AgentError, AgentErrorCode, Message};

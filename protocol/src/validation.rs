@@ -97,7 +97,7 @@ pub enum ValidationError {
         value: f64,
     },
     /// A refused motion result without a refusal code, or a code on another outcome.
-    #[error("a motion result carries a refusal code if and only if its outcome is refused or unknown")]
+    #[error("a motion result carries a refusal code if and only if its outcome is refused")]
     RefusalMismatch,
     /// A reference whose hash is not that of its content.
     #[error("reference hash {claimed:?} does not match the content ({expected})")]

@@ -73,6 +73,7 @@ fn state() -> impl Strategy<Value = PlatformState> {
             last_motion,
             motions_executed: n,
             hand_pose,
+            acknowledged_ns: Some(stamp_ns / 2),
             lease: lease.map(|(job, holder)| LeaseHolder { job, holder }),
             recent_jobs: jobs
                 .into_iter()
@@ -159,9 +160,10 @@ proptest! {
         reason in ".{0,40}",
         job in id(),
     ) {
-        let refusal = matches!(outcome, MotionOutcome::Refused | MotionOutcome::Unknown).then_some(code);
+        let refusal = (outcome == MotionOutcome::Refused).then_some(code);
+        let execution_error = (outcome == MotionOutcome::Executed).then_some(ExecutionError { translation_m: 1e-4, rotation_rad: 2e-4 });
         let (rig, epoch) = (s.rig.clone(), s.epoch);
-        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig, id, job, epoch, outcome, refusal, reason, state: s });
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig, id, job, epoch, outcome, refusal, reason, state: s, execution_error });
     }
 
     /// A refusal code travels exactly with a refused outcome; either without the other is invalid.
@@ -173,7 +175,7 @@ proptest! {
     ) {
         let refusal = (outcome != MotionOutcome::Refused).then_some(code);
         let (rig, epoch) = (s.rig.clone(), s.epoch);
-        let bad = MotionResult { v: PROTOCOL_VERSION, rig, id: 1, job: 1, epoch, outcome, refusal, reason: String::new(), state: s };
+        let bad = MotionResult { v: PROTOCOL_VERSION, rig, id: 1, job: 1, epoch, outcome, refusal, reason: String::new(), state: s, execution_error: None };
         prop_assert_eq!(
             decode::<MotionResult>(&encode(&bad)),
             Err(DecodeError::Invalid { message: "MotionResult", source: ValidationError::RefusalMismatch })

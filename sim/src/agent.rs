@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
+use acr_camera::{AckError, Acknowledged, Camera, CameraDriver, Capture, MotionAcks};
 use acr_net::{accept, query, reply, reply_err, MAX_SMALL_REQUEST_BYTES};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
 use acr_protocol::keys::AgentRole;
@@ -27,7 +27,7 @@ const REMEMBERED_CAPTURES: usize = 256;
 
 /// One simulated rig shared by its camera, platform and truth services.
 pub struct SimRig {
-    rig: Rig,
+    pub(crate) rig: Rig,
     /// (reference hash of a served frame, world_from_camera when it was taken), newest last.
     captures: VecDeque<(String, Isometry3<f64>)>,
 }
@@ -35,6 +35,14 @@ pub struct SimRig {
 impl SimRig {
     pub fn new(rig: Rig) -> Self {
         SimRig { rig, captures: VecDeque::new() }
+    }
+
+    /// Remember that the frame of `hash` was taken from `world_from_camera` (for `sim/truth`).
+    pub(crate) fn remember(&mut self, hash: String, world_from_camera: Isometry3<f64>) {
+        self.captures.push_back((hash, world_from_camera));
+        while self.captures.len() > REMEMBERED_CAPTURES {
+            self.captures.pop_front();
+        }
     }
 
     /// Ground truth relative to the pose a served frame (named by its hash) was taken from.
@@ -72,23 +80,20 @@ impl SimRig {
 pub struct SimDriver(pub Arc<Mutex<SimRig>>);
 
 impl CameraDriver for SimDriver {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
         let mut sim = lock(&self.0);
         let (rgb, depth) = sim.rig.capture(with_depth);
         let intrinsics = sim.rig.intrinsics().clone();
         let pose = sim.rig.world_from_camera();
-        sim.captures.push_back((reference_hash(&intrinsics, &rgb), pose));
-        while sim.captures.len() > REMEMBERED_CAPTURES {
-            sim.captures.pop_front();
-        }
-        Ok(Capture { intrinsics, rgb, depth })
+        sim.remember(reference_hash(&intrinsics, &rgb), pose);
+        Ok(Capture { intrinsics, rgb, depth, stamp_ns: None })
     }
 }
 
 impl PlatformDriver for SimDriver {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), acr_platform::DriverError> {
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<acr_platform::Executed, acr_platform::DriverError> {
         lock(&self.0).rig.execute(hand_motion);
-        Ok(())
+        Ok(acr_platform::Executed::default())
     }
 }
 
@@ -210,7 +215,7 @@ impl MotionAcks for SimHandAcks {
 
 /// Where `sim/truth` finds the current hand pose.
 #[derive(Clone, Copy)]
-enum Hand {
+pub(crate) enum Hand {
     /// In the served rig itself (the platform runs in this process).
     Here,
     /// On the rig's sim platform, asked on `sim/hand` for each answer (the camera's own copy is
@@ -221,7 +226,7 @@ enum Hand {
 /// How long a truth answer may wait for the sim platform's hand pose.
 const HAND_WAIT: Duration = Duration::from_secs(2);
 
-async fn serve_truth(
+pub(crate) async fn serve_truth(
     session: &zenoh::Session,
     rig_id: &RigId,
     sim: Arc<Mutex<SimRig>>,

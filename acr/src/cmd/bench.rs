@@ -4,7 +4,7 @@
 
 use std::process::ExitCode;
 
-use acr_bench::{overhead, procs, rigs, soak, suite};
+use acr_bench::{overhead, procs, rigs, ros2_latency, soak, suite};
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -24,6 +24,8 @@ pub enum BenchCommand {
     Rigs(rigs::RigsArgs),
     /// Jobs on two rigs while agents, the router and links fail: nothing may move twice.
     Soak(soak::SoakArgs),
+    /// Latency of a 640x480 RGB-D frame from ROS 2 topics to an acr frame, against plain Zenoh.
+    Ros2(ros2_latency::Ros2LatencyArgs),
 }
 
 pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
@@ -32,5 +34,6 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Some(BenchCommand::Overhead(a)) => procs::interruptible(overhead::run(a)).await,
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
         Some(BenchCommand::Soak(a)) => procs::interruptible(soak::run(a)).await,
+        Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
     }
 }

@@ -278,6 +278,7 @@ impl ModelRig {
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.home_from_hand),
+            acknowledged_ns: None,
             lease: self.lease_holder.map(|job| LeaseHolder { job, holder: "model".into() }),
             recent_jobs: Vec::new(),
         }
@@ -367,6 +368,7 @@ impl RigIo for ModelRig {
             refusal: None,
             reason: String::new(),
             state: self.platform_state(),
+            execution_error: None,
         })
     }
 

@@ -122,9 +122,10 @@ impl RigIo for FaultyRig {
                 job: command.job,
                 epoch: state.epoch,
                 outcome,
-                refusal: Some(code),
+                refusal: (outcome == MotionOutcome::Refused).then_some(code),
                 reason: reason.to_string(),
                 state,
+                execution_error: None,
             })
         };
         if let Some(reason) = &self.faults.refuse {

@@ -31,6 +31,8 @@ pub struct DaemonConfig {
     pub estimator_wait: Duration,
     /// The journal of job ids started.
     pub journal: PathBuf,
+    /// Publish each job to ROS 2 tools, in this ROS graph.
+    pub ros2: Option<acr_ros2::Graph>,
 }
 
 /// Serve jobs for every rig in `rigs` until the session closes.
@@ -90,8 +92,8 @@ async fn serve_job(
         Err(e) => return answer(&query, Err(AgentError::new(AgentErrorCode::JobFailed, format!("{e:#}")))).await,
     };
     // Its own task: a panic in the job is answered, not the end of the daemon.
-    let s = session.clone();
-    let run = tokio::spawn(async move { relocalize(&s, spec, &Watch::default()).await });
+    let (s, watch) = (session.clone(), Watch { ros2: config.ros2.clone(), ..Watch::default() });
+    let run = tokio::spawn(async move { relocalize(&s, spec, &watch).await });
     let result = match run.await {
         Ok(Ok(o)) => {
             let r = &o.report;

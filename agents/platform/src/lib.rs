@@ -7,18 +7,19 @@
 //! The hardware (or the simulator) sits behind [`PlatformDriver`]. docs/safety.md.
 
 pub mod agent;
+pub mod exec;
 pub mod lease;
 mod limits;
 pub mod persist;
 mod refusal;
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::PathBuf;
 use std::time::Instant;
 
 use acr_protocol::{
-    AgentError, JobMotions, Lease, LeaseRequest, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose,
-    RigId, PROTOCOL_VERSION,
+    AgentError, ExecutionError, JobMotions, Lease, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
+    PlatformState, Pose, RefusalCode, RigId, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 
@@ -36,8 +37,61 @@ const RECENT_JOBS: usize = 16;
 
 /// A motion platform: moves the hand by `before_from_after` in its own frame and settles.
 pub trait PlatformDriver: Send {
-    /// Execute one motion; `Err` says whether anything may have moved ([`DriverError`]).
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), DriverError>;
+    /// Move the hand by `hand_motion` (`before_from_after` in the hand frame) and return once it
+    /// settled, with what the driver measured of it; `Err` says whether anything may have moved.
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, DriverError>;
+}
+
+/// What a driver measured of a motion it executed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Executed {
+    /// The goal against the pose reached, if the driver can see where the hand is.
+    pub error: Option<ExecutionError>,
+}
+
+/// How a platform agent for hardware is set up: its limits, and where it keeps its state and its
+/// motion log (both optional).
+#[derive(Clone, Debug, Default)]
+pub struct PlatformOptions {
+    pub limits: PlatformLimits,
+    /// See [`Platform::with_state_file`].
+    pub state_file: Option<PathBuf>,
+    /// See [`Platform::with_motion_log`].
+    pub motion_log: Option<PathBuf>,
+}
+
+impl PlatformOptions {
+    /// The platform these options describe, for `rig` behind `driver`.
+    pub fn platform<D: PlatformDriver>(&self, rig: &RigId, driver: D) -> Result<Platform<D>, StartError> {
+        let platform = match &self.state_file {
+            Some(path) => Platform::with_state_file(rig, driver, self.limits.clone(), path.clone())?,
+            None => Platform::new(rig, driver, self.limits.clone())?,
+        };
+        match &self.motion_log {
+            Some(path) => platform
+                .with_motion_log(path)
+                .map_err(|source| StartError::MotionLog { path: path.display().to_string(), source }),
+            None => Ok(platform),
+        }
+    }
+}
+
+/// A command that reached the driver and failed.
+struct Spent {
+    job: u64,
+    hand_motion: Pose,
+    outcome: MotionOutcome,
+    reason: String,
+}
+
+/// What [`Platform::check`] allows.
+enum Verdict {
+    /// Execute this motion.
+    Move(Isometry3<f64>),
+    /// An executed id with the same content: acknowledged, nothing moves.
+    Repeat,
+    /// A spent id with the same content: its answer again.
+    Spent(MotionOutcome, String),
 }
 
 /// A platform that cannot start.
@@ -47,6 +101,8 @@ pub enum StartError {
     Limits(#[from] LimitsError),
     #[error(transparent)]
     StateFile(#[from] StateFileError),
+    #[error("motion log {path}: {source}")]
+    MotionLog { path: String, source: std::io::Error },
 }
 
 /// The platform's state machine, independent of the transport and of the clock (every command is
@@ -64,11 +120,16 @@ pub struct Platform<D> {
     last_executed_at: Option<Instant>,
     /// Recent executed commands by id: their job and motion.
     executed: BTreeMap<u64, (u64, Pose)>,
+    /// Ids that reached the driver and failed, with their job, motion and answer: never sent to
+    /// the driver again.
+    spent: BTreeMap<u64, Spent>,
+    /// Jobs one of whose motions failed or ended unknown: they must end, and move nothing more.
+    stopped_jobs: BTreeSet<u64>,
     motions_executed: u64,
+    /// When `last_motion` was executed or spent, ns since the epoch.
+    acknowledged_ns: Option<u64>,
     leases: LeaseBook,
     recent_jobs: VecDeque<JobMotions>,
-    /// A motion whose outcome the driver could not tell: nothing moves after it.
-    pose_unknown_after: Option<u64>,
     state_file: Option<PathBuf>,
     /// Set when the state file could not be written: nothing moves after it.
     state_file_failed: Option<String>,
@@ -89,10 +150,12 @@ impl<D: PlatformDriver> Platform<D> {
             last_motion: 0,
             last_executed_at: None,
             executed: BTreeMap::new(),
+            spent: BTreeMap::new(),
+            stopped_jobs: BTreeSet::new(),
             motions_executed: 0,
+            acknowledged_ns: None,
             leases: LeaseBook::default(),
             recent_jobs: VecDeque::new(),
-            pose_unknown_after: None,
             state_file: None,
             state_file_failed: None,
             motion_log: None,
@@ -157,6 +220,7 @@ impl<D: PlatformDriver> Platform<D> {
             last_motion: self.last_motion,
             motions_executed: self.motions_executed,
             hand_pose: Pose::from_isometry(&self.odometry),
+            acknowledged_ns: self.acknowledged_ns,
             lease: self.leases.holder(now),
             recent_jobs: self.recent_jobs.iter().cloned().collect(),
         }
@@ -181,25 +245,31 @@ impl<D: PlatformDriver> Platform<D> {
         self.leases.token_gone(job)
     }
 
-    /// The rules, in order: epoch, a repeated id (acknowledged or a conflict), whether any motion
-    /// is safe at all, lease, stale id, step, workspace (radius, angle, box), rate. A command that
-    /// breaks a geometric limit is told so even when it also comes too soon (waiting would not
-    /// help it). `Ok(None)` is a repeat: acknowledged, nothing moves.
-    fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Option<Isometry3<f64>>, Refusal> {
+    /// The rules, in order: epoch, a repeated id (acknowledged, answered again from memory when
+    /// it was spent, or a conflict), whether any motion is safe at all, the job still allowed to
+    /// move, lease, stale id, step, workspace (radius, angle, box), rate. A command that breaks a
+    /// geometric limit is told so even when it also comes too soon (waiting would not help it).
+    fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Verdict, Refusal> {
         if cmd.epoch != self.epoch {
             return Err(Refusal::Restarted { planned: cmd.epoch, now: self.epoch });
         }
         if let Some((job, motion)) = self.executed.get(&cmd.id) {
             if *job == cmd.job && *motion == cmd.hand_motion {
-                return Ok(None);
+                return Ok(Verdict::Repeat);
             }
             return Err(Refusal::Conflict { id: cmd.id, job: *job });
         }
-        if let Some(id) = self.pose_unknown_after {
-            return Err(Refusal::PoseUnknown { id });
+        if let Some(spent) = self.spent.get(&cmd.id) {
+            if spent.job == cmd.job && spent.hand_motion == cmd.hand_motion {
+                return Ok(Verdict::Spent(spent.outcome, spent.reason.clone()));
+            }
+            return Err(Refusal::Conflict { id: cmd.id, job: spent.job });
         }
         if let Some(e) = &self.state_file_failed {
             return Err(Refusal::StateFile(e.clone()));
+        }
+        if self.stopped_jobs.contains(&cmd.job) {
+            return Err(Refusal::JobStopped { job: cmd.job });
         }
         match self.leases.current(now) {
             None => return Err(Refusal::NoLease),
@@ -246,7 +316,7 @@ impl<D: PlatformDriver> Platform<D> {
                 });
             }
         }
-        Ok(Some(m))
+        Ok(Verdict::Move(m))
     }
 
     /// Execute `cmd` now unless a rule says no.
@@ -254,24 +324,36 @@ impl<D: PlatformDriver> Platform<D> {
         self.handle_at(cmd, Instant::now())
     }
 
-    /// Execute `cmd`, received at `now`, unless a rule says no.
+    /// Execute `cmd`, received at `now`, unless a rule says no. An id that reached the driver
+    /// and failed is spent: answered again from memory, never given to the driver twice, and its
+    /// job moves nothing more.
     pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
-        let (outcome, refusal) = match self.check(cmd, now) {
-            Ok(None) => (MotionOutcome::AlreadyExecuted, None),
-            Ok(Some(m)) => match self.driver.execute(&m) {
-                Ok(()) => {
+        let mut execution_error = None;
+        let (outcome, refusal, reason) = match self.check(cmd, now) {
+            Ok(Verdict::Repeat) => (MotionOutcome::AlreadyExecuted, None, String::new()),
+            Ok(Verdict::Spent(outcome, reason)) => {
+                let refusal = (outcome == MotionOutcome::Refused).then_some(RefusalCode::Driver);
+                (outcome, refusal, format!("{reason} (id {} is spent: not sent to the driver again)", cmd.id))
+            }
+            Ok(Verdict::Move(m)) => match self.driver.execute(&m) {
+                Ok(done) => {
+                    execution_error = done.error;
                     self.executed_now(cmd, m, now);
-                    (MotionOutcome::Executed, None)
+                    (MotionOutcome::Executed, None, String::new())
                 }
-                Err(DriverError::Refused(e)) => (MotionOutcome::Refused, Some(Refusal::Driver(e))),
-                Err(DriverError::Unknown(e)) => {
-                    // The id is spent and nothing moves until a person has looked at the arm.
-                    self.pose_unknown_after = Some(cmd.id);
-                    self.last_motion = cmd.id;
-                    (MotionOutcome::Unknown, Some(Refusal::Driver(format!("outcome unknown: {e}"))))
+                Err(DriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why),
+                Err(e) => {
+                    let (outcome, refusal, why) = match e {
+                        DriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
+                        DriverError::Failed(why) | DriverError::NotSent(why) => {
+                            (MotionOutcome::Refused, Some(RefusalCode::Driver), why)
+                        }
+                    };
+                    self.spend(cmd, outcome, &why, now);
+                    (outcome, refusal, why)
                 }
             },
-            Err(refusal) => (MotionOutcome::Refused, Some(refusal)),
+            Err(refusal) => (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string()),
         };
         MotionResult {
             v: PROTOCOL_VERSION,
@@ -280,16 +362,38 @@ impl<D: PlatformDriver> Platform<D> {
             job: cmd.job,
             epoch: self.epoch,
             outcome,
-            refusal: refusal.as_ref().map(Refusal::code),
-            reason: refusal.map(|r| r.to_string()).unwrap_or_default(),
+            refusal,
+            reason,
             state: self.state_at(now),
+            execution_error,
         }
+    }
+
+    /// `cmd` reached the driver and failed: its id is spent and its job stops.
+    fn spend(&mut self, cmd: &MotionCommand, outcome: MotionOutcome, reason: &str, now: Instant) {
+        let spent = Spent { job: cmd.job, hand_motion: cmd.hand_motion, outcome, reason: reason.to_string() };
+        self.spent.insert(cmd.id, spent);
+        while self.spent.len() > REMEMBERED_IDS {
+            self.spent.pop_first();
+        }
+        self.stopped_jobs.insert(cmd.job);
+        while self.stopped_jobs.len() > REMEMBERED_IDS {
+            self.stopped_jobs.pop_first();
+        }
+        self.consume(cmd.id, now);
+    }
+
+    /// `id` reached the driver at `now` (executed or spent): later ids count from it, and the
+    /// rate limit from now.
+    fn consume(&mut self, id: u64, now: Instant) {
+        self.last_motion = self.last_motion.max(id);
+        self.last_executed_at = Some(now);
+        self.acknowledged_ns = Some(acr_protocol::now_ns());
     }
 
     fn executed_now(&mut self, cmd: &MotionCommand, m: Isometry3<f64>, now: Instant) {
         self.odometry *= m;
-        self.last_motion = cmd.id;
-        self.last_executed_at = Some(now);
+        self.consume(cmd.id, now);
         self.motions_executed = self.motions_executed.saturating_add(1);
         self.executed.insert(cmd.id, (cmd.job, cmd.hand_motion));
         while self.executed.len() > REMEMBERED_IDS {

@@ -4,14 +4,18 @@
 use acr_protocol::RefusalCode;
 use thiserror::Error;
 
-/// A driver's failure to execute a motion.
+/// A motion the driver did not execute, by what may have happened to the hand.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum DriverError {
-    /// The driver failed before anything moved (a fault it reports, a goal it would not take).
+    /// Refused before anything reached the hardware: nothing moved, the id may be sent again.
     #[error("platform driver: {0}")]
-    Refused(String),
-    /// The motion may have happened in part or in whole (the driver died, hung or lost the arm
-    /// mid-move): the platform no longer knows where the hand is.
+    NotSent(String),
+    /// Sent, and not completed (a goal not reached in time): the hand may have moved part of the
+    /// way. Refused with the `driver` code; the id is spent and its job stops.
+    #[error("platform driver: {0}")]
+    Failed(String),
+    /// Sent, and the driver cannot tell what happened (it died or hung mid-move): the outcome
+    /// is `unknown`; the id is spent and its job stops.
     #[error("platform driver: outcome unknown: {0}")]
     Unknown(String),
 }
@@ -27,10 +31,8 @@ pub enum Refusal {
     Busy { holder: String, job: u64 },
     #[error("nobody holds the rig's lease: take one (platform/lease) before moving")]
     NoLease,
-    #[error(
-        "the outcome of motion {id} is unknown, so is the hand's pose: restart the platform once the arm is checked"
-    )]
-    PoseUnknown { id: u64 },
+    #[error("a motion of job {job} failed or ended unknown: the job must end, and moves nothing more")]
+    JobStopped { job: u64 },
     #[error("motion id {id} is older than the last executed id {last} and was never executed")]
     StaleId { id: u64, last: u64 },
     #[error("step of {angle_deg:.2} deg / {length_mm:.1} mm exceeds the per-command limit of {max_deg:.2} deg / {max_mm:.1} mm")]
@@ -43,8 +45,6 @@ pub enum Refusal {
         "motion comes {since_ms:.0} ms after the previous one; the rate limit of {max_rate_hz} Hz needs {min_ms:.0} ms"
     )]
     RateExceeded { since_ms: f64, min_ms: f64, max_rate_hz: f64 },
-    #[error("{0}")]
-    Driver(String),
     #[error("the platform's state file could not be written, so no further motion is safe: {0}")]
     StateFile(String),
 }
@@ -61,7 +61,7 @@ impl Refusal {
             Refusal::StepTooLarge { .. } => RefusalCode::StepTooLarge,
             Refusal::OutsideWorkspace { .. } | Refusal::OutsideBox { .. } => RefusalCode::OutsideWorkspace,
             Refusal::RateExceeded { .. } => RefusalCode::RateExceeded,
-            Refusal::PoseUnknown { .. } | Refusal::Driver(_) | Refusal::StateFile(_) => RefusalCode::Driver,
+            Refusal::JobStopped { .. } | Refusal::StateFile(_) => RefusalCode::Driver,
         }
     }
 }

@@ -9,9 +9,9 @@ use std::time::Duration;
 struct Recorder(Vec<Isometry3<f64>>);
 
 impl PlatformDriver for Recorder {
-    fn execute(&mut self, m: &Isometry3<f64>) -> Result<(), DriverError> {
+    fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
         self.0.push(*m);
-        Ok(())
+        Ok(Executed::default())
     }
 }
 
@@ -91,8 +91,8 @@ fn every_refusal_has_its_code_and_nothing_moves() {
 fn a_failing_driver_is_a_driver_refusal() {
     struct Broken;
     impl PlatformDriver for Broken {
-        fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
-            Err(DriverError::Refused("axis 3 fault".into()))
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, DriverError> {
+            Err(DriverError::NotSent("axis 3 fault".into()))
         }
     }
     let mut p = leased(Broken, PlatformLimits::default(), Instant::now());
@@ -278,27 +278,52 @@ fn repeats_conflicts_and_epochs() {
     assert_eq!(p.driver().0.len(), 1);
 }
 
-/// A driver that cannot tell whether it moved spends the id and stops the platform: the result
-/// says `unknown`, and nothing moves again (not even the same id once more) until a restart.
+/// A motion that reached the driver and failed is spent: a repeat is answered from memory
+/// without calling the driver, an unknown outcome stays unknown, and the job that sent it moves
+/// nothing more; the next job (a new lease) moves again.
 #[test]
-fn an_unknown_outcome_stops_the_platform() {
-    struct Lost;
-    impl PlatformDriver for Lost {
-        fn execute(&mut self, _: &Isometry3<f64>) -> Result<(), DriverError> {
-            Err(DriverError::Unknown("the driver process died mid-move".into()))
+fn a_failed_or_unknown_motion_is_never_sent_twice_and_stops_its_job() {
+    #[derive(Default)]
+    struct Flaky(Vec<u64>, Vec<DriverError>);
+    impl PlatformDriver for Flaky {
+        fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
+            self.0.push((m.translation.vector.x * 1e3).round() as u64);
+            match self.1.pop() {
+                Some(e) => Err(e),
+                None => Ok(Executed::default()),
+            }
         }
     }
+    let faults = vec![DriverError::Unknown("child died".into()), DriverError::Failed("goal not reached".into())];
     let t0 = Instant::now();
-    let mut p = leased(Lost, PlatformLimits::default(), t0);
+    let mut p = leased(Flaky(Vec::new(), faults), PlatformLimits::default(), t0);
     let e = p.epoch();
-    let r = p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0);
-    assert_eq!((r.outcome, r.refusal), (MotionOutcome::Unknown, Some(RefusalCode::Driver)));
-    assert!(r.reason.contains("died mid-move"), "{}", r.reason);
-    for (id, at) in [(1, 1), (2, 2)] {
-        let again = p.handle_at(&cmd_of(e, id, 1.0, 1.0), t0 + Duration::from_secs(at));
-        assert_eq!(again.refusal, Some(RefusalCode::Driver), "id {id}: {}", again.reason);
-        assert!(again.reason.contains("unknown"), "{}", again.reason);
-    }
+    let at = |s| t0 + Duration::from_secs(s);
+    let failed = p.handle_at(&cmd_of(e, 1, 0.0, 1.0), at(1));
+    assert_eq!((failed.outcome, failed.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+    let again = p.handle_at(&cmd_of(e, 1, 0.0, 1.0), at(2));
+    assert_eq!((again.outcome, again.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
+    assert!(again.reason.contains("goal not reached") && again.reason.contains("spent"), "{}", again.reason);
+    let stopped = p.handle_at(&cmd_of(e, 2, 0.0, 2.0), at(3));
+    assert_eq!(stopped.refusal, Some(RefusalCode::Driver), "job {JOB} must end: {}", stopped.reason);
+    assert!(stopped.reason.contains("must end"), "{}", stopped.reason);
+
+    // A new job: its unknown outcome is unknown again when repeated, and stops that job too.
+    p.lease_at(&lease_request(LeaseOp::Release, JOB), at(4), true).unwrap();
+    p.lease_at(&lease_request(LeaseOp::Acquire, 8), at(4), true).unwrap();
+    let next = |id, mm| MotionCommand { job: 8, ..cmd_of(e, id, 0.0, mm) };
+    let unknown = p.handle_at(&next(2, 2.0), at(5));
+    assert_eq!((unknown.outcome, unknown.refusal), (MotionOutcome::Unknown, None));
+    assert_eq!(p.handle_at(&next(2, 2.0), at(6)).outcome, MotionOutcome::Unknown);
+    assert_eq!(p.handle_at(&next(3, 3.0), at(7)).refusal, Some(RefusalCode::Driver));
+    p.lease_at(&lease_request(LeaseOp::Release, 8), at(8), true).unwrap();
+    p.lease_at(&lease_request(LeaseOp::Acquire, 9), at(8), true).unwrap();
+    let ok = p.handle_at(&MotionCommand { job: 9, ..cmd_of(e, 3, 0.0, 3.0) }, at(9));
+    assert_eq!(ok.outcome, MotionOutcome::Executed, "{}", ok.reason);
+    assert_eq!(p.driver().0, vec![1, 2, 3], "each id reached the driver once");
+    let state = p.state_at(at(9));
+    assert_eq!((state.last_motion, state.motions_executed), (3, 1), "spent ids count as consumed, not executed");
+    assert!(state.acknowledged_ns.is_some());
 }
 
 /// With a state file the last id, the recent commands and the odometry survive a restart: the

@@ -63,8 +63,9 @@ pub enum MotionOutcome {
     AlreadyExecuted,
     /// Refused (see `refusal` and `reason`); nothing moved.
     Refused,
-    /// The driver could not tell whether the hand moved (it died or hung mid-move): the job must
-    /// end, and the platform moves nothing more until it is restarted.
+    /// The driver cannot say whether the hand moved (a driver process died or hung mid-move;
+    /// see `reason`). The id is spent: the platform never executes it, and the job that sent it
+    /// ends here and moves nothing more.
     Unknown,
 }
 
@@ -125,18 +126,25 @@ pub struct MotionResult {
     pub epoch: u64,
     /// What became of it.
     pub outcome: MotionOutcome,
-    /// Why the motion was refused (or why its outcome is unknown: `driver`): present exactly
-    /// when `outcome` is `Refused` or `Unknown`.
+    /// Why the motion was refused: present exactly when `outcome` is `Refused`.
     pub refusal: Option<RefusalCode>,
     /// Why a motion was refused, for people; empty otherwise.
     pub reason: String,
     /// The platform's state after it.
     pub state: PlatformState,
+    /// How far the hand ended from the goal, when the driver measures it (ROS 2 arms: the goal
+    /// against the hand pose TF reports once the motion settled); absent otherwise.
+    #[serde(default)]
+    pub execution_error: Option<ExecutionError>,
 }
 
 message!(MotionResult, "MotionResult", rig, |self| {
-    if matches!(self.outcome, MotionOutcome::Refused | MotionOutcome::Unknown) != self.refusal.is_some() {
+    if (self.outcome == MotionOutcome::Refused) != self.refusal.is_some() {
         return Err(ValidationError::RefusalMismatch);
+    }
+    if let Some(e) = &self.execution_error {
+        super::check_finite("execution_error.translation_m", e.translation_m)?;
+        super::check_finite("execution_error.rotation_rad", e.rotation_rad)?;
     }
     self.state.validate()
 });
@@ -161,6 +169,16 @@ pub struct LeaseHolder {
     pub holder: String,
 }
 
+/// The hand's pose reached against the goal: `goal_from_reached`'s translation length and
+/// rotation angle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExecutionError {
+    /// Metres.
+    pub translation_m: f64,
+    /// Radians.
+    pub rotation_rad: f64,
+}
+
 /// The platform as it knows itself: its own odometry, never the camera's true pose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlatformState {
@@ -180,6 +198,11 @@ pub struct PlatformState {
     pub motions_executed: u64,
     /// `home_from_hand` as commanded: the composition of every executed hand motion.
     pub hand_pose: Pose,
+    /// When `last_motion` was acknowledged (it settled), nanoseconds since the Unix epoch on the
+    /// platform's clock; absent before the first motion and from platforms that do not say. A
+    /// camera counts its settle time from here.
+    #[serde(default)]
+    pub acknowledged_ns: Option<u64>,
     /// The lease, if someone holds it now.
     pub lease: Option<LeaseHolder>,
     /// The motions of the most recent jobs since this start, newest last.

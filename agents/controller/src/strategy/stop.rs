@@ -30,6 +30,9 @@ pub enum StopReason {
     UnknownReference { message: String },
     /// The platform refused motion `id`.
     MotionRefused { id: u64, reason: String },
+    /// The platform cannot say whether motion `id` moved the hand (its driver died or hung
+    /// mid-move); the job ends rather than send it again.
+    MotionOutcomeUnknown { id: u64, reason: String },
     /// Motion `id` was sent `attempts` times without an acknowledgement: the platform state is unknown.
     MotionUnacknowledged { id: u64, attempts: u32, last_error: String },
     /// The job configuration is inconsistent.
@@ -43,8 +46,6 @@ pub enum StopReason {
     /// The platform restarted during the job: its next motion was planned for a pose the
     /// platform no longer knows, so the job ends.
     PlatformRestarted { reason: String },
-    /// The platform could not tell whether motion `id` happened: the job ends, nothing retried.
-    MotionOutcomeUnknown { id: u64, reason: String },
     /// Motion ids reached 2^53 - 1 on this platform.
     IdsExhausted { last: u64 },
 }
@@ -77,6 +78,9 @@ impl fmt::Display for StopReason {
             }
             Self::UnknownReference { message } => write!(f, "estimator does not know the reference: {message}"),
             Self::MotionRefused { id, reason } => write!(f, "platform refused motion {id}: {reason}"),
+            Self::MotionOutcomeUnknown { id, reason } => {
+                write!(f, "the outcome of motion {id} is unknown (not sent again): {reason}")
+            }
             Self::MotionUnacknowledged { id, attempts, last_error } => {
                 write!(f, "motion {id} unacknowledged after {attempts} attempts; last: {last_error}")
             }
@@ -85,9 +89,6 @@ impl fmt::Display for StopReason {
             Self::LeaseRefused { reason } => write!(f, "the platform's lease was not granted: {reason}"),
             Self::LeaseLost { reason } => write!(f, "the job lost the platform's lease: {reason}"),
             Self::PlatformRestarted { reason } => write!(f, "the platform restarted during the job: {reason}"),
-            Self::MotionOutcomeUnknown { id, reason } => {
-                write!(f, "the outcome of motion {id} is unknown ({reason}); check the rig before the next job")
-            }
             Self::IdsExhausted { last } => write!(f, "motion ids are exhausted after {last}"),
         }
     }
