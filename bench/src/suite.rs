@@ -2,9 +2,10 @@
 //! per strategy (iterations, final AFD, true final error, camera path, compute per iteration) and
 //! `--json`. Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -16,6 +17,7 @@ use acr_jobs::{write_json, HandEyeProfile, JobSettings, Watch};
 use acr_protocol::RigId;
 use acr_record::report::{write_bench_plot, EpisodePoint};
 use acr_sim::args::RigArgs;
+use acr_sim::SceneSpec;
 
 /// How long an episode waits for the lab's estimator to come up.
 const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
@@ -43,7 +45,11 @@ pub struct SuiteArgs {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// A scene name (`desk`, `rgbd:PATH`, `mesh:FILE`); in a file, paths are relative to it.
     pub scene: String,
+    /// The camera's pose at home, world_from_camera `[tx, ty, tz, qx, qy, qz, qw]` (metres).
+    #[serde(default)]
+    pub home_pose: Option<[f64; 7]>,
     pub seed: u64,
     #[serde(default)]
     pub hand_eye_deg: Option<f64>,
@@ -80,6 +86,7 @@ pub fn standard_suite() -> Vec<Scenario> {
         for (j, (deg, axis, mm)) in perturbations.iter().enumerate() {
             out.push(Scenario {
                 scene: scene.to_string(),
+                home_pose: None,
                 seed: 1 + (i * 3 + j) as u64,
                 hand_eye_deg: None,
                 hand_eye_axis: None,
@@ -110,10 +117,23 @@ struct Episode {
     compute_ms_per_iteration: Option<f64>,
 }
 
+/// The scenarios of a suite file, scene paths made relative to the working folder.
+pub fn read_suite(path: &Path) -> anyhow::Result<Vec<Scenario>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("suite {}", path.display()))?;
+    let mut scenarios =
+        toml::from_str::<SuiteFile>(&text).with_context(|| format!("suite {}", path.display()))?.scenario;
+    let dir = path.parent().unwrap_or(Path::new(""));
+    for sc in &mut scenarios {
+        let spec: SceneSpec = sc.scene.parse().with_context(|| format!("suite {}", path.display()))?;
+        sc.scene = spec.relative_to(dir).to_string();
+    }
+    Ok(scenarios)
+}
+
 pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
-        path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
+        path => read_suite(Path::new(path))?,
     };
     let lab = Lab::start().await?;
     let mut episodes = Vec::new();
@@ -124,6 +144,7 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
         for strategy in &args.strategies {
             let rig = RigArgs {
                 scene: sc.scene.clone(),
+                home_pose: sc.home_pose,
                 seed: sc.seed,
                 no_noise: !sc.noise,
                 hand_eye_deg: sc.hand_eye_deg,

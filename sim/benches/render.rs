@@ -1,24 +1,60 @@
-//! One 640x480 frame of the desk scene at the default viewpoint with 2x2 supersampling on one
-//! thread, next to a plain copy of a frame's bytes (RGB8 + u16 depth) for scale.
+//! One 640x480 frame with 2x2 supersampling on one thread, at each scene's home: the desk, a
+//! capture scene from TUM fr1_desk (frame 0 alone, and frames 0-8 fused; skipped with a message
+//! when ../shared/data/tum is missing), and the glTF box room of the mesh tests; next to a plain
+//! copy of a frame's bytes (RGB8 + u16 depth) for scale.
 //!
-//! `RENDER_FRAMES=n` renders n frames and exits without Criterion, for instruction counts:
+//! `RENDER_FRAMES=n` renders n frames of `RENDER_SCENE` (a scene name, default desk) at its home
+//! and exits without Criterion, for instruction counts:
 //! `RENDER_FRAMES=1 valgrind --tool=callgrind --toggle-collect='*Renderer*render*' <bench binary>`.
 
-use acr_sim::{default_intrinsics, Renderer, Scene};
+use std::path::Path;
+
+use acr_sim::{default_intrinsics, scaled_intrinsics, Renderer, Scene, SceneSpec};
 use criterion::{black_box, criterion_group, Criterion};
+
+#[path = "../tests/support/room.rs"]
+mod room;
 
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 480;
 const SUPERSAMPLING: u32 = 2;
+/// The fr1_desk scene files, relative to this crate.
+const CAPTURES: [(&str, &str); 2] =
+    [("render_rgbd_fr1_desk_1_frame", "fr1_desk_0.toml"), ("render_rgbd_fr1_desk_9_frames", "fr1_desk_0-8.toml")];
 
-fn bench_render(c: &mut Criterion) {
-    let scene = Scene::builtin("desk", 1).expect("built-in scene");
-    let k = default_intrinsics(WIDTH, HEIGHT);
+/// The camera a rig renders `scene` through at 640x480.
+fn intrinsics(scene: &Scene) -> acr_protocol::Intrinsics {
+    match scene.camera() {
+        Some(k) => scaled_intrinsics(k, WIDTH, HEIGHT),
+        None => default_intrinsics(WIDTH, HEIGHT),
+    }
+}
+
+fn bench_scene(c: &mut Criterion, name: &str, scene: &Scene) {
+    let k = intrinsics(scene);
     let pose = scene.default_world_from_camera();
     let mut renderer = Renderer::new();
-    c.bench_function("render_desk_640x480_ss2", |b| {
-        b.iter(|| renderer.render(&scene, &k, black_box(&pose), SUPERSAMPLING).expect("render"))
-    });
+    eprintln!("{name}: {} triangles", scene.triangle_count());
+    c.bench_function(name, |b| b.iter(|| renderer.render(scene, &k, black_box(&pose), SUPERSAMPLING).expect("render")));
+}
+
+fn bench_render(c: &mut Criterion) {
+    bench_scene(c, "render_desk_640x480_ss2", &Scene::builtin("desk", 1).expect("built-in scene"));
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/scenes");
+    if Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/tum/fr1_desk").is_dir() {
+        for (name, file) in CAPTURES {
+            let scene = Scene::load(&SceneSpec::Rgbd(scenes.join(file)), 1, None).expect("capture scene");
+            bench_scene(c, name, &scene);
+        }
+    } else {
+        eprintln!("skipping the capture scenes: ../shared/data/tum/fr1_desk is missing");
+    }
+    let dir = std::env::temp_dir().join(format!("acr-render-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let glb = room::write_glb(&dir);
+    let scene = Scene::load(&SceneSpec::Mesh(glb), 1, Some(room::home())).expect("glTF room");
+    bench_scene(c, "render_gltf_room", &scene);
+    std::fs::remove_dir_all(&dir).expect("clean up");
     let frame_bytes = (WIDTH * HEIGHT) as usize * (3 + 2);
     let src = vec![7u8; frame_bytes];
     let mut dst = vec![0u8; frame_bytes];
@@ -34,10 +70,12 @@ criterion_group!(benches, bench_render);
 
 fn main() {
     if let Some(frames) = std::env::var("RENDER_FRAMES").ok().and_then(|n| n.parse::<usize>().ok()) {
-        let scene = Scene::builtin("desk", 1).expect("built-in scene");
-        let k = default_intrinsics(WIDTH, HEIGHT);
+        let name = std::env::var("RENDER_SCENE").unwrap_or_else(|_| "desk".into());
+        let scene = Scene::load(&name.parse().expect("scene name"), 1, None).expect("scene");
+        let k = intrinsics(&scene);
         let pose = scene.default_world_from_camera();
         let mut renderer = Renderer::new();
+        eprintln!("{name}: {} triangles", scene.triangle_count());
         for _ in 0..frames {
             black_box(renderer.render(&scene, &k, black_box(&pose), SUPERSAMPLING).expect("render"));
         }

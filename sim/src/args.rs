@@ -4,15 +4,22 @@
 use clap::Args;
 use nalgebra::{Isometry3, Unit, UnitQuaternion, Vector3};
 
-use crate::{NoiseConfig, RigConfig};
+use acr_protocol::Pose;
+
+use crate::{NoiseConfig, RigConfig, SceneSpec, SimError};
 
 /// How a simulated rig is built (`acr sim`, and `acr camera` / `acr platform --driver sim`, which
 /// must be given the same to play one rig).
 #[derive(Args, Debug, Clone)]
 pub struct RigArgs {
-    /// Built-in scene: desk, shelf or wall.
-    #[arg(long, default_value = "desk")]
+    /// Scene: desk, shelf, wall; rgbd:PATH (RGB-D frames in the TUM layout: their folder with a
+    /// scene.toml, or a scene TOML file); mesh:FILE (.glb, .gltf or .obj, metres).
+    #[arg(long, default_value = "desk", value_parser = parse_scene)]
     pub scene: String,
+    /// The camera's pose at home, world_from_camera "tx,ty,tz,qx,qy,qz,qw" (metres); default: the
+    /// scene's own (a mesh's scene.toml, a capture's first frame).
+    #[arg(long, value_parser = acr_net::parse_list::<7>, allow_hyphen_values = true)]
+    pub home_pose: Option<[f64; 7]>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Turn every noise model off (image, depth, dropout, motion execution).
@@ -35,8 +42,17 @@ pub struct RigArgs {
 
 impl RigArgs {
     pub fn config(&self, seed_offset: u64) -> anyhow::Result<RigConfig> {
+        let home_world_from_camera = self
+            .home_pose
+            .map(|[tx, ty, tz, qx, qy, qz, qw]| {
+                let pose = Pose { translation: [tx, ty, tz], rotation_xyzw: [qx, qy, qz, qw] };
+                pose.validate().map(|()| pose.to_isometry())
+            })
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--home-pose: {e}"))?;
         let mut cfg = RigConfig {
             scene: self.scene.clone(),
+            home_world_from_camera,
             seed: self.seed + seed_offset,
             width: self.width,
             height: self.height,
@@ -81,8 +97,16 @@ impl RigArgs {
         if let Some(mm) = self.hand_eye_mm {
             out.extend(["--hand-eye-mm".into(), list(mm)]);
         }
+        if let Some(p) = self.home_pose {
+            out.extend(["--home-pose".into(), p.map(|v| v.to_string()).join(",")]);
+        }
         out
     }
+}
+
+/// A scene name as [`SceneSpec`] reads it (the files are read when the rig is built).
+fn parse_scene(name: &str) -> Result<String, SimError> {
+    name.parse::<SceneSpec>().map(|_| name.to_owned())
 }
 
 #[cfg(test)]
@@ -111,9 +135,25 @@ mod tests {
             "1,-2,0.5",
             "--hand-eye-mm",
             "-10,0,30",
+            "--home-pose",
+            "0.5,-1,1.5,0,0,0.6,0.8",
         ];
         let rig = Wrapper::parse_from(args).rig;
         let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;
         assert_eq!(rig.config(0).unwrap(), again.config(0).unwrap());
+        assert!(rig.config(0).unwrap().home_world_from_camera.is_some());
+    }
+
+    #[test]
+    fn scene_names_are_checked_when_parsed() {
+        let parse = |scene: &str| Wrapper::try_parse_from(["x", "--scene", scene]).map(|w| w.rig.scene);
+        assert_eq!(parse("rgbd:some/folder").unwrap(), "rgbd:some/folder");
+        assert_eq!(parse("mesh:scan.GLB").unwrap(), "mesh:scan.GLB");
+        for bad in ["kitchen", "rgbd:", "mesh:scan.ply"] {
+            let e = parse(bad).expect_err(bad).to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+        let bad_pose = Wrapper::parse_from(["x", "--home-pose", "0,0,0,0,0,0,2"]).rig;
+        assert!(bad_pose.config(0).is_err());
     }
 }

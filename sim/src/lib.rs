@@ -1,5 +1,6 @@
-//! Simulated eye-in-hand RGB-D rig for acr: procedural scenes, a software renderer (RGB + depth in
-//! the OpenCV pinhole convention), sensor and motion noise, and the hidden hand-eye transform.
+//! Simulated eye-in-hand RGB-D rig for acr: scenes (procedural rooms, RGB-D captures, scanned
+//! meshes), a software renderer (RGB + depth in the OpenCV pinhole convention), sensor and motion
+//! noise, and the hidden hand-eye transform.
 //! No networking here: the sim agent serves this crate's frames and motions over Zenoh.
 
 #[cfg(feature = "agent")]
@@ -14,12 +15,12 @@ pub mod rig;
 pub mod scene;
 mod texture;
 
-pub use camera::{back_project, default_intrinsics, project};
+pub use camera::{back_project, default_intrinsics, distort, project, scaled_intrinsics, undistort};
 pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
 pub use noise::{quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise, NoiseConfig};
 pub use render::{RenderedFrame, Renderer};
 pub use rig::{Rig, RigConfig};
-pub use scene::Scene;
+pub use scene::{Scene, SceneSpec};
 
 use std::path::PathBuf;
 use thiserror::Error;
@@ -27,8 +28,26 @@ use thiserror::Error;
 /// Errors of scene construction, rendering, rig configuration and image IO.
 #[derive(Debug, Error)]
 pub enum SimError {
-    #[error("unknown scene {name:?}; built-in scenes are {known:?}")]
+    #[error("unknown scene {name:?}; scenes are {known:?}, rgbd:PATH (RGB-D frames) or mesh:FILE (.glb, .gltf, .obj)")]
     UnknownScene { name: String, known: &'static [&'static str] },
+    #[error("scene {name:?} names no path")]
+    EmptyScenePath { name: String },
+    #[error("mesh {path}: unsupported file type; mesh scenes are {known:?} files")]
+    UnsupportedMesh { path: PathBuf, known: &'static [&'static str] },
+    #[error("{path}: {source}")]
+    SceneFile { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    SceneToml { path: PathBuf, message: String },
+    #[error("{path}: field `{field}`: {reason}")]
+    SceneField { path: PathBuf, field: &'static str, reason: String },
+    #[error("{path} line {line}: {what}")]
+    SceneData { path: PathBuf, line: usize, what: String },
+    #[error("mesh {path}: {what}")]
+    Mesh { path: PathBuf, what: String },
+    #[error("mesh {path} has no home pose: pass --home-pose tx,ty,tz,qx,qy,qz,qw or write home = [tx, ty, tz, qx, qy, qz, qw] (world_from_camera) in {toml}")]
+    NoHomePose { path: PathBuf, toml: PathBuf },
+    #[error("scene {name} has no triangle to draw")]
+    EmptyScene { name: String },
     #[error("invalid intrinsics: {0}")]
     BadIntrinsics(#[from] acr_protocol::ValidationError),
     #[error("the renderer models an ideal pinhole; intrinsics carry distortion {coefficients:?}")]

@@ -27,10 +27,14 @@ const EXTRAPOLATION: f64 = 0.05;
 /// Sub-samples per band of the image rasterised and resolved at a time (the buffers of a band
 /// take 8 bytes a sub-sample).
 const BAND_SAMPLES: usize = 1 << 15;
+/// Triangles whose bounding box holds at most this many sub-samples are rasterised by testing
+/// every sample of the box, cheaper than settling the exact span of each row for small ones.
+const SMALL_BOX: usize = 96;
 /// Marks a sub-sample that no triangle covers.
 const NO_HIT: u32 = u32::MAX;
 
-/// One rendered view: colour and depth in metres along the optical axis (0 = no surface).
+/// One rendered view: colour and depth in metres along the optical axis (0 = no surface, where
+/// the colour is the scene's background).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedFrame {
     pub rgb: RgbImage,
@@ -61,6 +65,8 @@ pub struct Renderer {
     triangles: Vec<ScreenTriangle>,
     row_sums: Vec<u64>,
     footprints: Vec<[u32; 4]>,
+    /// Per band of image rows, the triangles that reach it.
+    bins: Vec<Vec<u32>>,
 }
 
 /// A screen-space triangle of a face, with the range of sub-sample rows it may cover.
@@ -141,21 +147,31 @@ impl Renderer {
         self.row_sums.clear();
         self.row_sums.resize(sw, 0);
         self.footprints.resize(sw, [0; 4]);
+        // Each band's triangles, in scene order.
+        let bands = h.div_ceil(band);
+        self.bins.resize_with(bands.max(self.bins.len()), Vec::new);
+        self.bins.iter_mut().for_each(Vec::clear);
+        for (i, tri) in self.triangles.iter().enumerate() {
+            for bin in &mut self.bins[tri.rows.0 / (band * s)..=(tri.rows.1 / (band * s)).min(bands - 1)] {
+                bin.push(i as u32);
+            }
+        }
+        let [red, green, blue] = scene.background();
+        let background = texture::widen(u32::from_le_bytes([red, green, blue, 0]));
         for (b, (rgb, depth)) in rgb.chunks_mut(band * w * 3).zip(depth.chunks_mut(band * w)).enumerate() {
             let first_row = b * band * s;
             let n = depth.len() / w.max(1) * s * sw;
             let (inv_z, ids) = (&mut self.inv_z[..n], &mut self.ids[..n]);
             inv_z.fill(0.0);
             ids.fill(NO_HIT);
-            let last_row = first_row + n / sw.max(1) - 1;
-            for tri in &self.triangles {
-                if tri.rows.0 <= last_row && tri.rows.1 >= first_row {
-                    let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
-                    raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
-                }
+            for &i in &self.bins[b] {
+                let tri = &self.triangles[i as usize];
+                let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
+                raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
             }
             let buffers = Band { ids, inv_z, first_row: b * band, rgb, depth };
-            resolve(&self.faces, scene.textures(), buffers, w, s, &mut self.row_sums, &mut self.footprints);
+            let sums = (&mut self.row_sums[..], &mut self.footprints[..]);
+            resolve(&self.faces, scene.textures(), background, buffers, w, s, sums);
         }
         RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth }
     }
@@ -231,13 +247,13 @@ impl Renderer {
                 shade: (tri.shade * ONE as f32).round().min(ONE as f32) as u32,
             });
             screen.clear();
-            screen.extend(poly.iter().map(|p| (pin.fx * p.x / p.z + pin.cx, pin.fy * p.y / p.z + pin.cy)));
+            screen.extend(poly.iter().map(|p| (snap(pin.fx * p.x / p.z + pin.cx), snap(pin.fy * p.y / p.z + pin.cy))));
             for i in 1..screen.len() - 1 {
                 let corners = [screen[0], screen[i], screen[i + 1]];
                 // The rows raster_triangle may cover (it settles the exact ones).
                 let ys = corners.map(|c| c.1);
-                let min_y = ys[0].min(ys[1]).min(ys[2]).ceil().max(0.0);
-                let max_y = ys[0].max(ys[1]).max(ys[2]).floor().min(sh as f64 - 1.0);
+                let min_y = ceil(ys[0].min(ys[1]).min(ys[2])).max(0.0);
+                let max_y = floor(ys[0].max(ys[1]).max(ys[2])).min(sh as f64 - 1.0);
                 if min_y <= max_y {
                     self.triangles.push(ScreenTriangle { corners, id, rows: (min_y as usize, max_y as usize) });
                 }
@@ -256,18 +272,19 @@ struct Band<'a> {
     depth: &'a mut [f32],
 }
 
-/// Pass 2 over a band: shade each sub-sample once, box-filter to pixels, and take each pixel's
-/// depth on the plane of the nearest face among its central sub-samples, evaluated at the pixel
-/// centre. `sums` (one per sub-sample column) must be zero, and are left so.
+/// Pass 2 over a band: shade each sub-sample once (`background`, a widened colour, where no face
+/// is), box-filter to pixels, and take each pixel's depth on the plane of the nearest face among
+/// its central sub-samples, evaluated at the pixel centre. The sums (one per sub-sample column)
+/// must be zero, and are left so; the footprints are scratch space of the same length.
 #[inline(never)]
 fn resolve(
     faces: &[ScreenFace],
     textures: &[Texture],
+    background: u64,
     band: Band<'_>,
     w: usize,
     s: usize,
-    sums: &mut [u64],
-    footprints: &mut [[u32; 4]],
+    (sums, footprints): (&mut [u64], &mut [[u32; 4]]),
 ) {
     let sw = w * s;
     let samples = (s * s) as u32;
@@ -288,6 +305,8 @@ fn resolve(
                 if id != NO_HIT {
                     let face = &faces[id as usize];
                     shade_run(face, &textures[face.texture as usize], x, yf, footprints, &mut sums[x..end]);
+                } else if background != 0 {
+                    sums[x..end].iter_mut().for_each(|sum| *sum += background);
                 }
                 x = end;
             }
@@ -404,6 +423,63 @@ struct Target<'a> {
     ids: &'a mut [u32],
 }
 
+/// Screen corners are snapped to this fraction of a sub-sample. Then every edge function is
+/// exact in f64 (coordinates under 2^17 with 8 fractional bits: products and sums stay under
+/// 2^53), so the tie rule holds exactly where edges and corners are shared and no sample falls
+/// between neighbours, even one exactly on a shared corner (capture meshes put corners on pixel
+/// centres). Depth and texture come from the face planes, not from the corners.
+const SNAP: f64 = 256.0;
+
+#[inline(always)]
+fn snap(x: f64) -> f64 {
+    floor(x * SNAP + 0.5) / SNAP
+}
+
+/// `x.floor()` for `|x| < 2^52` by truncating conversion, which x86-64 has as one instruction
+/// (`f64::floor` is a library call without SSE4.1). NaN gives 0 and larger values saturate:
+/// callers clamp the result and settle exact bounds with membership tests.
+#[inline(always)]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    t - f64::from(u8::from(t > x))
+}
+
+#[inline(always)]
+fn ceil(x: f64) -> f64 {
+    -floor(-x)
+}
+
+/// An edge `a x + b y + c` (non-negative inside) and whether a sample exactly on it is inside.
+type Edge = (f64, f64, f64, bool);
+
+/// [`raster_triangle`] for a triangle whose bounding box holds few samples (the cells of a
+/// capture's mesh): every sample of the box is tested, with the same arithmetic as the spans of
+/// larger triangles, so the two agree sample for sample.
+fn raster_box(edges: &[Edge; 3], inv_z: &[f32; 3], id: u32, xs: (usize, usize), ys: (usize, usize), t: Target<'_>) {
+    let [(a0, b0, c0, o0), (a1, b1, c1, o1), (a2, b2, c2, o2)] = *edges;
+    for y in ys.0..=ys.1 {
+        let yf = y as f64;
+        let (r0, r1, r2) = (b0 * yf + c0, b1 * yf + c1, b2 * yf + c2);
+        let z_row = inv_z[1] * y as f32 + inv_z[2];
+        let row = (y - t.first_row) * t.width;
+        let depths = &mut t.inv_z[row + xs.0..=row + xs.1];
+        let ids = &mut t.ids[row + xs.0..=row + xs.1];
+        // Branch-free, as the spans' loop: the three tests and the depth test become one mask.
+        for (x, (depth, face)) in (xs.0..).zip(depths.iter_mut().zip(ids.iter_mut())) {
+            let xf = x as f64;
+            let (e0, e1, e2) = (a0 * xf + r0, a1 * xf + r1, a2 * xf + r2);
+            let inside = ((e0 > 0.0) | ((e0 == 0.0) & o0))
+                & ((e1 > 0.0) | ((e1 == 0.0) & o1))
+                & ((e2 > 0.0) | ((e2 == 0.0) & o2));
+            let iz = inv_z[0] * x as f32 + z_row;
+            let old = *depth;
+            let nearer = 0u32.wrapping_sub(u32::from(inside & (iz > old)));
+            *depth = f32::from_bits((iz.to_bits() & nearer) | (old.to_bits() & !nearer));
+            *face = (id & nearer) | (*face & !nearer);
+        }
+    }
+}
+
 /// Edge-function rasterisation with a tie rule: a sample exactly on an edge shared by two faces
 /// belongs to exactly one of them (the edge's two orientations give opposite answers).
 #[inline(never)]
@@ -422,17 +498,20 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
         (a, b, xi * yj - xj * yi, a > 0.0 || (a == 0.0 && b > 0.0))
     };
     let edges = [edge(p1, p2), edge(p2, p0), edge(p0, p1)];
-    let min_x = p0.0.min(p1.0).min(p2.0).ceil().max(0.0);
-    let max_x = p0.0.max(p1.0).max(p2.0).floor().min(t.width as f64 - 1.0);
-    let min_y = p0.1.min(p1.1).min(p2.1).ceil().max(0.0);
+    let min_x = ceil(p0.0.min(p1.0).min(p2.0)).max(0.0);
+    let max_x = floor(p0.0.max(p1.0).max(p2.0)).min(t.width as f64 - 1.0);
+    let min_y = ceil(p0.1.min(p1.1).min(p2.1)).max(0.0);
     // Rows of this band only (bands cover whole image rows, so nothing is lost at the bottom).
     let rows = t.ids.len() / t.width;
-    let max_y = p0.1.max(p1.1).max(p2.1).floor().min((t.first_row + rows) as f64 - 1.0);
+    let max_y = floor(p0.1.max(p1.1).max(p2.1)).min((t.first_row + rows) as f64 - 1.0);
     let min_y = min_y.max(t.first_row as f64);
     if min_x > max_x || min_y > max_y {
         return;
     }
     let (y0, y1) = (min_y as usize, max_y as usize);
+    if (max_x - min_x + 1.0) * (max_y - min_y + 1.0) <= SMALL_BOX as f64 {
+        return raster_box(&edges, inv_z, id, (min_x as usize, max_x as usize), (y0, y1), t);
+    }
     for y in y0..=y1 {
         let yf = y as f64;
         let rows = edges.map(|(_, b, c, _)| b * yf + c);
@@ -446,7 +525,7 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
                 e > 0.0 || (e == 0.0 && owns)
             };
             if a > 0.0 {
-                let mut x = (-r / a).ceil().clamp(min_x - 1.0, max_x + 1.0);
+                let mut x = ceil(-r / a).clamp(min_x - 1.0, max_x + 1.0);
                 while x > min_x && passes(x - 1.0) {
                     x -= 1.0;
                 }
@@ -455,7 +534,7 @@ fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>)
                 }
                 lo = lo.max(x);
             } else if a < 0.0 {
-                let mut x = (-r / a).floor().clamp(min_x - 1.0, max_x + 1.0);
+                let mut x = floor(-r / a).clamp(min_x - 1.0, max_x + 1.0);
                 while x < max_x && passes(x + 1.0) {
                     x += 1.0;
                 }

@@ -10,10 +10,10 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::camera::default_intrinsics;
+use crate::camera::{default_intrinsics, scaled_intrinsics};
 use crate::noise::{self, NoiseConfig};
 use crate::render::{Renderer, MAX_SUPERSAMPLING};
-use crate::scene::Scene;
+use crate::scene::{Scene, SceneSpec};
 use crate::SimError;
 
 /// Default hand-eye rotation: this angle about the unit axis along [`DEFAULT_HAND_EYE_AXIS`]
@@ -45,8 +45,10 @@ pub fn default_hand_from_camera() -> Isometry3<f64> {
 /// Everything that defines a simulated rig.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigConfig {
-    /// One of [`Scene::NAMES`].
+    /// The scene, as a [`SceneSpec`] names it: `desk`, `rgbd:PATH`, `mesh:FILE`, ...
     pub scene: String,
+    /// The camera's pose at home, world_from_camera; `None`: the scene's own default viewpoint.
+    pub home_world_from_camera: Option<Isometry3<f64>>,
     /// Seeds the textures and every noise draw.
     pub seed: u64,
     pub width: u32,
@@ -64,6 +66,7 @@ impl Default for RigConfig {
     fn default() -> Self {
         RigConfig {
             scene: "desk".to_owned(),
+            home_world_from_camera: None,
             seed: 1,
             width: 640,
             height: 480,
@@ -90,16 +93,23 @@ pub struct Rig {
 }
 
 impl Rig {
+    /// A rig at home in the scene `config` names. The camera is the scene's own where it has one
+    /// (a capture's, scaled to the configured size), else [`default_intrinsics`].
     pub fn new(config: RigConfig) -> Result<Rig, SimError> {
-        let intrinsics = default_intrinsics(config.width, config.height);
-        intrinsics.validate()?;
+        default_intrinsics(config.width, config.height).validate()?;
         if !(1..=MAX_SUPERSAMPLING).contains(&config.supersampling) {
             return Err(SimError::BadSupersampling { factor: config.supersampling, max: MAX_SUPERSAMPLING });
         }
         if !config.depth_scale.is_finite() || config.depth_scale <= 0.0 {
             return Err(SimError::BadDepthScale { scale: config.depth_scale });
         }
-        let scene = Scene::builtin(&config.scene, config.seed)?;
+        let spec: SceneSpec = config.scene.parse()?;
+        let scene = Scene::load(&spec, config.seed, config.home_world_from_camera)?;
+        let intrinsics = match scene.camera() {
+            Some(k) => scaled_intrinsics(k, config.width, config.height),
+            None => default_intrinsics(config.width, config.height),
+        };
+        intrinsics.validate()?;
         let world_from_home = scene.default_world_from_camera() * config.hand_from_camera.inverse();
         Ok(Rig {
             config,

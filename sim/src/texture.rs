@@ -130,6 +130,22 @@ impl Texture {
         (sum >> 8) & LANES
     }
 
+    /// A texture of an RGB8 image (row-major, `width * height * 3` bytes), used as it is; a side
+    /// under [`MIN_SIDE`] is repeated up to it. `None` when the buffer does not match the size or
+    /// a side is zero or over [`MAX_SIDE`].
+    pub fn from_rgb(width: usize, height: usize, rgb: &[u8]) -> Option<Texture> {
+        if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE || rgb.len() != width * height * 3 {
+            return None;
+        }
+        let (w, h) = (width.max(MIN_SIDE), height.max(MIN_SIDE));
+        let texel = |x: usize, y: usize| {
+            let i = (y.min(height - 1) * width + x.min(width - 1)) * 3;
+            widen(u32::from_le_bytes([rgb[i], rgb[i + 1], rgb[i + 2], 0]))
+        };
+        let texels = (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| texel(x, y)).collect();
+        Some(Texture { width: w, height: h, texels })
+    }
+
     /// A `width` x `height` texture in `style`, fully determined by `seed`.
     pub fn generate(width: usize, height: usize, seed: u64, style: &Style) -> Texture {
         let (width, height) = (width.clamp(MIN_SIDE, MAX_SIDE), height.clamp(MIN_SIDE, MAX_SIDE));

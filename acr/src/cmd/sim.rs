@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use acr_net::ZenohArgs;
 use acr_protocol::{Pose, RigId};
 use acr_sim::args::RigArgs;
-use acr_sim::{Rig, Scene};
+use acr_sim::Rig;
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -47,9 +47,6 @@ pub struct RenderArgs {
 pub async fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     if let Some(SimCommand::Render(r)) = &args.render {
         return render(r);
-    }
-    if !Scene::NAMES.contains(&args.rig.scene.as_str()) {
-        anyhow::bail!("unknown scene {:?}; built-in scenes are {:?}", args.rig.scene, Scene::NAMES);
     }
     let limits = acr_ops::rig_config::limits(args.rig_config.as_deref())?;
     let session = args.zenoh.open().await?;

@@ -6,8 +6,8 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::Triangle;
 use crate::texture::{Style, Texture};
-use crate::SimError;
 
 /// Largest side of a triangle-pair cell when a big face is subdivided, metres. Keeps clipped
 /// triangles small so that texture lookups stay well conditioned.
@@ -26,99 +26,21 @@ const AMBIENT: f32 = 0.6;
 const DIFFUSE: f32 = 0.4;
 const LIGHT_DIRECTION: [f64; 3] = [0.3, -0.5, 0.8];
 
-/// A world-space triangle with its texture mapping, precomputed for the renderer.
-pub(crate) struct Triangle {
-    pub vertices: [Point3<f64>; 3],
-    /// Unit normal `n`, towards the side the face is seen from, and offset `d` of its plane: `n . p = d`.
-    pub normal: Vector3<f64>,
-    pub offset: f64,
-    /// Texel coordinates are affine on the plane: `tx = grad_x . p + base_x` (texel units, texel
-    /// centres at integers once 0.5 is subtracted), likewise `ty`.
-    pub grad_x: Vector3<f64>,
-    pub base_x: f64,
-    pub grad_y: Vector3<f64>,
-    pub base_y: f64,
-    pub texture: u32,
-    /// Lighting factor applied to the texture colour.
-    pub shade: f32,
+/// The triangles, textures and default viewpoint (world_from_camera) of built-in scene `name`,
+/// `None` for a name that is not one of [`NAMES`]; textures are determined by `seed`.
+pub(super) fn build(name: &str, seed: u64) -> Option<(Vec<Triangle>, Vec<Texture>, Isometry3<f64>)> {
+    let mut b = Builder::new(seed);
+    let (eye, target) = match name {
+        "desk" => build_desk(&mut b),
+        "shelf" => build_shelf(&mut b),
+        "wall" => build_wall(&mut b),
+        _ => return None,
+    };
+    Some((b.triangles, b.textures, look_at(eye, target)))
 }
 
-/// A renderable scene: triangles, their textures and a default viewpoint.
-pub struct Scene {
-    name: String,
-    triangles: Vec<Triangle>,
-    textures: Vec<Texture>,
-    default_world_from_camera: Isometry3<f64>,
-}
-
-impl Scene {
-    /// Names accepted by [`Scene::builtin`].
-    pub const NAMES: &'static [&'static str] = &["desk", "shelf", "wall"];
-
-    /// Builds a built-in scene; textures are determined by `seed`.
-    pub fn builtin(name: &str, seed: u64) -> Result<Scene, SimError> {
-        let mut b = Builder::new(seed);
-        let eye_target = match name {
-            "desk" => build_desk(&mut b),
-            "shelf" => build_shelf(&mut b),
-            "wall" => build_wall(&mut b),
-            _ => return Err(SimError::UnknownScene { name: name.to_owned(), known: Self::NAMES }),
-        };
-        Ok(Scene {
-            name: name.to_owned(),
-            triangles: b.triangles,
-            textures: b.textures,
-            default_world_from_camera: look_at(eye_target.0, eye_target.1),
-        })
-    }
-
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
-    /// The camera pose (OpenCV camera frame in the world) looking at the scene's interesting part.
-    pub fn default_world_from_camera(&self) -> Isometry3<f64> {
-        self.default_world_from_camera
-    }
-
-    pub fn triangle_count(&self) -> usize {
-        self.triangles.len()
-    }
-
-    /// Distance along `direction` (world frame, need not be unit: the result is in its units) to
-    /// the nearest surface hit from `origin`. A brute-force reference for tests, not for rendering.
-    pub fn ray_cast(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<f64> {
-        self.triangles.iter().filter_map(|t| ray_triangle(origin, direction, &t.vertices)).min_by(f64::total_cmp)
-    }
-
-    pub(crate) fn triangles(&self) -> &[Triangle] {
-        &self.triangles
-    }
-
-    pub(crate) fn textures(&self) -> &[Texture] {
-        &self.textures
-    }
-}
-
-/// Möller–Trumbore; hits at parameter t > 0 only.
-fn ray_triangle(o: &Point3<f64>, d: &Vector3<f64>, v: &[Point3<f64>; 3]) -> Option<f64> {
-    let e1 = v[1] - v[0];
-    let e2 = v[2] - v[0];
-    let p = d.cross(&e2);
-    let det = e1.dot(&p);
-    if det.abs() < 1e-15 {
-        return None;
-    }
-    let s = o - v[0];
-    let a = s.dot(&p) / det;
-    let q = s.cross(&e1);
-    let b = d.dot(&q) / det;
-    if a < 0.0 || b < 0.0 || a + b > 1.0 {
-        return None;
-    }
-    let t = e2.dot(&q) / det;
-    (t > 0.0).then_some(t)
-}
+/// Names accepted by [`build`].
+pub(super) const NAMES: &[&str] = &["desk", "shelf", "wall"];
 
 /// World-from-camera for a camera at `eye` looking at `target`, image rows parallel to the floor.
 fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Isometry3<f64> {
