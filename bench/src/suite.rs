@@ -17,7 +17,7 @@ use acr_jobs::{write_json, HandEyeProfile, JobSettings, Watch};
 use acr_protocol::RigId;
 use acr_record::report::{write_bench_plot, EpisodePoint};
 use acr_sim::args::RigArgs;
-use acr_sim::SceneSpec;
+use acr_sim::{RigConfig, SceneSpec};
 
 /// How long an episode waits for the lab's estimator to come up.
 const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
@@ -66,6 +66,29 @@ pub struct Scenario {
 
 fn yes() -> bool {
     true
+}
+
+impl Scenario {
+    /// The sim rig of the scenario, at 640x480.
+    pub fn rig_config(&self) -> anyhow::Result<RigConfig> {
+        let rig = RigArgs {
+            scene: self.scene.clone(),
+            home_pose: self.home_pose,
+            seed: self.seed,
+            no_noise: !self.noise,
+            hand_eye_deg: self.hand_eye_deg,
+            hand_eye_axis: self.hand_eye_axis,
+            hand_eye_mm: self.hand_eye_mm,
+            width: 640,
+            height: 480,
+        };
+        rig.config(0)
+    }
+
+    /// The start: the hand motion away from the reference pose.
+    pub fn perturbation(&self) -> Perturbation {
+        Perturbation { rotate_deg: self.rotate_deg, axis: self.axis, translate_mm: self.translate_mm }
+    }
 }
 
 #[derive(Deserialize)]
@@ -142,28 +165,17 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
     for sc in &suite {
         for strategy in &args.strategies {
-            let rig = RigArgs {
-                scene: sc.scene.clone(),
-                home_pose: sc.home_pose,
-                seed: sc.seed,
-                no_noise: !sc.noise,
-                hand_eye_deg: sc.hand_eye_deg,
-                hand_eye_axis: sc.hand_eye_axis,
-                hand_eye_mm: sc.hand_eye_mm,
-                width: 640,
-                height: 480,
-            };
             let job = JobSettings {
                 strategy: strategy.clone(),
                 config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
                 estimator_wait: ESTIMATOR_WAIT,
                 profile: HandEyeProfile::Ignore,
             };
-            let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
+            let p = sc.perturbation();
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
             let watch = Watch::default();
             let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
-            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, rig.config(0)?, &plan).await?;
+            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, sc.rig_config()?, &plan).await?;
             bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
