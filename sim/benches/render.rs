@@ -3,8 +3,8 @@
 //! when ../shared/data/tum is missing), and the glTF box room of the mesh tests; next to a plain
 //! copy of a frame's bytes (RGB8 + u16 depth) for scale.
 //!
-//! `RENDER_FRAMES=n` renders n frames of `RENDER_SCENE` (a scene name, default desk) at its home
-//! and exits without Criterion, for instruction counts:
+//! `RENDER_FRAMES=n` renders n frames of `RENDER_SCENE` (a scene name, or `gltf-room`; default
+//! desk) at its home and exits without Criterion, for CPU time and instruction counts:
 //! `RENDER_FRAMES=1 valgrind --tool=callgrind --toggle-collect='*Renderer*render*' <bench binary>`.
 
 use std::path::Path;
@@ -38,6 +38,19 @@ fn bench_scene(c: &mut Criterion, name: &str, scene: &Scene) {
     c.bench_function(name, |b| b.iter(|| renderer.render(scene, &k, black_box(&pose), SUPERSAMPLING).expect("render")));
 }
 
+/// `RENDER_SCENE` value for the glTF room.
+const GLTF_ROOM: &str = "gltf-room";
+
+/// The mesh tests' glTF box room, written to a temporary folder and loaded, at its home.
+fn gltf_room() -> Scene {
+    let dir = std::env::temp_dir().join(format!("acr-render-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let glb = room::write_glb(&dir);
+    let scene = Scene::load(&SceneSpec::Mesh(glb), 1, Some(room::home())).expect("glTF room");
+    std::fs::remove_dir_all(&dir).expect("clean up");
+    scene
+}
+
 fn bench_render(c: &mut Criterion) {
     bench_scene(c, "render_desk_640x480_ss2", &Scene::builtin("desk", 1).expect("built-in scene"));
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/scenes");
@@ -49,12 +62,7 @@ fn bench_render(c: &mut Criterion) {
     } else {
         eprintln!("skipping the capture scenes: ../shared/data/tum/fr1_desk is missing");
     }
-    let dir = std::env::temp_dir().join(format!("acr-render-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let glb = room::write_glb(&dir);
-    let scene = Scene::load(&SceneSpec::Mesh(glb), 1, Some(room::home())).expect("glTF room");
-    bench_scene(c, "render_gltf_room", &scene);
-    std::fs::remove_dir_all(&dir).expect("clean up");
+    bench_scene(c, "render_gltf_room", &gltf_room());
     let frame_bytes = (WIDTH * HEIGHT) as usize * (3 + 2);
     let src = vec![7u8; frame_bytes];
     let mut dst = vec![0u8; frame_bytes];
@@ -71,7 +79,11 @@ criterion_group!(benches, bench_render);
 fn main() {
     if let Some(frames) = std::env::var("RENDER_FRAMES").ok().and_then(|n| n.parse::<usize>().ok()) {
         let name = std::env::var("RENDER_SCENE").unwrap_or_else(|_| "desk".into());
-        let scene = Scene::load(&name.parse().expect("scene name"), 1, None).expect("scene");
+        let scene = if name == GLTF_ROOM {
+            gltf_room()
+        } else {
+            Scene::load(&name.parse().expect("scene name"), 1, None).expect("scene")
+        };
         let k = intrinsics(&scene);
         let pose = scene.default_world_from_camera();
         let mut renderer = Renderer::new();

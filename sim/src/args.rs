@@ -4,8 +4,7 @@
 use clap::Args;
 use nalgebra::{Isometry3, Unit, UnitQuaternion, Vector3};
 
-use acr_protocol::Pose;
-
+use crate::scene::pose_from_written;
 use crate::{NoiseConfig, RigConfig, SceneSpec, SimError};
 
 /// How a simulated rig is built (`acr sim`, and `acr camera` / `acr platform --driver sim`, which
@@ -44,12 +43,12 @@ impl RigArgs {
     pub fn config(&self, seed_offset: u64) -> anyhow::Result<RigConfig> {
         let home_world_from_camera = self
             .home_pose
-            .map(|[tx, ty, tz, qx, qy, qz, qw]| {
-                let pose = Pose { translation: [tx, ty, tz], rotation_xyzw: [qx, qy, qz, qw] };
-                pose.validate().map(|()| pose.to_isometry())
+            .map(|p| {
+                pose_from_written(p).ok_or_else(|| {
+                    anyhow::anyhow!("--home-pose {p:?}: not finite, or the quaternion is not of unit length")
+                })
             })
-            .transpose()
-            .map_err(|e| anyhow::anyhow!("--home-pose: {e}"))?;
+            .transpose()?;
         let mut cfg = RigConfig {
             scene: self.scene.clone(),
             home_world_from_camera,

@@ -13,10 +13,10 @@ use std::path::{Path, PathBuf};
 
 use acr_protocol::Intrinsics;
 use image::DynamicImage;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 
 use super::toml_file::{self, field_error, CaptureToml, SCENE_TOML};
-use super::{Scene, SceneSpec, Triangle};
+use super::{pose_from_written, Scene, SceneSpec, Triangle};
 use crate::camera::undistort;
 use crate::render::Renderer;
 use crate::texture::Texture;
@@ -36,8 +36,6 @@ pub const DEPTH_JUMP: f64 = 0.05;
 pub const MAX_FRAMES: usize = 32;
 /// Largest gap between an rgb stamp and the stamp of the pose given for it, seconds.
 const POSE_GAP_S: f64 = 1e-3;
-/// Largest departure of a pose quaternion's norm from 1 (files print them to 4-6 decimals).
-const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 const ASSOCIATIONS: &str = "associations.txt";
 const POSES: &str = "frames_gt.txt";
 /// Lighting factor of photograph textures: they are lit already.
@@ -187,11 +185,9 @@ fn read_poses(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>, SimError> {
         let [stamp, tx, ty, tz, qx, qy, qz, qw] = v[..] else {
             return Err(bad("expected eight numbers: stamp tx ty tz qx qy qz qw"));
         };
-        let q = Quaternion::new(qw, qx, qy, qz);
-        if !v.iter().all(|x| x.is_finite()) || (q.norm() - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-            return Err(bad("the pose is not finite or its quaternion is not of unit length"));
-        }
-        poses.push((stamp, Isometry3::from_parts(Translation3::new(tx, ty, tz), UnitQuaternion::from_quaternion(q))));
+        let pose = pose_from_written([tx, ty, tz, qx, qy, qz, qw])
+            .ok_or_else(|| bad("the pose is not finite or its quaternion is not of unit length"))?;
+        poses.push((stamp, pose));
     }
     Ok(poses)
 }

@@ -6,11 +6,10 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use acr_protocol::Pose;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::toml_file::{self, field_error, MeshToml, SCENE_TOML};
-use super::{gltf_file, obj_file, Scene, SceneSpec, Triangle, MESH_EXTENSIONS};
+use super::{gltf_file, obj_file, pose_from_written, Scene, SceneSpec, Triangle, MESH_EXTENSIONS};
 use crate::texture::Texture;
 use crate::SimError;
 
@@ -43,10 +42,8 @@ fn home_from_toml(path: &Path) -> Result<Isometry3<f64>, SimError> {
         return Err(SimError::NoHomePose { path: path.to_owned(), toml });
     }
     let cfg: MeshToml = toml_file::read(&toml)?;
-    let [tx, ty, tz, qx, qy, qz, qw] = cfg.home;
-    let pose = Pose { translation: [tx, ty, tz], rotation_xyzw: [qx, qy, qz, qw] };
-    pose.validate().map_err(|e| field_error(&toml, "home", e.to_string()))?;
-    Ok(pose.to_isometry())
+    pose_from_written(cfg.home)
+        .ok_or_else(|| field_error(&toml, "home", "not finite, or the quaternion is not of unit length"))
 }
 
 /// How a surface is textured: by an image times a colour, or by the colour alone.

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use acr_protocol::Intrinsics;
-use nalgebra::{Isometry3, Matrix2, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix2, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::texture::Texture;
 use crate::SimError;
@@ -207,6 +207,19 @@ fn ray_triangle(o: &Point3<f64>, d: &Vector3<f64>, v: &[Point3<f64>; 3]) -> Opti
     }
     let t = e2.dot(&q) / det;
     (t > 0.0).then_some(t)
+}
+
+/// Largest departure from 1 of the norm of a written quaternion (files and command lines print
+/// them to 4-6 decimals); within it the quaternion is normalised.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// A pose written `tx ty tz qx qy qz qw` (metres; TUM's order) as an isometry; `None` unless
+/// every value is finite and the quaternion has unit length within [`QUATERNION_NORM_TOLERANCE`].
+pub fn pose_from_written([tx, ty, tz, qx, qy, qz, qw]: [f64; 7]) -> Option<Isometry3<f64>> {
+    let q = Quaternion::new(qw, qx, qy, qz);
+    let finite = [tx, ty, tz, qx, qy, qz, qw].iter().all(|v| v.is_finite());
+    (finite && (q.norm() - 1.0).abs() <= QUATERNION_NORM_TOLERANCE)
+        .then(|| Isometry3::from_parts(Translation3::new(tx, ty, tz), UnitQuaternion::from_quaternion(q)))
 }
 
 const RGBD_PREFIX: &str = "rgbd:";
