@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
-use acr_protocol::Intrinsics;
+use acr_protocol::{Intrinsics, ValidationError};
 use image::DynamicImage;
 use nalgebra::{Isometry3, Point3};
 
@@ -107,7 +107,12 @@ impl Settings {
         let [fx, fy, cx, cy] = cfg.intrinsics;
         let camera = Intrinsics { fx, fy, cx, cy, width, height, distortion: cfg.distortion.clone() };
         camera.validate().map_err(|e| {
-            let field = if e.to_string().contains("distortion") { "distortion" } else { "intrinsics" };
+            let field = match e {
+                ValidationError::BadDistortion { .. } | ValidationError::BadIntrinsics { field: "distortion", .. } => {
+                    "distortion"
+                }
+                _ => "intrinsics",
+            };
             field_error(path, field, e.to_string())
         })?;
         if !(cfg.depth_scale.is_finite() && cfg.depth_scale > 0.0) {
