@@ -164,7 +164,7 @@ fn estimator_answers_bad_requests_with_typed_errors_and_keeps_serving() {
             tokio::time::timeout(timeout, replies.recv_async()).await.expect("a reply in time").expect("a reply");
         let err = reply.result().expect_err("garbage is refused");
         let err: EstimateError = decode(&err.payload().to_bytes()).expect("a typed error");
-        assert_eq!(err.code, EstimateErrorCode::InvalidFrame, "{err}");
+        assert_eq!(err.code, EstimateErrorCode::Malformed, "{err}");
 
         // A frame against a reference that was never registered.
         let frame = Frame {

@@ -2,9 +2,10 @@
 //! per strategy (iterations, final AFD, true final error, camera path, compute per iteration) and
 //! `--json`. Suites are built in (`standard`) or TOML files (docs/bench.md); `--out` adds a plot.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -16,6 +17,7 @@ use acr_jobs::{write_json, HandEyeProfile, JobSettings, Watch};
 use acr_protocol::RigId;
 use acr_record::report::{write_bench_plot, EpisodePoint};
 use acr_sim::args::RigArgs;
+use acr_sim::{RigConfig, SceneSpec};
 
 /// How long an episode waits for the lab's estimator to come up.
 const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
@@ -43,7 +45,11 @@ pub struct SuiteArgs {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// A scene name (`desk`, `rgbd:PATH`, `mesh:FILE`); in a file, paths are relative to it.
     pub scene: String,
+    /// The camera's pose at home, world_from_camera `[tx, ty, tz, qx, qy, qz, qw]` (metres).
+    #[serde(default)]
+    pub home_pose: Option<[f64; 7]>,
     pub seed: u64,
     #[serde(default)]
     pub hand_eye_deg: Option<f64>,
@@ -60,6 +66,29 @@ pub struct Scenario {
 
 fn yes() -> bool {
     true
+}
+
+impl Scenario {
+    /// The sim rig of the scenario, at 640x480.
+    pub fn rig_config(&self) -> anyhow::Result<RigConfig> {
+        let rig = RigArgs {
+            scene: self.scene.clone(),
+            home_pose: self.home_pose,
+            seed: self.seed,
+            no_noise: !self.noise,
+            hand_eye_deg: self.hand_eye_deg,
+            hand_eye_axis: self.hand_eye_axis,
+            hand_eye_mm: self.hand_eye_mm,
+            width: 640,
+            height: 480,
+        };
+        rig.config(0)
+    }
+
+    /// The start: the hand motion away from the reference pose.
+    pub fn perturbation(&self) -> Perturbation {
+        Perturbation { rotate_deg: self.rotate_deg, axis: self.axis, translate_mm: self.translate_mm }
+    }
 }
 
 #[derive(Deserialize)]
@@ -80,6 +109,7 @@ pub fn standard_suite() -> Vec<Scenario> {
         for (j, (deg, axis, mm)) in perturbations.iter().enumerate() {
             out.push(Scenario {
                 scene: scene.to_string(),
+                home_pose: None,
                 seed: 1 + (i * 3 + j) as u64,
                 hand_eye_deg: None,
                 hand_eye_axis: None,
@@ -110,10 +140,23 @@ struct Episode {
     compute_ms_per_iteration: Option<f64>,
 }
 
+/// The scenarios of a suite file, scene paths made relative to the working folder.
+pub fn read_suite(path: &Path) -> anyhow::Result<Vec<Scenario>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("suite {}", path.display()))?;
+    let mut scenarios =
+        toml::from_str::<SuiteFile>(&text).with_context(|| format!("suite {}", path.display()))?.scenario;
+    let dir = path.parent().unwrap_or(Path::new(""));
+    for sc in &mut scenarios {
+        let spec: SceneSpec = sc.scene.parse().with_context(|| format!("suite {}", path.display()))?;
+        sc.scene = spec.relative_to(dir).to_string();
+    }
+    Ok(scenarios)
+}
+
 pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
-        path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
+        path => read_suite(Path::new(path))?,
     };
     let lab = Lab::start().await?;
     let mut episodes = Vec::new();
@@ -122,27 +165,17 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     bar.set_style(ProgressStyle::with_template(PROGRESS_TEMPLATE)?);
     for sc in &suite {
         for strategy in &args.strategies {
-            let rig = RigArgs {
-                scene: sc.scene.clone(),
-                seed: sc.seed,
-                no_noise: !sc.noise,
-                hand_eye_deg: sc.hand_eye_deg,
-                hand_eye_axis: sc.hand_eye_axis,
-                hand_eye_mm: sc.hand_eye_mm,
-                width: 640,
-                height: 480,
-            };
             let job = JobSettings {
                 strategy: strategy.clone(),
                 config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
                 estimator_wait: ESTIMATOR_WAIT,
                 profile: HandEyeProfile::Ignore,
             };
-            let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
+            let p = sc.perturbation();
             bar.set_message(format!("{} seed {} {strategy}", sc.scene, sc.seed));
             let watch = Watch::default();
             let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
-            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, rig.config(0)?, &plan).await?;
+            let o = lab.episode(&RigId::new(format!("bench{}", episodes.len()))?, sc.rig_config()?, &plan).await?;
             bar.inc(1);
             let r = &o.report;
             let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();

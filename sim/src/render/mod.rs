@@ -2,10 +2,14 @@
 //! box-filtered down; depth is the camera-frame z of the surface on each pixel centre's ray.
 //! Two passes over bands of image rows small enough to stay in cache: visibility (nearest
 //! triangle per sub-sample, z-buffered), then one shading per sub-sample (a perspective divide
-//! and a bilinear fetch), box filter and depth.
+//! and a bilinear fetch), box filter and depth. The rasteriser of pass 1 is [`raster`].
 
 use acr_protocol::{Intrinsics, RgbImage};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Vector3};
+
+mod raster;
+
+use raster::{ceil, clip, floor, raster_triangle, snap, Target};
 
 use crate::scene::Scene;
 use crate::texture::{self, Texture, ONE};
@@ -20,8 +24,6 @@ const NEAR: f64 = 0.02;
 const GUARD: f64 = 1.0;
 /// A face whose plane passes within this distance of the camera centre (metres) is seen edge-on.
 const EDGE_ON: f64 = 1e-9;
-/// Doubled screen area (sub-samples squared) under which a triangle covers nothing.
-const MIN_AREA: f64 = 1e-12;
 /// Largest relative change of depth from a central sub-sample to the pixel centre on one face.
 const EXTRAPOLATION: f64 = 0.05;
 /// Sub-samples per band of the image rasterised and resolved at a time (the buffers of a band
@@ -30,7 +32,8 @@ const BAND_SAMPLES: usize = 1 << 15;
 /// Marks a sub-sample that no triangle covers.
 const NO_HIT: u32 = u32::MAX;
 
-/// One rendered view: colour and depth in metres along the optical axis (0 = no surface).
+/// One rendered view: colour and depth in metres along the optical axis (0 = no surface, where
+/// the colour is the scene's background).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedFrame {
     pub rgb: RgbImage,
@@ -61,6 +64,8 @@ pub struct Renderer {
     triangles: Vec<ScreenTriangle>,
     row_sums: Vec<u64>,
     footprints: Vec<[u32; 4]>,
+    /// Per band of image rows, the triangles that reach it.
+    bins: Vec<Vec<u32>>,
 }
 
 /// A screen-space triangle of a face, with the range of sub-sample rows it may cover.
@@ -141,21 +146,31 @@ impl Renderer {
         self.row_sums.clear();
         self.row_sums.resize(sw, 0);
         self.footprints.resize(sw, [0; 4]);
+        // Each band's triangles, in scene order.
+        let bands = h.div_ceil(band);
+        self.bins.resize_with(bands.max(self.bins.len()), Vec::new);
+        self.bins.iter_mut().for_each(Vec::clear);
+        for (i, tri) in self.triangles.iter().enumerate() {
+            for bin in &mut self.bins[tri.rows.0 / (band * s)..=(tri.rows.1 / (band * s)).min(bands - 1)] {
+                bin.push(i as u32);
+            }
+        }
+        let [red, green, blue] = scene.background();
+        let background = texture::widen(u32::from_le_bytes([red, green, blue, 0]));
         for (b, (rgb, depth)) in rgb.chunks_mut(band * w * 3).zip(depth.chunks_mut(band * w)).enumerate() {
             let first_row = b * band * s;
             let n = depth.len() / w.max(1) * s * sw;
             let (inv_z, ids) = (&mut self.inv_z[..n], &mut self.ids[..n]);
             inv_z.fill(0.0);
             ids.fill(NO_HIT);
-            let last_row = first_row + n / sw.max(1) - 1;
-            for tri in &self.triangles {
-                if tri.rows.0 <= last_row && tri.rows.1 >= first_row {
-                    let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
-                    raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
-                }
+            for &i in &self.bins[b] {
+                let tri = &self.triangles[i as usize];
+                let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
+                raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
             }
             let buffers = Band { ids, inv_z, first_row: b * band, rgb, depth };
-            resolve(&self.faces, scene.textures(), buffers, w, s, &mut self.row_sums, &mut self.footprints);
+            let sums = (&mut self.row_sums[..], &mut self.footprints[..]);
+            resolve(&self.faces, scene.textures(), background, buffers, w, s, sums);
         }
         RenderedFrame { rgb: RgbImage { width: w as u32, height: h as u32, data: rgb }, depth }
     }
@@ -231,13 +246,13 @@ impl Renderer {
                 shade: (tri.shade * ONE as f32).round().min(ONE as f32) as u32,
             });
             screen.clear();
-            screen.extend(poly.iter().map(|p| (pin.fx * p.x / p.z + pin.cx, pin.fy * p.y / p.z + pin.cy)));
+            screen.extend(poly.iter().map(|p| (snap(pin.fx * p.x / p.z + pin.cx), snap(pin.fy * p.y / p.z + pin.cy))));
             for i in 1..screen.len() - 1 {
                 let corners = [screen[0], screen[i], screen[i + 1]];
                 // The rows raster_triangle may cover (it settles the exact ones).
                 let ys = corners.map(|c| c.1);
-                let min_y = ys[0].min(ys[1]).min(ys[2]).ceil().max(0.0);
-                let max_y = ys[0].max(ys[1]).max(ys[2]).floor().min(sh as f64 - 1.0);
+                let min_y = ceil(ys[0].min(ys[1]).min(ys[2])).max(0.0);
+                let max_y = floor(ys[0].max(ys[1]).max(ys[2])).min(sh as f64 - 1.0);
                 if min_y <= max_y {
                     self.triangles.push(ScreenTriangle { corners, id, rows: (min_y as usize, max_y as usize) });
                 }
@@ -256,18 +271,19 @@ struct Band<'a> {
     depth: &'a mut [f32],
 }
 
-/// Pass 2 over a band: shade each sub-sample once, box-filter to pixels, and take each pixel's
-/// depth on the plane of the nearest face among its central sub-samples, evaluated at the pixel
-/// centre. `sums` (one per sub-sample column) must be zero, and are left so.
+/// Pass 2 over a band: shade each sub-sample once (`background`, a widened colour, where no face
+/// is), box-filter to pixels, and take each pixel's depth on the plane of the nearest face among
+/// its central sub-samples, evaluated at the pixel centre. The sums (one per sub-sample column)
+/// must be zero, and are left so; the footprints are scratch space of the same length.
 #[inline(never)]
 fn resolve(
     faces: &[ScreenFace],
     textures: &[Texture],
+    background: u64,
     band: Band<'_>,
     w: usize,
     s: usize,
-    sums: &mut [u64],
-    footprints: &mut [[u32; 4]],
+    (sums, footprints): (&mut [u64], &mut [[u32; 4]]),
 ) {
     let sw = w * s;
     let samples = (s * s) as u32;
@@ -288,6 +304,8 @@ fn resolve(
                 if id != NO_HIT {
                     let face = &faces[id as usize];
                     shade_run(face, &textures[face.texture as usize], x, yf, footprints, &mut sums[x..end]);
+                } else if background != 0 {
+                    sums[x..end].iter_mut().for_each(|sum| *sum += background);
                 }
                 x = end;
             }
@@ -374,116 +392,5 @@ fn shade_run(face: &ScreenFace, texture: &Texture, x0: usize, yf: f32, footprint
     }
     for (acc, &f) in out.iter_mut().zip(footprints.iter()) {
         *acc += texture::scale_wide(texture.fetch(f), face.shade);
-    }
-}
-
-/// Sutherland–Hodgman against `plane . p + offset >= 0`. The crossing point of an edge is always
-/// computed from the same endpoint, whichever face it belongs to, so neighbours agree exactly.
-fn clip(input: &[Point3<f64>], plane: &Vector3<f64>, offset: f64, out: &mut Vec<Point3<f64>>) {
-    out.clear();
-    let dist = |p: &Point3<f64>| plane.dot(&p.coords) + offset;
-    for (i, a) in input.iter().enumerate() {
-        let b = &input[(i + 1) % input.len()];
-        let (da, db) = (dist(a), dist(b));
-        if da >= 0.0 {
-            out.push(*a);
-        }
-        if (da >= 0.0) != (db >= 0.0) {
-            let (p, q, dp, dq) = if (a.x, a.y, a.z) < (b.x, b.y, b.z) { (a, b, da, db) } else { (b, a, db, da) };
-            out.push(p + (q - p) * (dp / (dp - dq)));
-        }
-    }
-}
-
-/// Depth and face-id buffers of the supersampled image.
-struct Target<'a> {
-    width: usize,
-    /// The sub-sample row of the buffers' first row.
-    first_row: usize,
-    inv_z: &'a mut [f32],
-    ids: &'a mut [u32],
-}
-
-/// Edge-function rasterisation with a tie rule: a sample exactly on an edge shared by two faces
-/// belongs to exactly one of them (the edge's two orientations give opposite answers).
-#[inline(never)]
-fn raster_triangle(p: [(f64, f64); 3], inv_z: &[f32; 3], id: u32, t: Target<'_>) {
-    let [p0, mut p1, mut p2] = p;
-    let area = (p1.0 - p0.0) * (p2.1 - p0.1) - (p2.0 - p0.0) * (p1.1 - p0.1);
-    if area.abs() < MIN_AREA {
-        return;
-    }
-    if area < 0.0 {
-        std::mem::swap(&mut p1, &mut p2);
-    }
-    // Edge i -> j as a x + b y + c, non-negative inside.
-    let edge = |(xi, yi): (f64, f64), (xj, yj): (f64, f64)| {
-        let (a, b) = (yi - yj, xj - xi);
-        (a, b, xi * yj - xj * yi, a > 0.0 || (a == 0.0 && b > 0.0))
-    };
-    let edges = [edge(p1, p2), edge(p2, p0), edge(p0, p1)];
-    let min_x = p0.0.min(p1.0).min(p2.0).ceil().max(0.0);
-    let max_x = p0.0.max(p1.0).max(p2.0).floor().min(t.width as f64 - 1.0);
-    let min_y = p0.1.min(p1.1).min(p2.1).ceil().max(0.0);
-    // Rows of this band only (bands cover whole image rows, so nothing is lost at the bottom).
-    let rows = t.ids.len() / t.width;
-    let max_y = p0.1.max(p1.1).max(p2.1).floor().min((t.first_row + rows) as f64 - 1.0);
-    let min_y = min_y.max(t.first_row as f64);
-    if min_x > max_x || min_y > max_y {
-        return;
-    }
-    let (y0, y1) = (min_y as usize, max_y as usize);
-    for y in y0..=y1 {
-        let yf = y as f64;
-        let rows = edges.map(|(_, b, c, _)| b * yf + c);
-        // The exact span of the row: each bound starts from the edge's crossing and is then
-        // settled with the same arithmetic as a membership test, so that neighbours still agree.
-        let (mut lo, mut hi) = (min_x, max_x);
-        let mut empty = false;
-        for (&(a, _, _, owns), &r) in edges.iter().zip(&rows) {
-            let passes = |x: f64| {
-                let e = a * x + r;
-                e > 0.0 || (e == 0.0 && owns)
-            };
-            if a > 0.0 {
-                let mut x = (-r / a).ceil().clamp(min_x - 1.0, max_x + 1.0);
-                while x > min_x && passes(x - 1.0) {
-                    x -= 1.0;
-                }
-                while x <= max_x && !passes(x) {
-                    x += 1.0;
-                }
-                lo = lo.max(x);
-            } else if a < 0.0 {
-                let mut x = (-r / a).floor().clamp(min_x - 1.0, max_x + 1.0);
-                while x < max_x && passes(x + 1.0) {
-                    x += 1.0;
-                }
-                while x >= min_x && !passes(x) {
-                    x -= 1.0;
-                }
-                hi = hi.min(x);
-            } else if !passes(0.0) {
-                empty = true;
-            }
-        }
-        if empty || lo > hi {
-            continue;
-        }
-        let z_row = inv_z[1] * y as f32 + inv_z[2];
-        let row = (y - t.first_row) * t.width;
-        let (lo, hi) = (lo as usize, hi as usize);
-        let depths = &mut t.inv_z[row + lo..=row + hi];
-        let ids = &mut t.ids[row + lo..=row + hi];
-        let base = lo as i32;
-        // Branch-free, with the selects spelled as masks: the compiler then vectorises the depth
-        // test (a select that may keep the old value would become a conditional store instead).
-        for (k, (depth, face)) in (0..).zip(depths.iter_mut().zip(ids.iter_mut())) {
-            let iz = inv_z[0] * (base + k) as f32 + z_row;
-            let old = *depth;
-            let nearer = 0u32.wrapping_sub(u32::from(iz > old));
-            *depth = f32::from_bits((iz.to_bits() & nearer) | (old.to_bits() & !nearer));
-            *face = (id & nearer) | (*face & !nearer);
-        }
     }
 }
