@@ -2,11 +2,17 @@
 # Installs what acr builds against (OpenCV 4.6 with clang for the bindings) and, with --tests,
 # what its tests run against too (the Zenoh router zenohd at the zenoh crate's version, built with
 # shared memory like the agents so that frames between processes on one host are not copied, the
-# Python MCAP reader and the font of the report plots).
+# Python MCAP reader, the font of the report plots, and a Python venv with rosbags and
+# eclipse-zenoh for the ROS 2 compatibility tests).
 # Idempotent and quick when everything is there: it checks before touching apt or cargo.
 set -euo pipefail
 ZENOHD_VERSION=1.10.2
 PYTHON_MCAP_VERSION=1.6.0
+# The ROS 2 compatibility tests check acr's bytes against implementations it did not write:
+# rosbags (CDR, RIHS01 type hashes), eclipse-zenoh (the Zenoh Python binding) and xxhash, in a venv
+# of their own (tests/support.rs finds it at the same path; ACR_TEST_VENV overrides it).
+ROS_TEST_PACKAGES=(rosbags==0.11.9 eclipse-zenoh==1.10.2 xxhash==3.5.0)
+ROS_TEST_VENV="${ACR_TEST_VENV:-$HOME/.cache/acr/test-venv}"
 with_tests=0
 for arg in "$@"; do
   case "$arg" in
@@ -15,8 +21,9 @@ for arg in "$@"; do
   esac
 done
 # fonts-dejavu-core: the font of the report plots; openssl: certificates of `acr ops secure`;
-# iproute2: the network namespaces of ops/netns.
+# iproute2: the network namespaces of ops/netns; python3-venv: the ROS 2 tests' venv.
 packages=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core openssl iproute2)
+[ $with_tests -eq 1 ] && packages+=(python3-venv)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -46,5 +53,10 @@ sys.exit(0 if any(k.startswith("zenohd " + sys.argv[2] + " ") and "shared-memory
   if ! python3 -c "import mcap" 2>/dev/null; then
     echo "ops/setup.sh: installing the Python mcap reader $PYTHON_MCAP_VERSION" >&2
     python3 -m pip install --quiet "mcap==$PYTHON_MCAP_VERSION"
+  fi
+  if ! "$ROS_TEST_VENV/bin/python" -c "import rosbags, zenoh, xxhash" 2>/dev/null; then
+    echo "ops/setup.sh: installing ${ROS_TEST_PACKAGES[*]} into $ROS_TEST_VENV" >&2
+    python3 -m venv "$ROS_TEST_VENV"
+    "$ROS_TEST_VENV/bin/python" -m pip install --quiet "${ROS_TEST_PACKAGES[@]}"
   fi
 fi

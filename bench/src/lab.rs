@@ -44,12 +44,22 @@ pub struct Lab {
 impl Lab {
     /// A lab whose estimator runs the default pipeline.
     pub async fn start() -> anyhow::Result<Lab> {
-        Self::with_pipeline(Pipeline::default()).await
+        Self::start_with(Vec::new(), Pipeline::default()).await
     }
 
     /// A lab whose estimator runs `pipeline` (profile, guided matching).
     pub async fn with_pipeline(pipeline: Pipeline) -> anyhow::Result<Lab> {
-        let session = ZenohArgs::isolated().open().await?;
+        Self::start_with(Vec::new(), pipeline).await
+    }
+
+    /// A lab whose session also connects to `endpoints` (a router, e.g. the ROS 2 system's, for
+    /// `acr demo --ros2`); otherwise as isolated as [`Lab::start`]: loopback, no scouting.
+    pub async fn start_connected(endpoints: Vec<String>) -> anyhow::Result<Lab> {
+        Self::start_with(endpoints, Pipeline::default()).await
+    }
+
+    async fn start_with(endpoints: Vec<String>, pipeline: Pipeline) -> anyhow::Result<Lab> {
+        let session = ZenohArgs { connect: endpoints, ..ZenohArgs::isolated() }.open().await?;
         let s = session.clone();
         let config = AgentConfig { pipeline, ..AgentConfig::default() };
         let estimator = tokio::spawn(async move { acr_estimator::agent::serve(&s, config).await });
@@ -103,7 +113,12 @@ async fn run_episode(session: &Session, rig: &RigId, plan: &EpisodePlan<'_>) -> 
             p.rotate_deg, p.axis, p.translate_mm, job.strategy
         );
     }
-    let spec =
-        JobSpec { rig: rig.clone(), reference: reference.rgb, intrinsics: reference.intrinsics, settings: job.clone() };
+    let spec = JobSpec {
+        rig: rig.clone(),
+        job: acr_protocol::random_id(),
+        reference: reference.rgb,
+        intrinsics: reference.intrinsics,
+        settings: job.clone(),
+    };
     relocalize(session, spec, watch).await
 }

@@ -279,7 +279,7 @@ fn prepare(i: usize, predict: bool) -> anyhow::Result<Prepared> {
         LocalRig::new(&RigId::new(format!("rig{i}"))?, config, PlatformLimits::default(), Pipeline::default())?;
     let reference = rig.frame(false)?;
     let (hash, _) = rig.register(&reference).map_err(|e| anyhow::anyhow!("rig {i}: reference: {e}"))?;
-    let moved = rig.move_hand(&acr_jobs::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?);
+    let moved = rig.move_hand(&acr_jobs::hand_motion(PERTURBATION_DEG, AXES[i % AXES.len()], PERTURBATION_MM)?)?;
     anyhow::ensure!(moved.outcome == MotionOutcome::Executed, "rig {i}: perturbation refused: {}", moved.reason);
     let frame = rig.frame(true)?;
     let prediction = match predict {

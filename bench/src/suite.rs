@@ -5,9 +5,10 @@
 //! lab estimator's pipeline (`--estimator-profile default --no-guided`: the pipeline before guided
 //! matching).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -21,6 +22,7 @@ use acr_protocol::RigId;
 use acr_protocol::{EstimatePath, EstimatorProfile, StageTimings};
 use acr_record::report::{write_bench_plot, EpisodePoint};
 use acr_sim::args::RigArgs;
+use acr_sim::{RigConfig, SceneSpec};
 
 /// How long an episode waits for the lab's estimator to come up.
 const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
@@ -59,7 +61,11 @@ pub struct SuiteArgs {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// A scene name (`desk`, `rgbd:PATH`, `mesh:FILE`); in a file, paths are relative to it.
     pub scene: String,
+    /// The camera's pose at home, world_from_camera `[tx, ty, tz, qx, qy, qz, qw]` (metres).
+    #[serde(default)]
+    pub home_pose: Option<[f64; 7]>,
     pub seed: u64,
     #[serde(default)]
     pub hand_eye_deg: Option<f64>,
@@ -76,6 +82,29 @@ pub struct Scenario {
 
 fn yes() -> bool {
     true
+}
+
+impl Scenario {
+    /// The sim rig of the scenario, at 640x480.
+    pub fn rig_config(&self) -> anyhow::Result<RigConfig> {
+        let rig = RigArgs {
+            scene: self.scene.clone(),
+            home_pose: self.home_pose,
+            seed: self.seed,
+            no_noise: !self.noise,
+            hand_eye_deg: self.hand_eye_deg,
+            hand_eye_axis: self.hand_eye_axis,
+            hand_eye_mm: self.hand_eye_mm,
+            width: 640,
+            height: 480,
+        };
+        rig.config(0)
+    }
+
+    /// The start: the hand motion away from the reference pose.
+    pub fn perturbation(&self) -> Perturbation {
+        Perturbation { rotate_deg: self.rotate_deg, axis: self.axis, translate_mm: self.translate_mm }
+    }
 }
 
 #[derive(Deserialize)]
@@ -96,6 +125,7 @@ pub fn standard_suite() -> Vec<Scenario> {
         for (j, (deg, axis, mm)) in perturbations.iter().enumerate() {
             out.push(Scenario {
                 scene: scene.to_string(),
+                home_pose: None,
                 seed: 1 + (i * 3 + j) as u64,
                 hand_eye_deg: None,
                 hand_eye_axis: None,
@@ -151,10 +181,23 @@ struct Arm {
     lab: Lab,
 }
 
+/// The scenarios of a suite file, scene paths made relative to the working folder.
+pub fn read_suite(path: &Path) -> anyhow::Result<Vec<Scenario>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("suite {}", path.display()))?;
+    let mut scenarios =
+        toml::from_str::<SuiteFile>(&text).with_context(|| format!("suite {}", path.display()))?.scenario;
+    let dir = path.parent().unwrap_or(Path::new(""));
+    for sc in &mut scenarios {
+        let spec: SceneSpec = sc.scene.parse().with_context(|| format!("suite {}", path.display()))?;
+        sc.scene = spec.relative_to(dir).to_string();
+    }
+    Ok(scenarios)
+}
+
 pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
-        path => toml::from_str::<SuiteFile>(&std::fs::read_to_string(path)?)?.scenario,
+        path => read_suite(Path::new(path))?,
     };
     let pipeline = Pipeline {
         profile: args.estimator_profile,
@@ -245,26 +288,16 @@ async fn episode(
     strategy: &str,
     args: &SuiteArgs,
 ) -> anyhow::Result<Episode> {
-    let rig = RigArgs {
-        scene: sc.scene.clone(),
-        seed: sc.seed,
-        no_noise: !sc.noise,
-        hand_eye_deg: sc.hand_eye_deg,
-        hand_eye_axis: sc.hand_eye_axis,
-        hand_eye_mm: sc.hand_eye_mm,
-        width: 640,
-        height: 480,
-    };
     let job = JobSettings {
         strategy: strategy.to_string(),
         config: StrategyConfig { max_iterations: args.max_iterations, ..StrategyConfig::default() },
         estimator_wait: ESTIMATOR_WAIT,
         profile: HandEyeProfile::Ignore,
     };
-    let p = Perturbation { rotate_deg: sc.rotate_deg, axis: sc.axis, translate_mm: sc.translate_mm };
+    let p = sc.perturbation();
     let watch = Watch::default();
     let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
-    let o = lab.episode(id, rig.config(0)?, &plan).await?;
+    let o = lab.episode(id, sc.rig_config()?, &plan).await?;
     let r = &o.report;
     let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
     Ok(Episode {

@@ -33,6 +33,20 @@ pub enum ValidationError {
         /// Its value.
         value: f64,
     },
+    /// A principal point far from the image's centre: intrinsics of another image size.
+    #[error(
+        "principal point ({cx}, {cy}) is outside the middle half of a {width}x{height} image: intrinsics of another image size?"
+    )]
+    PrincipalPointOutside {
+        /// Principal point x, pixels.
+        cx: f64,
+        /// Principal point y, pixels.
+        cy: f64,
+        /// Image width, pixels.
+        width: u32,
+        /// Image height, pixels.
+        height: u32,
+    },
     /// The distortion has a number of coefficients OpenCV does not know.
     #[error("distortion has {len} coefficients; expected 0, 4, 5 or 8")]
     BadDistortion {
@@ -66,6 +80,22 @@ pub enum ValidationError {
     /// Motion id 0, which means "no motion".
     #[error("motion id 0 is reserved for 'no motion'")]
     ZeroMotionId,
+    /// An id of 0 (where it means nothing) or above 2^53 - 1 ([`crate::messages::platform::MAX_ID`]).
+    #[error("{field} {id} is out of range (1 to 2^53 - 1)")]
+    IdOutOfRange {
+        /// Which id.
+        field: &'static str,
+        /// Its value.
+        id: u64,
+    },
+    /// A number outside the range its field allows.
+    #[error("{field} = {value} is out of range")]
+    OutOfRange {
+        /// Which field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// A refused motion result without a refusal code, or a code on another outcome.
     #[error("a motion result carries a refusal code if and only if its outcome is refused")]
     RefusalMismatch,

@@ -9,13 +9,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use acr_camera::{AckError, Camera, CameraDriver, Capture, MotionAcks};
-use acr_net::{query, reply, reply_err, request};
+use acr_camera::{AckError, Acknowledged, Camera, CameraDriver, Capture, MotionAcks};
+use acr_net::{accept, query, reply, reply_err, MAX_SMALL_REQUEST_BYTES};
 use acr_platform::{Platform, PlatformDriver, PlatformLimits};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
-    keys, reference_hash, AgentError, AgentId, Pose, RigId, SimHand, SimHandRequest, Truth, TruthRequest,
-    PROTOCOL_VERSION,
+    keys, reference_hash, AgentError, AgentErrorCode, AgentId, Pose, RigId, SimHand, SimHandRequest, Truth,
+    TruthRequest, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use tracing::info;
@@ -27,7 +27,7 @@ const REMEMBERED_CAPTURES: usize = 256;
 
 /// One simulated rig shared by its camera, platform and truth services.
 pub struct SimRig {
-    rig: Rig,
+    pub(crate) rig: Rig,
     /// (reference hash of a served frame, world_from_camera when it was taken), newest last.
     captures: VecDeque<(String, Isometry3<f64>)>,
 }
@@ -35,6 +35,14 @@ pub struct SimRig {
 impl SimRig {
     pub fn new(rig: Rig) -> Self {
         SimRig { rig, captures: VecDeque::new() }
+    }
+
+    /// Remember that the frame of `hash` was taken from `world_from_camera` (for `sim/truth`).
+    pub(crate) fn remember(&mut self, hash: String, world_from_camera: Isometry3<f64>) {
+        self.captures.push_back((hash, world_from_camera));
+        while self.captures.len() > REMEMBERED_CAPTURES {
+            self.captures.pop_front();
+        }
     }
 
     /// Ground truth relative to the pose a served frame (named by its hash) was taken from.
@@ -50,12 +58,12 @@ impl SimRig {
         reference: &str,
         home_from_hand: &Isometry3<f64>,
     ) -> Result<Truth, AgentError> {
-        let (_, world_from_ref) = self
-            .captures
-            .iter()
-            .rev()
-            .find(|(h, _)| h == reference)
-            .ok_or_else(|| AgentError::new(format!("no frame with hash {reference} was captured by this sim")))?;
+        let (_, world_from_ref) = self.captures.iter().rev().find(|(h, _)| h == reference).ok_or_else(|| {
+            AgentError::new(
+                AgentErrorCode::UnknownReference,
+                format!("no frame with hash {reference} was captured by this sim"),
+            )
+        })?;
         Ok(Truth {
             v: PROTOCOL_VERSION,
             rig: rig_id.clone(),
@@ -72,23 +80,20 @@ impl SimRig {
 pub struct SimDriver(pub Arc<Mutex<SimRig>>);
 
 impl CameraDriver for SimDriver {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
         let mut sim = lock(&self.0);
         let (rgb, depth) = sim.rig.capture(with_depth);
         let intrinsics = sim.rig.intrinsics().clone();
         let pose = sim.rig.world_from_camera();
-        sim.captures.push_back((reference_hash(&intrinsics, &rgb), pose));
-        while sim.captures.len() > REMEMBERED_CAPTURES {
-            sim.captures.pop_front();
-        }
-        Ok(Capture { intrinsics, rgb, depth })
+        sim.remember(reference_hash(&intrinsics, &rgb), pose);
+        Ok(Capture { intrinsics, rgb, depth, stamp_ns: None })
     }
 }
 
 impl PlatformDriver for SimDriver {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<(), acr_platform::DriverError> {
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<acr_platform::Executed, acr_platform::DriverError> {
         lock(&self.0).rig.execute(hand_motion);
-        Ok(())
+        Ok(acr_platform::Executed::default())
     }
 }
 
@@ -107,7 +112,11 @@ pub async fn serve_rig(
     let platform = Arc::new(Mutex::new(Platform::new(rig_id, driver, limits)?));
     let last_motion = Arc::new(AtomicU64::new(0));
     let acked = last_motion.clone();
-    let _token = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    // One process plays the rig's camera and platform and answers sim/truth: it says all three.
+    let id = AgentId::from(rig_id);
+    let _sim = acr_net::declare_alive(session, AgentRole::Sim, &id).await?;
+    let _camera = acr_net::declare_alive(session, AgentRole::Camera, &id).await?;
+    let _platform = acr_net::declare_alive(session, AgentRole::Platform, &id).await?;
     info!(rig = %rig_id, "sim rig up");
     tokio::try_join!(
         acr_camera::serve(session, camera, last_motion),
@@ -125,17 +134,21 @@ pub async fn serve_platform(
     rig_id: &RigId,
     rig: Rig,
     limits: PlatformLimits,
+    motion_log: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let platform =
-        Arc::new(Mutex::new(Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?));
+    let mut platform = Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?;
+    if let Some(path) = motion_log {
+        platform = platform.with_motion_log(path).map_err(|e| anyhow::anyhow!("motion log {}: {e}", path.display()))?;
+    }
+    let platform = Arc::new(Mutex::new(platform));
     let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let _token = acr_net::declare_alive(session, AgentRole::Platform, &AgentId::from(rig_id)).await?;
     info!(rig = %rig_id, "sim platform up");
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
-            let answer = match request::<SimHandRequest>(&query) {
-                Ok(req) if &req.rig == rig_id => {
+            let answer = match accept::<SimHandRequest>(&query, &hand_key, MAX_SMALL_REQUEST_BYTES) {
+                Ok(_) => {
                     // Under the platform's lock no motion is mid-way: id and pose belong together.
                     let p = lock(&platform);
                     let home_from_hand = lock(&p.driver().0).rig.home_from_hand();
@@ -146,13 +159,9 @@ pub async fn serve_platform(
                         home_from_hand: Pose::from_isometry(&home_from_hand),
                     })
                 }
-                Ok(req) => Err(AgentError::new(format!("hand of rig {:?} asked of rig {rig_id:?}", req.rig))),
-                Err(e) => Err(AgentError::new(format!("malformed SimHandRequest: {e}"))),
+                Err(e) => Err(e),
             };
-            match answer {
-                Ok(hand) => reply(&query, &hand).await?,
-                Err(e) => reply_err(&query, &e).await?,
-            }
+            answer_with(&query, answer).await;
         }
         anyhow::Ok(())
     };
@@ -206,7 +215,7 @@ impl MotionAcks for SimHandAcks {
 
 /// Where `sim/truth` finds the current hand pose.
 #[derive(Clone, Copy)]
-enum Hand {
+pub(crate) enum Hand {
     /// In the served rig itself (the platform runs in this process).
     Here,
     /// On the rig's sim platform, asked on `sim/hand` for each answer (the camera's own copy is
@@ -217,7 +226,7 @@ enum Hand {
 /// How long a truth answer may wait for the sim platform's hand pose.
 const HAND_WAIT: Duration = Duration::from_secs(2);
 
-async fn serve_truth(
+pub(crate) async fn serve_truth(
     session: &zenoh::Session,
     rig_id: &RigId,
     sim: Arc<Mutex<SimRig>>,
@@ -226,22 +235,32 @@ async fn serve_truth(
     let truth_key = keys::sim_truth(rig_id);
     let queryable = session.declare_queryable(truth_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(query) = queryable.recv_async().await {
-        let answer = match request::<TruthRequest>(&query) {
+        let answer = match accept::<TruthRequest>(&query, &truth_key, MAX_SMALL_REQUEST_BYTES) {
             Ok(req) => match hand {
                 Hand::Here => lock(&sim).truth(rig_id, &req.reference),
                 Hand::AskPlatform => match sim_hand(session, rig_id, HAND_WAIT).await {
                     Ok(h) => lock(&sim).truth_at(rig_id, &req.reference, &h.home_from_hand.to_isometry()),
-                    Err(e) => Err(AgentError::new(format!("truth needs the hand pose: {e}"))),
+                    Err(e) => {
+                        Err(AgentError::new(AgentErrorCode::NotAcknowledged, format!("truth needs the hand pose: {e}")))
+                    }
                 },
             },
-            Err(e) => Err(AgentError::new(format!("malformed TruthRequest: {e}"))),
+            Err(e) => Err(e),
         };
-        match answer {
-            Ok(t) => reply(&query, &t).await?,
-            Err(e) => reply_err(&query, &e).await?,
-        }
+        answer_with(&query, answer).await;
     }
     Ok(())
+}
+
+/// Reply with the answer or the error; a reply that cannot be sent is logged (the asker times out).
+async fn answer_with<M: acr_protocol::Message>(query: &zenoh::query::Query, answer: Result<M, AgentError>) {
+    let sent = match answer {
+        Ok(m) => reply(query, &m).await,
+        Err(e) => reply_err(query, &e).await,
+    };
+    if let Err(e) = sent {
+        tracing::warn!(key = %query.key_expr(), error = %e, "reply not sent");
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

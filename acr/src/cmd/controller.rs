@@ -8,6 +8,7 @@ use std::time::Duration;
 use acr_jobs::daemon::{serve, DaemonConfig};
 use acr_net::ZenohArgs;
 use acr_protocol::RigId;
+use acr_ros2::config::MonitorArgs;
 use clap::Args;
 
 #[derive(Args, Debug)]
@@ -21,14 +22,26 @@ pub struct ControllerArgs {
     /// How long a job waits for an estimator to come up, seconds.
     #[arg(long, default_value_t = 60)]
     pub estimator_wait: u64,
+    /// The journal of job ids started (each runs at most once, across restarts); default
+    /// CONFIG/controller/jobs.log in acr's configuration folder (see --profile-dir).
+    #[arg(long)]
+    pub journal: Option<PathBuf>,
+    #[command(flatten)]
+    pub ros2: MonitorArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
 pub async fn run(args: &ControllerArgs) -> anyhow::Result<ExitCode> {
+    let journal = match &args.journal {
+        Some(path) => path.clone(),
+        None => acr_controller::config_dir(args.profile_dir.as_deref())?.join("controller").join("jobs.log"),
+    };
     let config = DaemonConfig {
         profile_dir: args.profile_dir.clone(),
         estimator_wait: Duration::from_secs(args.estimator_wait),
+        journal,
+        ros2: args.ros2.graph()?,
     };
     let session = args.zenoh.open().await?;
     super::serve_until_signal(session.clone(), serve(&session, &args.rigs, &config)).await

@@ -3,6 +3,7 @@
 use std::process::ExitCode;
 
 use acr_estimator::agent::{serve, AgentConfig};
+use acr_estimator::screen::Budget;
 use acr_estimator::{GuidedConfig, Pipeline, Profile};
 use acr_net::ZenohArgs;
 use acr_protocol::AgentId;
@@ -35,6 +36,12 @@ pub struct EstimatorArgs {
     /// matching, for comparisons).
     #[arg(long)]
     pub no_guided: bool,
+    /// Most pixels in one image (frame or reference); a larger one is refused as frame_too_large.
+    #[arg(long, default_value_t = Budget::default().max_pixels)]
+    pub max_pixels: u64,
+    /// Most MiB of requests waiting in the queue; one more is answered busy.
+    #[arg(long, default_value_t = (Budget::default().max_queued_bytes >> 20) as u64 + 1)]
+    pub max_queued_mib: u64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -46,6 +53,10 @@ pub async fn run(args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
         queue: args.queue,
         cache_capacity: args.cache,
         opencv_threads: args.opencv_threads.map(|n| n as usize),
+        budget: Budget {
+            max_pixels: args.max_pixels,
+            max_queued_bytes: usize::try_from(args.max_queued_mib << 20).unwrap_or(usize::MAX),
+        },
         pipeline: Pipeline {
             profile: args.profile,
             guided: GuidedConfig { enabled: !args.no_guided, ..GuidedConfig::default() },

@@ -19,6 +19,7 @@ mod record;
 mod relocalize;
 mod replay;
 mod sim;
+mod status;
 
 use std::future::Future;
 use std::process::ExitCode;
@@ -37,12 +38,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Simulated rigs (camera + platform with a hidden hand-eye transform), or `sim render`.
-    Sim(sim::SimArgs),
+    Sim(Box<sim::SimArgs>),
     /// The camera agent of one rig, alone: `--driver sim` (with `acr platform --driver sim`) or
     /// `--driver replay` (a recording's frames).
-    Camera(camera::CameraArgs),
+    Camera(Box<camera::CameraArgs>),
     /// The platform agent of one rig, alone, enforcing the limits of `--rig-config`.
-    Platform(platform::PlatformArgs),
+    Platform(Box<platform::PlatformArgs>),
     /// The estimator agent: reference registration and relative-pose estimates for every rig.
     #[cfg(feature = "estimator")]
     Estimator(estimator::EstimatorArgs),
@@ -69,6 +70,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Deployment tools: `ops secure` writes a TLS deployment with per-agent access control.
     Ops(ops::OpsArgs),
+    /// The agents alive on the network: rigs, their controllers and jobs, estimators and their load.
+    Status(status::StatusArgs),
 }
 
 impl Command {
@@ -108,6 +111,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Record(args) => record::run(&args).await,
             Command::Replay(args) => replay::run(&args).await,
             Command::Ops(args) => ops::run(&args),
+            Command::Status(args) => status::run(&args).await,
         }
     })
 }

@@ -12,10 +12,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_net::{query, reply, reply_err, request, Feed};
+use acr_net::{accept, query, reply, reply_err, Feed, MAX_SMALL_REQUEST_BYTES};
 use acr_protocol::{
-    keys, AgentError, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, RigId, StateRequest,
-    PROTOCOL_VERSION,
+    keys, AgentError, AgentErrorCode, CaptureRequest, DepthImage, Frame, Intrinsics, PlatformState, RgbImage, RigId,
+    StateRequest, PROTOCOL_VERSION,
 };
 use thiserror::Error;
 use tracing::{info, warn};
@@ -29,16 +29,46 @@ pub struct Capture {
     pub intrinsics: Intrinsics,
     pub rgb: RgbImage,
     pub depth: Option<DepthImage>,
+    /// When the images were taken (ns since the epoch), if the driver knows; else the frame is
+    /// stamped with the time of the capture call.
+    pub stamp_ns: Option<u64>,
+}
+
+/// The acknowledgement a capture must follow: motion `motion` (0 = none), acknowledged at
+/// `at_ns` (ns since the epoch, platform clock) when known.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Acknowledged {
+    pub motion: u64,
+    pub at_ns: Option<u64>,
 }
 
 /// An RGB-D camera (or the simulator's renderer).
 pub trait CameraDriver: Send {
-    fn capture(&mut self, with_depth: bool) -> Result<Capture, DriverError>;
+    /// Images taken after `after` (a live camera waits for them: the platform has settled when
+    /// this is called, but frames already in flight were exposed before).
+    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError>;
 }
 
+/// A capture the driver could not make.
 #[derive(Debug, Error)]
-#[error("camera driver: {0}")]
-pub struct DriverError(pub String);
+pub enum DriverError {
+    /// The camera (or the renderer) failed.
+    #[error("camera driver: {0}")]
+    Failed(String),
+    /// A replay driver has served every frame it had.
+    #[error("camera driver: {0}")]
+    Exhausted(String),
+}
+
+impl DriverError {
+    /// The code a requester is told.
+    pub fn code(&self) -> AgentErrorCode {
+        match self {
+            DriverError::Failed(_) => AgentErrorCode::Driver,
+            DriverError::Exhausted(_) => AgentErrorCode::Exhausted,
+        }
+    }
+}
 
 /// The acknowledged motions could not be learnt (the platform is unreachable or refused to say).
 #[derive(Debug, Error)]
@@ -49,6 +79,11 @@ pub struct AckError(pub String);
 pub trait MotionAcks: Send + Sync + 'static {
     /// The last acknowledged motion id (0 = none), taking at most `timeout` to find out.
     fn last_motion(&self, timeout: Duration) -> impl Future<Output = Result<u64, AckError>> + Send;
+
+    /// The last acknowledged motion and, if the source says, when it was acknowledged.
+    fn last_ack(&self, timeout: Duration) -> impl Future<Output = Result<Acknowledged, AckError>> + Send {
+        async move { Ok(Acknowledged { motion: self.last_motion(timeout).await?, at_ns: None }) }
+    }
 
     /// Whether the answer can still grow. A camera without a platform never sees a motion, so a
     /// capture after one is refused at once instead of after [`FRESHNESS_WAIT`].
@@ -92,13 +127,24 @@ impl PlatformStateAcks {
     }
 }
 
-impl MotionAcks for PlatformStateAcks {
-    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+impl PlatformStateAcks {
+    async fn state(&self, timeout: Duration) -> Result<PlatformState, AckError> {
         match query::<_, PlatformState, AgentError>(&self.session, &self.key, &self.request, timeout).await {
-            Ok(Ok(state)) => Ok(state.last_motion),
+            Ok(Ok(state)) => Ok(state),
             Ok(Err(e)) => Err(AckError(format!("the platform refused a state request: {e}"))),
             Err(e) => Err(AckError(e.to_string())),
         }
+    }
+}
+
+impl MotionAcks for PlatformStateAcks {
+    async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
+        Ok(self.state(timeout).await?.last_motion)
+    }
+
+    async fn last_ack(&self, timeout: Duration) -> Result<Acknowledged, AckError> {
+        let state = self.state(timeout).await?;
+        Ok(Acknowledged { motion: state.last_motion, at_ns: state.acknowledged_ns })
     }
 }
 
@@ -118,29 +164,30 @@ impl<D: CameraDriver> Camera<D> {
         &self.rig
     }
 
-    /// Capture a frame taken after motion `after_motion` (the caller guarantees it has settled).
-    pub fn capture(&mut self, after_motion: u64, with_depth: bool) -> Result<Frame, DriverError> {
-        let c = self.driver.capture(with_depth)?;
+    /// Capture a frame taken after acknowledgement `after` (the caller guarantees it happened).
+    pub fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Frame, DriverError> {
+        let c = self.driver.capture(after, with_depth)?;
         self.seq += 1;
         let frame = Frame {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
             seq: self.seq,
-            stamp_ns: acr_protocol::now_ns(),
-            after_motion,
+            stamp_ns: c.stamp_ns.unwrap_or_else(acr_protocol::now_ns),
+            after_motion: after.motion,
             intrinsics: c.intrinsics,
             rgb: c.rgb,
             depth: c.depth,
         };
         use acr_protocol::Message;
-        frame.validate().map_err(|e| DriverError(format!("driver produced an invalid frame: {e}")))?;
+        frame.validate().map_err(|e| DriverError::Failed(format!("driver produced an invalid frame: {e}")))?;
         Ok(frame)
     }
 }
 
 /// Serve captures for one camera until the session closes, learning acknowledged motions from
-/// `acks`. Captures are served one at a time: the acknowledgement a frame is stamped with is the
-/// last one `acks` gave before the driver captured it.
+/// `acks`. Each capture waits for its motion on its own, so a request after a motion that never
+/// comes holds up nobody else; the driver captures one frame at a time, and the acknowledgement a
+/// frame is stamped with is the last one `acks` gave before the driver captured it.
 pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     session: &zenoh::Session,
     camera: Arc<Mutex<Camera<D>>>,
@@ -149,60 +196,97 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     let rig = lock(&camera).rig.clone();
     let capture_key = keys::camera_capture(&rig);
     // Frames go to monitors and recorders only while one subscribes.
-    let frames = Feed::declare(session, &keys::camera_frame(&rig)).await?;
+    let frames = Arc::new(Feed::declare(session, &keys::camera_frame(&rig)).await?);
     let queryable = session.declare_queryable(capture_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let acks = Arc::new(acks);
+    let mut captures = tokio::task::JoinSet::new();
     info!(rig = %rig, key = %capture_key.expr(), "camera serving");
-    while let Ok(query) = queryable.recv_async().await {
-        let req = match request::<CaptureRequest>(&query) {
-            Ok(r) if r.rig == rig => r,
-            Ok(r) => {
-                reply_err(&query, &AgentError::new(format!("capture for rig {:?} sent to rig {rig:?}", r.rig))).await?;
-                continue;
-            }
-            Err(e) => {
-                warn!(rig = %rig, error = %e, "malformed capture request");
-                reply_err(&query, &AgentError::new(format!("malformed CaptureRequest: {e}"))).await?;
-                continue;
-            }
+    loop {
+        let query = tokio::select! {
+            q = queryable.recv_async() => match q { Ok(q) => q, Err(_) => break },
+            // Reap finished captures so the set stays small.
+            Some(_) = captures.join_next(), if !captures.is_empty() => continue,
         };
-        let acked = match acknowledged(&acks, req.after_motion).await {
-            Ok(acked) => acked,
-            Err(msg) => {
-                reply_err(&query, &AgentError::new(msg)).await?;
-                continue;
-            }
-        };
-        let cam = camera.clone();
-        match tokio::task::spawn_blocking(move || lock(&cam).capture(acked, req.with_depth)).await? {
-            Ok(frame) => {
-                reply(&query, &frame).await?;
-                let sent = frames.publish(&frame).await?;
-                tracing::debug!(rig = %rig, seq = frame.seq, sent, "frame publication");
-            }
-            Err(e) => reply_err(&query, &AgentError::new(e.to_string())).await?,
-        }
+        let (camera, acks, frames, key) = (camera.clone(), acks.clone(), frames.clone(), capture_key.clone());
+        captures.spawn(async move { serve_capture(query, &key, camera, acks.as_ref(), &frames).await });
     }
     Ok(())
 }
 
-/// The last acknowledged motion once it is at least `wanted`, waiting up to [`FRESHNESS_WAIT`];
-/// else why not.
-async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<u64, String> {
+/// Why a capture is refused: its code and words.
+type Refusal = (AgentErrorCode, String);
+
+async fn serve_capture<D: CameraDriver + 'static, A: MotionAcks>(
+    query: zenoh::query::Query,
+    key: &keys::Key,
+    camera: Arc<Mutex<Camera<D>>>,
+    acks: &A,
+    frames: &Feed,
+) {
+    let req = match accept::<CaptureRequest>(&query, key, MAX_SMALL_REQUEST_BYTES) {
+        Ok(r) => r,
+        Err(e) => {
+            warn!(key = %query.key_expr(), code = e.code.as_str(), error = %e.message, "capture request refused");
+            return answer_err(&query, &e).await;
+        }
+    };
+    let acked = match acknowledged(acks, req.after_motion).await {
+        Ok(acked) => acked,
+        Err((code, msg)) => return answer_err(&query, &AgentError::new(code, msg)).await,
+    };
+    let captured = tokio::task::spawn_blocking(move || lock(&camera).capture(&acked, req.with_depth)).await;
+    match captured {
+        Ok(Ok(frame)) => {
+            if let Err(e) = reply(&query, &frame).await {
+                warn!(error = %e, "frame not sent");
+            }
+            match frames.publish(&frame).await {
+                Ok(sent) => tracing::debug!(seq = frame.seq, sent, "frame publication"),
+                Err(e) => warn!(error = %e, "frame not published"),
+            }
+        }
+        Ok(Err(e)) => answer_err(&query, &AgentError::new(e.code(), e.to_string())).await,
+        Err(e) => {
+            answer_err(&query, &AgentError::new(AgentErrorCode::Driver, format!("camera driver panicked: {e}"))).await
+        }
+    }
+}
+
+async fn answer_err(query: &zenoh::query::Query, e: &AgentError) {
+    if let Err(e) = reply_err(query, e).await {
+        warn!(error = %e, "error reply not sent");
+    }
+}
+
+/// The last acknowledgement once its motion is at least `wanted`, waiting up to
+/// [`FRESHNESS_WAIT`]; else why not. When the source does not say when a motion was
+/// acknowledged, the time it was learnt stands in (later than the truth: a settle time counted
+/// from it is never too short).
+async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<Acknowledged, Refusal> {
     let deadline = Instant::now() + FRESHNESS_WAIT;
     loop {
         // A query is always given at least one poll interval, so the last one can still answer.
         let left = deadline.saturating_duration_since(Instant::now()).max(FRESHNESS_POLL);
-        let acked = acks.last_motion(left).await.map_err(|e| format!("motion {wanted} not confirmed: {e}"))?;
+        let ack = acks
+            .last_ack(left)
+            .await
+            .map_err(|e| (AgentErrorCode::NotAcknowledged, format!("motion {wanted} not confirmed: {e}")))?;
+        let acked = ack.motion;
         if acked >= wanted {
-            return Ok(acked);
+            let at_ns = ack.at_ns.or_else(|| (acked > 0).then(acr_protocol::now_ns));
+            return Ok(Acknowledged { motion: acked, at_ns });
         }
         if !acks.can_advance() {
-            return Err(format!(
-                "motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"
+            return Err((
+                AgentErrorCode::NoPlatform,
+                format!("motion {wanted} cannot be acknowledged: this camera has no platform (frames follow motion {acked})"),
             ));
         }
         if Instant::now() >= deadline {
-            return Err(format!("motion {wanted} not acknowledged by the platform (last is {acked})"));
+            return Err((
+                AgentErrorCode::NotAcknowledged,
+                format!("motion {wanted} not acknowledged by the platform (last is {acked})"),
+            ));
         }
         tokio::time::sleep(FRESHNESS_POLL).await;
     }
@@ -227,20 +311,25 @@ mod tests {
     #[tokio::test]
     async fn a_capture_waits_for_nothing_once_its_motion_is_acknowledged() {
         let acks = Arc::new(AtomicU64::new(3));
-        assert_eq!(acknowledged(&acks, 2).await, Ok(3), "stamped with the latest acknowledgement");
-        assert_eq!(acknowledged(&acks, 3).await, Ok(3));
+        let before = acr_protocol::now_ns();
+        let got = acknowledged(&acks, 2).await.unwrap();
+        assert_eq!(got.motion, 3, "stamped with the latest acknowledgement");
+        assert!(got.at_ns.unwrap() >= before, "an unknown acknowledgement time is the time it was learnt");
+        assert_eq!(acknowledged(&acks, 3).await.unwrap().motion, 3);
     }
 
     #[tokio::test]
     async fn without_a_platform_only_motion_zero_is_served() {
-        assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(0));
-        let err = acknowledged(&NoPlatform, 1).await.unwrap_err();
+        assert_eq!(acknowledged(&NoPlatform, 0).await, Ok(Acknowledged { motion: 0, at_ns: None }));
+        let (code, err) = acknowledged(&NoPlatform, 1).await.unwrap_err();
+        assert_eq!(code, AgentErrorCode::NoPlatform);
         assert!(err.contains("no platform"), "{err}");
     }
 
     #[tokio::test]
     async fn an_unreachable_platform_is_an_error_not_a_stale_frame() {
-        let err = acknowledged(&Unreachable, 0).await.unwrap_err();
+        let (code, err) = acknowledged(&Unreachable, 0).await.unwrap_err();
+        assert_eq!(code, AgentErrorCode::NotAcknowledged);
         assert!(err.contains("not confirmed") && err.contains("no agent answered"), "{err}");
     }
 }

@@ -37,6 +37,7 @@ pub mod io;
 pub mod matching;
 pub mod pipeline;
 pub mod reference;
+pub mod screen;
 mod validation;
 
 pub use cache::ReferenceCache;

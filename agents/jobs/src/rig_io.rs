@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 use std::future::Future;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
@@ -12,10 +13,12 @@ use acr_net::{publish, query, query_all, QueryError};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
-    Frame, Method, MotionCommand, MotionResult, PlatformState, Prediction, ReferenceRegistered, ReferenceRegistration,
-    RigId, Truth, TruthRequest, PROTOCOL_VERSION,
+    Frame, Lease, LeaseOp, Method, MotionCommand, MotionResult, PlatformState, Prediction, ReferenceRegistered,
+    ReferenceRegistration, RigId, StateRequest, Truth, TruthRequest, PROTOCOL_VERSION,
 };
-use zenoh::Session;
+use zenoh::{Session, Wait};
+
+use crate::lease::{holder_name, LeaseKeeper, JOB_LEASE_TTL};
 
 /// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
 /// estimate includes feature extraction on the workstation; a motion includes settling.
@@ -54,25 +57,35 @@ pub struct ZenohRig {
     /// Record the truth at every frame (an extra `sim/truth` query per capture) for reports.
     pub truth_per_frame: bool,
     /// The last status reported, republished with a "waiting" message while a query stalls.
-    last_status: Option<ControllerStatus>,
+    last_status: Arc<Mutex<Option<ControllerStatus>>>,
+    /// Answers `controller/status` queries with `last_status` while the job runs (`acr status`).
+    _status_queryable: Option<zenoh::query::Queryable<()>>,
     /// Print a progress line per iteration.
     pub progress: bool,
+    /// The lease the job holds, once taken.
+    lease: Option<LeaseKeeper>,
+    /// Show the job to ROS 2 tools (frames, estimates, statuses).
+    pub ros2: Option<std::sync::Arc<acr_ros2::monitor::Monitor>>,
 }
 
 fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {
     move |e| match e {
-        QueryError::NoReply { timeout, .. } => IoError::Timeout { operation, after_ms: timeout.as_millis() as u64 },
+        QueryError::NoReply { timeout, .. } => {
+            IoError::Timeout { operation, after_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX) }
+        }
         other => IoError::Transport { operation, detail: other.to_string() },
     }
 }
 
 fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
-    move |e| IoError::Transport { operation, detail: e.message }
+    move |e| IoError::Refused { operation, code: e.code, message: e.message }
 }
 
 impl ZenohRig {
     pub async fn new(session: Session, rig: &RigId, reference: ReferenceRegistration, timeouts: Timeouts) -> Self {
         let simulated = acr_net::any_alive(&session, AgentRole::Sim, Duration::from_millis(500)).await.unwrap_or(false);
+        let last_status = Arc::new(Mutex::new(None));
+        let status_queryable = serve_status(&session, rig, last_status.clone()).await;
         ZenohRig {
             session,
             rig: rig.clone(),
@@ -81,8 +94,11 @@ impl ZenohRig {
             simulated,
             truth: HashMap::new(),
             truth_per_frame: true,
-            last_status: None,
+            last_status,
+            _status_queryable: status_queryable,
             progress: false,
+            lease: None,
+            ros2: None,
         }
     }
 
@@ -119,7 +135,8 @@ impl ZenohRig {
             println!("{message}");
         }
         tracing::info!(rig = %self.rig, %message, "job paused");
-        if let Some(mut status) = self.last_status.clone() {
+        let last = lock(&self.last_status).clone();
+        if let Some(mut status) = last {
             status.stamp_ns = acr_protocol::now_ns();
             status.message = message;
             let _ = publish(&self.session, &keys::controller_status(&self.rig), &status).await;
@@ -196,6 +213,44 @@ impl ZenohRig {
     }
 }
 
+/// Answer `controller/status` queries (a [`StateRequest`]) with the latest status. Without the
+/// queryable a job still runs; `acr status` then shows its rig's controller without its state.
+async fn serve_status(
+    session: &Session,
+    rig: &RigId,
+    last: Arc<Mutex<Option<ControllerStatus>>>,
+) -> Option<zenoh::query::Queryable<()>> {
+    let status_key = keys::controller_status(rig);
+    let key = status_key.expr();
+    let declared = session
+        .declare_queryable(&key)
+        .callback(move |query| {
+            let sent = match acr_net::accept::<StateRequest>(&query, &status_key, acr_net::MAX_SMALL_REQUEST_BYTES) {
+                // No status yet: no answer, as for a rig with no job.
+                Ok(_) => match lock(&last).clone() {
+                    Some(status) => query.reply(query.key_expr().clone(), acr_protocol::encode(&status)).wait(),
+                    None => Ok(()),
+                },
+                Err(refusal) => query.reply_err(acr_protocol::encode(&refusal)).wait(),
+            };
+            if let Err(e) = sent {
+                tracing::warn!(error = %e, "controller status reply failed");
+            }
+        })
+        .await;
+    match declared {
+        Ok(q) => Some(q),
+        Err(e) => {
+            tracing::warn!(key, error = %e, "not answering controller status queries");
+            None
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// Translation (mm) and rotation (deg) of a pose that should be the identity.
 pub fn error_of(p: &acr_protocol::Pose) -> (f64, f64) {
     (p.distance() * 1e3, p.angle().to_degrees())
@@ -227,6 +282,9 @@ impl RigIo for ZenohRig {
                 self.truth.insert(frame.seq, t);
             }
         }
+        if let Some(m) = &self.ros2 {
+            m.frame(&frame).await;
+        }
         Ok(frame)
     }
 
@@ -252,7 +310,12 @@ impl RigIo for ZenohRig {
                 .await
                 .map_err(|e| EstimateFailure::Io(transport("estimate")(e)))?;
             match answer {
-                Ok(e) => return Ok(e),
+                Ok(e) => {
+                    if let Some(m) = &self.ros2 {
+                        m.estimate(&e, frame.stamp_ns).await;
+                    }
+                    return Ok(e);
+                }
                 // The estimator restarted or a standby took over: register again, once.
                 Err(e) if e.code == EstimateErrorCode::UnknownReference && !registered_again => {
                     tracing::info!(rig = %self.rig, "estimator lost the reference; registering again");
@@ -261,6 +324,29 @@ impl RigIo for ZenohRig {
                 }
                 Err(e) => return Err(EstimateFailure::Estimator(e)),
             }
+        }
+    }
+
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        match (op, self.lease.take()) {
+            (LeaseOp::Acquire, None) => {
+                let holder = holder_name(&self.session, &format!("a job on rig {}", self.rig));
+                let (lease, keeper) =
+                    LeaseKeeper::acquire(&self.session, &self.rig, job, holder, JOB_LEASE_TTL).await?;
+                self.lease = Some(keeper);
+                Ok(lease)
+            }
+            (LeaseOp::Acquire | LeaseOp::Renew, Some(keeper)) => {
+                let lease = keeper.refresh().await;
+                self.lease = Some(keeper);
+                lease
+            }
+            (LeaseOp::Release, Some(keeper)) => keeper.release().await,
+            (LeaseOp::Renew | LeaseOp::Release, None) => Err(IoError::Refused {
+                operation: "lease",
+                code: acr_protocol::AgentErrorCode::NotHolder,
+                message: format!("this job holds no lease on rig {}", self.rig),
+            }),
         }
     }
 
@@ -275,9 +361,12 @@ impl RigIo for ZenohRig {
     }
 
     async fn report(&mut self, status: &ControllerStatus) {
-        self.last_status = Some(status.clone());
+        *lock(&self.last_status) = Some(status.clone());
         if self.progress {
             print_progress(status);
+        }
+        if let Some(m) = &self.ros2 {
+            m.status(status).await;
         }
         if let Err(e) = publish(&self.session, &keys::controller_status(&self.rig), status).await {
             tracing::warn!(rig = %self.rig, error = %e, "status not published");
@@ -301,21 +390,38 @@ pub async fn capture_frame(
     }
 }
 
-/// Send one hand motion (`before_from_after`) with the next free motion id.
+/// How long the lease of a single motion (`acr move`) lives without a renewal.
+const MOVE_LEASE_TTL: Duration = Duration::from_secs(5);
+
+/// Send one hand motion (`before_from_after`) as a job of its own: under a short lease of the
+/// rig (refused as `rig_busy` while a job holds it), with the next free motion id.
 pub async fn send_motion(
     session: &Session,
     rig: &RigId,
     hand_motion: &nalgebra::Isometry3<f64>,
     timeouts: &Timeouts,
 ) -> anyhow::Result<MotionResult> {
-    let id = platform_state(session, rig, timeouts.motion).await?.last_motion + 1;
+    let job = acr_protocol::random_id();
+    let holder = holder_name(session, &format!("acr move on rig {rig}"));
+    let (lease, keeper) = LeaseKeeper::acquire(session, rig, job, holder, MOVE_LEASE_TTL)
+        .await
+        .map_err(|e| anyhow::anyhow!("platform of rig {rig}: {e}"))?;
+    let Some(id) = lease.last_motion.checked_add(1).filter(|id| *id <= acr_protocol::MAX_ID) else {
+        anyhow::bail!("platform of rig {rig}: motion ids are exhausted after {}", lease.last_motion);
+    };
     let cmd = MotionCommand {
         v: PROTOCOL_VERSION,
         rig: rig.clone(),
         id,
+        job,
+        epoch: lease.epoch,
         hand_motion: acr_protocol::Pose::from_isometry(hand_motion),
     };
-    match query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await? {
+    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await;
+    if let Err(e) = keeper.release().await {
+        tracing::warn!(rig = %rig, error = %e, "the motion's lease was not released; it ends with its token");
+    }
+    match answer? {
         Ok(r) => Ok(r),
         Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
     }
@@ -338,9 +444,8 @@ fn print_progress(s: &ControllerStatus) {
             s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
             pose(&s.motion),
         ),
-        JobState::WaitingForEstimator | JobState::Converged | JobState::Failed => {
-            println!("{:?}: {}", s.state, s.message)
-        }
+        // The end of the job is the caller's summary line, not a progress line.
+        JobState::WaitingForEstimator => println!("{}: {}", s.state, s.message),
         _ => {}
     }
 }

@@ -270,10 +270,25 @@ pub enum EstimateErrorCode {
     Degenerate,
     /// The estimator does not know the reference (register it again).
     UnknownReference,
-    /// The request or its frame is malformed or invalid.
+    /// The request decoded, but its frame or image is invalid (sizes, lengths, non-finite numbers).
     InvalidFrame,
-    /// The intrinsics are missing or unusable.
+    /// The intrinsics are missing or unusable for this method.
     MissingIntrinsics,
+    /// The intrinsics are invalid: non-finite or non-positive focal lengths, a principal point
+    /// that does not fit the image, a distortion of an unknown length.
+    BadIntrinsics,
+    /// The request is in a protocol version this estimator does not speak.
+    UnsupportedVersion,
+    /// The payload is not a request of the expected type (not CBOR, a field missing or mistyped).
+    Malformed,
+    /// The request names a method this estimator does not know.
+    UnknownMethod,
+    /// A reference whose hash is not that of its content, or not the one in its key.
+    HashMismatch,
+    /// The frame or reference has more pixels than this estimator accepts (`--max-pixels`).
+    FrameTooLarge,
+    /// The query came through a wildcard or on a key this estimator does not serve as such.
+    WrongKey,
     /// The estimator's queue is full; ask again later.
     Busy,
     /// The estimator failed on its own account.
@@ -294,6 +309,13 @@ impl EstimateErrorCode {
             Self::UnknownReference => "unknown_reference",
             Self::InvalidFrame => "invalid_frame",
             Self::MissingIntrinsics => "missing_intrinsics",
+            Self::BadIntrinsics => "bad_intrinsics",
+            Self::UnsupportedVersion => "unsupported_version",
+            Self::Malformed => "malformed",
+            Self::UnknownMethod => "unknown_method",
+            Self::HashMismatch => "hash_mismatch",
+            Self::FrameTooLarge => "frame_too_large",
+            Self::WrongKey => "wrong_key",
             Self::Busy => "busy",
             Self::Internal => "internal",
             Self::PredictionMismatch => "prediction_mismatch",
@@ -343,3 +365,35 @@ impl std::fmt::Display for EstimateError {
 }
 
 impl std::error::Error for EstimateError {}
+
+/// Ask every estimator how it is doing (`acr status`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorStatusRequest {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+}
+
+message!(EstimatorStatusRequest, "EstimatorStatusRequest", |self| { Ok(()) });
+
+/// One estimator's load, as it answers an [`EstimatorStatusRequest`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorStatus {
+    /// Protocol version ([`crate::PROTOCOL_VERSION`]).
+    pub v: u16,
+    /// Its liveliness id.
+    pub id: crate::AgentId,
+    /// Worker threads.
+    pub workers: u32,
+    /// Requests that may wait beyond those being worked on.
+    pub queue_capacity: u32,
+    /// Requests waiting now.
+    pub queued: u32,
+    /// Requests being worked on now.
+    pub working: u32,
+    /// References in its cache.
+    pub references: u32,
+    /// Requests answered since it started (estimates and registrations, failures included).
+    pub answered: u64,
+}
+
+message!(EstimatorStatus, "EstimatorStatus", |self| { Ok(()) });

@@ -30,10 +30,24 @@ pub enum StopReason {
     UnknownReference { message: String },
     /// The platform refused motion `id`.
     MotionRefused { id: u64, reason: String },
+    /// The platform cannot say whether motion `id` moved the hand (its driver died or hung
+    /// mid-move); the job ends rather than send it again.
+    MotionOutcomeUnknown { id: u64, reason: String },
     /// Motion `id` was sent `attempts` times without an acknowledgement: the platform state is unknown.
     MotionUnacknowledged { id: u64, attempts: u32, last_error: String },
     /// The job configuration is inconsistent.
     InvalidJob { detail: String },
+    /// Another job holds the rig (the message names it); nothing moved.
+    RigBusy { message: String },
+    /// The platform would not grant the lease (or could not be asked); nothing moved.
+    LeaseRefused { reason: String },
+    /// The job's lease ended before the job did (it expired, or its token went away).
+    LeaseLost { reason: String },
+    /// The platform restarted during the job: its next motion was planned for a pose the
+    /// platform no longer knows, so the job ends.
+    PlatformRestarted { reason: String },
+    /// Motion ids reached 2^53 - 1 on this platform.
+    IdsExhausted { last: u64 },
 }
 
 impl fmt::Display for StopReason {
@@ -64,10 +78,18 @@ impl fmt::Display for StopReason {
             }
             Self::UnknownReference { message } => write!(f, "estimator does not know the reference: {message}"),
             Self::MotionRefused { id, reason } => write!(f, "platform refused motion {id}: {reason}"),
+            Self::MotionOutcomeUnknown { id, reason } => {
+                write!(f, "the outcome of motion {id} is unknown (not sent again): {reason}")
+            }
             Self::MotionUnacknowledged { id, attempts, last_error } => {
                 write!(f, "motion {id} unacknowledged after {attempts} attempts; last: {last_error}")
             }
             Self::InvalidJob { detail } => write!(f, "invalid job: {detail}"),
+            Self::RigBusy { message } => write!(f, "rig busy: {message}"),
+            Self::LeaseRefused { reason } => write!(f, "the platform's lease was not granted: {reason}"),
+            Self::LeaseLost { reason } => write!(f, "the job lost the platform's lease: {reason}"),
+            Self::PlatformRestarted { reason } => write!(f, "the platform restarted during the job: {reason}"),
+            Self::IdsExhausted { last } => write!(f, "motion ids are exhausted after {last}"),
         }
     }
 }
