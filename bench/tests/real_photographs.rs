@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use acr_bench::local_rig::LocalRig;
 use acr_bench::suite::{read_suite, Scenario};
 use acr_controller::{run_job, strategy_by_name, JobConfig, JobReport, StrategyConfig};
-use acr_estimator::EstimatorConfig;
+use acr_estimator::Pipeline;
 use acr_jobs::error_of;
 use acr_platform::PlatformLimits;
 use acr_protocol::{MotionOutcome, RigId};
@@ -41,7 +41,7 @@ fn suite() -> Option<Vec<Scenario>> {
 async fn episode(scenario: &Scenario, strategy: &str) -> (JobReport, f64, f64) {
     let id = RigId::from_static("tum");
     let config = scenario.rig_config().expect("rig config");
-    let mut rig = LocalRig::new(&id, config, PlatformLimits::default(), EstimatorConfig::default()).expect("rig");
+    let mut rig = LocalRig::new(&id, config, PlatformLimits::default(), Pipeline::default()).expect("rig");
     let reference = rig.frame(false).expect("reference");
     rig.register(&reference).expect("register the reference");
     let moved = rig.move_hand(&scenario.perturbation().hand_motion().expect("start")).expect("move");

@@ -19,7 +19,8 @@ pub use messages::camera::{CaptureRequest, Frame};
 pub use messages::controller::{ControllerStatus, JobRequest, JobResult, JobState};
 pub use messages::estimator::{
     Estimate, EstimateError, EstimateErrorCode, EstimatePath, EstimateRequest, EstimatorProfile, EstimatorStatus,
-    EstimatorStatusRequest, FailedAttempt, Method, Prediction, ReferenceRegistered, ReferenceRegistration, StageTimings,
+    EstimatorStatusRequest, FailedAttempt, Method, Prediction, ReferenceRegistered, ReferenceRegistration,
+    StageTimings,
 };
 pub use messages::platform::{
     ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,

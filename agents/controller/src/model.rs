@@ -4,8 +4,8 @@
 
 use acr_protocol::{
     now_ns, ControllerStatus, DepthImage, Estimate, EstimateError, EstimateErrorCode, Frame, Intrinsics, Lease,
-    LeaseHolder, LeaseOp, Method, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, Prediction, RgbImage,
-    RigId, StageTimings, MAX_LEASE_MS, PROTOCOL_VERSION,
+    LeaseHolder, LeaseOp, Method, MotionCommand, MotionOutcome, MotionResult, PlatformState, Pose, Prediction,
+    RgbImage, RigId, StageTimings, MAX_LEASE_MS, PROTOCOL_VERSION,
 };
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};

@@ -10,7 +10,9 @@ use acr_controller::{
     run_job, strategy_by_name, AcrDx, EstimateFailure, HandEyeEstimate, IoError, JobConfig, RigIo, Strategy,
     StrategyConfig,
 };
-use acr_protocol::{ControllerStatus, Estimate, Frame, Method, MotionCommand, MotionResult, Pose, Prediction};
+use acr_protocol::{
+    ControllerStatus, Estimate, Frame, Lease, LeaseOp, Method, MotionCommand, MotionResult, Pose, Prediction,
+};
 use nalgebra::Isometry3;
 
 const EXACT: f64 = 1e-9;
@@ -35,6 +37,10 @@ impl RigIo for Watching {
     ) -> Result<Estimate, EstimateFailure> {
         self.requests.push((prediction.cloned(), self.inner.model.ref_from_cur()));
         self.inner.estimate(frame, method, prediction).await
+    }
+
+    async fn lease(&mut self, op: LeaseOp, job: u64) -> Result<Lease, IoError> {
+        self.inner.lease(op, job).await
     }
 
     async fn execute(&mut self, command: MotionCommand) -> Result<MotionResult, IoError> {

@@ -18,8 +18,8 @@ use tracing::{info, warn};
 use zenoh::query::Query;
 use zenoh::Wait;
 
-use crate::screen::{self, Budget};
 use crate::pipeline::estimate;
+use crate::screen::{self, Budget};
 use crate::{Pipeline, Reference, ReferenceCache};
 
 /// Agent settings.

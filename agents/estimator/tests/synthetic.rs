@@ -241,8 +241,13 @@ fn malformed_frames_are_rejected_without_panicking() {
     f.intrinsics.distortion = vec![0.1, 0.2, 0.3];
     cases.push((f, EstimateErrorCode::MissingIntrinsics));
     let mut f = good.clone();
-    f.intrinsics.width = 320;
+    // Intrinsics of another image size (the principal point still inside it): not this frame's.
+    f.intrinsics.width = 600;
     cases.push((f, EstimateErrorCode::InvalidFrame));
+    let mut f = good.clone();
+    // A principal point outside the middle half of the image: not intrinsics of this camera.
+    f.intrinsics.cx = 5.0;
+    cases.push((f, EstimateErrorCode::MissingIntrinsics));
     let mut f = good.clone();
     f.depth = Some(DepthImage::from_values(2, 2, DEPTH_SCALE, &[1000; 4]));
     cases.push((f, EstimateErrorCode::InvalidFrame));
