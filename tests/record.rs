@@ -337,3 +337,20 @@ fn replayed_frames_give_the_recorded_estimates() {
         session.close().await.unwrap();
     });
 }
+
+/// A recording that cannot be written (here /dev/full: every write fails as on a full disk)
+/// costs the recording, never the result: the job still converges, its summary is printed and
+/// summary.json written, the recorder says at once that it stopped, and the exit code is 1
+/// because a file asked for is missing.
+#[test]
+fn a_full_disk_loses_the_recording_not_the_result() {
+    let dir = Scratch::new("record-full");
+    let out = run(&args(&["demo", "--out", &dir.path(""), "--record", "/dev/full"]), DEMO_LIMIT);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stdout.contains("converged after"), "the summary is printed: {}", describe(&out));
+    let summary = json(&dir.path("summary.json"));
+    assert_eq!(summary["converged"], true, "summary.json is written");
+    assert!(stderr.contains("recording /dev/full stopped"), "the recorder warned: {}", describe(&out));
+    assert_eq!(out.status.code(), Some(1), "a missing recording is an error: {}", describe(&out));
+}

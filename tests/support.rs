@@ -40,6 +40,11 @@ impl Agent {
 }
 
 impl Agent {
+    /// Its process id (for /proc).
+    pub fn pid(&self) -> u32 {
+        self.0.id()
+    }
+
     /// Kill it now (SIGKILL), as a crash would.
     pub fn kill(&mut self) {
         let _ = self.0.kill();

@@ -309,7 +309,7 @@ fn prepare(i: usize, predict: bool) -> anyhow::Result<Prepared> {
 async fn register(session: &Session, registration: &ReferenceRegistration) -> anyhow::Result<()> {
     let key = keys::estimator_reference(&registration.hash)?;
     let answers =
-        query_all::<_, ReferenceRegistered, EstimateError>(session, &key, registration, REQUEST_TIMEOUT).await?;
+        query_all::<_, ReferenceRegistered, EstimateError>(session, &key, registration, REQUEST_TIMEOUT, None).await?;
     match answers.into_iter().find(Result::is_ok) {
         Some(_) => Ok(()),
         None => anyhow::bail!("no estimator registered the reference"),

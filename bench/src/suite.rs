@@ -101,6 +101,36 @@ impl Scenario {
         rig.config(0)
     }
 
+    /// Every number finite, every axis non-zero where it is used, the home pose a pose: the
+    /// error names the field.
+    fn check(&self) -> anyhow::Result<()> {
+        let finite = |field: &str, v: &[f64]| {
+            anyhow::ensure!(v.iter().all(|x| x.is_finite()), "field {field}: {v:?} is not all finite numbers");
+            Ok(())
+        };
+        let nonzero = |field: &str, v: &[f64; 3]| {
+            anyhow::ensure!(v.iter().any(|x| *x != 0.0), "field {field}: {v:?} is not a direction");
+            Ok(())
+        };
+        if let Some(p) = &self.home_pose {
+            finite("home_pose", p)?;
+            let q = (p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6]).sqrt();
+            anyhow::ensure!((q - 1.0).abs() < 1e-3, "field home_pose: the quaternion's norm is {q}, not 1");
+        }
+        finite("hand_eye_deg", self.hand_eye_deg.as_slice())?;
+        if let Some(a) = &self.hand_eye_axis {
+            finite("hand_eye_axis", a)?;
+            nonzero("hand_eye_axis", a)?;
+        }
+        if let Some(t) = &self.hand_eye_mm {
+            finite("hand_eye_mm", t)?;
+        }
+        finite("rotate_deg", &[self.rotate_deg])?;
+        finite("axis", &self.axis)?;
+        nonzero("axis", &self.axis)?;
+        finite("translate_mm", &self.translate_mm)
+    }
+
     /// The start: the hand motion away from the reference pose.
     pub fn perturbation(&self) -> Perturbation {
         Perturbation { rotate_deg: self.rotate_deg, axis: self.axis, translate_mm: self.translate_mm }
@@ -108,6 +138,7 @@ impl Scenario {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct SuiteFile {
     scenario: Vec<Scenario>,
 }
@@ -181,15 +212,23 @@ struct Arm {
     lab: Lab,
 }
 
-/// The scenarios of a suite file, scene paths made relative to the working folder.
+/// The scenarios of a suite file, scene paths made relative to the working folder; every
+/// scenario checked before any runs, errors naming the file, the scenario (1-based) and the field.
 pub fn read_suite(path: &Path) -> anyhow::Result<Vec<Scenario>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("suite {}", path.display()))?;
     let mut scenarios =
         toml::from_str::<SuiteFile>(&text).with_context(|| format!("suite {}", path.display()))?.scenario;
+    anyhow::ensure!(!scenarios.is_empty(), "suite {}: no [[scenario]]", path.display());
     let dir = path.parent().unwrap_or(Path::new(""));
-    for sc in &mut scenarios {
-        let spec: SceneSpec = sc.scene.parse().with_context(|| format!("suite {}", path.display()))?;
-        sc.scene = spec.relative_to(dir).to_string();
+    for (i, sc) in scenarios.iter_mut().enumerate() {
+        let at = || format!("suite {}, scenario {} (scene {:?})", path.display(), i + 1, sc.scene);
+        let spec: SceneSpec = sc.scene.parse().map_err(|e| anyhow::anyhow!("{}: field scene: {e}", at()))?;
+        let spec = spec.relative_to(dir);
+        if let SceneSpec::Rgbd(p) | SceneSpec::Mesh(p) = &spec {
+            anyhow::ensure!(p.exists(), "{}: field scene: {} does not exist", at(), p.display());
+        }
+        sc.check().map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
+        sc.scene = spec.to_string();
     }
     Ok(scenarios)
 }

@@ -278,7 +278,7 @@ pub async fn query<Q: Message, R: Message, E: Message>(
     request: &Q,
     timeout: Duration,
 ) -> Result<Result<R, E>, QueryError> {
-    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true, true).await?;
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, Until::First, true).await?;
     Ok(answers.remove(0))
 }
 
@@ -291,31 +291,44 @@ pub async fn query_once<Q: Message, R: Message, E: Message>(
     request: &Q,
     timeout: Duration,
 ) -> Result<Result<R, E>, QueryError> {
-    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, true, false).await?;
+    let mut answers = gather(session, key, request, timeout, QueryTarget::BestMatching, Until::First, false).await?;
     Ok(answers.remove(0))
 }
 
 /// Send `request` on `key` to every queryable that matches (e.g. every estimator, so that any of
-/// them can serve the next request) and collect all their answers until each has replied or
-/// `timeout` passes. Retries while nobody answers at all, like [`query`].
+/// them can serve the next request) and collect their answers until each has replied or
+/// `timeout` passes; with `grace`, stop waiting `grace` after the first good (`Ok`) answer, so
+/// that one agent that never answers holds nobody up. Retries while nobody answers at all, like
+/// [`query`].
 pub async fn query_all<Q: Message, R: Message, E: Message>(
     session: &Session,
     key: &Key,
     request: &Q,
     timeout: Duration,
+    grace: Option<Duration>,
 ) -> Result<Vec<Result<R, E>>, QueryError> {
-    gather(session, key, request, timeout, QueryTarget::All, false, true).await
+    gather(session, key, request, timeout, QueryTarget::All, Until::All { grace }, true).await
+}
+
+/// When [`gather`] stops collecting the answers of one sending.
+#[derive(Clone, Copy)]
+enum Until {
+    /// At the first answer.
+    First,
+    /// When every queryable answered or the deadline passed; with `grace`, also `grace` after
+    /// the first good answer.
+    All { grace: Option<Duration> },
 }
 
 /// The answers to one query (at least one: without any it is sent again until `timeout`, when
-/// `retry`), only the first when `first_only`.
+/// `retry`), collected [`Until`] `until`.
 async fn gather<Q: Message, R: Message, E: Message>(
     session: &Session,
     key: &Key,
     request: &Q,
     timeout: Duration,
     target: QueryTarget,
-    first_only: bool,
+    until: Until,
     retry: bool,
 ) -> Result<Vec<Result<R, E>>, QueryError> {
     let expr = key.expr();
@@ -335,17 +348,33 @@ async fn gather<Q: Message, R: Message, E: Message>(
             .await
             .map_err(|e| QueryError::Zenoh(e.to_string()))?;
         let mut answers = Vec::new();
-        while let Ok(reply) = replies.recv_async().await {
+        let mut stop_at: Option<Instant> = None;
+        loop {
+            let next = replies.recv_async();
+            let reply = match stop_at {
+                Some(at) => match tokio::time::timeout_at(at.into(), next).await {
+                    Ok(r) => r,
+                    Err(_) => break,
+                },
+                None => next.await,
+            };
+            let Ok(reply) = reply else { break };
             let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
-            answers.push(match reply.result() {
+            let answer = match reply.result() {
                 Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),
                 // Zenoh's own word that the query timed out (in this session or at a router): no
                 // agent's answer, and never parsed as one.
                 Err(err) if err.payload().to_bytes().as_ref() == ZENOH_TIMEOUT => continue,
                 Err(err) => Err(decode::<E>(&err.payload().to_bytes()).map_err(decode_err)?),
-            });
-            if first_only {
-                return Ok(answers);
+            };
+            let good = answer.is_ok();
+            answers.push(answer);
+            match until {
+                Until::First => return Ok(answers),
+                Until::All { grace: Some(grace) } if good && stop_at.is_none() => {
+                    stop_at = Some((Instant::now() + grace).min(deadline));
+                }
+                Until::All { .. } => {}
             }
         }
         if !answers.is_empty() {

@@ -82,7 +82,8 @@ pub async fn survey(session: &Session, timeout: Duration) -> anyhow::Result<Surv
     if !out.estimators.is_empty() {
         let request = EstimatorStatusRequest { v: PROTOCOL_VERSION };
         let answers =
-            query_all::<_, EstimatorStatus, EstimateError>(session, &keys::estimator_status(), &request, timeout).await;
+            query_all::<_, EstimatorStatus, EstimateError>(session, &keys::estimator_status(), &request, timeout, None)
+                .await;
         for status in answers.into_iter().flatten().flatten() {
             out.estimators.insert(status.id.clone(), Some(status));
         }

@@ -151,8 +151,15 @@ impl Recording {
             .library(concat!("acr ", env!("CARGO_PKG_VERSION")));
         let writer = options.create(BufWriter::new(file)).context("writing the MCAP header")?;
         let (tx, rx) = mpsc::sync_channel(QUEUE);
-        let thread =
-            std::thread::Builder::new().name("mcap-writer".into()).spawn(move || Writer::new(writer).run(rx))?;
+        let shown = path.display().to_string();
+        let thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || {
+            let result = Writer::new(writer).run(rx);
+            if let Err(e) = &result {
+                // Said at once (the disk may be full), not only when the job ends.
+                eprintln!("acr: warning: recording {shown} stopped: {e:#}; the job goes on without it");
+            }
+            result
+        })?;
         Ok(Recording { recorder: Recorder { tx }, thread, path: path.to_path_buf() })
     }
 

@@ -63,6 +63,10 @@ impl RigArgs {
         let default = cfg.hand_from_camera;
         let (default_axis, default_angle) =
             default.rotation.axis_angle().map(|(a, angle)| (a.into_inner(), angle)).unwrap_or((Vector3::z(), 0.0));
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        anyhow::ensure!(self.hand_eye_deg.is_none_or(f64::is_finite), "hand-eye angle must be a finite number");
+        anyhow::ensure!(self.hand_eye_axis.is_none_or(|a| finite(&a)), "hand-eye axis must be finite numbers");
+        anyhow::ensure!(self.hand_eye_mm.is_none_or(|t| finite(&t)), "hand-eye translation must be finite numbers");
         let axis = self.hand_eye_axis.map(Vector3::from).unwrap_or(default_axis);
         let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| anyhow::anyhow!("hand-eye axis must not be zero"))?;
         let angle = self.hand_eye_deg.map(f64::to_radians).unwrap_or(default_angle);

@@ -12,7 +12,7 @@ use acr_ros2::config::MonitorArgs;
 use acr_sim::args::RigArgs;
 use clap::Args;
 
-use super::relocalize::{conclude, finish_recording, JobArgs};
+use super::relocalize::{conclude, JobArgs};
 
 const DEMO_RIG: &str = "demo";
 
@@ -58,6 +58,5 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     };
     let outcome = lab.episode(&rig, args.rig.config(0)?, &plan).await;
     lab.close().await?;
-    finish_recording(recording, args.record.as_deref())?;
-    conclude(&outcome?, None, Some(&args.out))
+    conclude(outcome, recording, args.record.as_deref(), None, Some(&args.out))
 }

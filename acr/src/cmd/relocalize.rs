@@ -15,6 +15,7 @@ use acr_net::ZenohArgs;
 use acr_protocol::{Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
 use acr_ros2::config::MonitorArgs;
+use anyhow::Context;
 use clap::Args;
 use zenoh::Session;
 
@@ -154,7 +155,8 @@ async fn unknown_outcome(session: &Session, rig: &RigId, job: u64, why: &str) ->
 /// Finish a recording and say what it holds.
 pub fn finish_recording(recording: Option<Recording>, path: Option<&Path>) -> anyhow::Result<()> {
     if let (Some(recording), Some(path)) = (recording, path) {
-        println!("recording {}: {}", path.display(), recording.finish()?);
+        let stats = recording.finish().with_context(|| format!("recording {}", path.display()))?;
+        println!("recording {}: {stats}", path.display());
     }
     Ok(())
 }
@@ -183,16 +185,38 @@ pub fn print_summary(r: &JobReport) {
     }
 }
 
-/// Print the summary, write the JSON and the report folder of a finished job.
-pub fn conclude(outcome: &Outcome, json: Option<&Path>, out: Option<&Path>) -> anyhow::Result<ExitCode> {
+/// The end of a job run from this process: the summary and the JSON first, then what is optional
+/// (the recording, the report folder), so that a full disk costs the extras, never the result.
+/// Exit 0 only for a converged job whose files were all written; every failure is printed.
+pub fn conclude(
+    outcome: anyhow::Result<Outcome>,
+    recording: Option<Recording>,
+    record: Option<&Path>,
+    json: Option<&Path>,
+    out: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            if let Err(r) = finish_recording(recording, record) {
+                eprintln!("acr: warning: {r:#}");
+            }
+            return Err(e);
+        }
+    };
     print_summary(&outcome.report);
+    let mut failed = Vec::new();
     if let Some(path) = json {
-        write_json(path, &outcome.report)?;
+        failed.extend(write_json(path, &outcome.report).err());
     }
+    failed.extend(finish_recording(recording, record).err());
     if let Some(dir) = out {
-        outcome.write_report(dir)?;
+        failed.extend(outcome.write_report(dir).err());
     }
-    Ok(if outcome.report.converged { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    for e in &failed {
+        eprintln!("acr: error: {e:#}");
+    }
+    Ok(if outcome.report.converged && failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
 pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
@@ -219,6 +243,5 @@ pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
     };
     let outcome = relocalize(&session, spec, &watch).await;
     session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
-    finish_recording(recording, args.record.as_deref())?;
-    conclude(&outcome?, args.json.as_deref(), args.out.as_deref())
+    conclude(outcome, recording, args.record.as_deref(), args.json.as_deref(), args.out.as_deref())
 }

@@ -44,6 +44,9 @@ impl Default for Timeouts {
 /// A query unanswered for this long is reported as a pause, and again after each further period;
 /// longer than a capture or a motion takes over a slow link, far shorter than their deadlines.
 pub const STALL_NOTICE: Duration = Duration::from_secs(2);
+/// How long a reference registration waits for other estimators after the first registered it:
+/// one that never answers holds the job up this long, not the whole timeout.
+pub const REGISTRATION_GRACE: Duration = Duration::from_secs(3);
 
 pub struct ZenohRig {
     session: Session,
@@ -104,14 +107,20 @@ impl ZenohRig {
 
     /// Await `reply` (a query to `whom` with deadline `limit`); each [`STALL_NOTICE`] without an
     /// answer, say that the job is waiting, and say when it resumes.
-    async fn patiently<T>(&mut self, whom: &str, limit: Duration, reply: impl Future<Output = T>) -> T {
+    async fn patiently<T>(
+        &mut self,
+        whom: &str,
+        limit: Duration,
+        reply: impl Future<Output = Result<T, QueryError>>,
+    ) -> Result<T, QueryError> {
         let start = Instant::now();
         let mut reply = std::pin::pin!(reply);
         let mut stalled = false;
         loop {
             tokio::select! {
                 out = &mut reply => {
-                    if stalled && self.progress {
+                    // Only an answer resumes the job: a timeout or a transport error is no answer.
+                    if stalled && self.progress && out.is_ok() {
                         println!("resumed: {whom} answered after {:.1} s", start.elapsed().as_secs_f64());
                     }
                     return out;
@@ -154,19 +163,30 @@ impl ZenohRig {
             &key,
             &self.reference,
             self.timeouts.estimate,
+            Some(REGISTRATION_GRACE),
         )
         .await
         .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
-        let mut failure = None;
-        for answer in answers {
-            match answer {
-                Ok(r) => return Ok(r.features),
-                Err(e) => failure = Some(e),
-            }
+        let (good, refused): (Vec<_>, Vec<_>) = answers.into_iter().partition(Result::is_ok);
+        let refused: Vec<EstimateError> = refused.into_iter().filter_map(Result::err).collect();
+        for e in &refused {
+            tracing::warn!(rig = %self.rig, error = %e, "an estimator refused the reference");
         }
-        Err(EstimateFailure::Estimator(failure.unwrap_or_else(|| {
-            EstimateError::new(EstimateErrorCode::Internal, "no estimator answered the registration")
-        })))
+        match good.into_iter().find_map(Result::ok) {
+            Some(r) => {
+                tracing::info!(
+                    rig = %self.rig,
+                    features = r.features,
+                    refused = refused.len(),
+                    "reference registered; estimators that did not answer within {REGISTRATION_GRACE:?} of the \
+                     first get it again when they answer unknown_reference"
+                );
+                Ok(r.features)
+            }
+            None => Err(EstimateFailure::Estimator(refused.into_iter().next().unwrap_or_else(|| {
+                EstimateError::new(EstimateErrorCode::Internal, "no estimator answered the registration")
+            }))),
+        }
     }
 
     /// Ground truth relative to the reference, if the rig is simulated.

@@ -381,6 +381,7 @@ impl<D: PlatformDriver> Platform<D> {
             self.stopped_jobs.pop_first();
         }
         self.consume(cmd.id, now);
+        self.save_state();
     }
 
     /// `id` reached the driver at `now` (executed or spent): later ids count from it, and the
@@ -426,6 +427,12 @@ impl<D: PlatformDriver> Platform<D> {
                 tracing::warn!(rig = %self.rig, error = %e, "motion log not written");
             }
         }
+        self.save_state();
+    }
+
+    /// Write the state file, if any: after every id that reached the driver, executed or spent,
+    /// so that a restart never hands out an id the driver has already seen.
+    fn save_state(&mut self) {
         if let Some(path) = &self.state_file {
             let saved = persist::Saved {
                 rig: self.rig.clone(),

@@ -364,3 +364,27 @@ fn a_state_file_keeps_ids_and_home_across_restarts() {
     assert!(matches!(other, Err(StartError::StateFile(StateFileError::OtherRig { .. }))), "another rig's file");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// An id spent by a failed or unknown motion is saved like an executed one: after a restart the
+/// next job starts after it, so the driver never sees that id again for another motion.
+#[test]
+fn a_spent_id_survives_a_restart() {
+    struct Lost;
+    impl PlatformDriver for Lost {
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, DriverError> {
+            Err(DriverError::Unknown("connection lost mid-motion".into()))
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("acr-platform-spent-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let path = dir.join("r1.json");
+    let t0 = Instant::now();
+    let mut first = Platform::with_state_file(&rig(), Lost, PlatformLimits::default(), path.clone()).unwrap();
+    first.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let r = first.handle_at(&cmd_of(first.epoch(), 1, 0.0, 10.0), t0);
+    assert_eq!(r.outcome, MotionOutcome::Unknown, "{}", r.reason);
+    drop(first);
+    let again = Platform::with_state_file(&rig(), Recorder::default(), PlatformLimits::default(), path).unwrap();
+    assert_eq!(again.last_motion(), 1, "the spent id counts after the restart");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

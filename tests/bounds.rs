@@ -1,0 +1,171 @@
+//! What one client can do to an agent and to the other clients: memory stays bounded under huge
+//! payloads, an agent that never answers holds nobody up, a capture waiting for a motion does
+//! not block other captures. Real processes on loopback, every wait bounded.
+
+mod support;
+
+use std::time::{Duration, Instant};
+
+use acr_protocol::*;
+use support::*;
+
+const ANSWER: Duration = Duration::from_secs(30);
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime")
+}
+
+/// A client session of the agent listening on `port`; `max_message_mib` lets it send (and
+/// receive) messages that large.
+async fn client(port: u16, max_message_mib: u32) -> zenoh::Session {
+    wait_listening(port, "the agent");
+    let z = acr_net::ZenohArgs {
+        mode: Some("client".into()),
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        no_multicast_scouting: true,
+        max_message_mib,
+        ..Default::default()
+    };
+    z.open().await.expect("a client session")
+}
+
+fn listen(port: u16) -> Vec<String> {
+    vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
+}
+
+/// `VmRSS` and `VmHWM` (peak) of process `pid`, MiB, from /proc.
+fn memory_mib(pid: u32) -> (f64, f64) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("/proc status");
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .unwrap_or_else(|| panic!("{name} in /proc/{pid}/status"))
+            / 1024.0
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+async fn platform_state(session: &zenoh::Session, rig: &str) -> PlatformState {
+    let req = StateRequest { v: PROTOCOL_VERSION, rig: rig_id(rig) };
+    acr_net::query::<_, PlatformState, AgentError>(session, &keys::platform_state(&rig_id(rig)), &req, ANSWER)
+        .await
+        .expect("an answer")
+        .expect("a platform state")
+}
+
+/// Four 200 MiB payloads sent at once to a sim rig's platform/move: the agent's transport refuses
+/// messages over its maximum size (16 MiB by default) instead of assembling them, so its peak
+/// resident memory grows by less than 100 MiB over idle (the issue's bound; before the limit it
+/// peaked at 1.1 GiB and kept 716 MB), and it still answers afterwards.
+#[test]
+fn huge_payloads_do_not_grow_an_agents_memory() {
+    let port = free_port();
+    let sim = Agent::start(&[args(&["sim", "--rig", "m1"]), listen(port)].concat());
+    let rt = runtime();
+    rt.block_on(async {
+        let session = client(port, 1024).await;
+        platform_state(&session, "m1").await;
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let (idle, _) = memory_mib(sim.pid());
+        let key = keys::platform_move(&rig_id("m1"));
+        let sends = (0..4u8).map(|i| {
+            let session = session.clone();
+            let expr = key.expr();
+            async move {
+                let junk = vec![i; 200 << 20];
+                // Nobody answers a message that never arrives whole: each query ends at its timeout.
+                let replies = session.get(&expr).payload(junk).timeout(Duration::from_secs(10)).await.expect("query");
+                while replies.recv_async().await.is_ok() {}
+            }
+        });
+        futures_join_all(sends).await;
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let (rss, peak) = memory_mib(sim.pid());
+        assert!(peak - idle < 100.0, "peak {peak:.0} MiB against {idle:.0} MiB idle");
+        assert!(rss - idle < 100.0, "now {rss:.0} MiB against {idle:.0} MiB idle");
+        platform_state(&session, "m1").await;
+        let _ = session.close().await;
+    });
+}
+
+/// Wait for every future (a tiny join_all, not worth a dependency).
+async fn futures_join_all<F: std::future::Future<Output = ()> + Send + 'static>(futures: impl Iterator<Item = F>) {
+    let handles: Vec<_> = futures.map(tokio::spawn).collect();
+    for h in handles {
+        h.await.expect("task");
+    }
+}
+
+/// A standby "estimator" that accepts reference registrations and never answers: the healthy
+/// estimator's answer is taken, and the registration returns within the grace after it
+/// (REGISTRATION_GRACE, 3 s) plus the healthy estimator's own time, far inside the 20 s estimate
+/// timeout that it used to wait out. Bound: 12 s (a debug estimator computes a reference's
+/// features in under 2 s here; loaded, several times that).
+#[test]
+fn a_hung_standby_estimator_does_not_hold_up_registration() {
+    let port = free_port();
+    let _estimator = Agent::start(&[args(&["estimator", "--id", "e-healthy"]), listen(port)].concat());
+    let mut rig = acr_sim::Rig::new(acr_sim::RigConfig { seed: 5, ..Default::default() }).expect("sim rig");
+    let (image, _) = rig.capture(false);
+    let intrinsics = rig.intrinsics().clone();
+    let rt = runtime();
+    rt.block_on(async {
+        let session = client(port, 16).await;
+        // The hung one: holds every query it gets, answering none.
+        let hung = session.declare_queryable(format!("{}/estimator/reference/*", keys::ROOT)).await.expect("queryable");
+        let held = tokio::spawn(async move {
+            let mut held = Vec::new();
+            while let Ok(q) = hung.recv_async().await {
+                held.push(q);
+            }
+        });
+        acr_net::any_alive(&session, keys::AgentRole::Estimator, ANSWER).await.expect("liveliness");
+        let hash = reference_hash(&intrinsics, &image);
+        let reg = ReferenceRegistration { v: PROTOCOL_VERSION, hash, intrinsics, image };
+        let zrig = acr_jobs::ZenohRig::new(session.clone(), &rig_id("h1"), reg, acr_jobs::Timeouts::default()).await;
+        let start = Instant::now();
+        let features = zrig.register().await.expect("registered by the healthy estimator");
+        let took = start.elapsed();
+        assert!(features > 100, "{features} features");
+        assert!(took < Duration::from_secs(12), "registration took {took:?}");
+        held.abort();
+        let _ = session.close().await;
+    });
+}
+
+/// A capture after a motion that never comes waits for it (and is refused after its wait), but a
+/// capture after motion 0 sent meanwhile is answered at once: captures are served side by side.
+/// Bound: the second answer within 4 s, while the first is still waiting (it waits 5 s).
+#[test]
+fn a_capture_waiting_for_a_motion_does_not_block_other_captures() {
+    let port = free_port();
+    let _sim = Agent::start(&[args(&["sim", "--rig", "c1"]), listen(port)].concat());
+    let rt = runtime();
+    rt.block_on(async {
+        let session = client(port, 16).await;
+        platform_state(&session, "c1").await;
+        let key = keys::camera_capture(&rig_id("c1"));
+        let request =
+            |after_motion| CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("c1"), after_motion, with_depth: false };
+        let waiting = {
+            let (session, key, req) = (session.clone(), key.clone(), request(99));
+            tokio::spawn(async move { acr_net::query_once::<_, Frame, AgentError>(&session, &key, &req, ANSWER).await })
+        };
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let start = Instant::now();
+        let frame = acr_net::query::<_, Frame, AgentError>(&session, &key, &request(0), ANSWER)
+            .await
+            .expect("an answer")
+            .expect("a frame after motion 0");
+        let took = start.elapsed();
+        assert_eq!(frame.after_motion, 0);
+        assert!(took < Duration::from_secs(4), "the second capture took {took:?}");
+        assert!(!waiting.is_finished(), "the first capture is still waiting for motion 99");
+        let first = waiting.await.expect("task").expect("an answer");
+        let err = first.expect_err("no frame after a motion that never came");
+        assert_eq!(err.code, AgentErrorCode::NotAcknowledged, "{err}");
+        let _ = session.close().await;
+    });
+}
