@@ -121,12 +121,21 @@ fn demo_recording_reads_back_in_acr_and_in_python() {
     assert_eq!(by_topic[&rig("camera/capture")], estimates, "{ours}");
     assert_eq!(by_topic[&rig("camera/capture/request")], estimates);
     assert_eq!(by_topic["acr/v1/estimator/estimate"], estimates);
-    assert_eq!(by_topic[&rig("platform/move/request")], iterations);
-    assert_eq!(by_topic[&rig("platform/move")], iterations);
+    // One motion executed per iteration; a request that came sooner than the platform's rate
+    // limit allows (guided estimates are fast) is refused rate_exceeded and sent again.
+    let results: Vec<MotionResult> =
+        recorded(&file, "MotionResult").iter().map(|b| acr_protocol::decode(b).expect("a MotionResult")).collect();
+    let executed = results.iter().filter(|r| r.outcome == MotionOutcome::Executed).count() as u64;
+    assert_eq!(executed, iterations, "one motion executed per iteration");
+    for r in results.iter().filter(|r| r.outcome != MotionOutcome::Executed) {
+        assert_eq!(r.refusal, Some(RefusalCode::RateExceeded), "only rate-limit refusals are resent: {}", r.reason);
+    }
+    assert_eq!(by_topic[&rig("platform/move")], results.len() as u64);
+    assert_eq!(by_topic[&rig("platform/move/request")], results.len() as u64, "one request per answer");
     assert_eq!(by_topic["/demo/camera/rgb"], estimates);
     assert_eq!(by_topic["/demo/camera/depth"], estimates);
     assert_eq!(by_topic["/demo/camera/calibration"], estimates);
-    assert_eq!(by_topic["/demo/tf/hand"], iterations);
+    assert_eq!(by_topic["/demo/tf/hand"], results.len() as u64, "the hand's pose with every platform answer");
     assert_eq!(by_topic["/demo/tf/camera"], estimates, "one camera pose per estimate acted on");
     assert_eq!(by_topic[&rig("controller/status")], by_topic["/demo/controller/status"]);
     for c in ours["channels"].as_array().unwrap() {
