@@ -5,6 +5,7 @@
 
 mod support;
 
+use acr_protocol::{keys, PlatformState, StateRequest, PROTOCOL_VERSION};
 use std::time::Duration;
 use support::*;
 
@@ -84,6 +85,9 @@ fn acr_d_refuses_cleanly_at_seventy_five_degrees() {
     let (out, s) = demo("75", &scratch, &[]);
     assert!(!out.status.success(), "a 75 degree hand-eye rotation cannot converge: {}", describe(&out));
     assert_eq!(s["converged"], false);
+    // It stopped itself on divergence (AFD rising over the window), not by running out of
+    // iterations or by an error.
+    assert_eq!(s["stop_reason"]["kind"], "diverging", "{}", s["stop_reason"]);
     let first = &s["history"][0];
     let start_mm = first["true_error_mm"].as_f64().unwrap();
     let end_mm = s["final_error_mm"].as_f64().unwrap();
@@ -113,13 +117,23 @@ fn a_motion_past_the_limits_is_refused_and_nothing_moves() {
     sim_args.push(format!("tcp/127.0.0.1:{port}"));
     sim_args.push("--no-multicast-scouting".into());
     let _sim = Agent::start(&sim_args);
+    let client = Client::connect(port);
+    let state = |client: &Client| {
+        let req = StateRequest { v: PROTOCOL_VERSION, rig: rig_id("t2") };
+        client.ask::<_, PlatformState>(&keys::platform_state(&rig_id("t2")), &req, QUICK).expect("a state")
+    };
+    let before = state(&client);
     let far = args(&["move", "--rig", "t2", "--translate-mm", "900,0,0"]);
     let out = run(&[far, connect(port)].concat(), QUICK);
     assert!(!out.status.success(), "a 900 mm step is over the 500 mm limit: {}", describe(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("refused"), "{}", describe(&out));
+    let after = state(&client);
+    assert_eq!(after.motions_executed, before.motions_executed, "nothing was executed");
+    assert_eq!(after.hand_pose, before.hand_pose, "the hand did not move");
     let bad_rig = args(&["move", "--rig", "T2/x", "--translate-mm", "1,0,0"]);
     let out = run(&[bad_rig, connect(port)].concat(), QUICK);
     assert!(!out.status.success(), "a rig id that would break a key is refused: {}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rig id \"T2/x\""), "says why: {}", describe(&out));
 }
 
 /// A client speaking the protocol directly (as a client in another language would) gets typed

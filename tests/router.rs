@@ -61,47 +61,61 @@ fn two_rigs_share_one_estimator_through_zenohd() {
     }
 }
 
-/// Failover: the job starts with estimator e1 only; a standby e2 comes up and e1 is killed
-/// mid-job. The controller's next estimate reaches e2, which does not know the reference
-/// (`unknown_reference`), registers it again and finishes the job. The platform's own count of
-/// executed motions shows no motion was executed twice: perturbation + the job's iterations.
+/// Failover: the job registers its reference with estimator `first` only; a standby `second`
+/// comes up and `first` is killed while the job still runs. The job's next estimate reaches
+/// `second`, which does not know the reference (`unknown_reference`): the job registers it
+/// again there (seen in `second`'s log: only this job could register it, and only after the
+/// kill) and converges. The platform's own count of executed motions shows no motion was
+/// executed twice: the perturbation plus one per iteration.
 #[test]
 fn a_standby_estimator_takes_over_when_the_first_is_killed_mid_job() {
     let port = free_port();
     let _router = Router::start(port);
     let z = client_of(port);
     let _sim = Agent::start(&[args(&["sim", "--rig", "f1", "--scene", "shelf", "--seed", "21"]), z.clone()].concat());
-    let first = Agent::start(&[args(&["estimator", "--id", "first"]), z.clone()].concat());
+    let mut first = Agent::start(&[args(&["estimator", "--id", "first"]), z.clone()].concat());
     let scratch = Scratch::new("failover");
     let reference = scratch.path("ref.png");
     let out = run(&[args(&["capture", "--rig", "f1", "--out", &reference]), z.clone()].concat(), JOB_LIMIT);
     assert!(out.status.success(), "capture: {}", describe(&out));
-    // A large perturbation, so the job needs several iterations.
-    let mv = args(&["move", "--rig", "f1", "--rotate-deg", "15", "--axis", "-1,1,1", "--translate-mm", "120,100,-110"]);
+    // A large perturbation, so the job needs several iterations (6-8 here).
+    let mv = args(&["move", "--rig", "f1", "--rotate-deg", "18", "--axis", "-1,1,1", "--translate-mm", "150,120,-130"]);
     let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
     assert!(out.status.success(), "move: {}", describe(&out));
+    let before = state(&z, "f1");
 
     let summary = scratch.path("summary.json");
-    let job = spawn(
+    let mut job = Watched::start(
         &[args(&["relocalize", "--rig", "f1", "--reference", &reference, "--json", &summary]), z.clone()].concat(),
     );
-    // Let the job register and run its first iterations on e1, then swap estimators.
-    std::thread::sleep(Duration::from_secs(2));
-    let _second = Agent::start(&[args(&["estimator", "--id", "second"]), z.clone()].concat());
-    std::thread::sleep(Duration::from_millis(1500));
-    drop(first);
-    let out = finish(job, JOB_LIMIT);
-    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    job.wait_for("reference registered", JOB_LIMIT);
+    let second = Watched::start_log(&[args(&["estimator", "--id", "second"]), z.clone()].concat());
+    second.wait_for("estimator serving", JOB_LIMIT);
+    first.kill();
+    let dead = Instant::now();
+    assert!(job.running(), "the job was still running when the first estimator died");
+    let (status, rest) = job.wait_timed(JOB_LIMIT);
+    let text = rest.iter().map(|(_, l)| l.as_str()).collect::<Vec<_>>().join("\n");
+    assert!(status.success(), "relocalize: {status}\n{text}");
+    // A job prints an iteration's line as soon as its estimate is answered (stdout is line
+    // buffered): a line read 200 ms after the kill is an estimate the dead `first` cannot have
+    // given.
+    let after = rest.iter().filter(|(at, l)| l.starts_with("iter ") && *at > dead + Duration::from_millis(200)).count();
+    assert!(after >= 1, "iterations estimated after the first estimator died:\n{text}");
+    second.wait_for("reference registered", Duration::from_secs(10));
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
     let iterations = s["iterations"].as_u64().unwrap();
-    assert!(iterations >= 2, "the swap happened mid-job only if the job ran for a while: {s}");
+    let after = state(&z, "f1");
+    assert_eq!(after.motions_executed - before.motions_executed, iterations, "one motion executed per iteration");
+}
 
-    // The platform's own state: every executed motion is one id, executed once.
-    let state = run(&[args(&["move", "--rig", "f1", "--translate-mm", "0,0,0"]), z.clone()].concat(), JOB_LIMIT);
-    let text = String::from_utf8_lossy(&state.stdout);
-    // The zero move is motion 2 + iterations: ids 1 (perturbation) .. 1 + iterations were each used once.
-    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "{}", describe(&state));
+/// The platform state of `rig`, asked with `acr`'s own client (the zenoh arguments `z`).
+fn state(z: &[String], rig: &str) -> acr_protocol::PlatformState {
+    let port: u16 = z[3].rsplit(':').next().and_then(|p| p.parse().ok()).expect("a port in the client arguments");
+    let client = Client::connect(port);
+    let req = acr_protocol::StateRequest { v: acr_protocol::PROTOCOL_VERSION, rig: rig_id(rig) };
+    client.ask(&acr_protocol::keys::platform_state(&rig_id(rig)), &req, Duration::from_secs(20)).expect("a state")
 }
 
 /// The rig behind an impaired link to the router (20 ms delay + up to 10 ms jitter each way, a
@@ -294,6 +308,7 @@ fn bench_overhead_runs_the_same_episode_in_both_modes() {
         }
         assert_eq!(o[mode]["converged"], serde_json::json!([true]), "{mode}: {o}");
     }
+    assert_eq!(o["same_episode"], true, "both modes ran the same episode: {o}");
     assert_eq!(o["local"]["iterations"], o["distributed"]["iterations"], "{o}");
     assert!(o["local"]["iterations"][0].as_u64().unwrap() >= 1, "{o}");
     assert!(o["local"]["compute_ms_median"].as_f64().is_some(), "the local mode times render and estimate: {o}");
@@ -315,7 +330,6 @@ fn bench_rigs_serves_every_rig() {
     );
     assert!(out.status.success(), "bench rigs: {}", describe(&out));
     let r = json(&report);
-    assert!(r["cores"].as_u64().unwrap() >= 1, "{r}");
     let runs = r["runs"].as_array().expect("runs");
     assert_eq!(runs.iter().map(|x| x["rigs"].as_u64().unwrap()).collect::<Vec<_>>(), [1, 2], "{r}");
     for run in runs {

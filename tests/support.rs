@@ -192,18 +192,42 @@ pub fn client_of(port: u16) -> Vec<String> {
 /// A background `acr` whose stdout is read line by line; killed (and reaped) on drop.
 pub struct Watched {
     child: Child,
-    lines: std::sync::mpsc::Receiver<String>,
+    /// Each line with the time it was read.
+    lines: std::sync::mpsc::Receiver<(Instant, String)>,
 }
 
 impl Watched {
+    /// Its stdout is watched.
     pub fn start(args: &[String]) -> Watched {
         let mut child = acr().args(args).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("spawn acr");
         let stdout = child.stdout.take().expect("piped stdout");
+        Watched::reading(child, stdout)
+    }
+
+    /// Its stderr (an agent's log, at level info) is watched; stdout is dropped.
+    pub fn start_log(args: &[String]) -> Watched {
+        let mut child = acr()
+            .env("ACR_LOG", "info")
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn acr");
+        let stderr = child.stderr.take().expect("piped stderr");
+        Watched::reading(child, stderr)
+    }
+
+    /// Whether it is still running.
+    pub fn running(&mut self) -> bool {
+        self.child.try_wait().expect("wait").is_none()
+    }
+
+    fn reading(child: Child, stdout: impl std::io::Read + Send + 'static) -> Watched {
         let (tx, lines) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             use std::io::BufRead;
             for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
+                if tx.send((Instant::now(), line)).is_err() {
                     break;
                 }
             }
@@ -217,9 +241,9 @@ impl Watched {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.lines.recv_timeout(left) {
-                Ok(line) if line.contains(needle) => return line,
+                Ok((_, line)) if line.contains(needle) => return line,
                 Ok(_) => {}
-                Err(e) => panic!("no line with {needle:?} on stdout within {limit:?}: {e}"),
+                Err(e) => panic!("no line with {needle:?} within {limit:?}: {e}"),
             }
         }
     }
@@ -233,6 +257,12 @@ impl Watched {
 
     /// Wait for the process to exit, at most `limit`; the rest of its stdout comes back.
     pub fn wait(&mut self, limit: Duration) -> (std::process::ExitStatus, Vec<String>) {
+        let (status, lines) = self.wait_timed(limit);
+        (status, lines.into_iter().map(|(_, l)| l).collect())
+    }
+
+    /// [`Watched::wait`], each line with the time it was read.
+    pub fn wait_timed(&mut self, limit: Duration) -> (std::process::ExitStatus, Vec<(Instant, String)>) {
         let deadline = Instant::now() + limit;
         loop {
             if let Some(status) = self.child.try_wait().expect("wait") {
