@@ -272,3 +272,27 @@ fn acr_dx_converges_at_seventy_five_degrees_and_its_profile_shortens_the_next_jo
     let warm_iterations = warm["iterations"].as_u64().unwrap();
     assert!(warm_iterations < cold_iterations, "warm start {warm_iterations} vs cold {cold_iterations}");
 }
+
+/// What helps a person on their first run: `--version` says which build this is, a missing
+/// reference image points at `acr capture`, and the example rig configuration comes out of the
+/// binary (a robot has no checkout) and is a valid rig configuration.
+#[test]
+fn the_cli_says_which_build_it_is_and_what_to_do_next() {
+    let out = run(&args(&["--version"]), QUICK);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("full build"), "{}", describe(&out));
+
+    let scratch = Scratch::new("no-reference");
+    let missing = scratch.path("ref.png");
+    let out = run(&args(&["relocalize", "--rig", "r1", "--reference", &missing]), QUICK);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("acr capture --rig RIG --out"), "suggests acr capture: {}", describe(&out));
+    assert_eq!(err.matches("No such file").count(), 0, "the cause once, in words: {err}");
+
+    let out = run(&args(&["ops", "rig-config"]), QUICK);
+    assert!(out.status.success(), "{}", describe(&out));
+    let file = scratch.path("rig.toml");
+    std::fs::write(&file, &out.stdout).unwrap();
+    acr_ops::rig_config::load(Some(std::path::Path::new(&file))).expect("the printed example is a valid rig config");
+}

@@ -9,6 +9,11 @@ const AGENT_LOG: &str =
     "warn,acr=info,acr_sim=info,acr_estimator=info,acr_platform=info,acr_camera=info,acr_controller=info,acr_jobs=info";
 
 fn main() -> std::process::ExitCode {
+    // A subcommand of the full build asked of the edge build: say why it is missing.
+    if let Some(why) = std::env::args().skip(1).find(|a| !a.starts_with('-')).and_then(|a| cmd::absent_here(&a)) {
+        eprintln!("acr: error: {why}");
+        return std::process::ExitCode::from(2);
+    }
     let cli = cmd::Cli::parse();
     // Agents log their work; tools print their results and log only warnings unless ACR_LOG says.
     let default = if cli.command.is_agent() { AGENT_LOG } else { "warn" };

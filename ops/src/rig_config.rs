@@ -26,6 +26,10 @@ impl RigFile {
     }
 }
 
+/// ops/rig.example.toml, every field with its default and what it means (`acr ops rig-config`
+/// prints it, so a robot needs no checkout).
+pub const EXAMPLE: &str = include_str!("../../ops/rig.example.toml");
+
 /// The rig configuration of `path`, or an empty one (every default) when no file is given.
 pub fn load(path: Option<&Path>) -> anyhow::Result<RigFile> {
     let Some(path) = path else { return Ok(RigFile::default()) };
@@ -47,7 +51,7 @@ mod tests {
 
     #[test]
     fn the_example_file_holds_its_limits() {
-        let file = RigFile::parse(include_str!("../../ops/rig.example.toml")).unwrap();
+        let file = RigFile::parse(EXAMPLE).unwrap();
         let limits = file.limits.limits().unwrap();
         assert_eq!(limits.workspace_box_m, Some([0.3, 0.3, 0.2]));
         assert_eq!(limits.max_rate_hz, 10.0);

@@ -26,10 +26,29 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// `acr --version`: the version and which build this is.
+#[cfg(feature = "estimator")]
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (full build: with the estimator, OpenCV)");
+#[cfg(not(feature = "estimator"))]
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (edge build: no estimator, no OpenCV)");
+
+/// The subcommands only the full build has (they need OpenCV).
+pub const FULL_BUILD_ONLY: [&str; 4] = ["estimator", "estimate", "bench", "demo"];
+
+/// Why `subcommand` is not in this build, if it is one the full build has.
+pub fn absent_here(subcommand: &str) -> Option<String> {
+    (cfg!(not(feature = "estimator")) && FULL_BUILD_ONLY.contains(&subcommand)).then(|| {
+        format!(
+            "this build has no `{subcommand}`: it is the edge build, without OpenCV (docs/deploy.md); \
+             the full build has it (`cargo build -p acr`, or run it on the workstation)"
+        )
+    })
+}
+
 /// Active camera relocalization: move an RGB-D camera on a 6-DoF platform back to the pose of
 /// one reference image, without hand-eye calibration (ACR-D).
 #[derive(Parser, Debug)]
-#[command(name = "acr", version, about)]
+#[command(name = "acr", version = VERSION, about)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -127,4 +146,19 @@ async fn serve_until_signal(
     };
     session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
     served.map(|()| ExitCode::SUCCESS)
+}
+
+#[cfg(all(test, feature = "estimator"))]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The names the edge build explains are real subcommands of the full build.
+    #[test]
+    fn the_full_build_only_list_names_real_subcommands() {
+        let cli = super::Cli::command();
+        for name in super::FULL_BUILD_ONLY {
+            assert!(cli.find_subcommand(name).is_some(), "{name} is not a subcommand");
+            assert_eq!(super::absent_here(name), None, "the full build has {name}");
+        }
+    }
 }

@@ -1,4 +1,5 @@
-//! `acr ops secure`: write a secure deployment (CA, identities, router ACL, agent configs).
+//! `acr ops secure`: write a secure deployment (CA, identities, router ACL, agent configs);
+//! `acr ops rig-config`: print the example rig configuration.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,6 +19,9 @@ pub struct OpsArgs {
 pub enum OpsCommand {
     /// Write a deployment with TLS, an identity per agent and default-deny access control.
     Secure(SecureArgs),
+    /// Print an example rig configuration (every field, its default and meaning) to start a
+    /// `--rig-config` file from: `acr ops rig-config > rig.toml`.
+    RigConfig,
 }
 
 #[derive(Args, Debug)]
@@ -48,7 +52,13 @@ pub struct SecureArgs {
 }
 
 pub fn run(args: &OpsArgs) -> anyhow::Result<ExitCode> {
-    let OpsCommand::Secure(s) = &args.command;
+    let s = match &args.command {
+        OpsCommand::Secure(s) => s,
+        OpsCommand::RigConfig => {
+            print!("{}", acr_ops::rig_config::EXAMPLE);
+            return Ok(ExitCode::SUCCESS);
+        }
+    };
     let listen = match &s.listen {
         Some(l) => l.clone(),
         None => match s.router_hosts[0].parse::<std::net::IpAddr>() {

@@ -167,6 +167,7 @@ pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> 
         .await
         .map_err(|e| anyhow::anyhow!("watching the daemon's token {daemon}: {e}"))?;
     let key = keys::controller_job(rig);
+    let start = std::time::Instant::now();
     let answer = acr_net::query_once::<_, JobResult, AgentError>(session, &key, req, limit);
     let mut answer = std::pin::pin!(answer);
     loop {
@@ -174,6 +175,15 @@ pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> 
             a = &mut answer => return Ok(match a {
                 Ok(Ok(r)) => Handed::Ended(Box::new(r)),
                 Ok(Err(e)) => Handed::Refused(e),
+                // The query can end early without any reply (the router restarted, the link
+                // dropped): say when, since the daemon may still be running the job.
+                Err(acr_net::QueryError::NoReply { .. }) if start.elapsed() + Duration::from_secs(1) < limit => {
+                    Handed::Unknown(format!(
+                        "the request ended after {:.1} s without an answer (a router restart or a lost link?); \
+                         the daemon may still be running the job: `acr status` shows it",
+                        start.elapsed().as_secs_f64()
+                    ))
+                }
                 Err(e) => Handed::Unknown(e.to_string()),
             }),
             Some(()) = gone.recv() => {

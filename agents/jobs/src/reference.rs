@@ -26,6 +26,13 @@ pub fn write_reference(path: &Path, rgb: &RgbImage, intrinsics: &Intrinsics) -> 
 
 /// A reference image and, when its intrinsics file exists, its intrinsics.
 pub fn read_reference(path: &Path) -> anyhow::Result<(RgbImage, Option<Intrinsics>)> {
+    if !path.exists() {
+        anyhow::bail!(
+            "no reference image {}: take one where the camera is now with `acr capture --rig RIG --out {}`",
+            path.display(),
+            path.display()
+        );
+    }
     let image = acr_sim::read_png_rgb(path)?;
     let sidecar = intrinsics_path(path);
     if !sidecar.exists() {
