@@ -10,7 +10,7 @@ ZENOHD_VERSION=1.10.2
 PYTHON_MCAP_VERSION=1.6.0
 # The ROS 2 compatibility tests check acr's bytes against implementations it did not write:
 # rosbags (CDR, RIHS01 type hashes), eclipse-zenoh (the Zenoh Python binding) and xxhash, in a venv
-# of their own (tests/support.rs finds it at the same path; ACR_TEST_VENV overrides it).
+# of their own (tests/support/python.rs finds it at the same path; ACR_TEST_VENV overrides it).
 ROS_TEST_PACKAGES=(rosbags==0.11.9 eclipse-zenoh==1.10.2 xxhash==3.5.0)
 ROS_TEST_VENV="${ACR_TEST_VENV:-$HOME/.cache/acr/test-venv}"
 with_tests=0

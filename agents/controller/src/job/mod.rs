@@ -2,71 +2,23 @@
 //! whether Zenoh agents or the in-process [`crate::model`]. It enforces the safety rules: no motion
 //! without a fresh estimate, failures mean recapture (bounded), never a guess.
 
-use std::future::Future;
 use std::time::Duration;
 
 use acr_protocol::{
-    now_ns, AgentErrorCode, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimatePath,
-    EstimatorProfile, Frame, JobState, Lease, LeaseOp, Message, Method, MotionCommand, MotionOutcome, MotionResult,
-    Pose, Prediction, RefusalCode, RigId, StageTimings, MAX_ID, PROTOCOL_VERSION,
+    now_ns, AgentErrorCode, ControllerStatus, Estimate, EstimateErrorCode, Frame, JobState, LeaseOp, Message, Method,
+    MotionCommand, MotionOutcome, Pose, Prediction, RefusalCode, RigId, MAX_ID, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 use tracing::{info, warn};
 
-use crate::hand_eye::HandEyeEstimate;
 use crate::strategy::{Decision, Observation, StopReason, Strategy};
 
-/// A transport-level failure talking to a camera, platform or estimator.
-#[derive(Clone, Debug, Error, PartialEq)]
-pub enum IoError {
-    #[error("{operation} timed out after {after_ms} ms")]
-    Timeout { operation: &'static str, after_ms: u64 },
-    #[error("{operation} failed: {detail}")]
-    Transport { operation: &'static str, detail: String },
-    /// The agent answered with a typed refusal.
-    #[error("{operation} refused ({}): {message}", code.as_str())]
-    Refused { operation: &'static str, code: AgentErrorCode, message: String },
-}
+mod report;
+mod rig_io;
 
-/// Why [`RigIo::estimate`] produced no estimate.
-#[derive(Clone, Debug, Error, PartialEq)]
-pub enum EstimateFailure {
-    /// The estimator answered with a typed error (too few inliers, busy, unknown reference...).
-    #[error("estimator: {0}")]
-    Estimator(EstimateError),
-    /// The estimator could not be reached or its answer not decoded.
-    #[error(transparent)]
-    Io(IoError),
-}
-
-/// The rig as the job loop sees it: a camera, an estimator that knows the job's reference, a
-/// platform and a status sink.
-///
-/// Implementations keep the reference registered: when the estimator answers `UnknownReference`
-/// (it restarted, or a standby took over), `estimate` should register the reference again and
-/// retry itself. An `UnknownReference` that still reaches [`run_job`] ends the job with
-/// [`StopReason::UnknownReference`] instead of looping. Timeouts and pacing are the
-/// implementation's; each call either answers or fails.
-pub trait RigIo {
-    /// A frame taken after motion `after_motion` was acknowledged (0 = before any motion).
-    fn capture(&mut self, after_motion: u64) -> impl Future<Output = Result<Frame, IoError>> + Send;
-    /// The pose of `frame` relative to the job's reference, by `method`; `prediction`, where the
-    /// job expects the frame to be, goes to the estimator as a hint (guided matching).
-    fn estimate(
-        &mut self,
-        frame: &Frame,
-        method: Method,
-        prediction: Option<&Prediction>,
-    ) -> impl Future<Output = Result<Estimate, EstimateFailure>> + Send;
-    /// Take (and keep renewed), or give up, the platform's lease for `job`: who may move the rig.
-    fn lease(&mut self, op: LeaseOp, job: u64) -> impl Future<Output = Result<Lease, IoError>> + Send;
-    /// Send a hand motion and wait for the platform's answer (after it settled).
-    fn execute(&mut self, command: MotionCommand) -> impl Future<Output = Result<MotionResult, IoError>> + Send;
-    /// Publish progress; best effort.
-    fn report(&mut self, status: &ControllerStatus) -> impl Future<Output = ()> + Send;
-}
+pub use report::{IterationRecord, JobReport};
+pub use rig_io::{EstimateFailure, IoError, RigIo};
 
 /// Per-job settings of the loop (the strategy has its own, [`crate::StrategyConfig`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -96,63 +48,6 @@ impl JobConfig {
     pub fn job(job: u64) -> Self {
         JobConfig { job, ..JobConfig::default() }
     }
-}
-
-/// One estimate the strategy acted on. People-facing units: millimetres and degrees.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct IterationRecord {
-    /// 1-based.
-    pub iteration: u32,
-    pub frame_seq: u64,
-    pub after_motion: u64,
-    pub afd_px: f64,
-    pub inliers: u32,
-    pub estimated_rotation_deg: f64,
-    /// `None` when the estimate is a direction only (five-point).
-    pub estimated_translation_mm: Option<f64>,
-    pub rotation_bound_deg: Option<f64>,
-    pub translation_bound_mm: Option<f64>,
-    /// The motion sent after this estimate, if any.
-    pub motion_id: Option<u64>,
-    pub motion_angle_deg: Option<f64>,
-    pub motion_length_mm: Option<f64>,
-    pub timings: StageTimings,
-    /// The estimator settings and path that produced the estimate (absent from older estimators).
-    #[serde(default)]
-    pub profile: Option<EstimatorProfile>,
-    #[serde(default)]
-    pub path: Option<EstimatePath>,
-    /// Whether the request carried a prediction.
-    #[serde(default)]
-    pub predicted: bool,
-    /// Ground truth at this frame, filled by callers that know it (simulated rigs).
-    pub true_error_mm: Option<f64>,
-    pub true_error_deg: Option<f64>,
-}
-
-/// The outcome of [`run_job`], for people and benchmarks.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct JobReport {
-    pub rig: RigId,
-    /// The job's id.
-    pub job: u64,
-    pub strategy: String,
-    pub converged: bool,
-    pub stop_reason: StopReason,
-    /// Motions acknowledged by the platform.
-    pub iterations: u32,
-    /// AFD of the last estimate.
-    pub final_afd_px: Option<f64>,
-    /// Captures or estimates that failed and were retried, over the whole job.
-    pub failed_attempts: u32,
-    pub history: Vec<IterationRecord>,
-    /// Ground truth at the end, filled by callers that know it (simulated rigs).
-    pub final_error_mm: Option<f64>,
-    pub final_error_deg: Option<f64>,
-    /// The hand-eye transform the strategy learned (acr-dx), for the rig's profile.
-    pub hand_eye: Option<HandEyeEstimate>,
-    /// The hidden hand-eye transform, filled by callers that know it (simulated rigs).
-    pub true_hand_from_camera: Option<Pose>,
 }
 
 /// Runs one relocalization job to its end; never panics on rig input and never sends a motion
