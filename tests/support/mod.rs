@@ -3,6 +3,21 @@
 //! commands run with a deadline.
 #![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
+mod client;
+mod netns;
+mod python;
+mod relay;
+
+// Unused in some test binaries, as above: each uses a different part of the support code.
+#[allow(unused_imports)]
+pub use client::{command, Client};
+#[allow(unused_imports)]
+pub use netns::Netns;
+#[allow(unused_imports)]
+pub use python::{python_mcap, ros_python, ros_script};
+#[allow(unused_imports)]
+pub use relay::{Impairment, Relay};
+
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -282,111 +297,6 @@ impl Drop for Watched {
     }
 }
 
-/// `python3` with the `mcap` package, as `ops/setup.sh --tests` installs it; its absence fails
-/// the test that needs it.
-pub fn python_mcap() -> Command {
-    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
-    assert!(
-        probe.map(|o| o.status.success()).unwrap_or(false),
-        "python3 with the mcap package not found: run `ops/setup.sh --tests`"
-    );
-    Command::new("python3")
-}
-
-/// The impairment relay (`acr_bench::relay`) on a runtime of its own, for tests outside tokio.
-pub struct Relay {
-    relay: Option<acr_bench::relay::Relay>,
-    runtime: Option<tokio::runtime::Runtime>,
-}
-
-pub use acr_bench::relay::Impairment;
-
-impl Relay {
-    pub fn start(listen_port: u16, target_port: u16, imp: Impairment) -> Relay {
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
-        let relay =
-            runtime.block_on(acr_bench::relay::Relay::start(listen_port, target_port, imp)).expect("relay bind");
-        Relay { relay: Some(relay), runtime: Some(runtime) }
-    }
-
-    /// Hold (true) or release (false) all traffic, as a cable pulled and plugged back.
-    pub fn cut(&self, on: bool) {
-        if let Some(r) = &self.relay {
-            r.cut(on);
-        }
-    }
-}
-
-impl Drop for Relay {
-    fn drop(&mut self) {
-        if let (Some(rt), Some(relay)) = (self.runtime.take(), self.relay.take()) {
-            let _guard = rt.enter();
-            drop(relay);
-            rt.shutdown_background();
-        }
-    }
-}
-
-/// A network of namespaces built by ops/netns/netns.sh (router, rig and workstation hosts with
-/// veth links), removed on drop. Needs root, as CI has.
-pub struct Netns {
-    pub prefix: String,
-}
-
-fn netns_script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../ops/netns/netns.sh")
-}
-
-impl Netns {
-    pub fn up() -> Netns {
-        let prefix = format!("a{}", std::process::id() % 10_000_000);
-        let out = Command::new("bash").arg(netns_script()).args(["up", &prefix]).output().expect("run netns.sh");
-        assert!(out.status.success(), "netns.sh up (needs root): {}", describe(&out));
-        Netns { prefix }
-    }
-
-    /// A command run inside host `host` (router, rig or ws).
-    pub fn command(&self, host: &str, program: &Path) -> Command {
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &format!("{}-{host}", self.prefix)]).arg(program);
-        c
-    }
-
-    /// Take the rig's link down (true) or up (false).
-    pub fn cut(&self, on: bool) {
-        let out = Command::new("bash")
-            .arg(netns_script())
-            .args(["cut", &self.prefix, if on { "on" } else { "off" }])
-            .output()
-            .expect("run netns.sh");
-        assert!(out.status.success(), "netns.sh cut: {}", describe(&out));
-    }
-
-    /// Wait until `host` can open a TCP connection to addr:port.
-    pub fn wait_for(&self, host: &str, addr: &str, port: u16) {
-        let deadline = Instant::now() + Duration::from_secs(20);
-        loop {
-            let probe = self
-                .command(host, Path::new("bash"))
-                .args(["-c", &format!("exec 3<>/dev/tcp/{addr}/{port}")])
-                .stderr(Stdio::null())
-                .status()
-                .expect("probe");
-            if probe.success() {
-                return;
-            }
-            assert!(Instant::now() < deadline, "{addr}:{port} not reachable from {host} within 20 s");
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        let _ = Command::new("bash").arg(netns_script()).args(["down", &self.prefix]).output();
-    }
-}
-
 /// A child process killed and reaped on drop.
 pub struct Guard(pub Child);
 
@@ -395,142 +305,4 @@ impl Drop for Guard {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-/// The test's own Zenoh session, a client of the router or listening agent on `port`, with its
-/// own runtime: for checks made directly in the protocol. Every query is bounded by its timeout.
-pub struct Client {
-    runtime: tokio::runtime::Runtime,
-    session: Option<zenoh::Session>,
-}
-
-impl Client {
-    /// Once something listens on `port` (at most 20 s).
-    pub fn connect(port: u16) -> Client {
-        wait_listening(port, "the agent or router to connect to");
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
-        let zenoh = acr_net::ZenohArgs {
-            mode: Some("client".into()),
-            connect: vec![format!("tcp/127.0.0.1:{port}")],
-            no_multicast_scouting: true,
-            ..Default::default()
-        };
-        let session = runtime.block_on(zenoh.open()).expect("a client session");
-        Client { runtime, session: Some(session) }
-    }
-
-    /// Query `key` with `request`: the reply, or the agent's typed error reply. Panics when nobody
-    /// answers within `timeout`.
-    pub fn ask<Q: acr_protocol::Message, R: acr_protocol::Message>(
-        &self,
-        key: &acr_protocol::keys::Key,
-        request: &Q,
-        timeout: Duration,
-    ) -> Result<R, acr_protocol::AgentError> {
-        let session = self.session.as_ref().expect("open");
-        self.runtime
-            .block_on(acr_net::query::<_, R, acr_protocol::AgentError>(session, key, request, timeout))
-            .unwrap_or_else(|e| panic!("{}: {e}", key.expr()))
-    }
-}
-
-impl Client {
-    /// Take `rig`'s lease for `job` (its token declared on this session, renewed while held):
-    /// the lease and its keeper, which gives it up when dropped.
-    pub fn lease(&self, rig: &str, job: u64) -> (acr_protocol::Lease, acr_jobs::lease::LeaseKeeper) {
-        let session = self.session.as_ref().expect("open");
-        let _guard = self.runtime.enter();
-        self.runtime
-            .block_on(acr_jobs::lease::LeaseKeeper::acquire(
-                session,
-                &rig_id(rig),
-                job,
-                format!("test client {job}"),
-                Duration::from_secs(10),
-            ))
-            .unwrap_or_else(|e| panic!("lease of {rig} for job {job}: {e}"))
-    }
-
-    /// Query the raw key expression `expr` (a wildcard, say) and collect every answer until
-    /// `timeout`: replies decoded as `R`, error replies as AgentError.
-    pub fn ask_all<Q: acr_protocol::Message, R: acr_protocol::Message>(
-        &self,
-        expr: &str,
-        request: &Q,
-        timeout: Duration,
-    ) -> Vec<Result<R, acr_protocol::AgentError>> {
-        let session = self.session.as_ref().expect("open");
-        self.runtime.block_on(async {
-            let replies = session
-                .get(expr)
-                .payload(acr_protocol::encode(request))
-                .target(zenoh::query::QueryTarget::All)
-                .consolidation(zenoh::query::ConsolidationMode::None)
-                .timeout(timeout)
-                .await
-                .expect("a query");
-            let mut out = Vec::new();
-            while let Ok(reply) = replies.recv_async().await {
-                out.push(match reply.result() {
-                    Ok(sample) => Ok(acr_protocol::decode(&sample.payload().to_bytes()).expect("a reply")),
-                    Err(err) => Err(acr_protocol::decode(&err.payload().to_bytes()).expect("a typed error")),
-                });
-            }
-            out
-        })
-    }
-
-    /// A lease request as a client in another language would make it, with no token declared.
-    pub fn lease_request(rig: &str, op: acr_protocol::LeaseOp, job: u64) -> acr_protocol::LeaseRequest {
-        acr_protocol::LeaseRequest {
-            v: acr_protocol::PROTOCOL_VERSION,
-            rig: rig_id(rig),
-            op,
-            job,
-            holder: format!("test client {job}"),
-            ttl_ms: 10_000,
-        }
-    }
-}
-
-/// Motion `id` under `lease`, by `hand_motion`.
-pub fn command(lease: &acr_protocol::Lease, id: u64, hand_motion: acr_protocol::Pose) -> acr_protocol::MotionCommand {
-    acr_protocol::MotionCommand {
-        v: acr_protocol::PROTOCOL_VERSION,
-        rig: lease.rig.clone(),
-        id,
-        job: lease.job,
-        epoch: lease.epoch,
-        hand_motion,
-    }
-}
-
-impl Drop for Client {
-    fn drop(&mut self) {
-        if let Some(session) = self.session.take() {
-            let _ = self.runtime.block_on(async { session.close().await });
-        }
-    }
-}
-
-/// The Python of the venv `ops/setup.sh --tests` makes for the ROS 2 compatibility tests (rosbags,
-/// eclipse-zenoh, xxhash): `$ACR_TEST_VENV/bin/python`, by default under ~/.cache/acr/test-venv.
-/// Its absence fails the test that needs it.
-pub fn ros_python() -> Command {
-    let venv = std::env::var_os("ACR_TEST_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(&std::env::var_os("HOME").expect("HOME")).join(".cache/acr/test-venv"));
-    let python = venv.join("bin/python");
-    let probe = Command::new(&python).args(["-c", "import rosbags, zenoh, xxhash"]).output();
-    assert!(
-        probe.map(|o| o.status.success()).unwrap_or(false),
-        "{} with rosbags, eclipse-zenoh and xxhash not found: run `ops/setup.sh --tests`",
-        python.display()
-    );
-    Command::new(python)
-}
-
-/// A file of tests/ros2/ (the Python side of the ROS 2 tests).
-pub fn ros_script(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/ros2").join(name)
 }
