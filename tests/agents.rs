@@ -22,11 +22,6 @@ fn state(client: &Client, rig: &str) -> PlatformState {
     client.ask(&keys::platform_state(&rig_id(rig)), &req, ANSWER).expect("a platform state")
 }
 
-/// The listen arguments of an agent other processes connect to directly (no router).
-fn listen(port: u16) -> Vec<String> {
-    vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
-}
-
 /// zenohd, the sim rig split in two processes (platform owning the true hand pose, camera
 /// rendering from it), an estimator, and the capture / move / relocalize tools: ACR-D converges,
 /// the true error (the camera's own `sim/truth`, from the platform's true hand pose) is under the

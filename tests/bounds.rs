@@ -29,10 +29,6 @@ async fn client(port: u16, max_message_mib: u32) -> zenoh::Session {
     z.open().await.expect("a client session")
 }
 
-fn listen(port: u16) -> Vec<String> {
-    vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
-}
-
 /// `VmRSS` and `VmHWM` (peak) of process `pid`, MiB, from /proc.
 fn memory_mib(pid: u32) -> (f64, f64) {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("/proc status");

@@ -67,14 +67,7 @@ fn lines(out: &std::process::Output) -> Vec<serde_json::Value> {
 }
 
 fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    }
+    acr_bench::median(v.to_vec())
 }
 
 #[test]

@@ -44,6 +44,12 @@ pub fn connect(port: u16) -> Vec<String> {
     vec!["-e".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
 }
 
+/// The Zenoh arguments of an agent that other processes connect to directly (no router), on
+/// loopback `port`.
+pub fn listen(port: u16) -> Vec<String> {
+    vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
+}
+
 /// A background agent, killed (and reaped) on drop.
 pub struct Agent(Child);
 
