@@ -104,17 +104,11 @@ async fn gather<Q: Message, R: Message, E: Message>(
             .await
             .map_err(|e| QueryError::Zenoh(e.to_string()))?;
         let mut answers = Vec::new();
+        // Replies end at the query's deadline, or `grace` after the first good one.
         let mut stop_at: Option<Instant> = None;
         loop {
             let next = replies.recv_async();
-            let reply = match stop_at {
-                Some(at) => match tokio::time::timeout_at(at.into(), next).await {
-                    Ok(r) => r,
-                    Err(_) => break,
-                },
-                None => next.await,
-            };
-            let Ok(reply) = reply else { break };
+            let Ok(Ok(reply)) = tokio::time::timeout_at(stop_at.unwrap_or(deadline).into(), next).await else { break };
             let decode_err = |source| QueryError::Decode { key: expr.clone(), source };
             let answer = match reply.result() {
                 Ok(sample) => Ok(decode::<R>(&sample.payload().to_bytes()).map_err(decode_err)?),

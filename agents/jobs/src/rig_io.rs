@@ -167,12 +167,17 @@ impl ZenohRig {
         )
         .await
         .map_err(|e| EstimateFailure::Io(transport("reference registration")(e)))?;
-        let (good, refused): (Vec<_>, Vec<_>) = answers.into_iter().partition(Result::is_ok);
-        let refused: Vec<EstimateError> = refused.into_iter().filter_map(Result::err).collect();
-        for e in &refused {
-            tracing::warn!(rig = %self.rig, error = %e, "an estimator refused the reference");
+        let (mut registered, mut refused) = (None, Vec::new());
+        for answer in answers {
+            match answer {
+                Ok(r) => registered = registered.or(Some(r)),
+                Err(e) => {
+                    tracing::warn!(rig = %self.rig, error = %e, "an estimator refused the reference");
+                    refused.push(e);
+                }
+            }
         }
-        match good.into_iter().find_map(Result::ok) {
+        match registered {
             Some(r) => {
                 tracing::info!(
                     rig = %self.rig,
