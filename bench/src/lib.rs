@@ -2,9 +2,10 @@
 //! `acr demo`), the strategy suite ([`suite`]), what the transport costs ([`overhead`], against
 //! [`local_rig::LocalRig`], the same rig and estimator with no transport) and how one estimator
 //! serves many rigs ([`rigs`]), motion safety under faults ([`soak`]), what ROS 2 topics add to a
-//! frame ([`ros2_latency`]); [`procs`] owns the child processes of the distributed ones.
+//! frame ([`ros2_latency`]), change detection after relocalization ([`changes`]); [`procs`] owns the child processes of the distributed ones.
 //! What each measures and the figures measured: docs/bench.md.
 
+pub mod changes;
 pub mod lab;
 pub mod local_rig;
 pub mod overhead;

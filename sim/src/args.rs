@@ -5,7 +5,7 @@ use clap::Args;
 use nalgebra::{Isometry3, Unit, UnitQuaternion, Vector3};
 
 use crate::scene::pose_from_written;
-use crate::{NoiseConfig, RigConfig, SceneSpec, SimError};
+use crate::{IlluminationChange, NoiseConfig, RigConfig, SceneEdit, SceneSpec, SimError};
 
 /// How a simulated rig is built (`acr sim`, and `acr camera` / `acr platform --driver sim`, which
 /// must be given the same to play one rig).
@@ -33,6 +33,15 @@ pub struct RigArgs {
     /// Hidden hand-eye translation "x,y,z" in millimetres (default 50,50,50).
     #[arg(long, value_parser = acr_net::parse_list::<3>, allow_hyphen_values = true)]
     pub hand_eye_mm: Option<[f64; 3]>,
+    /// Change the scene after the first frame (the reference), repeatable: remove:OBJECT,
+    /// move:OBJECT,X,Y,Z, add:SURFACE,SIDE, stain:SURFACE,DIAMETER, crack:SURFACE,LENGTH (metres;
+    /// objects and surfaces are named in docs/changes.md).
+    #[arg(long = "edit")]
+    pub edits: Vec<SceneEdit>,
+    /// Relight every frame after the first with the sim's spatial illumination change (a gain,
+    /// an offset and a left-to-right gradient).
+    #[arg(long)]
+    pub illumination: bool,
     #[arg(long, default_value_t = 640)]
     pub width: u32,
     #[arg(long, default_value_t = 480)]
@@ -60,6 +69,10 @@ impl RigArgs {
         if self.no_noise {
             cfg.noise = NoiseConfig::none();
         }
+        if self.illumination {
+            cfg.noise.illumination = Some(IlluminationChange::default());
+        }
+        cfg.edits = self.edits.clone();
         let default = cfg.hand_from_camera;
         let (default_axis, default_angle) =
             default.rotation.axis_angle().map(|(a, angle)| (a.into_inner(), angle)).unwrap_or((Vector3::z(), 0.0));
@@ -90,6 +103,12 @@ impl RigArgs {
         ];
         if self.no_noise {
             out.push("--no-noise".into());
+        }
+        if self.illumination {
+            out.push("--illumination".into());
+        }
+        for edit in &self.edits {
+            out.extend(["--edit".into(), edit.to_string()]);
         }
         if let Some(deg) = self.hand_eye_deg {
             out.extend(["--hand-eye-deg".into(), deg.to_string()]);
@@ -140,6 +159,11 @@ mod tests {
             "-10,0,30",
             "--home-pose",
             "0.5,-1,1.5,0,0,0.6,0.8",
+            "--illumination",
+            "--edit",
+            "move:box2,0.002,0,0",
+            "--edit",
+            "stain:wall,0.03",
         ];
         let rig = Wrapper::parse_from(args).rig;
         let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;

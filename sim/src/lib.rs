@@ -16,12 +16,14 @@ pub mod rig;
 pub mod ros2_rig;
 pub mod scene;
 mod texture;
+pub mod truth;
 
 pub use camera::{back_project, default_intrinsics, distort, project, scaled_intrinsics, undistort};
 pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
 pub use noise::{quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise, NoiseConfig};
 pub use render::{RenderedFrame, Renderer};
 pub use rig::{Rig, RigConfig};
+pub use scene::edit::SceneEdit;
 pub use scene::{Scene, SceneSpec};
 
 use std::path::PathBuf;
@@ -48,6 +50,12 @@ pub enum SimError {
     Mesh { path: PathBuf, what: String },
     #[error("mesh {path} has no home pose: pass --home-pose tx,ty,tz,qx,qy,qz,qw or write home = [tx, ty, tz, qx, qy, qz, qw] (world_from_camera) in {toml}")]
     NoHomePose { path: PathBuf, toml: PathBuf },
+    #[error("edit {edit:?}: {reason}")]
+    BadEdit { edit: String, reason: String },
+    #[error("edit {edit}: scene {scene} has no object of that name; its objects are {known:?}")]
+    UnknownObject { edit: String, scene: String, known: Vec<String> },
+    #[error("edit {edit}: the reference view does not see that surface with room for it ({tries} spots tried)")]
+    EditNotSeen { edit: String, tries: usize },
     #[error("scene {name} has no triangle to draw")]
     EmptyScene { name: String },
     #[error("invalid intrinsics: {0}")]

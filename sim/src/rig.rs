@@ -13,7 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::camera::{default_intrinsics, scaled_intrinsics};
 use crate::noise::{self, NoiseConfig};
 use crate::render::{Renderer, MAX_SUPERSAMPLING};
+use crate::scene::edit::{self, SceneEdit};
 use crate::scene::{Scene, SceneSpec};
+use crate::truth::{self, Mask};
 use crate::SimError;
 
 /// Default hand-eye rotation: this angle about the unit axis along [`DEFAULT_HAND_EYE_AXIS`]
@@ -60,6 +62,9 @@ pub struct RigConfig {
     /// Depth units per metre of the depth images.
     pub depth_scale: f64,
     pub noise: NoiseConfig,
+    /// What changes in the scene after the first capture (the reference): every later frame
+    /// shows the edited scene, as the illumination change relights every later frame.
+    pub edits: Vec<SceneEdit>,
 }
 
 impl Default for RigConfig {
@@ -74,6 +79,7 @@ impl Default for RigConfig {
             hand_from_camera: default_hand_from_camera(),
             depth_scale: DEFAULT_DEPTH_SCALE,
             noise: NoiseConfig::default(),
+            edits: Vec::new(),
         }
     }
 }
@@ -83,6 +89,10 @@ impl Default for RigConfig {
 pub struct Rig {
     config: RigConfig,
     scene: Scene,
+    /// The scene with the configured edits, when there are any.
+    edited: Option<Scene>,
+    /// Where the first frame (the reference) was taken, world_from_camera.
+    first_capture: Option<Isometry3<f64>>,
     renderer: Renderer,
     intrinsics: Intrinsics,
     world_from_home: Isometry3<f64>,
@@ -111,9 +121,18 @@ impl Rig {
         };
         intrinsics.validate()?;
         let world_from_home = scene.default_world_from_camera() * config.hand_from_camera.inverse();
+        let edited = if config.edits.is_empty() {
+            None
+        } else {
+            let home = scene.default_world_from_camera();
+            let view = edit::View { intrinsics: &intrinsics, world_from_camera: &home };
+            Some(edit::apply(&scene, &config.edits, config.seed, &view)?)
+        };
         Ok(Rig {
             config,
             scene,
+            edited,
+            first_capture: None,
             renderer: Renderer::new(),
             intrinsics,
             world_from_home,
@@ -140,9 +159,16 @@ impl Rig {
     /// [`Rig::depth_scale`]) only when asked for.
     pub fn capture(&mut self, with_depth: bool) -> (RgbImage, Option<DepthImage>) {
         let world_from_camera = self.world_from_camera();
-        let frame = self.renderer.draw(&self.scene, &self.intrinsics, &world_from_camera, self.config.supersampling);
-        let mut rng = self.stream(STREAM_CAPTURE, self.captures);
         let first = self.captures == 0;
+        if first {
+            self.first_capture = Some(world_from_camera);
+        }
+        let scene = match (&self.edited, first) {
+            (Some(edited), false) => edited,
+            _ => &self.scene,
+        };
+        let frame = self.renderer.draw(scene, &self.intrinsics, &world_from_camera, self.config.supersampling);
+        let mut rng = self.stream(STREAM_CAPTURE, self.captures);
         self.captures += 1;
         let noise = self.config.noise;
         let mut rgb = frame.rgb;
@@ -224,8 +250,26 @@ impl Rig {
         &self.config
     }
 
+    /// The scene as it was at the first capture.
     pub fn scene(&self) -> &Scene {
         &self.scene
+    }
+
+    /// The scene every capture after the first shows: edited, or as it was.
+    pub fn scene_after(&self) -> &Scene {
+        self.edited.as_ref().unwrap_or(&self.scene)
+    }
+
+    /// Secret: the truth mask of the configured edits at the reference view (the first capture's
+    /// pose, or home before any capture): which pixels of the reference changed.
+    pub fn truth_mask(&self) -> Result<Mask, SimError> {
+        let at = self.first_capture.unwrap_or_else(|| self.world_from_camera_at(&Isometry3::identity()));
+        let view = truth::View {
+            intrinsics: &self.intrinsics,
+            world_from_camera: &at,
+            supersampling: self.config.supersampling,
+        };
+        truth::change_mask(&self.scene, self.scene_after(), &view)
     }
 
     /// Frames captured so far (the first one is never relit by the illumination change).

@@ -47,6 +47,7 @@ pub(crate) const LANES: u64 = 0x0000_00FF_00FF_00FF;
 
 /// An RGB8 texture, texel centres at integer coordinates. Texels are stored widened
 /// (`0x0000_00BB_00GG_00RR`, see [`widen`]) so that a bilinear blend takes one multiply per texel.
+#[derive(Clone)]
 pub(crate) struct Texture {
     width: usize,
     height: usize,
@@ -89,6 +90,18 @@ impl Texture {
 
     pub fn height(&self) -> usize {
         self.height
+    }
+
+    /// Darkens texel `(x, y)` towards `factor` times its colour (per channel, 0..=1) with opacity
+    /// `alpha` (0..=1): a stain or a mark painted on the surface. Texels outside are ignored.
+    pub fn darken(&mut self, x: usize, y: usize, factor: [f32; 3], alpha: f32) {
+        if x >= self.width || y >= self.height {
+            return;
+        }
+        let texel = &mut self.texels[y * self.width + x];
+        let [r, g, b] = unpack_wide(*texel);
+        let mix = |c: u32, f: f32| to_u8(c as f32 * (1.0 - alpha * (1.0 - f)));
+        *texel = widen(u32::from_le_bytes([mix(r, factor[0]), mix(g, factor[1]), mix(b, factor[2]), 0]));
     }
 
     /// Largest texel coordinates in 1/256ths of a texel: `256 (width - 1)`, `256 (height - 1)`.

@@ -1,10 +1,11 @@
 //! `acr bench`: the strategy suite (no subcommand), and the benchmarks of distributed runs:
-//! `overhead` (one process versus agents through `zenohd`) and `rigs` (one estimator, many rigs).
+//! `overhead` (one process versus agents through `zenohd`), `rigs` (one estimator, many rigs), `soak`,
+//! `ros2` and `changes` (change detection after relocalization).
 //! The benchmarks live in `acr-bench`; docs/bench.md has what each measures and the figures.
 
 use std::process::ExitCode;
 
-use acr_bench::{overhead, procs, rigs, ros2_latency, soak, suite};
+use acr_bench::{changes, overhead, procs, rigs, ros2_latency, soak, suite};
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -26,6 +27,8 @@ pub enum BenchCommand {
     Soak(soak::SoakArgs),
     /// Latency of a 640x480 RGB-D frame from ROS 2 topics to an acr frame, against plain Zenoh.
     Ros2(ros2_latency::Ros2LatencyArgs),
+    /// Change detection after a real relocalization, against the sim's truth, beside two baselines.
+    Changes(changes::ChangesArgs),
 }
 
 pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
@@ -35,5 +38,6 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
         Some(BenchCommand::Soak(a)) => procs::interruptible(soak::run(a)).await,
         Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
+        Some(BenchCommand::Changes(a)) => changes::run(a).await,
     }
 }

@@ -1,7 +1,8 @@
 //! `acr demo`: the whole job in one process over an embedded Zenoh peer on loopback: a sim rig,
-//! an estimator and a controller; reference capture, a perturbation, relocalization, summary.
+//! an estimator and a controller; reference capture, a perturbation, relocalization, summary;
+//! with `--changes`, scene edits after the reference and what changed at the end.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use acr_bench::lab::{EpisodePlan, Lab, Perturbation};
@@ -10,9 +11,11 @@ use acr_protocol::RigId;
 use acr_record::Recording;
 use acr_ros2::config::MonitorArgs;
 use acr_sim::args::RigArgs;
+use anyhow::Context;
 use clap::Args;
 
-use super::relocalize::{conclude, JobArgs};
+use super::changes::{self, DetectorArgs};
+use super::relocalize::{conclude, AfterJob, JobArgs};
 
 const DEMO_RIG: &str = "demo";
 
@@ -32,6 +35,13 @@ pub struct DemoArgs {
     pub perturbation: Perturbation,
     #[command(flatten)]
     pub ros2: MonitorArgs,
+    /// Edit the scene after the reference (the rig's --edit; without one, a removal and a stain
+    /// in the scene's view) and end with what changed: changes.png, mask.png and changes.json in
+    /// --out, scored against the sim's truth.
+    #[arg(long)]
+    pub changes: bool,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
     /// Also connect to this Zenoh endpoint (repeatable), e.g. the router of a ROS 2 system for
     /// --ros2 (tcp/127.0.0.1:7447); the demo is otherwise isolated on loopback.
     #[arg(short = 'e', long = "connect")]
@@ -56,7 +66,45 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         reference_out: Some(&reference),
         watch: &watch,
     };
-    let outcome = lab.episode(&rig, args.rig.config(0)?, &plan).await;
+    let mut config = args.rig.config(0)?;
+    if args.changes && config.edits.is_empty() {
+        config.edits = demo_edits(&config.scene)?;
+    }
+    if !config.edits.is_empty() {
+        let edits: Vec<String> = config.edits.iter().map(ToString::to_string).collect();
+        println!("scene edits after the reference: {}", edits.join(", "));
+    }
+    let truth = config.clone();
+    let outcome = lab.episode(&rig, config, &plan).await;
     lab.close().await?;
-    conclude(outcome, recording, args.record.as_deref(), None, Some(&args.out))
+    let step = |outcome: &acr_jobs::Outcome, out: &Path| -> anyhow::Result<()> {
+        let last = outcome.last.as_ref().context("change detection: the job kept no last frame")?;
+        let found = changes::detect_and_write(&outcome.reference, last, out, &args.detector)?;
+        // The sim knows what changed: score the mask against it.
+        let truth = acr_sim::Rig::new(truth.clone())?.truth_mask()?;
+        let s = acr_changes::metrics::score(&found.mask, &truth.set);
+        let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+        println!(
+            "changes against the sim's truth ({:.3}% of the image changed): precision {}, recall {}, F1 {}, false changes {:.3}% of the image",
+            100.0 * s.changed_fraction_truth,
+            show(s.precision),
+            show(s.recall),
+            show(s.f1),
+            100.0 * s.false_change_fraction
+        );
+        Ok(())
+    };
+    let after = args.changes.then_some(&step as &AfterJob<'_>);
+    conclude(outcome, recording, args.record.as_deref(), None, Some(&args.out), after)
+}
+
+/// What `--changes` edits when no --edit is given: a removal and a stain the reference sees.
+fn demo_edits(scene: &str) -> anyhow::Result<Vec<acr_sim::SceneEdit>> {
+    let edits: &[&str] = match scene {
+        "desk" => &["remove:mug", "stain:wall,0.06"],
+        "shelf" => &["remove:box7", "stain:bin5,0.04"],
+        "wall" => &["remove:pipe", "stain:window2,0.06"],
+        other => anyhow::bail!("--changes on scene {other}: give the edits with --edit (docs/changes.md)"),
+    };
+    Ok(edits.iter().map(|e| e.parse()).collect::<Result<_, _>>()?)
 }

@@ -5,6 +5,8 @@
 mod bench;
 mod camera;
 mod capture;
+#[cfg(feature = "estimator")]
+pub mod changes;
 mod controller;
 #[cfg(feature = "estimator")]
 mod demo;
@@ -33,7 +35,7 @@ const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (full build: with the
 const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (edge build: no estimator, no OpenCV)");
 
 /// The subcommands only the full build has (they need OpenCV).
-pub const FULL_BUILD_ONLY: [&str; 4] = ["estimator", "estimate", "bench", "demo"];
+pub const FULL_BUILD_ONLY: [&str; 5] = ["estimator", "estimate", "bench", "demo", "changes"];
 
 /// Why `subcommand` is not in this build, if it is one the full build has.
 pub fn absent_here(subcommand: &str) -> Option<String> {
@@ -83,6 +85,9 @@ pub enum Command {
     /// The whole job in one process: a sim rig, an estimator and a controller on loopback.
     #[cfg(feature = "estimator")]
     Demo(demo::DemoArgs),
+    /// What changed between a reference photograph and a frame taken again from its pose.
+    #[cfg(feature = "estimator")]
+    Changes(changes::ChangesArgs),
     /// Record what rigs publish to an MCAP file (protocol messages and Foxglove views).
     Record(record::RecordArgs),
     /// Publish a recording's protocol messages again on their keys, with the recorded timing.
@@ -127,6 +132,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Command::Demo(args) => demo::run(&args).await,
             #[cfg(feature = "estimator")]
             Command::Bench(args) => bench::run(&args).await,
+            #[cfg(feature = "estimator")]
+            Command::Changes(args) => changes::run(&args),
             Command::Record(args) => record::run(&args).await,
             Command::Replay(args) => replay::run(&args).await,
             Command::Ops(args) => ops::run(&args),

@@ -41,6 +41,14 @@ pub struct RelocalizeArgs {
     /// here; its progress is on `controller/status`.
     #[arg(long, conflicts_with_all = ["record", "out"])]
     pub via_controller: bool,
+    /// After the job, compare its last frame with the reference and write what changed
+    /// (changes.png, mask.png, changes.json) into --out.
+    #[cfg(feature = "estimator")]
+    #[arg(long, requires = "out")]
+    pub changes: bool,
+    #[cfg(feature = "estimator")]
+    #[command(flatten)]
+    pub detector: super::changes::DetectorArgs,
     #[command(flatten)]
     pub ros2: MonitorArgs,
     #[command(flatten)]
@@ -185,6 +193,9 @@ pub fn print_summary(r: &JobReport) {
     }
 }
 
+/// A last step on a finished job's outcome with its report folder (`--changes`).
+pub type AfterJob<'a> = dyn Fn(&Outcome, &Path) -> anyhow::Result<()> + 'a;
+
 /// The end of a job run from this process: the summary and the JSON first, then what is optional
 /// (the recording, the report folder), so that a full disk costs the extras, never the result.
 /// Exit 0 only for a converged job whose files were all written; every failure is printed.
@@ -194,6 +205,7 @@ pub fn conclude(
     record: Option<&Path>,
     json: Option<&Path>,
     out: Option<&Path>,
+    after: Option<&AfterJob<'_>>,
 ) -> anyhow::Result<ExitCode> {
     let outcome = match outcome {
         Ok(o) => o,
@@ -212,6 +224,9 @@ pub fn conclude(
     failed.extend(finish_recording(recording, record).err());
     if let Some(dir) = out {
         failed.extend(outcome.write_report(dir).err());
+        if let Some(step) = after {
+            failed.extend(step(&outcome, dir).err());
+        }
     }
     for e in &failed {
         eprintln!("acr: error: {e:#}");
@@ -243,5 +258,11 @@ pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
     };
     let outcome = relocalize(&session, spec, &watch).await;
     session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
-    conclude(outcome, recording, args.record.as_deref(), args.json.as_deref(), args.out.as_deref())
+    #[cfg(feature = "estimator")]
+    let step = super::changes::after_job(&args.detector);
+    #[cfg(feature = "estimator")]
+    let after = args.changes.then_some(&step as &AfterJob<'_>);
+    #[cfg(not(feature = "estimator"))]
+    let after = None;
+    conclude(outcome, recording, args.record.as_deref(), args.json.as_deref(), args.out.as_deref(), after)
 }

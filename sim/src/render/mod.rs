@@ -4,6 +4,8 @@
 //! triangle per sub-sample, z-buffered), then one shading per sub-sample (a perspective divide
 //! and a bilinear fetch), box filter and depth. The rasteriser of pass 1 is [`raster`].
 
+use std::sync::Arc;
+
 use acr_protocol::{Intrinsics, RgbImage};
 use nalgebra::{Isometry3, Vector3};
 
@@ -31,6 +33,8 @@ const EXTRAPOLATION: f64 = 0.05;
 const BAND_SAMPLES: usize = 1 << 15;
 /// Marks a sub-sample that no triangle covers.
 const NO_HIT: u32 = u32::MAX;
+/// The object label of a sub-sample that sees no surface.
+pub const NO_OBJECT: u32 = u32::MAX;
 
 /// One rendered view: colour and depth in metres along the optical axis (0 = no surface, where
 /// the colour is the scene's background).
@@ -53,6 +57,8 @@ struct ScreenFace {
     texture: u32,
     /// Lighting factor in 1/256ths.
     shade: u32,
+    /// The scene object it belongs to.
+    object: u32,
 }
 
 /// Reusable buffers of the rasteriser; keep one per thread to render without allocating.
@@ -129,6 +135,19 @@ impl Renderer {
         world_from_camera: &Isometry3<f64>,
         supersampling: u32,
     ) -> RenderedFrame {
+        self.draw_labelled(scene, k, world_from_camera, supersampling, None)
+    }
+
+    /// [`Renderer::draw`], also writing the object label each sub-sample sees into `labels`
+    /// (row-major over the supersampled image, [`NO_OBJECT`] where no surface is), when given.
+    pub(crate) fn draw_labelled(
+        &mut self,
+        scene: &Scene,
+        k: &Intrinsics,
+        world_from_camera: &Isometry3<f64>,
+        supersampling: u32,
+        mut labels: Option<&mut Vec<u32>>,
+    ) -> RenderedFrame {
         let s = supersampling as usize;
         let (w, h) = (k.width as usize, k.height as usize);
         let (sw, sh) = (w * s, h * s);
@@ -167,6 +186,14 @@ impl Renderer {
                 let tri = &self.triangles[i as usize];
                 let target = Target { width: sw, first_row, inv_z: &mut *inv_z, ids: &mut *ids };
                 raster_triangle(tri.corners, &self.faces[tri.id as usize].inv_z32, tri.id, target);
+            }
+            if let Some(labels) = labels.as_deref_mut() {
+                labels.resize(sw * sh, NO_OBJECT);
+                let faces = &self.faces;
+                let out = &mut labels[first_row * sw..first_row * sw + ids.len()];
+                for (label, &id) in out.iter_mut().zip(ids.iter()) {
+                    *label = if id == NO_HIT { NO_OBJECT } else { faces[id as usize].object };
+                }
             }
             let buffers = Band { ids, inv_z, first_row: b * band, rgb, depth };
             let sums = (&mut self.row_sums[..], &mut self.footprints[..]);
@@ -244,6 +271,7 @@ impl Renderer {
                 ty_over_z256: ty_over_z.map(|c| c * ONE as f32),
                 texture: tri.texture,
                 shade: (tri.shade * ONE as f32).round().min(ONE as f32) as u32,
+                object: tri.object,
             });
             screen.clear();
             screen.extend(poly.iter().map(|p| (snap(pin.fx * p.x / p.z + pin.cx), snap(pin.fy * p.y / p.z + pin.cy))));
@@ -278,7 +306,7 @@ struct Band<'a> {
 #[inline(never)]
 fn resolve(
     faces: &[ScreenFace],
-    textures: &[Texture],
+    textures: &[Arc<Texture>],
     background: u64,
     band: Band<'_>,
     w: usize,

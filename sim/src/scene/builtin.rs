@@ -26,9 +26,19 @@ const AMBIENT: f32 = 0.6;
 const DIFFUSE: f32 = 0.4;
 const LIGHT_DIRECTION: [f64; 3] = [0.3, -0.5, 0.8];
 
-/// The triangles, textures and default viewpoint (world_from_camera) of built-in scene `name`,
-/// `None` for a name that is not one of [`NAMES`]; textures are determined by `seed`.
-pub(super) fn build(name: &str, seed: u64) -> Option<(Vec<Triangle>, Vec<Texture>, Isometry3<f64>)> {
+/// A built-in scene's parts.
+pub(super) struct Built {
+    pub triangles: Vec<Triangle>,
+    pub textures: Vec<Texture>,
+    /// Object names by label (label 0, the empty name, is unused here: every part is named).
+    pub objects: Vec<String>,
+    /// The default viewpoint, world_from_camera.
+    pub home: Isometry3<f64>,
+}
+
+/// Built-in scene `name`, `None` for a name that is not one of [`NAMES`]; textures are
+/// determined by `seed`.
+pub(super) fn build(name: &str, seed: u64) -> Option<Built> {
     let mut b = Builder::new(seed);
     let (eye, target) = match name {
         "desk" => build_desk(&mut b),
@@ -36,7 +46,40 @@ pub(super) fn build(name: &str, seed: u64) -> Option<(Vec<Triangle>, Vec<Texture
         "wall" => build_wall(&mut b),
         _ => return None,
     };
-    Some((b.triangles, b.textures, look_at(eye, target)))
+    Some(Built { triangles: b.triangles, textures: b.textures, objects: b.objects, home: look_at(eye, target) })
+}
+
+/// A small box of side `size` (metres) standing on a surface: centred on `centre`, its faces
+/// square to the unit `normal` (the side it stands out to) and to `tangent`; textures from `seed`.
+/// Its textures are numbered from 0 and its triangles carry no object label.
+pub(super) fn small_box(
+    centre: Point3<f64>,
+    normal: Vector3<f64>,
+    tangent: Vector3<f64>,
+    size: f64,
+    seed: u64,
+) -> (Vec<Triangle>, Vec<Texture>) {
+    let mut b = Builder::new(seed);
+    let style = b.look(ADDED);
+    let axes = [tangent, normal.cross(&tangent), normal];
+    let corner = |s: [f64; 3]| centre + (axes[0] * s[0] + axes[1] * s[1] + axes[2] * s[2]) * (0.5 * size);
+    // Each face as (c00, c10, c01, c11) with the outward direction; the face against the surface is left out.
+    for (axis, sign) in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)] {
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        let point = |a: f64, b: f64| {
+            let mut s = [0.0; 3];
+            s[axis] = sign;
+            s[u] = a;
+            s[v] = b;
+            corner(s)
+        };
+        let outward = axes[axis] * sign;
+        b.quad([point(-1., -1.), point(1., -1.), point(-1., 1.), point(1., 1.)], outward, FINE_TEXEL, &style);
+    }
+    for t in &mut b.triangles {
+        t.object = super::UNNAMED;
+    }
+    (b.triangles, b.textures)
 }
 
 /// Names accepted by [`build`].
@@ -108,11 +151,32 @@ struct Builder {
     rng: ChaCha8Rng,
     triangles: Vec<Triangle>,
     textures: Vec<Texture>,
+    /// Object names by label, and the label of the triangles being added.
+    objects: Vec<String>,
+    object: u32,
 }
 
 impl Builder {
     fn new(seed: u64) -> Self {
-        Builder { rng: ChaCha8Rng::seed_from_u64(seed), triangles: Vec::new(), textures: Vec::new() }
+        Builder {
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            triangles: Vec::new(),
+            textures: Vec::new(),
+            objects: vec![String::new()],
+            object: super::UNNAMED,
+        }
+    }
+
+    /// Triangles added from now on belong to the object `name` (one object may be built in parts).
+    fn named(&mut self, name: &str) -> &mut Self {
+        self.object = match self.objects.iter().position(|o| o == name) {
+            Some(i) => i as u32,
+            None => {
+                self.objects.push(name.to_owned());
+                (self.objects.len() - 1) as u32
+            }
+        };
+        self
     }
 
     /// A style around `base` with random variation: every surface looks different.
@@ -182,6 +246,7 @@ impl Builder {
                         base_y,
                         texture,
                         shade,
+                        object: self.object,
                     });
                 }
             }
@@ -247,6 +312,7 @@ impl Builder {
                     base_y,
                     texture: side_texture,
                     shade,
+                    object: self.object,
                 });
             }
         }
@@ -269,6 +335,7 @@ impl Builder {
                 base_y,
                 texture: cap_texture,
                 shade,
+                object: self.object,
             });
         }
     }
@@ -291,11 +358,18 @@ impl Builder {
         ];
         // Seen from inside: each face's visible side points to the room's centre.
         let inward = [Vector3::z(), -Vector3::z(), -Vector3::y(), Vector3::y(), Vector3::x(), -Vector3::x()];
-        for ((corners, side), (texel, style)) in faces.into_iter().zip(inward).zip(texels.into_iter().zip(styles)) {
-            self.quad(corners, side, texel, style);
+        let names = ROOM_FACES.iter();
+        for (((corners, side), (texel, style)), name) in
+            faces.into_iter().zip(inward).zip(texels.into_iter().zip(styles)).zip(names)
+        {
+            self.named(name).quad(corners, side, texel, style);
         }
     }
 }
+
+/// Names of a room's faces in [`Builder::room`]'s order: the north face, in front of the default
+/// viewpoints, is the `wall`.
+const ROOM_FACES: [&str; 6] = ["floor", "ceiling", "wall", "south", "west", "east"];
 
 /// Geometry (object placement) is the same for every seed: only textures follow the seed.
 const LAYOUT_SEED: u64 = 0x5ce0e;
@@ -315,6 +389,8 @@ const CARDBOARD: Look = ([175.0, 140.0, 100.0], 45.0, 0.8, 0.4);
 const METAL: Look = ([140.0, 145.0, 150.0], 40.0, 0.8, 0.1);
 const BRICK: Look = ([160.0, 85.0, 60.0], 55.0, 0.8, 0.02);
 const GLASS: Look = ([70.0, 85.0, 100.0], 35.0, 0.8, 0.05);
+/// Objects a scene edit adds: saturated red plastic, unlike anything already there.
+const ADDED: Look = ([185.0, 70.0, 60.0], 40.0, 1.2, 0.2);
 
 impl Builder {
     fn look(&mut self, look: Look) -> Style {
@@ -345,17 +421,17 @@ impl Builder {
 fn build_desk(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
     b.room_with([-2.0, -1.5, 0.0], [2.0, 1.6, 2.5], COARSE_TEXEL);
     let (top, fine) = (0.76, FINE_TEXEL);
-    b.block_with(Block::new([-0.75, 0.55, 0.72], [0.75, 1.35, top]), ALL_FACES, fine, WOOD);
+    b.named("desk").block_with(Block::new([-0.75, 0.55, 0.72], [0.75, 1.35, top]), ALL_FACES, fine, WOOD);
     for (x, y) in [(-0.72, 0.58), (0.67, 0.58), (-0.72, 1.27), (0.67, 1.27)] {
         b.block_with(Block::new([x, y, 0.0], [x + 0.05, y + 0.05, 0.72]), NO_BOTTOM, COARSE_TEXEL, METAL);
     }
     b.block_with(Block::new([-0.7, 1.28, 0.3], [0.7, 1.3, 0.72]), ALL_FACES, COARSE_TEXEL, WOOD);
     // Monitor: foot, neck, screen.
-    b.block_with(Block::new([-0.1, 1.1, top], [0.1, 1.25, top + 0.015]), NO_BOTTOM, fine, METAL);
+    b.named("monitor").block_with(Block::new([-0.1, 1.1, top], [0.1, 1.25, top + 0.015]), NO_BOTTOM, fine, METAL);
     b.block_with(Block::new([-0.025, 1.18, top + 0.015], [0.025, 1.21, 0.98]), ALL_FACES, fine, METAL);
     b.block_with(Block::new([-0.3, 1.12, 0.95], [0.3, 1.16, 1.28]).yawed(-4.0), ALL_FACES, fine, PRINTED);
     // Keyboard with keys in relief.
-    b.block_with(Block::new([-0.22, 0.62, top], [0.22, 0.78, top + 0.02]), NO_BOTTOM, fine, PLASTIC);
+    b.named("keyboard").block_with(Block::new([-0.22, 0.62, top], [0.22, 0.78, top + 0.02]), NO_BOTTOM, fine, PLASTIC);
     const KEY: f64 = 0.024;
     const KEY_PITCH: f64 = 0.03;
     for row in 0..4 {
@@ -367,14 +443,22 @@ fn build_desk(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
     // A stack of books, each turned a little.
     for (i, yaw) in [8.0, -5.0, 14.0].iter().enumerate() {
         let z = top + 0.035 * i as f64;
-        b.block_with(Block::new([-0.62, 0.68, z], [-0.36, 0.88, z + 0.035]).yawed(*yaw), NO_BOTTOM, fine, PRINTED);
+        b.named(&format!("book{}", i + 1)).block_with(
+            Block::new([-0.62, 0.68, z], [-0.36, 0.88, z + 0.035]).yawed(*yaw),
+            NO_BOTTOM,
+            fine,
+            PRINTED,
+        );
     }
-    b.prism_with([0.36, 0.78, top], 0.04, 0.1, fine, PRINTED);
-    b.prism_with([0.55, 1.02, top], 0.033, 0.12, fine, METAL);
-    b.block_with(Block::new([0.03, 0.84, top], [0.24, 1.14, top + 0.0015]).yawed(12.0), NO_BOTTOM, fine, PRINTED);
-    b.block_with(Block::new([-0.55, 1.0, top], [-0.3, 1.2, top + 0.12]).yawed(-20.0), NO_BOTTOM, fine, CARDBOARD);
-    b.block_with(Block::new([0.25, 1.1, top], [0.45, 1.25, top + 0.08]).yawed(25.0), NO_BOTTOM, fine, PRINTED);
-    b.block_with(Block::new([-0.6, 1.585, 1.3], [0.05, 1.6, 1.95]), NO_BACK, MID_TEXEL, PRINTED);
+    b.named("mug").prism_with([0.36, 0.78, top], 0.04, 0.1, fine, PRINTED);
+    b.named("can").prism_with([0.55, 1.02, top], 0.033, 0.12, fine, METAL);
+    let papers = Block::new([0.03, 0.84, top], [0.24, 1.14, top + 0.0015]).yawed(12.0);
+    b.named("papers").block_with(papers, NO_BOTTOM, fine, PRINTED);
+    let cardboard = Block::new([-0.55, 1.0, top], [-0.3, 1.2, top + 0.12]).yawed(-20.0);
+    b.named("box").block_with(cardboard, NO_BOTTOM, fine, CARDBOARD);
+    let printed = Block::new([0.25, 1.1, top], [0.45, 1.25, top + 0.08]).yawed(25.0);
+    b.named("box2").block_with(printed, NO_BOTTOM, fine, PRINTED);
+    b.named("poster").block_with(Block::new([-0.6, 1.585, 1.3], [0.05, 1.6, 1.95]), NO_BACK, MID_TEXEL, PRINTED);
     (Point3::new(0.1, -0.1, 1.35), Point3::new(0.0, 1.0, 0.8))
 }
 
@@ -384,12 +468,13 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
     let (x0, x1, y0, y1) = (-0.7, 0.7, 1.55, 1.95);
     const PANEL: f64 = 0.02;
     const HEIGHT: f64 = 1.9;
-    b.block_with(Block::new([x0, y0, 0.0], [x0 + PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
+    b.named("shelf").block_with(Block::new([x0, y0, 0.0], [x0 + PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
     b.block_with(Block::new([x1 - PANEL, y0, 0.0], [x1, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
     b.block_with(Block::new([x0 + PANEL, y1 - PANEL, 0.0], [x1 - PANEL, y1, HEIGHT]), NO_BOTTOM, MID_TEXEL, WOOD);
     let mut layout = ChaCha8Rng::seed_from_u64(LAYOUT_SEED);
+    let (mut bins, mut boxes, mut cans) = (0, 0, 0);
     for level in [0.1, 0.55, 1.0, 1.45, 1.86] {
-        b.block_with(
+        b.named("shelf").block_with(
             Block::new([x0 + PANEL, y0, level], [x1 - PANEL, y1 - PANEL, level + PANEL]),
             ALL_FACES,
             MID_TEXEL,
@@ -406,7 +491,13 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
             let bx = x0 + PANEL + 0.02 + i as f64 * (BIN_WIDTH + 0.02);
             let (bx1, by0, by1) = (bx + BIN_WIDTH, y0 + 0.02, y1 - PANEL - 0.01);
             let depth = 0.2;
-            b.block_with(Block::new([bx, by0, z], [bx1, by1, z + WALL]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
+            bins += 1;
+            b.named(&format!("bin{bins}")).block_with(
+                Block::new([bx, by0, z], [bx1, by1, z + WALL]),
+                NO_BOTTOM,
+                FINE_TEXEL,
+                PLASTIC,
+            );
             b.block_with(Block::new([bx, by0, z], [bx1, by0 + WALL, z + 0.1]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
             b.block_with(Block::new([bx, by1 - WALL, z], [bx1, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
             b.block_with(Block::new([bx, by0, z], [bx + WALL, by1, z + depth]), NO_BOTTOM, FINE_TEXEL, PLASTIC);
@@ -418,12 +509,14 @@ fn build_shelf(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
                 let cy = layout.random_range(by0 + 0.08..by1 - 0.08);
                 let zb = z + WALL;
                 if layout.random_bool(0.3) {
-                    b.prism_with([cx, cy, zb], 0.5 * w.min(d), h, FINE_TEXEL, PRINTED);
+                    cans += 1;
+                    b.named(&format!("can{cans}")).prism_with([cx, cy, zb], 0.5 * w.min(d), h, FINE_TEXEL, PRINTED);
                 } else {
                     let yaw = layout.random_range(-30.0..30.0);
                     let block =
                         Block::new([cx - 0.5 * w, cy - 0.5 * d, zb], [cx + 0.5 * w, cy + 0.5 * d, zb + h]).yawed(yaw);
-                    b.block_with(
+                    boxes += 1;
+                    b.named(&format!("box{boxes}")).block_with(
                         block,
                         NO_BOTTOM,
                         FINE_TEXEL,
@@ -444,8 +537,13 @@ fn build_wall(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
     const FRAME: f64 = 0.05;
     const FRAME_DEPTH: f64 = 0.04;
     let fy = FACADE_Y;
-    for &(wx0, wx1, wz0, wz1) in &windows {
-        b.block_with(Block::new([wx0, fy - 0.003, wz0], [wx1, fy, wz1]), NO_BACK, MID_TEXEL, GLASS);
+    for (i, &(wx0, wx1, wz0, wz1)) in windows.iter().enumerate() {
+        b.named(&format!("window{}", i + 1)).block_with(
+            Block::new([wx0, fy - 0.003, wz0], [wx1, fy, wz1]),
+            NO_BACK,
+            MID_TEXEL,
+            GLASS,
+        );
         let frame = |x0: f64, x1: f64, z0: f64, z1: f64| Block::new([x0, fy - FRAME_DEPTH, z0], [x1, fy, z1]);
         let mid = 0.5 * (wx0 + wx1);
         for block in [
@@ -476,13 +574,13 @@ fn build_wall(b: &mut Builder) -> (Point3<f64>, Point3<f64>) {
             if !in_window(x, z) {
                 let out = layout.random_range(0.006..0.03);
                 let block = Block::new([x, fy - out, z], [x + BRICK_W, fy, z + BRICK_H]);
-                b.block_with(block, NO_BACK, MID_TEXEL, BRICK);
+                b.named("bricks").block_with(block, NO_BACK, MID_TEXEL, BRICK);
             }
             x += BRICK_W + MORTAR;
         }
         z += BRICK_H + MORTAR;
         row += 1;
     }
-    b.prism_with([0.0, fy - 0.06, 0.0], 0.04, 3.0, MID_TEXEL, METAL);
+    b.named("pipe").prism_with([0.0, fy - 0.06, 0.0], 0.04, 3.0, MID_TEXEL, METAL);
     (Point3::new(0.4, 0.3, 1.5), Point3::new(-0.1, FACADE_Y, 1.4))
 }

@@ -10,6 +10,7 @@
 //! so every surface keeps one photograph. Home: the first frame's pose.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use acr_protocol::{Intrinsics, ValidationError};
 use image::DynamicImage;
@@ -91,7 +92,7 @@ pub(super) fn load(path: &Path) -> Result<Scene, SimError> {
             let pinhole = Intrinsics { distortion: Vec::new(), ..s.camera.clone() };
             renderer.draw(&scene, &pinhole, &row.world_from_camera, 1).depth
         });
-        scene.textures.push(texture);
+        scene.textures.push(Arc::new(texture));
         let texture = (scene.textures.len() - 1) as u32;
         grid.add_cells(&mut scene, seen.as_deref(), &row.world_from_camera, texture);
     }

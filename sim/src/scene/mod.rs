@@ -6,6 +6,7 @@
 
 mod builtin;
 pub mod capture;
+pub mod edit;
 mod gltf_file;
 mod mesh;
 mod obj_file;
@@ -14,6 +15,7 @@ mod toml_file;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::Arc;
 
 use acr_protocol::Intrinsics;
 use nalgebra::{Isometry3, Matrix2, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -26,7 +28,11 @@ pub const NEUTRAL_GREY: [u8; 3] = [128, 128, 128];
 /// A triangle is degenerate when its doubled area is below this fraction of its squared edges.
 const DEGENERATE: f64 = 1e-12;
 
+/// Object label of triangles that belong to no named object (mesh and capture scenes).
+pub const UNNAMED: u32 = 0;
+
 /// A world-space triangle with its texture mapping, precomputed for the renderer.
+#[derive(Clone)]
 pub(crate) struct Triangle {
     pub vertices: [Point3<f64>; 3],
     /// Unit normal `n`, towards the side the face is seen from, and offset `d` of its plane: `n . p = d`.
@@ -41,6 +47,8 @@ pub(crate) struct Triangle {
     pub texture: u32,
     /// Lighting factor applied to the texture colour.
     pub shade: f32,
+    /// The object it belongs to: an index into [`Scene::objects`], [`UNNAMED`] for none.
+    pub object: u32,
 }
 
 impl Triangle {
@@ -80,15 +88,41 @@ impl Triangle {
             base_y: texels[0][1] - grad_y.dot(&p0),
             texture,
             shade,
+            object: UNNAMED,
         })
+    }
+
+    /// The same triangle moved by `by` (world frame): its plane and texture mapping move with it.
+    pub(crate) fn translated(&self, by: &Vector3<f64>) -> Triangle {
+        Triangle {
+            vertices: self.vertices.map(|v| v + by),
+            offset: self.offset + self.normal.dot(by),
+            base_x: self.base_x - self.grad_x.dot(by),
+            base_y: self.base_y - self.grad_y.dot(by),
+            ..self.clone()
+        }
+    }
+
+    /// Texel coordinates (as in [`Triangle::grad_x`]) of a point on the triangle's plane.
+    pub(crate) fn texel_at(&self, p: &Point3<f64>) -> (f64, f64) {
+        (self.grad_x.dot(&p.coords) + self.base_x, self.grad_y.dot(&p.coords) + self.base_y)
+    }
+
+    /// Whether a camera centred at `eye` sees the triangle's front (the renderer culls the rest).
+    pub(crate) fn faces(&self, eye: &Point3<f64>) -> bool {
+        self.normal.dot(&eye.coords) > self.offset
     }
 }
 
-/// A renderable scene: triangles, their textures and a default viewpoint.
+/// A renderable scene: triangles, their textures, the names of its objects and a default
+/// viewpoint. Cloning shares the textures (an edit copies only those it paints on).
+#[derive(Clone)]
 pub struct Scene {
     name: String,
     triangles: Vec<Triangle>,
-    textures: Vec<Texture>,
+    textures: Vec<Arc<Texture>>,
+    /// Object names by label; label [`UNNAMED`] is the empty name.
+    objects: Vec<String>,
     default_world_from_camera: Isometry3<f64>,
     camera: Option<Intrinsics>,
     background: [u8; 3],
@@ -100,14 +134,15 @@ impl Scene {
 
     /// Builds a built-in scene; textures are determined by `seed`.
     pub fn builtin(name: &str, seed: u64) -> Result<Scene, SimError> {
-        let (triangles, textures, home) = builtin::build(name, seed)
+        let built = builtin::build(name, seed)
             .ok_or_else(|| SimError::UnknownScene { name: name.to_owned(), known: Self::NAMES })?;
         // Rooms are closed: no ray escapes, so the background is never seen.
         Ok(Scene {
             name: name.to_owned(),
-            triangles,
-            textures,
-            default_world_from_camera: home,
+            triangles: built.triangles,
+            textures: built.textures.into_iter().map(Arc::new).collect(),
+            objects: built.objects,
+            default_world_from_camera: built.home,
             camera: None,
             background: [0; 3],
         })
@@ -136,7 +171,15 @@ impl Scene {
         home: Isometry3<f64>,
         camera: Option<Intrinsics>,
     ) -> Scene {
-        Scene { name, triangles, textures, default_world_from_camera: home, camera, background: NEUTRAL_GREY }
+        Scene {
+            name,
+            triangles,
+            textures: textures.into_iter().map(Arc::new).collect(),
+            objects: vec![String::new()],
+            default_world_from_camera: home,
+            camera,
+            background: NEUTRAL_GREY,
+        }
     }
 
     pub fn name(&self) -> &str {
@@ -173,8 +216,30 @@ impl Scene {
         &self.triangles
     }
 
-    pub(crate) fn textures(&self) -> &[Texture] {
+    pub(crate) fn textures(&self) -> &[Arc<Texture>] {
         &self.textures
+    }
+
+    /// The names of the scene's objects (built-in scenes name theirs: `monitor`, `box2`, `wall`,
+    /// ...; [`edit`] acts on them), label [`UNNAMED`] first as the empty name.
+    pub fn objects(&self) -> &[String] {
+        &self.objects
+    }
+
+    /// The label of the object called `name`.
+    pub fn object_label(&self, name: &str) -> Option<u32> {
+        (!name.is_empty()).then(|| self.objects.iter().position(|o| o == name).map(|i| i as u32)).flatten()
+    }
+
+    /// The nearest front-facing triangle on the ray from `origin` along `direction`, as the
+    /// renderer would show it: its distance (in `direction`'s units) and index.
+    pub(crate) fn visible_hit(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<(f64, usize)> {
+        self.triangles
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.faces(origin))
+            .filter_map(|(i, t)| ray_triangle(origin, direction, &t.vertices).map(|d| (d, i)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 }
 
@@ -184,6 +249,7 @@ impl fmt::Debug for Scene {
             .field("name", &self.name)
             .field("triangles", &self.triangles.len())
             .field("textures", &self.textures.len())
+            .field("objects", &self.objects.len())
             .field("default_world_from_camera", &self.default_world_from_camera)
             .finish_non_exhaustive()
     }

@@ -1,0 +1,102 @@
+//! The detector on simulated frames against the sim's truth masks. Frames are rendered at the
+//! reference pose moved by a residual of the size ACR leaves (0.3 mm, 0.02 deg), with the sim's
+//! image noise (sigma 1.5 grey levels).
+
+use acr_changes::{detect, metrics, ChangeConfig, ChangeError};
+use acr_protocol::RgbImage;
+use acr_sim::truth::Mask;
+use acr_sim::{IlluminationChange, Rig, RigConfig};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+/// The reference, then a frame after the hand moved by `residual`, and the truth mask.
+fn pair(scene: &str, edits: &[&str], illumination: bool, residual: Isometry3<f64>) -> (RgbImage, RgbImage, Mask) {
+    let mut config = RigConfig { scene: scene.into(), seed: 11, ..RigConfig::default() };
+    config.noise.motion = None;
+    config.noise.illumination = illumination.then(IlluminationChange::default);
+    config.edits = edits.iter().map(|e| e.parse().expect("edit")).collect();
+    let mut rig = Rig::new(config).expect("rig");
+    let (reference, _) = rig.capture(false);
+    rig.execute(&residual);
+    let (frame, _) = rig.capture(false);
+    (reference, frame, rig.truth_mask().expect("truth"))
+}
+
+fn relocalized() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.0003, 0.0002, -0.0002),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.02f64.to_radians()),
+    )
+}
+
+#[test]
+fn identical_images_give_an_empty_mask() {
+    let (reference, _, _) = pair("desk", &[], false, Isometry3::identity());
+    let changes = detect(&reference, &reference, &ChangeConfig::default()).expect("compared");
+    assert_eq!(changes.mask.iter().filter(|&&m| m).count(), 0);
+    assert!(changes.regions.is_empty());
+}
+
+#[test]
+fn a_two_millimetre_move_is_detected_on_the_object() {
+    let (reference, frame, truth) = pair("desk", &["move:box2,0.002,0,0"], false, relocalized());
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    let s = metrics::score(&changes.mask, &truth.set);
+    let hits = changes.mask.iter().zip(&truth.set).filter(|(m, t)| **m && **t).count();
+    // About 0.8 px of image motion at 1.3 m: only the box's edges and print show it, but they
+    // must be flagged (a region on the box), and little else.
+    assert!(hits >= 50, "{hits} pixels of the moved box flagged: {s:?}");
+    assert!(s.precision.is_some_and(|p| p >= 0.5), "{s:?}");
+    assert!(s.false_change_fraction <= 0.001, "{s:?}");
+}
+
+#[test]
+fn a_removal_under_changed_light_is_found_and_nothing_else() {
+    // The sim's illumination change: gain 1.15, offset -8, a 20-level gradient left to right.
+    let (reference, frame, truth) = pair("shelf", &["remove:box7"], true, relocalized());
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    let s = metrics::score(&changes.mask, &truth.set);
+    assert!(s.f1.is_some_and(|f| f >= 0.9), "{s:?}");
+    let (reference, frame, truth) = pair("shelf", &[], true, relocalized());
+    assert_eq!(truth.count(), 0);
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    let s = metrics::score(&changes.mask, &truth.set);
+    // The bound: at most 0.1% of the image flagged on an unchanged scene under new light.
+    assert!(s.false_change_fraction <= 0.001, "{s:?}");
+}
+
+#[test]
+fn frames_of_another_size_or_another_view_are_refused() {
+    let (reference, frame, _) = pair("desk", &[], false, relocalized());
+    let small = RgbImage { width: 320, height: 240, data: frame.data[..320 * 240 * 3].to_vec() };
+    let e = detect(&reference, &small, &ChangeConfig::default()).expect_err("sizes differ");
+    assert!(matches!(e, ChangeError::SizeMismatch { reference: (640, 480), image: (320, 240) }), "{e}");
+    // Half a degree off: about 4.6 px of displacement, over the 2 px bound.
+    let turned = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.5f64.to_radians()),
+    );
+    let (reference, frame, _) = pair("desk", &[], false, turned);
+    match detect(&reference, &frame, &ChangeConfig::default()) {
+        Err(ChangeError::Unaligned { afd_px, bound_px }) => assert!(afd_px > bound_px, "{afd_px} vs {bound_px}"),
+        other => panic!("an unaligned frame was compared: {other:?}"),
+    }
+}
+
+#[test]
+fn the_files_say_what_the_mask_says() {
+    let (reference, frame, _) = pair("desk", &["remove:mug"], false, relocalized());
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    let dir = std::env::temp_dir().join(format!("acr-changes-files-{}", std::process::id()));
+    let files = acr_changes::output::write(&dir, &reference, &changes).expect("written");
+    assert_eq!(files.len(), 3);
+    let mask = image::open(dir.join("mask.png")).expect("mask.png").to_luma8();
+    let flagged = mask.pixels().filter(|p| p.0[0] == 255).count();
+    assert_eq!(flagged, changes.mask.iter().filter(|&&m| m).count());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("changes.json")).expect("json")).expect("parses");
+    assert_eq!(json["regions"].as_array().map(Vec::len), Some(changes.regions.len()));
+    assert!(!changes.regions.is_empty(), "the mug's place is a region");
+    let picture = image::open(dir.join("changes.png")).expect("changes.png").to_rgb8();
+    assert_eq!((picture.width(), picture.height()), (640, 480));
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
