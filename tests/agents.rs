@@ -255,3 +255,46 @@ fn status_shows_rigs_jobs_and_estimators() {
     let motions: u64 = rig_row(&table).unwrap().split_whitespace().nth(4).unwrap().parse().unwrap();
     assert!(motions > 1, "the job moved the rig: {table}");
 }
+
+/// A second agent for a rig role a live agent already serves is refused, naming the rig, the
+/// role and the token, after waiting out the Zenoh lease (the token of an agent that just stopped
+/// would have gone by then); once the first agent has stopped, the same command starts.
+#[test]
+fn a_second_agent_for_a_rig_is_refused_and_starts_once_the_first_is_gone() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let mut sim = Watched::start_log(&[args(&["sim", "--rig", "d1"]), z.clone()].concat());
+    sim.wait_for("sim rig up", QUICK);
+    let platform = [args(&["platform", "--rig", "d1", "--driver", "sim"]), z.clone()].concat();
+    let out = run(&platform, QUICK);
+    assert!(!out.status.success(), "a second platform for d1 started: {}", describe(&out));
+    let text = describe(&out);
+    assert!(text.contains("rig d1 already has a live platform agent") && text.contains("alive/platform/d1"), "{text}");
+    sim.signal("TERM");
+    let (status, _) = sim.wait(QUICK);
+    assert!(status.success(), "sim: {status}");
+    let second = Watched::start_log(&platform);
+    second.wait_for("sim platform up", QUICK);
+}
+
+/// A split sim camera whose platform was built from other rig arguments (here another seed, so
+/// other motion errors and textures) serves no frame: the capture is refused saying what both
+/// were built from, instead of a job on a rig that is not one.
+#[test]
+fn a_split_camera_refuses_a_platform_built_from_other_arguments() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let rig = |seed: &str| args(&["--rig", "m1", "--driver", "sim", "--scene", "desk", "--seed", seed]);
+    let platform = Watched::start_log(&[args(&["platform"]), rig("4"), z.clone()].concat());
+    platform.wait_for("sim platform up", QUICK);
+    let camera = Watched::start_log(&[args(&["camera"]), rig("5"), z.clone()].concat());
+    camera.wait_for("sim camera up", QUICK);
+    let scratch = Scratch::new("mismatch");
+    let out = run(&[args(&["capture", "--rig", "m1", "--out", &scratch.path("ref.png")]), z.clone()].concat(), QUICK);
+    assert!(!out.status.success(), "a frame from a mismatched rig: {}", describe(&out));
+    let text = describe(&out);
+    assert!(text.contains("other rig arguments") && text.contains("seed 4") && text.contains("seed 5"), "{text}");
+    assert!(!std::path::Path::new(&scratch.path("ref.png")).exists(), "no reference written");
+}

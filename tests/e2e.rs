@@ -296,3 +296,36 @@ fn the_cli_says_which_build_it_is_and_what_to_do_next() {
     std::fs::write(&file, &out.stdout).unwrap();
     acr_ops::rig_config::load(Some(std::path::Path::new(&file))).expect("the printed example is a valid rig config");
 }
+
+/// `acr bench` with the real estimator runs every strategy end to end (the baselines ACR-B and
+/// ACR-H run nowhere else against the estimator): one small perturbation (5 degrees, 45 mm), each
+/// strategy converges (AFD < 0.5 px within 30 iterations: the baselines' bisection and
+/// homography steps need more than ACR-D's 4-7). ACR-D, acr-dx and ACR-B end within the e2e error
+/// bounds; ACR-H's homography takes the desk for a plane, so its sub-pixel AFD leaves millimetres
+/// (measured 5.7 mm, 0.29 deg): held to 10 mm and 0.5 deg.
+#[test]
+fn bench_runs_every_strategy_with_the_real_estimator() {
+    let scratch = Scratch::new("bench-strategies");
+    let suite = scratch.path("suite.toml");
+    std::fs::write(
+        &suite,
+        "[[scenario]]\nscene = \"desk\"\nseed = 5\nrotate_deg = 5.0\naxis = [0.0, 1.0, 0.3]\ntranslate_mm = [30.0, -20.0, 25.0]\n",
+    )
+    .unwrap();
+    let report = scratch.path("bench.json");
+    let strategies = ["acr-d", "acr-dx", "acr-b", "acr-h"];
+    let a = args(&["bench", "--suite", &suite, "--strategies", &strategies.join(","), "--max-iterations", "30"]);
+    let out = run(&[a, args(&["--json", &report])].concat(), JOB_LIMIT);
+    assert!(out.status.success(), "bench: {}", describe(&out));
+    let episodes = json(&report)["episodes"].as_array().cloned().expect("episodes");
+    let ran: Vec<&str> = episodes.iter().map(|e| e["strategy"].as_str().unwrap()).collect();
+    assert_eq!(ran, strategies);
+    for e in &episodes {
+        assert_eq!(e["converged"], true, "{e}");
+        assert!(e["final_afd_px"].as_f64().unwrap() < 0.5, "{e}");
+        let (mm, deg) = if e["strategy"] == "acr-h" { (10.0, 0.5) } else { (MAX_FINAL_ERROR_MM, MAX_FINAL_ERROR_DEG) };
+        assert!(e["final_error_mm"].as_f64().unwrap() < mm, "{e}");
+        assert!(e["final_error_deg"].as_f64().unwrap() < deg, "{e}");
+        assert!(!e["estimates"].as_array().unwrap().is_empty(), "the estimator answered: {e}");
+    }
+}

@@ -96,6 +96,7 @@ fn serve_sim_hand(runtime: &tokio::runtime::Runtime, port: u16, rig: RigId, hand
                     rig: rig.clone(),
                     last_motion: h.moves,
                     home_from_hand: Pose::from_isometry(&h.home_from_hand),
+                    rig_arguments: None,
                 }
             };
             acr_net::reply(&query, &answer).await.unwrap();

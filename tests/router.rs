@@ -144,6 +144,7 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     let mv = args(&["move", "--rig", "w1", "--rotate-deg", "12", "--axis", "1,2,0", "--translate-mm", "80,-40,60"]);
     let out = run(&[mv, z.clone()].concat(), JOB_LIMIT);
     assert!(out.status.success(), "move: {}", describe(&out));
+    let before = state(&z, "w1");
 
     let summary = scratch.path("summary.json");
     let mut job = Watched::start(
@@ -167,15 +168,16 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     assert_eq!(s["converged"], true, "{s}");
     let iterations = s["iterations"].as_u64().unwrap();
     assert!(iterations <= 8, "{iterations} iterations over the impaired link");
-    let state = run(&[args(&["move", "--rig", "w1", "--translate-mm", "0,0,0"]), z.clone()].concat(), JOB_LIMIT);
-    let text = String::from_utf8_lossy(&state.stdout);
-    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
+    // The platform's own count: one executed motion per iteration, none twice across the cut.
+    let after = state(&z, "w1");
+    assert_eq!(after.motions_executed - before.motions_executed, iterations, "one motion executed per iteration");
 }
 
 /// An edge + workstation deployment on hosts of our own: network namespaces for the router, the
 /// rig and the workstation (ops/netns/netns.sh), zenohd on the router host, the sim on the rig
-/// host, estimator and controller on the workstation; the rig's link is taken down for 5 s in
-/// mid-job (a partition) and the job still converges, each motion id executed once.
+/// host, estimator and controller on the workstation; the rig's link is taken down for 5 s after
+/// the job's first iteration (a partition): the job says it waits and that it resumed, converges
+/// within the loopback bound of 8 iterations, and the platform executed one motion per iteration.
 #[test]
 fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     let net = Netns::up();
@@ -218,22 +220,49 @@ fn edge_and_workstation_in_network_namespaces_survive_a_partition() {
     let out = wait(ws_run([mv, ws_z.clone()].concat()));
     assert!(out.status.success(), "move: {}", describe(&out));
 
+    let before = executed_in_status(&wait(ws_run([args(&["status"]), ws_z.clone()].concat())), "n1");
+
     let summary = scratch.path("summary.json");
-    let job = ws_run(
-        [args(&["relocalize", "--rig", "n1", "--reference", &reference, "--json", &summary]), ws_z.clone()].concat(),
-    );
-    std::thread::sleep(Duration::from_secs(2));
+    let mut job = Watched::spawn({
+        let mut c = net.command("ws", acr);
+        c.args(
+            [args(&["relocalize", "--rig", "n1", "--reference", &reference, "--json", &summary]), ws_z.clone()]
+                .concat(),
+        )
+        .env("ACR_LOG", "warn")
+        .stderr(Stdio::inherit());
+        c
+    });
+    // The cut must land mid-job: after the first iteration's line, and confirmed by the job
+    // saying it waits for the rig (rig_io::STALL_NOTICE, 2 s unanswered) before the link returns.
+    job.wait_for("iter  1", JOB_LIMIT);
     net.cut(true);
-    std::thread::sleep(Duration::from_secs(5));
+    let cut = Instant::now();
+    let line = job.wait_for("waiting: no reply from rig n1", PAUSE_LIMIT);
+    assert!(line.contains("still waiting"), "{line}");
+    std::thread::sleep(CUT.saturating_sub(cut.elapsed()));
     net.cut(false);
-    let out = wait(job);
-    assert!(out.status.success(), "relocalize: {}", describe(&out));
+    let (status, rest) = job.wait(JOB_LIMIT);
+    assert!(status.success(), "relocalize: {status}\n{}", rest.join("\n"));
+    assert!(rest.iter().any(|l| l.starts_with("resumed: rig n1")), "the job said it resumed:\n{}", rest.join("\n"));
     let s = json(&summary);
     assert_eq!(s["converged"], true, "{s}");
     let iterations = s["iterations"].as_u64().unwrap();
-    let state = wait(ws_run([args(&["move", "--rig", "n1", "--translate-mm", "0,0,0"]), ws_z].concat()));
-    let text = String::from_utf8_lossy(&state.stdout);
-    assert!(text.contains(&format!("motion {} ", 2 + iterations)), "each id executed once: {}", describe(&state));
+    // The loopback e2e bound: a partition costs time, not iterations.
+    assert!(iterations <= 8, "{iterations} iterations across the partition");
+    let after = executed_in_status(&wait(ws_run([args(&["status"]), ws_z].concat())), "n1");
+    assert_eq!(after - before, iterations, "the platform executed one motion per iteration, none twice");
+}
+
+/// The `motions` column of `acr status` (the platform's executed count) for `rig`.
+fn executed_in_status(out: &std::process::Output, rig: &str) -> u64 {
+    assert!(out.status.success(), "status: {}", describe(out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = text
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some(rig))
+        .unwrap_or_else(|| panic!("no {rig} in:\n{text}"));
+    row.split_whitespace().nth(4).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("no motion count in {row:?}"))
 }
 
 /// The controller as its own process: `acr controller` takes the job over Zenoh from

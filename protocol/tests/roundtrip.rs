@@ -128,6 +128,26 @@ fn finite() -> impl Strategy<Value = f64> {
     -1e6f64..1e6
 }
 
+/// `bytes` (a message) with the value of one entry other than `v` of its top-level map (chosen by
+/// `which`; `None` entries are left, an absent option being valid) replaced by a value of another
+/// CBOR type, then decoded.
+fn mistyped<T: Message>(bytes: &[u8], which: prop::sample::Index) -> Result<T, DecodeError> {
+    use ciborium::Value;
+    let mut value: Value = ciborium::from_reader(bytes).unwrap();
+    let Value::Map(entries) = &mut value else { panic!("a message is a map") };
+    let fields: Vec<usize> =
+        (0..entries.len()).filter(|&i| entries[i].0 != Value::Text("v".into()) && !entries[i].1.is_null()).collect();
+    let slot = &mut entries[fields[which.index(fields.len())]].1;
+    *slot = match slot {
+        Value::Text(_) => Value::Integer(7.into()),
+        Value::Map(_) => Value::Bool(true),
+        _ => Value::Text("not this".into()),
+    };
+    let mut out = Vec::new();
+    ciborium::into_writer(&value, &mut out).unwrap();
+    decode::<T>(&out)
+}
+
 fn round_trip<T: Message + PartialEq + std::fmt::Debug>(msg: &T) {
     let bytes = encode(msg);
     let back: T = decode(&bytes).expect("a valid message decodes");
@@ -207,9 +227,9 @@ proptest! {
     }
 
     #[test]
-    fn sim_hand_round_trips(rig in rig(), last in any::<u64>(), p in pose()) {
+    fn sim_hand_round_trips(rig in rig(), last in any::<u64>(), p in pose(), args in prop::option::of(".{0,200}")) {
         round_trip(&SimHandRequest { v: PROTOCOL_VERSION, rig: rig.clone() });
-        round_trip(&SimHand { v: PROTOCOL_VERSION, rig, last_motion: last, home_from_hand: p });
+        round_trip(&SimHand { v: PROTOCOL_VERSION, rig, last_motion: last, home_from_hand: p, rig_arguments: args });
     }
 
     #[test]
@@ -321,6 +341,22 @@ proptest! {
         let _ = decode::<Frame>(&bytes);
         let _ = decode::<MotionCommand>(&bytes);
         let _ = decode::<EstimateRequest>(&bytes);
+    }
+
+    /// Well-formed CBOR with wrong content: a valid message with one field (at any depth of its
+    /// top-level map) given a value of another type is refused with a typed error. Random bytes
+    /// (above) rarely get past the version check; these reach serde and validation.
+    #[test]
+    fn a_field_of_the_wrong_type_is_refused(
+        f in frame(), rig in rig(), id in id(), p in pose(), s in state(), which in any::<prop::sample::Index>(),
+    ) {
+        let hash = "ab".repeat(32);
+        let request = EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: Method::Epnp, frame: f.clone(), prediction: None };
+        let command = MotionCommand { v: PROTOCOL_VERSION, rig, id, job: id, epoch: 1, hand_motion: p };
+        prop_assert!(mistyped::<Frame>(&encode(&f), which).is_err());
+        prop_assert!(mistyped::<EstimateRequest>(&encode(&request), which).is_err());
+        prop_assert!(mistyped::<MotionCommand>(&encode(&command), which).is_err());
+        prop_assert!(mistyped::<PlatformState>(&encode(&s), which).is_err());
     }
 
     /// Every strict prefix of a valid message is refused (truncation is never silently accepted).

@@ -38,7 +38,7 @@ pub async fn serve_camera(
         info = %settings.info_topic,
         "ROS 2 camera subscribed"
     );
-    let _alive = acr_net::declare_alive(session, AgentRole::Camera, &AgentId::from(rig)).await?;
+    let _alive = acr_net::declare_sole(session, &[AgentRole::Camera], &AgentId::from(rig)).await?;
     acr_camera::serve(session, Arc::new(Mutex::new(Camera::new(rig, driver))), acks).await
 }
 
@@ -73,6 +73,6 @@ pub async fn serve_arm(
         "ROS 2 arm connected"
     );
     let platform = Arc::new(Mutex::new(options.platform(rig, arm)?));
-    let _alive = acr_net::declare_alive(session, AgentRole::Platform, &AgentId::from(rig)).await?;
+    let _alive = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig)).await?;
     acr_platform::serve(session, platform, |_| {}).await
 }

@@ -114,9 +114,8 @@ pub async fn serve_rig(
     let acked = last_motion.clone();
     // One process plays the rig's camera and platform and answers sim/truth: it says all three.
     let id = AgentId::from(rig_id);
-    let _sim = acr_net::declare_alive(session, AgentRole::Sim, &id).await?;
-    let _camera = acr_net::declare_alive(session, AgentRole::Camera, &id).await?;
-    let _platform = acr_net::declare_alive(session, AgentRole::Platform, &id).await?;
+    let _tokens =
+        acr_net::declare_sole(session, &[AgentRole::Sim, AgentRole::Camera, AgentRole::Platform], &id).await?;
     info!(rig = %rig_id, "sim rig up");
     tokio::try_join!(
         acr_camera::serve(session, camera, last_motion),
@@ -141,10 +140,12 @@ pub async fn serve_platform(
         platform = platform.with_motion_log(path).map_err(|e| anyhow::anyhow!("motion log {}: {e}", path.display()))?;
     }
     let platform = Arc::new(Mutex::new(platform));
+    // Before anything is served: a second platform for the rig is refused, not raced.
+    let _token = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig_id)).await?;
     let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let _token = acr_net::declare_alive(session, AgentRole::Platform, &AgentId::from(rig_id)).await?;
     info!(rig = %rig_id, "sim platform up");
+    let arguments = lock(&lock(&platform).driver().0).rig.config().shared_arguments();
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
             let answer = match accept::<SimHandRequest>(&query, &hand_key, MAX_SMALL_REQUEST_BYTES) {
@@ -157,6 +158,7 @@ pub async fn serve_platform(
                         rig: rig_id.clone(),
                         last_motion: p.last_motion(),
                         home_from_hand: Pose::from_isometry(&home_from_hand),
+                        rig_arguments: Some(arguments.clone()),
                     })
                 }
                 Err(e) => Err(e),
@@ -174,10 +176,10 @@ pub async fn serve_platform(
 pub async fn serve_camera(session: &zenoh::Session, rig_id: &RigId, rig: Rig) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
     let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))));
-    let acks = SimHandAcks { session: session.clone(), rig: rig_id.clone(), sim: shared.clone() };
-    let _camera = acr_net::declare_alive(session, AgentRole::Camera, &AgentId::from(rig_id)).await?;
+    let arguments = lock(&shared).rig.config().shared_arguments();
+    let acks = SimHandAcks { session: session.clone(), rig: rig_id.clone(), sim: shared.clone(), arguments };
     // `sim` is the role that answers `sim/truth`: controllers look for it to report true errors.
-    let _sim = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    let _tokens = acr_net::declare_sole(session, &[AgentRole::Camera, AgentRole::Sim], &AgentId::from(rig_id)).await?;
     info!(rig = %rig_id, "sim camera up");
     tokio::try_join!(
         acr_camera::serve(session, camera, acks),
@@ -199,15 +201,27 @@ pub async fn sim_hand(session: &zenoh::Session, rig_id: &RigId, timeout: Duratio
 
 /// A split sim camera's acknowledged motions: each `sim/hand` answer also places the camera's rig
 /// at the true hand pose, so the next capture renders where the acknowledged motion left it.
+/// A platform built from other rig arguments (scene, seed, hand-eye, ...) is refused: the frames
+/// would not be the rig's.
 struct SimHandAcks {
     session: zenoh::Session,
     rig: RigId,
     sim: Arc<Mutex<SimRig>>,
+    /// This camera's [`crate::RigConfig::shared_arguments`].
+    arguments: String,
 }
 
 impl MotionAcks for SimHandAcks {
     async fn last_motion(&self, timeout: Duration) -> Result<u64, AckError> {
         let hand = sim_hand(&self.session, &self.rig, timeout).await?;
+        if let Some(theirs) = hand.rig_arguments.as_ref().filter(|t| **t != self.arguments) {
+            let why = format!(
+                "rig {}: the sim platform was built from other rig arguments than this camera: platform {theirs};                  camera {}. Start both with the same --scene, --seed, --hand-eye-*, --width, --height and noise flags",
+                self.rig, self.arguments
+            );
+            tracing::error!("{why}");
+            return Err(AckError(why));
+        }
         lock(&self.sim).rig.place_hand(hand.home_from_hand.to_isometry());
         Ok(hand.last_motion)
     }

@@ -67,6 +67,24 @@ pub struct RigConfig {
     pub edits: Vec<SceneEdit>,
 }
 
+impl RigConfig {
+    /// What the two halves of a split sim rig (`acr camera` and `acr platform --driver sim`) must
+    /// be built from alike, as text: everything but the scene edits and the illumination change,
+    /// which only the camera renders. Sent on `sim/hand` (`SimHand::rig_arguments`).
+    pub fn shared_arguments(&self) -> String {
+        let x = acr_protocol::Pose::from_isometry(&self.hand_from_camera);
+        let home = match &self.home_world_from_camera {
+            Some(h) => format!("{:?}", acr_protocol::Pose::from_isometry(h)),
+            None => "the scene's".to_owned(),
+        };
+        let noise = NoiseConfig { illumination: None, ..self.noise };
+        format!(
+            "scene {}, home {home}, seed {}, hand-eye {x:?}, {}x{}, supersampling {}, depth scale {}, noise {noise:?}",
+            self.scene, self.seed, self.width, self.height, self.supersampling, self.depth_scale
+        )
+    }
+}
+
 impl Default for RigConfig {
     fn default() -> Self {
         RigConfig {

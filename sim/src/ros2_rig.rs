@@ -156,7 +156,7 @@ pub async fn serve(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros
             }
         });
     }
-    let _sim_alive = acr_net::declare_alive(session, AgentRole::Sim, &AgentId::from(rig_id)).await?;
+    let _sim_alive = acr_net::declare_sole(session, &[AgentRole::Sim], &AgentId::from(rig_id)).await?;
     info!(rig = %rig_id, color = %camera_cfg.color_topic, goal = %arm_cfg.goal_topic, "sim ROS 2 rig up");
 
     let tf_loop = async {

@@ -123,14 +123,48 @@ fn depth_noise_grows_with_depth_squared() {
     assert!((rms - k).abs() < 0.15 * k, "measured k = {rms}, configured {k}");
 }
 
-/// Dropout removes depth at discontinuities only: some pixels, not most.
+/// Dropout removes depth at discontinuities (a 4-neighbour more than 3% nearer or farther) and
+/// on dark pixels, and nowhere else: judged against the same view without dropout, with a margin
+/// of half a percent for the depth's 0.2 mm quantisation.
 #[test]
 fn dropout_marks_edges_missing() {
     let noise = NoiseConfig { dropout: Some(acr_sim::DepthDropout::default()), ..NoiseConfig::none() };
     let depth = Rig::new(config(noise)).expect("rig").capture(true).1.expect("depth");
-    let missing = depth.values().iter().filter(|&&v| v == 0).count();
-    let total = (SMALL.0 * SMALL.1) as usize;
-    assert!(missing > 0 && missing < total / 5, "{missing} of {total} missing");
+    let (rgb, exact) = Rig::new(config(NoiseConfig::none())).expect("rig").capture(true);
+    let exact = exact.expect("depth").values();
+    let (w, h) = (SMALL.0 as usize, SMALL.1 as usize);
+    let jump = |x: usize, y: usize| -> f64 {
+        let z = exact[y * w + x] as f64;
+        let mut worst: f64 = 0.0;
+        for (nx, ny) in [(x.wrapping_sub(1), y), (x + 1, y), (x, y.wrapping_sub(1)), (x, y + 1)] {
+            if nx < w && ny < h {
+                let n = exact[ny * w + nx] as f64;
+                worst = worst.max(if n == 0.0 { f64::INFINITY } else { (z - n).abs() / z.min(n) });
+            }
+        }
+        worst
+    };
+    let dark = |i: usize| {
+        let p = &rgb.data[3 * i..3 * i + 3];
+        let luma = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
+        luma < 12.0 + 0.5
+    };
+    let values = depth.values();
+    let (mut missing, mut edges) = (0, 0);
+    for y in 0..h {
+        for x in 0..w {
+            let (i, j) = (y * w + x, jump(x, y));
+            if values[i] == 0 {
+                missing += 1;
+                assert!(j > 0.025 || dark(i), "({x}, {y}) lost its depth: largest jump {j:.4}, not dark");
+            }
+            if j > 0.035 {
+                edges += 1;
+                assert_eq!(values[i], 0, "({x}, {y}) kept its depth across a {j:.3} jump");
+            }
+        }
+    }
+    assert!(edges > 0 && missing < w * h / 5, "{missing} of {} missing, {edges} edges", w * h);
 }
 
 #[test]

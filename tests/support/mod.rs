@@ -225,6 +225,13 @@ impl Watched {
         Watched::reading(child, stdout)
     }
 
+    /// `command` (any program, e.g. `acr` inside a network namespace), its stdout watched.
+    pub fn spawn(mut command: Command) -> Watched {
+        let mut child = command.stdout(Stdio::piped()).spawn().expect("spawn");
+        let stdout = child.stdout.take().expect("piped stdout");
+        Watched::reading(child, stdout)
+    }
+
     /// Its stderr (an agent's log, at level info) is watched; stdout is dropped.
     pub fn start_log(args: &[String]) -> Watched {
         let mut child = acr()

@@ -84,7 +84,7 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
             tracing::info!(rig = %args.rig, frames = frames.len(), file = %path.display(), "replaying a recording");
             let camera = Arc::new(Mutex::new(Camera::new(&args.rig, Replayed::new(frames))));
             let session = args.zenoh.open().await?;
-            let _alive = acr_net::declare_alive(&session, AgentRole::Camera, &AgentId::from(&args.rig)).await?;
+            let _alive = acr_net::declare_sole(&session, &[AgentRole::Camera], &AgentId::from(&args.rig)).await?;
             let serve = async {
                 if args.no_platform {
                     acr_camera::serve(&session, camera, NoPlatform).await

@@ -97,7 +97,7 @@ pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
             let driver = ExecDriver::start(args.exec.clone(), timeouts, args.home)?;
             let platform = Arc::new(Mutex::new(options.platform(&args.rig, driver)?));
             let session = args.zenoh.open().await?;
-            let _alive = acr_net::declare_alive(&session, AgentRole::Platform, &AgentId::from(&args.rig)).await?;
+            let _alive = acr_net::declare_sole(&session, &[AgentRole::Platform], &AgentId::from(&args.rig)).await?;
             serve_until_signal(session.clone(), acr_platform::serve(&session, platform, |_| {})).await
         }
     }

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::message;
 use crate::keys::RigId;
 use crate::pose::Pose;
+use crate::ValidationError;
 
 /// Ask the simulator for ground truth. Only the sim serves this; controllers use it for reports,
 /// never to steer.
@@ -64,6 +65,21 @@ pub struct SimHand {
     /// True `home_from_hand`: the hand's pose in the platform's home frame, every executed
     /// motion with its execution error (the odometry in [`PlatformState`] has no error).
     pub home_from_hand: Pose,
+    /// What the platform's sim rig was built from (scene, home, seed, hand-eye, size, noise), as
+    /// text: a split sim camera built otherwise refuses to serve. Absent: not said (a platform
+    /// that is not acr's sim); at most [`MAX_RIG_ARGUMENTS`] bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rig_arguments: Option<String>,
 }
 
-message!(SimHand, "SimHand", rig, |self| { self.home_from_hand.validate() });
+/// Longest [`SimHand::rig_arguments`], bytes.
+pub const MAX_RIG_ARGUMENTS: usize = 1024;
+
+message!(SimHand, "SimHand", rig, |self| {
+    if let Some(text) = &self.rig_arguments {
+        if text.len() > MAX_RIG_ARGUMENTS {
+            return Err(ValidationError::OutOfRange { field: "rig_arguments (bytes)", value: text.len() as f64 });
+        }
+    }
+    self.home_from_hand.validate()
+});

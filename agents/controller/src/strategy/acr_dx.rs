@@ -286,9 +286,36 @@ mod tests {
         assert_eq!(dx.step(&obs(p, 7.0)), Decision::GiveUp { reason: StopReason::Diverging { rises: 3, afd_px: 7.0 } });
     }
 
+    /// Four iterations of a noise-free loop with hidden hand-eye `x`: the camera moves by
+    /// `X^-1 M X` for each hand motion `M` the strategy sends.
+    fn run_loop(strategy: &mut dyn Strategy, x: &Isometry3<f64>) {
+        let mut p = start();
+        for i in 0..4 {
+            match strategy.step(&obs(p, 20.0 - 4.0 * i as f64)) {
+                Decision::Move { hand_motion, .. } => p *= x.inverse() * hand_motion * x,
+                _ => break,
+            }
+        }
+    }
+
     #[test]
     fn only_acr_dx_exposes_a_hand_eye_estimate() {
-        assert_eq!(AcrD::new(StrategyConfig::default()).hand_eye(), None);
-        assert_eq!(AcrDx::new(StrategyConfig::default()).hand_eye(), None);
+        let x = Isometry3::new(Vector3::new(0.05, 0.05, 0.05), Vector3::new(0.2, -0.3, 0.1));
+        let cfg = StrategyConfig::default();
+        let mut others: [Box<dyn Strategy>; 3] = [
+            Box::new(AcrD::new(cfg.clone())),
+            Box::new(crate::strategy::AcrB::new(cfg.clone())),
+            Box::new(crate::strategy::AcrH::new(cfg.clone())),
+        ];
+        for s in &mut others {
+            run_loop(s.as_mut(), &x);
+            assert_eq!(s.hand_eye(), None, "{} learns no hand-eye transform", s.name());
+        }
+        let mut dx = AcrDx::new(cfg);
+        assert_eq!(dx.hand_eye(), None, "nothing learned before a motion");
+        run_loop(&mut dx, &x);
+        let learned = dx.hand_eye().expect("acr-dx calibrated from its own motions").hand_from_camera.to_isometry();
+        let error = learned.inverse() * x;
+        assert!(error.translation.vector.norm() < 1e-6 && error.rotation.angle() < 1e-6, "the hidden X: {error}");
     }
 }
