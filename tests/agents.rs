@@ -111,7 +111,13 @@ fn replay_camera_serves_the_recorded_frames_in_order_then_reports_exhaustion() {
 
     let refused = capture(1).expect_err("no platform: motion 1 is never acknowledged");
     assert!(refused.message.contains("no platform"), "{refused}");
-    for (i, want) in recorded.iter().enumerate() {
+    // `acr capture` takes a reference from it: with no platform alive there is no motion to wait for.
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "demo", "--out", &reference]), connect(port)].concat(), QUICK);
+    assert!(out.status.success(), "capture from a --no-platform camera: {}", describe(&out));
+    let png = image::open(&reference).expect("ref.png").to_rgb8();
+    assert_eq!(png.as_raw(), &recorded[0].rgb.data, "the reference is the first recorded frame");
+    for (i, want) in recorded.iter().enumerate().skip(1) {
         let got = capture(0).unwrap_or_else(|e| panic!("frame {i}: {e}"));
         assert_eq!(got.seq, i as u64 + 1, "a fresh seq per served frame");
         assert_eq!(got.after_motion, 0);

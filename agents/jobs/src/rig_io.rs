@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use acr_controller::{EstimateFailure, IoError, JobReport, RigIo};
 use acr_net::{publish, query, query_all, QueryError};
-use acr_protocol::keys::AgentRole;
+use acr_protocol::keys::{AgentId, AgentRole};
 use acr_protocol::{
     keys, AgentError, CaptureRequest, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, EstimateRequest,
     Frame, Lease, LeaseOp, Method, MotionCommand, MotionResult, PlatformState, Prediction, ReferenceRegistered,
@@ -406,7 +406,20 @@ pub async fn capture_frame(
     with_depth: bool,
     timeouts: &Timeouts,
 ) -> anyhow::Result<Frame> {
-    let after_motion = platform_state(session, rig, timeouts.motion).await?.last_motion;
+    // A camera with no platform (a replay with --no-platform, a camera on a tripod) has no motion
+    // to wait for: without a live platform agent the frame is taken after motion 0.
+    // (A platform in this very session has no token this session sees: its state is still asked.)
+    let alive = acr_net::is_alive(session, AgentRole::Platform, &AgentId::from(rig), PLATFORM_SEEN).await;
+    let after_motion = match alive {
+        Ok(false) => match platform_state(session, rig, PLATFORM_SEEN).await {
+            Ok(state) => state.last_motion,
+            Err(_) => {
+                tracing::info!(%rig, "no platform agent: capturing without waiting for a motion");
+                0
+            }
+        },
+        _ => platform_state(session, rig, timeouts.motion).await?.last_motion,
+    };
     let key = keys::camera_capture(rig);
     let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig.clone(), after_motion, with_depth };
     match query::<_, Frame, AgentError>(session, &key, &req, timeouts.capture).await? {
@@ -414,6 +427,10 @@ pub async fn capture_frame(
         Err(e) => anyhow::bail!("camera of rig {rig}: {e}"),
     }
 }
+
+/// How long `capture_frame` looks for the rig's platform agent, and then asks it for its state,
+/// before taking it for absent.
+const PLATFORM_SEEN: Duration = Duration::from_secs(2);
 
 /// How long the lease of a single motion (`acr move`) lives without a renewal.
 const MOVE_LEASE_TTL: Duration = Duration::from_secs(5);

@@ -306,7 +306,7 @@ mod tests {
         for (text, says) in [
             ("box2", "KIND:TARGET"),
             ("remove:", "names no object"),
-            ("remove:box2,1", "no numbers"),
+            ("remove:box2,0.1", "no numbers"),
             ("move:box2,0,0,0", "not all zero"),
             ("move:box2,0.1", "three numbers"),
             ("add:desk", "one positive number"),
