@@ -1,5 +1,7 @@
 //! End-to-end: `acr` processes talking over Zenoh on loopback (127.0.0.1 only, multicast scouting
-//! off), each command bounded in time. Bounds: ACR-D on the sim reaches AFD < 0.5 px; at the
+//! off), each command bounded in time. The tests built on `acr demo` and `acr bench` run one
+//! process whose rig, estimator and controller share an embedded Zenoh peer; the others run each
+//! agent and tool as a process of its own. Bounds: ACR-D on the sim reaches AFD < 0.5 px; at the
 //! default 640x480 / ~554 px focal length, 0.5 px at 1-2 m is 1-2 mm of camera motion, so a final
 //! error under 2 mm / 0.1 degree is what convergence means here.
 
