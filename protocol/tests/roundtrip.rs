@@ -207,7 +207,7 @@ proptest! {
         let refusal = (outcome == MotionOutcome::Refused).then_some(code);
         let execution_error = (outcome == MotionOutcome::Executed).then_some(ExecutionError { translation_m: 1e-4, rotation_rad: 2e-4 });
         let (rig, epoch) = (s.rig.clone(), s.epoch);
-        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig, id, job, epoch, outcome, refusal, reason, state: s, execution_error });
+        round_trip(&MotionResult { v: PROTOCOL_VERSION, rig, id, job, epoch, outcome, refusal, reason, state: s, execution_error, retry_after_ms: Some(40) });
     }
 
     /// A refusal code travels exactly with a refused outcome; either without the other is invalid.
@@ -219,7 +219,7 @@ proptest! {
     ) {
         let refusal = (outcome != MotionOutcome::Refused).then_some(code);
         let (rig, epoch) = (s.rig.clone(), s.epoch);
-        let bad = MotionResult { v: PROTOCOL_VERSION, rig, id: 1, job: 1, epoch, outcome, refusal, reason: String::new(), state: s, execution_error: None };
+        let bad = MotionResult { v: PROTOCOL_VERSION, rig, id: 1, job: 1, epoch, outcome, refusal, reason: String::new(), state: s, execution_error: None, retry_after_ms: None };
         prop_assert_eq!(
             decode::<MotionResult>(&encode(&bad)),
             Err(DecodeError::Invalid { message: "MotionResult", source: ValidationError::RefusalMismatch })

@@ -378,6 +378,7 @@ impl RigIo for ModelRig {
             reason: String::new(),
             state: self.platform_state(),
             execution_error: None,
+            retry_after_ms: None,
         })
     }
 

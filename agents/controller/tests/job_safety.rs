@@ -131,6 +131,7 @@ impl RigIo for FaultyRig {
                 reason: reason.to_string(),
                 state,
                 execution_error: None,
+                retry_after_ms: (code == RefusalCode::RateExceeded).then_some(5),
             })
         };
         if let Some(reason) = &self.faults.refuse {
@@ -162,7 +163,7 @@ fn job_config() -> JobConfig {
 
 fn run(rig: &mut FaultyRig, cfg: &JobConfig) -> JobReport {
     let mut strategy = AcrD::new(StrategyConfig::default());
-    let runtime = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("runtime");
     runtime.block_on(run_job(rig, &rig_id(), &mut strategy, cfg))
 }
 
@@ -284,6 +285,19 @@ fn a_rate_limited_motion_is_resent_under_the_same_id() {
     let ids: Vec<u64> = rig.inner.commands.iter().map(|c| c.id).collect();
     assert_eq!(ids.iter().filter(|&&id| id == 1).count(), 1, "motion 1 reached the platform once: {ids:?}");
     assert_eq!(rig.inner.platform_state().motions_executed, u64::from(report.iterations));
+    assert_eq!(rig.violations, 0);
+}
+
+/// The platform says how long its rate limit wants (5 ms here): waiting that long is not a
+/// failure, so more refusals than the job has attempts (5) still end in a converged job, with
+/// every motion id executed once and no attempt counted as failed.
+#[test]
+fn rate_limit_waits_do_not_use_up_the_attempts() {
+    let mut rig = FaultyRig::new(Faults { rate_limited: 12, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    assert_eq!(rig.inner.platform_state().motions_executed, u64::from(report.iterations));
+    assert_eq!(report.failed_attempts, 0);
     assert_eq!(rig.violations, 0);
 }
 

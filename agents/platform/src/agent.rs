@@ -102,6 +102,10 @@ async fn motion<D: PlatformDriver + 'static>(
     match result.outcome {
         MotionOutcome::Executed => info!(rig = %rig, id, job, "motion executed"),
         MotionOutcome::AlreadyExecuted => info!(rig = %rig, id, job, "repeated motion id: not moved again"),
+        // Too soon for the rate limit: the controller sends it again when the limit allows.
+        MotionOutcome::Refused if result.refusal == Some(RefusalCode::RateExceeded) => {
+            info!(rig = %rig, id, job, retry_after_ms = ?result.retry_after_ms, "motion too soon for the rate limit")
+        }
         MotionOutcome::Refused | MotionOutcome::Unknown => {
             let code = result.refusal.map_or("", RefusalCode::as_str);
             warn!(rig = %rig, id, job, outcome = ?result.outcome, code, reason = %result.reason, "motion not executed")

@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use acr_protocol::{
     AgentError, ExecutionError, JobMotions, Lease, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
-    PlatformState, Pose, RefusalCode, RigId, PROTOCOL_VERSION,
+    PlatformState, Pose, RefusalCode, RigId, MAX_RETRY_AFTER_MS, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 
@@ -329,6 +329,7 @@ impl<D: PlatformDriver> Platform<D> {
     /// job moves nothing more.
     pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
         let mut execution_error = None;
+        let mut retry_after_ms = None;
         let (outcome, refusal, reason) = match self.check(cmd, now) {
             Ok(Verdict::Repeat) => (MotionOutcome::AlreadyExecuted, None, String::new()),
             Ok(Verdict::Spent(outcome, reason)) => {
@@ -353,7 +354,12 @@ impl<D: PlatformDriver> Platform<D> {
                     (outcome, refusal, why)
                 }
             },
-            Err(refusal) => (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string()),
+            Err(refusal) => {
+                if let Refusal::RateExceeded { since_ms, min_ms, .. } = refusal {
+                    retry_after_ms = Some(((min_ms - since_ms).max(0.0).ceil() as u64).min(MAX_RETRY_AFTER_MS));
+                }
+                (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string())
+            }
         };
         MotionResult {
             v: PROTOCOL_VERSION,
@@ -366,6 +372,7 @@ impl<D: PlatformDriver> Platform<D> {
             reason,
             state: self.state_at(now),
             execution_error,
+            retry_after_ms,
         }
     }
 

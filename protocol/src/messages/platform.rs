@@ -136,9 +136,22 @@ pub struct MotionResult {
     /// against the hand pose TF reports once the motion settled); absent otherwise.
     #[serde(default)]
     pub execution_error: Option<ExecutionError>,
+    /// With a `rate_exceeded` refusal: how long until the rate limit lets the same command
+    /// through, ms (the controller waits that long, not a fixed retry delay); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retry_after_ms: Option<u64>,
 }
 
+/// Longest [`MotionResult::retry_after_ms`]: a minute (a rate limit of 1/60 Hz).
+pub const MAX_RETRY_AFTER_MS: u64 = 60_000;
+
 message!(MotionResult, "MotionResult", rig, |self| {
+    if self.retry_after_ms.is_some_and(|ms| ms > MAX_RETRY_AFTER_MS) {
+        return Err(ValidationError::OutOfRange {
+            field: "retry_after_ms",
+            value: self.retry_after_ms.unwrap_or_default() as f64,
+        });
+    }
     if (self.outcome == MotionOutcome::Refused) != self.refusal.is_some() {
         return Err(ValidationError::RefusalMismatch);
     }

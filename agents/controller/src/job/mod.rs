@@ -10,7 +10,16 @@ use acr_protocol::{
 };
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
+
+/// Waits for the platform's rate limit in one motion's sending, at most: a platform that keeps
+/// saying "later" still ends the job.
+pub const MAX_RATE_WAITS: u32 = 20;
+/// The longest `retry_after_ms` waited for without counting as a failed attempt, ms: a platform
+/// slower than this is retried like any other failure.
+pub const MAX_RATE_WAIT_MS: u64 = 2_000;
+/// Added to the platform's `retry_after_ms`, so that the command does not arrive a hair early.
+const RATE_MARGIN_MS: u64 = 2;
 
 use crate::strategy::{Decision, Observation, StopReason, Strategy};
 
@@ -235,12 +244,17 @@ impl<'a, I: RigIo> Job<'a, I> {
 
     /// Sends `command` until the platform answers for its id; a retry reuses the id, so a motion
     /// whose acknowledgement was lost is not executed twice. A refusal ends the job, except one
-    /// for the platform's rate limit, which is retried after the retry delay.
+    /// for the platform's rate limit, which is sent again once the platform says the limit lets it
+    /// through (`retry_after_ms`, up to [`MAX_RATE_WAIT_MS`]; else after the retry delay), without
+    /// counting as an attempt ([`MAX_RATE_WAITS`] such waits at most).
     async fn execute(&mut self, command: MotionCommand) -> Result<(), StopReason> {
         let id = command.id;
         let attempts = self.cfg.max_retries + 1;
         let mut last_error = String::new();
-        for attempt in 1..=attempts {
+        let mut rate_waits = 0;
+        let mut attempt = 0;
+        while attempt < attempts {
+            attempt += 1;
             let message = format!("motion {id}, attempt {attempt}/{attempts}");
             self.status(JobState::Moving, message).await;
             match self.io.execute(command.clone()).await {
@@ -264,6 +278,16 @@ impl<'a, I: RigIo> Job<'a, I> {
                     // Too soon after the previous motion: nothing moved, the same id may go again.
                     MotionOutcome::Refused if result.refusal == Some(RefusalCode::RateExceeded) => {
                         last_error = format!("refused (rate_exceeded): {}", result.reason);
+                        let wait =
+                            result.retry_after_ms.filter(|ms| *ms <= MAX_RATE_WAIT_MS && rate_waits < MAX_RATE_WAITS);
+                        if let Some(ms) = wait {
+                            // Nothing moved and nothing failed: wait as long as the limit says.
+                            rate_waits += 1;
+                            attempt -= 1;
+                            debug!(rig = %self.rig, motion = id, wait_ms = ms, "rate limit: sending again when it allows");
+                            tokio::time::sleep(Duration::from_millis(ms.saturating_add(RATE_MARGIN_MS))).await;
+                            continue;
+                        }
                     }
                     MotionOutcome::Refused => {
                         return Err(match result.refusal {
