@@ -2,7 +2,7 @@
 //! on hosts of our own (network namespaces from ops/netns/netns.sh: the router host, the robot,
 //! the workstation), with the doc's addresses put to theirs. Lines ending in `&` are agents,
 //! kept running until the test ends; every other block must exit 0 within its time limit. The
-//! `build` block is what CI builds (.ci/run's edge build, ops/setup.sh's zenohd). Needs root.
+//! `build` block is what CI checks (.ci/run's edge configuration, ops/setup.sh's zenohd). Needs root.
 
 mod support;
 
@@ -149,14 +149,17 @@ fn router_line(line: &str) -> String {
     line.replace(&doc, &format!("-l tcp/{RIG_SIDE}:7447 -l tcp/{WS_SIDE}:7447"))
 }
 
-/// The build block is what CI builds: the edge build of .ci/run and the zenohd of ops/setup.sh.
+/// The build block is what CI checks: the edge configuration of .ci/run and the zenohd of
+/// ops/setup.sh.
 fn check_build_block(root: &Path, lines: &[String]) {
     let ci = std::fs::read_to_string(root.join(".ci/run")).expect(".ci/run");
     let setup = std::fs::read_to_string(root.join("ops/setup.sh")).expect("ops/setup.sh");
     let version = setup.lines().find_map(|l| l.strip_prefix("ZENOHD_VERSION=")).expect("ZENOHD_VERSION in setup.sh");
     for line in lines.iter().map(|l| l.trim()).filter(|l| !l.is_empty()) {
         if line.contains("--no-default-features") {
-            assert!(ci.contains(line), "the doc's edge build `{line}` is not the one CI builds");
+            // CI type-checks this configuration (`cargo clippy -p acr --no-default-features`).
+            assert_eq!(line, "cargo build -p acr --no-default-features", "an unchecked edge build line");
+            assert!(ci.contains("-p acr --no-default-features"), ".ci/run does not check the edge build");
         } else if line.starts_with("cargo install zenohd") {
             assert!(line.contains(&format!("--version {version}")), "`{line}`: setup.sh installs zenohd {version}");
         } else {

@@ -252,7 +252,7 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn pct(v: Option<f64>) -> String {
+fn three(v: Option<f64>) -> String {
     v.map(|v| format!("{:.3}", v)).unwrap_or_else(|| "-".into())
 }
 
@@ -288,12 +288,12 @@ fn print_table(results: &[CaseResult]) {
             if acr.illumination { "new" } else { "same" },
             acr.iterations,
             100.0 * acr.scores.as_ref().or(absdiff.scores.as_ref()).map_or(0.0, |s| s.changed_fraction_truth),
-            pct(f(acr)),
-            pct(acr.scores.as_ref().and_then(|s| s.recall)),
+            three(f(acr)),
+            three(acr.scores.as_ref().and_then(|s| s.recall)),
             false_pct(acr),
-            pct(f(homography)),
+            three(f(homography)),
             false_pct(homography),
-            pct(f(absdiff)),
+            three(f(absdiff)),
             false_pct(absdiff),
         );
     }

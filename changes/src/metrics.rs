@@ -1,4 +1,4 @@
-//! Pixel scores of a change mask against the truth (the sim's, [`acr_sim`'s truth masks] in
+//! Pixel scores of a change mask against the truth (the sim's truth masks, `acr_sim::truth`, in
 //! `acr bench changes`).
 
 use serde::Serialize;
