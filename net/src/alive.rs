@@ -44,7 +44,7 @@ pub async fn declare_sole(
         while alive_on(session, &key.expr(), CHECK_TIMEOUT).await? {
             if tokio::time::Instant::now() >= deadline {
                 anyhow::bail!(
-                    "rig {} already has a live {role} agent (its liveliness token {} is held): two would both act                      for the rig; stop that one first, or give this one another --rig",
+                    "rig {} already has a live {role} agent (its liveliness token {} is held): two would both act for the rig; stop that one first, or give this one another --rig",
                     id.as_str(),
                     key.expr()
                 );

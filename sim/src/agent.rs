@@ -216,7 +216,7 @@ impl MotionAcks for SimHandAcks {
         let hand = sim_hand(&self.session, &self.rig, timeout).await?;
         if let Some(theirs) = hand.rig_arguments.as_ref().filter(|t| **t != self.arguments) {
             let why = format!(
-                "rig {}: the sim platform was built from other rig arguments than this camera: platform {theirs};                  camera {}. Start both with the same --scene, --seed, --hand-eye-*, --width, --height and noise flags",
+                "rig {}: the sim platform was built from other rig arguments than this camera: platform {theirs}; camera {}. Start both with the same --scene, --seed, --hand-eye-*, --width, --height and noise flags",
                 self.rig, self.arguments
             );
             tracing::error!("{why}");
