@@ -86,11 +86,5 @@ pub fn silhouette(scene: &Scene, object: &str, view: &View<'_>) -> Result<Mask, 
 }
 
 fn labelled(scene: &Scene, view: &View<'_>) -> Result<(crate::RenderedFrame, Vec<u32>), SimError> {
-    let mut renderer = Renderer::new();
-    // Checks the arguments as a plain render does.
-    renderer.render(scene, view.intrinsics, view.world_from_camera, view.supersampling)?;
-    let mut labels = Vec::new();
-    let frame =
-        renderer.draw_labelled(scene, view.intrinsics, view.world_from_camera, view.supersampling, Some(&mut labels));
-    Ok((frame, labels))
+    Renderer::new().render_labelled(scene, view.intrinsics, view.world_from_camera, view.supersampling)
 }

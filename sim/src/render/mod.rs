@@ -117,14 +117,23 @@ impl Renderer {
         world_from_camera: &Isometry3<f64>,
         supersampling: u32,
     ) -> Result<RenderedFrame, SimError> {
-        k.validate()?;
-        if k.has_distortion() {
-            return Err(SimError::Distortion { coefficients: k.distortion.clone() });
-        }
-        if !(1..=MAX_SUPERSAMPLING).contains(&supersampling) {
-            return Err(SimError::BadSupersampling { factor: supersampling, max: MAX_SUPERSAMPLING });
-        }
+        check(k, supersampling)?;
         Ok(self.draw(scene, k, world_from_camera, supersampling))
+    }
+
+    /// [`Renderer::render`], with the object label each sub-sample sees (row-major over the
+    /// supersampled image, [`NO_OBJECT`] where no surface is).
+    pub(crate) fn render_labelled(
+        &mut self,
+        scene: &Scene,
+        k: &Intrinsics,
+        world_from_camera: &Isometry3<f64>,
+        supersampling: u32,
+    ) -> Result<(RenderedFrame, Vec<u32>), SimError> {
+        check(k, supersampling)?;
+        let mut labels = Vec::new();
+        let frame = self.draw_labelled(scene, k, world_from_camera, supersampling, Some(&mut labels));
+        Ok((frame, labels))
     }
 
     /// [`Renderer::render`] for arguments already checked.
@@ -138,9 +147,9 @@ impl Renderer {
         self.draw_labelled(scene, k, world_from_camera, supersampling, None)
     }
 
-    /// [`Renderer::draw`], also writing the object label each sub-sample sees into `labels`
-    /// (row-major over the supersampled image, [`NO_OBJECT`] where no surface is), when given.
-    pub(crate) fn draw_labelled(
+    /// [`Renderer::draw`], also writing the object label each sub-sample sees into `labels`, when
+    /// given.
+    fn draw_labelled(
         &mut self,
         scene: &Scene,
         k: &Intrinsics,
@@ -287,6 +296,19 @@ impl Renderer {
             }
         }
     }
+}
+
+/// What [`Renderer::render`] accepts: valid, distortion-free intrinsics and a supersampling
+/// factor in 1..=[`MAX_SUPERSAMPLING`].
+fn check(k: &Intrinsics, supersampling: u32) -> Result<(), SimError> {
+    k.validate()?;
+    if k.has_distortion() {
+        return Err(SimError::Distortion { coefficients: k.distortion.clone() });
+    }
+    if !(1..=MAX_SUPERSAMPLING).contains(&supersampling) {
+        return Err(SimError::BadSupersampling { factor: supersampling, max: MAX_SUPERSAMPLING });
+    }
+    Ok(())
 }
 
 /// The sub-sample buffers of a band of pixel rows, and its rows of the output.
