@@ -83,16 +83,10 @@ impl ChangeCase {
         let edits: Vec<SceneEdit> = self.edit.iter().map(|e| e.parse()).collect::<Result<_, _>>()?;
         let rig = RigArgs {
             scene: self.scene.clone(),
-            home_pose: None,
             seed: self.seed,
-            no_noise: false,
-            hand_eye_deg: None,
-            hand_eye_axis: None,
-            hand_eye_mm: None,
             edits,
             illumination: self.illumination,
-            width: 640,
-            height: 480,
+            ..RigArgs::default()
         };
         rig.config(0)
     }

@@ -95,10 +95,7 @@ impl Scenario {
             hand_eye_deg: self.hand_eye_deg,
             hand_eye_axis: self.hand_eye_axis,
             hand_eye_mm: self.hand_eye_mm,
-            edits: Vec::new(),
-            illumination: false,
-            width: 640,
-            height: 480,
+            ..RigArgs::default()
         };
         rig.config(0)
     }

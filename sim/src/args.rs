@@ -48,6 +48,19 @@ pub struct RigArgs {
     pub height: u32,
 }
 
+/// The command line's defaults (the desk, seed 1, 640x480, noise on, no edits), read from the
+/// argument definitions themselves, so that code building a rig states only what differs.
+impl Default for RigArgs {
+    fn default() -> Self {
+        #[derive(clap::Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            rig: RigArgs,
+        }
+        <Defaults as clap::Parser>::parse_from(["acr"]).rig
+    }
+}
+
 impl RigArgs {
     pub fn config(&self, seed_offset: u64) -> anyhow::Result<RigConfig> {
         let home_world_from_camera = self
@@ -169,6 +182,14 @@ mod tests {
         let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;
         assert_eq!(rig.config(0).unwrap(), again.config(0).unwrap());
         assert!(rig.config(0).unwrap().home_world_from_camera.is_some());
+    }
+
+    #[test]
+    fn the_default_is_the_empty_command_line() {
+        let d = RigArgs::default();
+        assert_eq!((d.scene.as_str(), d.seed, d.width, d.height), ("desk", 1, 640, 480));
+        assert!(!d.no_noise && !d.illumination && d.edits.is_empty() && d.home_pose.is_none());
+        assert_eq!(d.config(0).unwrap(), RigConfig::default());
     }
 
     #[test]
