@@ -9,7 +9,7 @@ use opencv::features2d::{BFMatcher, SIFT};
 use opencv::prelude::*;
 
 use crate::align::warp;
-use crate::detect::{detect_with, grey, rgb_mat, ChangeConfig, Changes};
+use crate::detect::{comparable, detect_with, grey, rgb_mat, ChangeConfig, Changes};
 use crate::ChangeError;
 
 /// Grey-level difference over which [`absdiff`] flags a pixel.
@@ -68,12 +68,7 @@ pub fn homography(reference: &RgbImage, image: &RgbImage, config: &ChangeConfig)
 /// Pixels whose grey levels differ by more than [`ABSDIFF_LEVELS`]: no alignment, no
 /// relighting, no regions.
 pub fn absdiff(reference: &RgbImage, image: &RgbImage) -> Result<Vec<bool>, ChangeError> {
-    if (image.width, image.height) != (reference.width, reference.height) {
-        return Err(ChangeError::SizeMismatch {
-            reference: (reference.width, reference.height),
-            image: (image.width, image.height),
-        });
-    }
+    comparable(reference, image)?;
     let (a, b) = (grey(&rgb_mat(reference)?)?, grey(&rgb_mat(image)?)?);
     Ok(a.data_bytes()?.iter().zip(b.data_bytes()?).map(|(x, y)| x.abs_diff(*y) > ABSDIFF_LEVELS).collect())
 }

@@ -96,16 +96,8 @@ pub fn detect_with(
     compare: Option<&[bool]>,
     config: &ChangeConfig,
 ) -> Result<Changes, ChangeError> {
-    for (which, im) in [("reference", reference), ("frame", image)] {
-        im.validate().map_err(|e| ChangeError::BadImage { which, detail: e.to_string() })?;
-    }
+    comparable(reference, image)?;
     let (w, h) = (reference.width as usize, reference.height as usize);
-    if (image.width, image.height) != (reference.width, reference.height) {
-        return Err(ChangeError::SizeMismatch {
-            reference: (reference.width, reference.height),
-            image: (image.width, image.height),
-        });
-    }
     if compare.is_some_and(|c| c.len() != w * h) {
         return Err(ChangeError::BadImage { which: "frame", detail: "comparison mask of another size".into() });
     }
@@ -156,6 +148,20 @@ pub fn detect_with(
         tolerance_px: config.tolerance_px,
         smoothing_px: config.smoothing_px,
     })
+}
+
+/// Both images well formed and of one size: two views of the same pixels can be compared.
+pub(crate) fn comparable(reference: &RgbImage, image: &RgbImage) -> Result<(), ChangeError> {
+    for (which, im) in [("reference", reference), ("frame", image)] {
+        im.validate().map_err(|e| ChangeError::BadImage { which, detail: e.to_string() })?;
+    }
+    if (image.width, image.height) != (reference.width, reference.height) {
+        return Err(ChangeError::SizeMismatch {
+            reference: (reference.width, reference.height),
+            image: (image.width, image.height),
+        });
+    }
+    Ok(())
 }
 
 /// An RGB image as an 8-bit 3-channel Mat (a copy).
