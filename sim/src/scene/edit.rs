@@ -240,7 +240,8 @@ fn paint(
     let (tx, ty) = t.texel_at(point);
     let texture = Arc::make_mut(&mut scene.textures[t.texture as usize]);
     // Texel coordinates are affine on the plane: invert the 2x2 map of the two tangents.
-    let (e1, e2) = (any_tangent(&t.normal), t.normal.cross(&any_tangent(&t.normal)));
+    let e1 = any_tangent(&t.normal);
+    let e2 = t.normal.cross(&e1);
     let m = nalgebra::Matrix2::new(t.grad_x.dot(&e1), t.grad_x.dot(&e2), t.grad_y.dot(&e1), t.grad_y.dot(&e2));
     let Some(inv) = m.try_inverse() else { return };
     let texel_m = 1.0 / t.grad_x.norm().max(t.grad_y.norm());
