@@ -252,9 +252,9 @@ impl<'a, I: RigIo> Job<'a, I> {
         let attempts = self.cfg.max_retries + 1;
         let mut last_error = String::new();
         let mut rate_waits = 0;
-        let mut attempt = 0;
-        while attempt < attempts {
-            attempt += 1;
+        // Moves on a failure only: a wait for the rate limit sends the same attempt again.
+        let mut attempt = 1;
+        while attempt <= attempts {
             let message = format!("motion {id}, attempt {attempt}/{attempts}");
             self.status(JobState::Moving, message).await;
             match self.io.execute(command.clone()).await {
@@ -283,7 +283,6 @@ impl<'a, I: RigIo> Job<'a, I> {
                         if let Some(ms) = wait {
                             // Nothing moved and nothing failed: wait as long as the limit says.
                             rate_waits += 1;
-                            attempt -= 1;
                             debug!(rig = %self.rig, motion = id, wait_ms = ms, "rate limit: sending again when it allows");
                             tokio::time::sleep(Duration::from_millis(ms.saturating_add(RATE_MARGIN_MS))).await;
                             continue;
@@ -309,6 +308,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             if attempt < attempts && self.cfg.retry_delay_ms > 0 {
                 tokio::time::sleep(Duration::from_millis(self.cfg.retry_delay_ms)).await;
             }
+            attempt += 1;
         }
         Err(StopReason::MotionUnacknowledged { id, attempts, last_error })
     }
