@@ -39,10 +39,17 @@ pub struct ChangesArgs {
     pub strategy: String,
     #[arg(long, default_value_t = 30)]
     pub max_iterations: u32,
+    /// Sub-samples per pixel and axis of the sim's renders, for cases that do not say (the sim's
+    /// default is 2, where an edge's rendered position moves in steps of 0.5 px: nearly as much
+    /// as the suite's 3 mm moves of the wall's pipe).
+    #[arg(long, default_value_t = 4)]
+    pub supersampling: u32,
     /// Write `{"cases": [...]}`: one object per case and method.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Write each case's changes.png, mask.png and changes.json (acr's) into DIR/NN-scene-edit/.
+    /// Write each case's changes.png, mask.png and changes.json (acr's) into DIR/NN-scene-edit/,
+    /// beside the images compared (reference.png, frame.png: the relocalized last frame,
+    /// moved-away.png: the first frame after the move) and the sim's truth.png.
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
@@ -66,6 +73,9 @@ pub struct ChangeCase {
     pub axis: [f64; 3],
     #[serde(default = "default_translate")]
     pub translate_mm: [f64; 3],
+    /// Sub-samples per pixel and axis of the sim's renderer; default: `--supersampling`.
+    #[serde(default)]
+    pub supersampling: Option<u32>,
 }
 
 fn default_rotate() -> f64 {
@@ -79,13 +89,15 @@ fn default_translate() -> [f64; 3] {
 }
 
 impl ChangeCase {
-    fn rig_config(&self) -> anyhow::Result<RigConfig> {
+    /// The case's rig, rendered with `supersampling` unless the case says otherwise.
+    fn rig_config(&self, supersampling: u32) -> anyhow::Result<RigConfig> {
         let edits: Vec<SceneEdit> = self.edit.iter().map(|e| e.parse()).collect::<Result<_, _>>()?;
         let rig = RigArgs {
             scene: self.scene.clone(),
             seed: self.seed,
             edits,
             illumination: self.illumination,
+            supersampling: self.supersampling.unwrap_or(supersampling),
             ..RigArgs::default()
         };
         rig.config(0)
@@ -115,6 +127,7 @@ pub fn standard_suite() -> Vec<ChangeCase> {
                     rotate_deg: default_rotate(),
                     axis: default_axis(),
                     translate_mm: default_translate(),
+                    supersampling: None,
                 });
             }
         }
@@ -148,7 +161,7 @@ pub fn read_suite(path: &Path) -> anyhow::Result<Vec<ChangeCase>> {
         );
         anyhow::ensure!(c.axis.iter().any(|v| *v != 0.0), "{}: field axis: not a direction", at());
         // Builds the rig: an edit naming an object the scene lacks fails here, not mid-run.
-        Rig::new(c.rig_config().map_err(|e| anyhow::anyhow!("{}: {e:#}", at()))?)
+        Rig::new(c.rig_config(RigArgs::default().supersampling).map_err(|e| anyhow::anyhow!("{}: {e:#}", at()))?)
             .map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
     }
     Ok(cases)
@@ -193,7 +206,7 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
     for (i, case) in suite.iter().enumerate() {
         let edit = case.edit.as_deref().unwrap_or("no edit");
         bar.set_message(format!("{} {edit}{}", case.scene, if case.illumination { ", new light" } else { "" }));
-        let rig_config = case.rig_config()?;
+        let rig_config = case.rig_config(args.supersampling)?;
         let truth = Rig::new(rig_config.clone())?.truth_mask()?;
         let perturbation =
             Perturbation { rotate_deg: case.rotate_deg, axis: case.axis, translate_mm: case.translate_mm };
@@ -203,14 +216,19 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
         let (reference, last, initial) = (&outcome.reference, outcome.last.as_ref(), outcome.initial.as_ref());
         let missing = || acr_changes::ChangeError::BadImage { which: "frame", detail: "the job kept no frame".into() };
         let acr = last.ok_or_else(missing).and_then(|f| acr_changes::detect(reference, f, &config));
-        if let (Some(dir), Ok(changes)) = (&args.out, &acr) {
+        if let Some(dir) = &args.out {
             let name = format!(
                 "{i:02}-{}-{}{}",
                 case.scene,
                 edit.replace([':', ','], "_"),
                 if case.illumination { "-light" } else { "" }
             );
-            acr_changes::output::write(&dir.join(name), reference, changes)?;
+            let dir = dir.join(name);
+            std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
+            if let Ok(changes) = &acr {
+                acr_changes::output::write(&dir, reference, changes)?;
+            }
+            write_images(&dir, reference, last, initial, &truth)?;
         }
         let masks = [
             acr.map(|c| c.mask),
@@ -244,6 +262,26 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
         write_json(path, &serde_json::json!({ "cases": results }))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The images a case compared and its truth mask (white where changed), as PNG.
+fn write_images(
+    dir: &Path,
+    reference: &acr_protocol::RgbImage,
+    last: Option<&acr_protocol::RgbImage>,
+    initial: Option<&acr_protocol::RgbImage>,
+    truth: &acr_sim::truth::Mask,
+) -> anyhow::Result<()> {
+    let frames = [("reference.png", Some(reference)), ("frame.png", last), ("moved-away.png", initial)];
+    for (name, image) in frames {
+        if let Some(image) = image {
+            acr_sim::write_png_rgb(dir.join(name), image)?;
+        }
+    }
+    let grey: Vec<u8> = truth.set.iter().flat_map(|&t| [if t { 255 } else { 0 }; 3]).collect();
+    let truth = acr_protocol::RgbImage { width: truth.width, height: truth.height, data: grey };
+    acr_sim::write_png_rgb(dir.join("truth.png"), &truth)?;
+    Ok(())
 }
 
 fn three(v: Option<f64>) -> String {

@@ -7,6 +7,7 @@ use opencv::prelude::*;
 use serde::Serialize;
 
 use crate::align::{self, Alignment};
+use crate::displacement;
 use crate::photometric::Photometric;
 use crate::ChangeError;
 
@@ -19,14 +20,28 @@ pub struct ChangeConfig {
     /// Misregistration forgiven: a pixel is compared with the reference over a window of this
     /// half-width (sub-pixel shifts of the relit reference), px.
     pub tolerance_px: f64,
+    /// A neighbourhood measured to have shifted by at least this much against the rest of the
+    /// alignment ([`displacement`], and by at least [`MOVED_SIGMAS`]) moved: its pixels are not
+    /// forgiven the tolerance, px. Over the tolerance and the steps in which a rendered or
+    /// sampled edge moves (0.25 px at the change suite's 4x4 sub-samples).
+    pub moved_px: f64,
     /// Gaussian smoothing of the score (sigma), px.
     pub smoothing_px: f64,
     pub rule: ThresholdRule,
 }
 
+/// How far a shift must stand out of the noise to count as one ([`displacement::Shifts::sigmas`]).
+pub const MOVED_SIGMAS: f32 = 6.0;
+
 impl Default for ChangeConfig {
     fn default() -> Self {
-        ChangeConfig { max_afd_px: 2.0, tolerance_px: 0.35, smoothing_px: 0.6, rule: ThresholdRule::default() }
+        ChangeConfig {
+            max_afd_px: 2.0,
+            tolerance_px: 0.35,
+            moved_px: 0.5,
+            smoothing_px: 0.6,
+            rule: ThresholdRule::default(),
+        }
     }
 }
 
@@ -76,10 +91,13 @@ pub struct Changes {
     pub changed_fraction: f64,
     /// Fraction of the reference the frame covers after alignment (the rest is not compared).
     pub compared_fraction: f64,
+    /// Fraction of the image whose neighbourhood moved (compared without the tolerance).
+    pub moved_fraction: f64,
     pub alignment: Alignment,
     pub photometric: Photometric,
     pub rule: ThresholdRule,
     pub tolerance_px: f64,
+    pub moved_px: f64,
     pub smoothing_px: f64,
 }
 
@@ -130,7 +148,10 @@ pub fn detect_with(
     };
     let (f, valid, photometric) = pass(&alignment)?;
     let relit = photometric.relight(&r, w, h);
-    let raw = residual_score(&relit, &f, &valid, w, h, config.tolerance_px as f32, &photometric.noise_sigma);
+    let shifts = displacement::local(&relit, &f, &valid, w, h, &photometric.noise_sigma)?;
+    let moved = shifts.moved(config.moved_px as f32, MOVED_SIGMAS);
+    let tolerance: Vec<f32> = moved.iter().map(|&m| if m { 0.0 } else { config.tolerance_px as f32 }).collect();
+    let raw = residual_score(&relit, &f, &valid, w, h, &tolerance, &photometric.noise_sigma);
     let score = smooth(&raw, w, h, config.smoothing_px)?;
     let (mask, regions) = threshold(&score, w, h, &config.rule)?;
     let changed = mask.iter().filter(|&&m| m).count();
@@ -139,6 +160,7 @@ pub fn detect_with(
         height: reference.height,
         changed_fraction: changed as f64 / (w * h) as f64,
         compared_fraction: valid.iter().filter(|&&v| v).count() as f64 / (w * h) as f64,
+        moved_fraction: moved.iter().filter(|&&m| m).count() as f64 / (w * h) as f64,
         mask,
         score,
         regions,
@@ -146,6 +168,7 @@ pub fn detect_with(
         photometric,
         rule: config.rule.clone(),
         tolerance_px: config.tolerance_px,
+        moved_px: config.moved_px,
         smoothing_px: config.smoothing_px,
     })
 }
@@ -176,9 +199,9 @@ pub(crate) fn grey(rgb: &Mat) -> Result<Mat, ChangeError> {
     Ok(out)
 }
 
-/// Per pixel: how far the frame lies outside the range the relit reference takes within
-/// `tolerance` px (itself and its bilinear shifts by that much left, right, up and down), per
-/// channel in units of that channel's noise sigma, root mean square over the channels. Zero
+/// Per pixel: how far the frame lies outside the range the relit reference takes within the
+/// pixel's `tolerance` px (itself and its bilinear shifts by that much left, right, up and down),
+/// per channel in units of that channel's noise sigma, root mean square over the channels. Zero
 /// where not `valid`.
 fn residual_score(
     relit: &[f32],
@@ -186,7 +209,7 @@ fn residual_score(
     valid: &[bool],
     w: usize,
     h: usize,
-    tolerance: f32,
+    tolerance: &[f32],
     sigma: &[f64; 3],
 ) -> Vec<f32> {
     let at = |x: usize, y: usize, c: usize| relit[3 * (y * w + x) + c];
@@ -202,7 +225,8 @@ fn residual_score(
             let mut sum = 0.0;
             for c in 0..3 {
                 let p = at(x, y, c);
-                let shifted = [at(xl, y, c), at(xr, y, c), at(x, yu, c), at(x, yd, c)].map(|q| p + tolerance * (q - p));
+                let shifted =
+                    [at(xl, y, c), at(xr, y, c), at(x, yu, c), at(x, yd, c)].map(|q| p + tolerance[i] * (q - p));
                 let lo = shifted.iter().fold(p, |a, &b| a.min(b));
                 let hi = shifted.iter().fold(p, |a, &b| a.max(b));
                 let v = frame[3 * i + c];

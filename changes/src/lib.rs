@@ -16,6 +16,7 @@
 pub mod align;
 pub mod baseline;
 pub mod detect;
+pub mod displacement;
 pub mod metrics;
 pub mod output;
 pub mod photometric;

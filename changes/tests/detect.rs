@@ -10,7 +10,18 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// The reference, then a frame after the hand moved by `residual`, and the truth mask.
 fn pair(scene: &str, edits: &[&str], illumination: bool, residual: Isometry3<f64>) -> (RgbImage, RgbImage, Mask) {
-    let mut config = RigConfig { scene: scene.into(), seed: 11, ..RigConfig::default() };
+    pair_rendered(scene, edits, illumination, residual, RigConfig::default().supersampling)
+}
+
+/// [`pair`], rendered with `supersampling` x `supersampling` sub-samples per pixel.
+fn pair_rendered(
+    scene: &str,
+    edits: &[&str],
+    illumination: bool,
+    residual: Isometry3<f64>,
+    supersampling: u32,
+) -> (RgbImage, RgbImage, Mask) {
+    let mut config = RigConfig { scene: scene.into(), seed: 11, supersampling, ..RigConfig::default() };
     config.noise.motion = None;
     config.noise.illumination = illumination.then(IlluminationChange::default);
     config.edits = edits.iter().map(|e| e.parse().expect("edit")).collect();
@@ -47,6 +58,30 @@ fn a_two_millimetre_move_is_detected_on_the_object() {
     assert!(hits >= 50, "{hits} pixels of the moved box flagged: {s:?}");
     assert!(s.precision.is_some_and(|p| p >= 0.5), "{s:?}");
     assert!(s.false_change_fraction <= 0.001, "{s:?}");
+}
+
+#[test]
+fn a_move_under_a_pixel_is_found_by_its_shift() {
+    // The wall's pipe 3 mm east at 2.3 m: about 0.7 px, twice the 0.35 px misregistration the
+    // score forgives; only the pipe's edges and its band change colour. Rendered with 4x4
+    // sub-samples, as the change suite is: at 2x2 an unchanged edge jumps in 0.5 px steps.
+    let (reference, frame, truth) = pair_rendered("wall", &["move:pipe,0.003,0,0"], true, relocalized(), 4);
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    let s = metrics::score(&changes.mask, &truth.set);
+    // The bar for an edit of at least 0.5% of the image: half its pixels flagged.
+    assert!(truth.count() as f64 >= 0.005 * truth.set.len() as f64, "{} px", truth.count());
+    assert!(s.recall.is_some_and(|r| r >= 0.5), "{s:?}");
+    // The truth is one or two pixels either side of each moved edge; what is flagged around
+    // them is wider (the score's smoothing), but most of what is flagged is the move.
+    assert!(s.precision.is_some_and(|p| p >= 0.6), "{s:?}");
+    // Without the shift, the tolerance forgives most of it.
+    let forgiving = ChangeConfig { moved_px: f64::INFINITY, ..ChangeConfig::default() };
+    let s = metrics::score(&detect(&reference, &frame, &forgiving).expect("compared").mask, &truth.set);
+    assert!(s.recall.is_some_and(|r| r < 0.5), "{s:?}");
+    // And the same wall unchanged from the same poses: nothing moved, nothing flagged.
+    let (reference, frame, _) = pair_rendered("wall", &[], true, relocalized(), 4);
+    let changes = detect(&reference, &frame, &ChangeConfig::default()).expect("compared");
+    assert!(changes.changed_fraction <= 0.001, "{:?}", changes.regions);
 }
 
 #[test]

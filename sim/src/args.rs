@@ -46,6 +46,9 @@ pub struct RigArgs {
     pub width: u32,
     #[arg(long, default_value_t = 480)]
     pub height: u32,
+    /// Sub-samples per pixel and axis: an edge's rendered position moves in steps of 1/N px.
+    #[arg(long, default_value_t = crate::rig::DEFAULT_SUPERSAMPLING)]
+    pub supersampling: u32,
 }
 
 /// The command line's defaults (the desk, seed 1, 640x480, noise on, no edits), read from the
@@ -77,6 +80,7 @@ impl RigArgs {
             seed: self.seed + seed_offset,
             width: self.width,
             height: self.height,
+            supersampling: self.supersampling,
             ..RigConfig::default()
         };
         if self.no_noise {
@@ -113,6 +117,8 @@ impl RigArgs {
             self.width.to_string(),
             "--height".into(),
             self.height.to_string(),
+            "--supersampling".into(),
+            self.supersampling.to_string(),
         ];
         if self.no_noise {
             out.push("--no-noise".into());
@@ -177,6 +183,8 @@ mod tests {
             "move:box2,0.002,0,0",
             "--edit",
             "stain:wall,0.03",
+            "--supersampling",
+            "3",
         ];
         let rig = Wrapper::parse_from(args).rig;
         let again = Wrapper::parse_from(std::iter::once("x".to_string()).chain(rig.cli_args())).rig;

@@ -69,8 +69,9 @@ pub struct RigConfig {
 
 impl RigConfig {
     /// What the two halves of a split sim rig (`acr camera` and `acr platform --driver sim`) must
-    /// be built from alike, as text: everything but the scene edits and the illumination change,
-    /// which only the camera renders. Sent on `sim/hand` (`SimHand::rig_arguments`).
+    /// be built from alike, as text: everything but the scene edits, the illumination change and
+    /// the supersampling, which only the camera renders. Sent on `sim/hand`
+    /// (`SimHand::rig_arguments`).
     pub fn shared_arguments(&self) -> String {
         let x = acr_protocol::Pose::from_isometry(&self.hand_from_camera);
         let home = match &self.home_world_from_camera {
@@ -79,8 +80,8 @@ impl RigConfig {
         };
         let noise = NoiseConfig { illumination: None, ..self.noise };
         format!(
-            "scene {}, home {home}, seed {}, hand-eye {x:?}, {}x{}, supersampling {}, depth scale {}, noise {noise:?}",
-            self.scene, self.seed, self.width, self.height, self.supersampling, self.depth_scale
+            "scene {}, home {home}, seed {}, hand-eye {x:?}, {}x{}, depth scale {}, noise {noise:?}",
+            self.scene, self.seed, self.width, self.height, self.depth_scale
         )
     }
 }
