@@ -221,7 +221,7 @@ fn residual_score(
             if !valid[i] {
                 continue;
             }
-            let (xl, xr, yu, yd) = (x.saturating_sub(1), (x + 1).min(w - 1), y.saturating_sub(1), (y + 1).min(h - 1));
+            let [xl, xr, yu, yd] = neighbours(x, y, w, h);
             let mut sum = 0.0;
             for c in 0..3 {
                 let p = at(x, y, c);
@@ -237,6 +237,11 @@ fn residual_score(
         }
     }
     out
+}
+
+/// The columns left and right of `(x, y)` and the rows above and below it, clamped to the image.
+pub(crate) fn neighbours(x: usize, y: usize, w: usize, h: usize) -> [usize; 4] {
+    [x.saturating_sub(1), (x + 1).min(w - 1), y.saturating_sub(1), (y + 1).min(h - 1)]
 }
 
 fn smooth(score: &[f32], w: usize, h: usize, sigma: f64) -> Result<Vec<f32>, ChangeError> {

@@ -10,6 +10,7 @@
 use opencv::core::{Mat, Size, BORDER_REPLICATE};
 use opencv::prelude::*;
 
+use crate::detect::neighbours;
 use crate::ChangeError;
 
 /// Sigma of the Gaussian window, px.
@@ -59,7 +60,7 @@ pub fn local(
             if !valid[i] {
                 continue;
             }
-            let (xl, xr, yu, yd) = (x.saturating_sub(1), (x + 1).min(w - 1), y.saturating_sub(1), (y + 1).min(h - 1));
+            let [xl, xr, yu, yd] = neighbours(x, y, w, h);
             let mean = |x, y| 0.5 * (at(&r, x, y) + at(&f, x, y));
             let gx = (mean(xr, y) - mean(xl, y)) / (xr - xl).max(1) as f32;
             let gy = (mean(x, yd) - mean(x, yu)) / (yd - yu).max(1) as f32;
