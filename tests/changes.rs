@@ -95,7 +95,7 @@ fn bench_changes_writes_one_object_per_case_and_method() {
     std::fs::write(
         &suite,
         "[[case]]\nscene = \"desk\"\nseed = 3\nedit = \"remove:box2\"\nillumination = true\n\n\
-         [[case]]\nscene = \"wall\"\nseed = 4\n",
+         [[case]]\nscene = \"wall\"\nseed = 4\nsupersampling = 2\n",
     )
     .unwrap();
     let out_json = scratch.path("changes.json");
@@ -112,6 +112,8 @@ fn bench_changes_writes_one_object_per_case_and_method() {
         assert!(c["changed_fraction_truth"].is_number() && c["false_change_fraction"].is_number(), "{c}");
     }
     assert_eq!(cases[0]["edit"], "remove:box2");
+    // The bench renders 4x4 unless a case says otherwise.
+    assert_eq!((cases[0]["supersampling"].as_u64(), cases[3]["supersampling"].as_u64()), (Some(4), Some(2)));
     assert!(cases[3]["edit"].is_null() && cases[3]["f1"].is_null(), "no edit: F1 undefined: {}", cases[3]);
     assert!(cases[0]["f1"].as_f64().unwrap() >= 0.8, "acr on a removal: {}", cases[0]);
     let stdout = String::from_utf8_lossy(&out.stdout);

@@ -174,6 +174,8 @@ struct CaseResult {
     seed: u64,
     edit: Option<String>,
     illumination: bool,
+    /// Sub-samples per pixel and axis the sim rendered the case with.
+    supersampling: u32,
     method: &'static str,
     #[serde(flatten)]
     scores: Option<PixelScores>,
@@ -207,6 +209,7 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
         let edit = case.edit.as_deref().unwrap_or("no edit");
         bar.set_message(format!("{} {edit}{}", case.scene, if case.illumination { ", new light" } else { "" }));
         let rig_config = case.rig_config(args.supersampling)?;
+        let supersampling = rig_config.supersampling;
         let truth = Rig::new(rig_config.clone())?.truth_mask()?;
         let perturbation =
             Perturbation { rotate_deg: case.rotate_deg, axis: case.axis, translate_mm: case.translate_mm };
@@ -245,6 +248,7 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
                 seed: case.seed,
                 edit: case.edit.clone(),
                 illumination: case.illumination,
+                supersampling,
                 method,
                 scores,
                 error,
