@@ -151,6 +151,38 @@ const ALL_FACES: Faces = Faces { bottom: true, back: true };
 const NO_BOTTOM: Faces = Faces { bottom: false, back: true };
 const NO_BACK: Faces = Faces { bottom: true, back: false };
 
+/// A flat face's plane, texture mapping and light (as on [`Triangle`]), shared by its triangles.
+#[derive(Clone, Copy)]
+struct Face {
+    normal: Vector3<f64>,
+    offset: f64,
+    grad_x: Vector3<f64>,
+    base_x: f64,
+    grad_y: Vector3<f64>,
+    base_y: f64,
+    texture: u32,
+    shade: f32,
+}
+
+impl Face {
+    /// The face through `on` with unit `normal`, texel gradients `grads` (x, y) and texel
+    /// coordinates `texel_on` at `on`, lit by the scene's fixed Lambertian light.
+    fn new(on: &Point3<f64>, normal: Vector3<f64>, grads: [Vector3<f64>; 2], texel_on: [f64; 2], texture: u32) -> Face {
+        let [grad_x, grad_y] = grads;
+        let light = Vector3::from(LIGHT_DIRECTION).normalize();
+        Face {
+            normal,
+            offset: normal.dot(&on.coords),
+            grad_x,
+            base_x: texel_on[0] - grad_x.dot(&on.coords),
+            grad_y,
+            base_y: texel_on[1] - grad_y.dot(&on.coords),
+            texture,
+            shade: AMBIENT + DIFFUSE * normal.dot(&light).abs() as f32,
+        }
+    }
+}
+
 struct Builder {
     rng: ChaCha8Rng,
     triangles: Vec<Triangle>,
@@ -196,6 +228,23 @@ impl Builder {
         (self.textures.len() - 1) as u32
     }
 
+    /// Adds a triangle of the current object on `face`.
+    fn triangle(&mut self, vertices: [Point3<f64>; 3], face: &Face) {
+        let Face { normal, offset, grad_x, base_x, grad_y, base_y, texture, shade } = *face;
+        self.triangles.push(Triangle {
+            vertices,
+            normal,
+            offset,
+            grad_x,
+            base_x,
+            grad_y,
+            base_y,
+            texture,
+            shade,
+            object: self.object,
+        });
+    }
+
     /// A parallelogram face with corners `c00`, `c10 = c00 + u`, `c01 = c00 + v`, `c11`, one texture
     /// of texel size `texel` stretched over it, subdivided into cells of at most [`MAX_CELL`]. The
     /// face is seen only from the side `visible_side` points to (the renderer culls back faces).
@@ -230,28 +279,12 @@ impl Builder {
         let Some(inv) = gram.try_inverse() else { return };
         let dual_u = eu * inv[(0, 0)] + ev * inv[(0, 1)];
         let dual_v = eu * inv[(1, 0)] + ev * inv[(1, 1)];
-        let grad_x = dual_u * tw;
-        let grad_y = dual_v * th;
-        let base_x = -grad_x.dot(&c00.coords);
-        let base_y = -grad_y.dot(&c00.coords);
-        let light = Vector3::from(LIGHT_DIRECTION).normalize();
-        let shade = AMBIENT + DIFFUSE * normal.dot(&light).abs() as f32;
+        let face = Face::new(&c00, normal, [dual_u * tw, dual_v * th], [0.0, 0.0], texture);
         for j in 0..nv {
             for i in 0..nu {
                 let (p00, p10, p01, p11) = (point(i, j), point(i + 1, j), point(i, j + 1), point(i + 1, j + 1));
                 for vertices in [[p00, p10, p11], [p00, p11, p01]] {
-                    self.triangles.push(Triangle {
-                        vertices,
-                        normal,
-                        offset: normal.dot(&c00.coords),
-                        grad_x,
-                        base_x,
-                        grad_y,
-                        base_y,
-                        texture,
-                        shade,
-                        object: self.object,
-                    });
+                    self.triangle(vertices, &face);
                 }
             }
         }
@@ -292,7 +325,6 @@ impl Builder {
         let side_texture = self.texture(texture_side(circumference, texel), texture_side(height, texel), style);
         let tw = self.textures[side_texture as usize].width() as f64 / segments as f64;
         let th = self.textures[side_texture as usize].height() as f64;
-        let light = Vector3::from(LIGHT_DIRECTION).normalize();
         for i in 0..segments {
             let j = (i + 1) % segments;
             let (b0, b1, t0, t1) = (bottom[i], bottom[j], top[i], top[j]);
@@ -300,47 +332,19 @@ impl Builder {
             let ev = t0 - b0;
             let normal = eu.cross(&ev).normalize();
             // Sides are rectangles: the texel gradients are the scaled, orthogonal edge directions.
-            let grad_x = eu / eu.norm_squared() * tw;
-            let grad_y = -ev / ev.norm_squared() * th;
-            let base_x = i as f64 * tw - grad_x.dot(&b0.coords);
-            let base_y = th - grad_y.dot(&b0.coords);
-            let shade = AMBIENT + DIFFUSE * normal.dot(&light).abs() as f32;
+            let grads = [eu / eu.norm_squared() * tw, -ev / ev.norm_squared() * th];
+            let face = Face::new(&b0, normal, grads, [i as f64 * tw, th], side_texture);
             for vertices in [[b0, b1, t1], [b0, t1, t0]] {
-                self.triangles.push(Triangle {
-                    vertices,
-                    normal,
-                    offset: normal.dot(&b0.coords),
-                    grad_x,
-                    base_x,
-                    grad_y,
-                    base_y,
-                    texture: side_texture,
-                    shade,
-                    object: self.object,
-                });
+                self.triangle(vertices, &face);
             }
         }
         let cap_texture = self.texture(texture_side(2.0 * radius, texel), texture_side(2.0 * radius, texel), style);
         let side = self.textures[cap_texture as usize].width() as f64;
         let centre = base + Vector3::new(0.0, 0.0, height);
-        let grad_x = Vector3::x() * side / (2.0 * radius);
-        let grad_y = -Vector3::y() * side / (2.0 * radius);
-        let base_x = 0.5 * side - grad_x.dot(&centre.coords);
-        let base_y = 0.5 * side - grad_y.dot(&centre.coords);
-        let shade = AMBIENT + DIFFUSE * light.z.abs() as f32;
+        let grads = [Vector3::x() * side / (2.0 * radius), -Vector3::y() * side / (2.0 * radius)];
+        let cap = Face::new(&centre, Vector3::z(), grads, [0.5 * side, 0.5 * side], cap_texture);
         for i in 0..segments {
-            self.triangles.push(Triangle {
-                vertices: [centre, top[i], top[(i + 1) % segments]],
-                normal: Vector3::z(),
-                offset: centre.z,
-                grad_x,
-                base_x,
-                grad_y,
-                base_y,
-                texture: cap_texture,
-                shade,
-                object: self.object,
-            });
+            self.triangle([centre, top[i], top[(i + 1) % segments]], &cap);
         }
     }
 
