@@ -84,6 +84,29 @@ pub async fn token_alive(session: &Session, key: &str, timeout: Duration) -> boo
     }
 }
 
+/// Whether the liveliness token `key` is there or appears within `timeout`. Unlike
+/// [`token_alive`], whose query can end with no answer before a token declared a moment ago has
+/// reached the router, this watches for the token (its current state, then its declaration), so
+/// a holder that declared its token just before asking is seen.
+pub async fn token_appears(session: &Session, key: &str, timeout: Duration) -> bool {
+    let watch = match session.liveliness().declare_subscriber(key).history(true).await {
+        Ok(w) => w,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "liveliness subscriber failed");
+            return false;
+        }
+    };
+    let put = async {
+        while let Ok(sample) = watch.recv_async().await {
+            if sample.kind() == zenoh::sample::SampleKind::Put {
+                return true;
+            }
+        }
+        false
+    };
+    tokio::time::timeout(timeout, put).await.unwrap_or(false)
+}
+
 /// Whether a liveliness token matches `pattern`, waiting at most `timeout` for one.
 async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> anyhow::Result<bool> {
     let replies = session
@@ -93,4 +116,29 @@ async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> anyhow
         .await
         .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;
     Ok(replies.recv_async().await.is_ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ZenohArgs;
+
+    /// A token declared while the check waits is seen (a holder that declared it just before
+    /// asking, as far as the platform can tell); one that never comes is not, once the wait ends.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_token_that_appears_during_the_wait_is_seen() {
+        let session = ZenohArgs::isolated().open().await.unwrap();
+        let key = "acr/test/alive/late-token";
+        assert!(!token_alive(&session, key, Duration::from_millis(300)).await, "not declared yet");
+        let check = tokio::spawn({
+            let session = session.clone();
+            async move { token_appears(&session, key, Duration::from_secs(5)).await }
+        });
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let _token = session.liveliness().declare_token(key).await.unwrap();
+        assert!(check.await.unwrap(), "declared 0.3 s into a 5 s wait");
+        assert!(token_appears(&session, key, Duration::from_secs(5)).await, "already there");
+        assert!(!token_appears(&session, "acr/test/alive/never", Duration::from_millis(300)).await);
+        session.close().await.unwrap();
+    }
 }

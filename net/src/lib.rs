@@ -12,7 +12,7 @@ mod feed;
 mod query;
 pub mod survey;
 
-pub use alive::{any_alive, declare_alive, declare_sole, is_alive, token_alive, DUPLICATE_WAIT};
+pub use alive::{any_alive, declare_alive, declare_sole, is_alive, token_alive, token_appears, DUPLICATE_WAIT};
 pub use args::{
     check_exposure, is_loopback_endpoint, Exposure, ZenohArgs, DEFAULT_LISTEN, DEFAULT_MAX_MESSAGE_MIB,
     DEFAULT_ROUTER_WAIT_S,

@@ -118,8 +118,9 @@ async fn motion<D: PlatformDriver + 'static>(
     executed
 }
 
-/// One lease query. An acquisition needs the holder's token to be there; once granted, the token
-/// is watched and its going away ends the lease.
+/// One lease query. An acquisition needs the holder's token to be there or to appear within
+/// [`TOKEN_WAIT`] (declared just before the request, it may not have reached the router yet);
+/// once granted, the token is watched and its going away ends the lease.
 async fn lease<D: PlatformDriver + 'static>(
     session: &zenoh::Session,
     query: &Query,
@@ -133,7 +134,7 @@ async fn lease<D: PlatformDriver + 'static>(
         Err(e) => return answer_err(query, &e).await,
     };
     let token = keys::lease_token(&req.rig, req.job).expr();
-    let alive = req.op != LeaseOp::Acquire || acr_net::token_alive(session, &token, TOKEN_WAIT).await;
+    let alive = req.op != LeaseOp::Acquire || acr_net::token_appears(session, &token, TOKEN_WAIT).await;
     let answer = lock(platform).lease_at(&req, Instant::now(), alive);
     if let (Ok(_), LeaseOp::Acquire) = (&answer, req.op) {
         if let std::collections::hash_map::Entry::Vacant(slot) = watches.entry(req.job) {
