@@ -18,7 +18,7 @@ use acr_protocol::{
     TruthRequest, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
-use tracing::info;
+use tracing::{info, instrument};
 
 use crate::{Rig, RigConfig};
 
@@ -33,6 +33,7 @@ pub struct SimRig {
 }
 
 impl SimRig {
+    /// A shared rig that has served no frame yet.
     pub fn new(rig: Rig) -> Self {
         SimRig { rig, captures: VecDeque::new() }
     }
@@ -99,6 +100,7 @@ impl PlatformDriver for SimDriver {
 
 /// Serve one rig's camera, platform and truth keys until the session closes; the camera learns
 /// acknowledged motions from the platform in this process.
+#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
 pub async fn serve_rig(
     session: &zenoh::Session,
     rig_id: &RigId,
@@ -116,7 +118,7 @@ pub async fn serve_rig(
     let id = AgentId::from(rig_id);
     let _tokens =
         acr_net::declare_sole(session, &[AgentRole::Sim, AgentRole::Camera, AgentRole::Platform], &id).await?;
-    info!(rig = %rig_id, "sim rig up");
+    info!("sim rig up");
     tokio::try_join!(
         acr_camera::serve(session, camera, last_motion),
         acr_platform::serve(session, platform, move |id| acked.store(id, Ordering::SeqCst)),
@@ -128,6 +130,7 @@ pub async fn serve_rig(
 /// Serve the platform of a sim rig alone: `platform/move`, `platform/state`, and `sim/hand` for
 /// its camera. It owns the true hand pose (execution errors drawn from the rig's seed as in
 /// [`serve_rig`]); the rig's scene and camera are not used here.
+#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
 pub async fn serve_platform(
     session: &zenoh::Session,
     rig_id: &RigId,
@@ -144,7 +147,7 @@ pub async fn serve_platform(
     let _token = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig_id)).await?;
     let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    info!(rig = %rig_id, "sim platform up");
+    info!("sim platform up");
     let arguments = lock(&lock(&platform).driver().0).rig.config().shared_arguments();
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
@@ -173,6 +176,7 @@ pub async fn serve_platform(
 
 /// Serve the camera of a sim rig alone, and its `sim/truth`: frames are rendered at the true hand
 /// pose the rig's sim platform gives on `sim/hand`, which also says which motions it has executed.
+#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
 pub async fn serve_camera(session: &zenoh::Session, rig_id: &RigId, rig: Rig) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
     let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))));
@@ -180,7 +184,7 @@ pub async fn serve_camera(session: &zenoh::Session, rig_id: &RigId, rig: Rig) ->
     let acks = SimHandAcks { session: session.clone(), rig: rig_id.clone(), sim: shared.clone(), arguments };
     // `sim` is the role that answers `sim/truth`: controllers look for it to report true errors.
     let _tokens = acr_net::declare_sole(session, &[AgentRole::Camera, AgentRole::Sim], &AgentId::from(rig_id)).await?;
-    info!(rig = %rig_id, "sim camera up");
+    info!("sim camera up");
     tokio::try_join!(
         acr_camera::serve(session, camera, acks),
         serve_truth(session, rig_id, shared, Hand::AskPlatform),

@@ -3,6 +3,7 @@
 
 use clap::Args;
 use nalgebra::{Isometry3, Unit, UnitQuaternion, Vector3};
+use thiserror::Error;
 
 use crate::scene::pose_from_written;
 use crate::{IlluminationChange, NoiseConfig, RigConfig, SceneEdit, SceneSpec, SimError};
@@ -19,6 +20,7 @@ pub struct RigArgs {
     /// scene's own (a mesh's scene.toml, a capture's first frame).
     #[arg(long, value_parser = acr_net::parse_list::<7>, allow_hyphen_values = true)]
     pub home_pose: Option<[f64; 7]>,
+    #[allow(missing_docs)] // a doc comment would become the flag's --help text
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Turn every noise model off (image, depth, dropout, motion execution).
@@ -42,8 +44,10 @@ pub struct RigArgs {
     /// an offset and a left-to-right gradient).
     #[arg(long)]
     pub illumination: bool,
+    #[allow(missing_docs)] // a doc comment would become the flag's --help text
     #[arg(long, default_value_t = 640)]
     pub width: u32,
+    #[allow(missing_docs)] // a doc comment would become the flag's --help text
     #[arg(long, default_value_t = 480)]
     pub height: u32,
     /// Sub-samples per pixel and axis: an edge's rendered position moves in steps of 1/N px.
@@ -64,16 +68,32 @@ impl Default for RigArgs {
     }
 }
 
+/// Why [`RigArgs`] build no rig configuration.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum RigArgsError {
+    /// `--home-pose` is not finite, or its quaternion is not of unit length.
+    #[error("--home-pose {0:?}: not finite, or the quaternion is not of unit length")]
+    HomePose([f64; 7]),
+    /// `--hand-eye-deg` is not finite.
+    #[error("hand-eye angle must be a finite number")]
+    AngleNotFinite,
+    /// `--hand-eye-axis` holds a value that is not finite.
+    #[error("hand-eye axis must be finite numbers")]
+    AxisNotFinite,
+    /// `--hand-eye-mm` holds a value that is not finite.
+    #[error("hand-eye translation must be finite numbers")]
+    TranslationNotFinite,
+    /// `--hand-eye-axis` is the zero vector.
+    #[error("hand-eye axis must not be zero")]
+    ZeroAxis,
+}
+
 impl RigArgs {
-    pub fn config(&self, seed_offset: u64) -> anyhow::Result<RigConfig> {
-        let home_world_from_camera = self
-            .home_pose
-            .map(|p| {
-                pose_from_written(p).ok_or_else(|| {
-                    anyhow::anyhow!("--home-pose {p:?}: not finite, or the quaternion is not of unit length")
-                })
-            })
-            .transpose()?;
+    /// The rig configuration these arguments describe, its seed raised by `seed_offset` (the
+    /// rig's index when one `acr sim` plays several).
+    pub fn config(&self, seed_offset: u64) -> Result<RigConfig, RigArgsError> {
+        let home_world_from_camera =
+            self.home_pose.map(|p| pose_from_written(p).ok_or(RigArgsError::HomePose(p))).transpose()?;
         let mut cfg = RigConfig {
             scene: self.scene.clone(),
             home_world_from_camera,
@@ -94,11 +114,17 @@ impl RigArgs {
         let (default_axis, default_angle) =
             default.rotation.axis_angle().map(|(a, angle)| (a.into_inner(), angle)).unwrap_or((Vector3::z(), 0.0));
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        anyhow::ensure!(self.hand_eye_deg.is_none_or(f64::is_finite), "hand-eye angle must be a finite number");
-        anyhow::ensure!(self.hand_eye_axis.is_none_or(|a| finite(&a)), "hand-eye axis must be finite numbers");
-        anyhow::ensure!(self.hand_eye_mm.is_none_or(|t| finite(&t)), "hand-eye translation must be finite numbers");
+        if !self.hand_eye_deg.is_none_or(f64::is_finite) {
+            return Err(RigArgsError::AngleNotFinite);
+        }
+        if !self.hand_eye_axis.is_none_or(|a| finite(&a)) {
+            return Err(RigArgsError::AxisNotFinite);
+        }
+        if !self.hand_eye_mm.is_none_or(|t| finite(&t)) {
+            return Err(RigArgsError::TranslationNotFinite);
+        }
         let axis = self.hand_eye_axis.map(Vector3::from).unwrap_or(default_axis);
-        let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| anyhow::anyhow!("hand-eye axis must not be zero"))?;
+        let axis = Unit::try_new(axis, 1e-9).ok_or(RigArgsError::ZeroAxis)?;
         let angle = self.hand_eye_deg.map(f64::to_radians).unwrap_or(default_angle);
         let translation = self.hand_eye_mm.map(|t| Vector3::from(t) * 1e-3).unwrap_or(default.translation.vector);
         cfg.hand_from_camera = Isometry3::from_parts(translation.into(), UnitQuaternion::from_axis_angle(&axis, angle));

@@ -56,10 +56,15 @@ pub struct IlluminationChange {
 /// Which noise the rig applies. `Default` turns everything on except the illumination change.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NoiseConfig {
+    /// Colour noise, `None` for none.
     pub image: Option<ImageNoise>,
+    /// Depth noise, `None` for none.
     pub depth: Option<DepthNoise>,
+    /// Missing depth readings, `None` for none.
     pub dropout: Option<DepthDropout>,
+    /// Motion execution error, `None` for none.
     pub motion: Option<MotionNoise>,
+    /// The illumination change of every frame after the first, `None` for none.
     pub illumination: Option<IlluminationChange>,
 }
 

@@ -53,7 +53,9 @@ pub struct RigConfig {
     pub home_world_from_camera: Option<Isometry3<f64>>,
     /// Seeds the textures and every noise draw.
     pub seed: u64,
+    /// Image width, px.
     pub width: u32,
+    /// Image height, px.
     pub height: u32,
     /// Sub-samples per pixel and axis (1 to [`MAX_SUPERSAMPLING`]).
     pub supersampling: u32,
@@ -61,6 +63,7 @@ pub struct RigConfig {
     pub hand_from_camera: Isometry3<f64>,
     /// Depth units per metre of the depth images.
     pub depth_scale: f64,
+    /// The noise of images, depth and motion.
     pub noise: NoiseConfig,
     /// What changes in the scene after the first capture (the reference): every later frame
     /// shows the edited scene, as the illumination change relights every later frame.
@@ -248,6 +251,7 @@ impl Rig {
         self.home_from_hand_commanded
     }
 
+    /// The camera frames are rendered through (distortion-free).
     pub fn intrinsics(&self) -> &Intrinsics {
         &self.intrinsics
     }
@@ -257,14 +261,17 @@ impl Rig {
         self.config.depth_scale
     }
 
+    /// The noise the rig applies.
     pub fn noise(&self) -> &NoiseConfig {
         &self.config.noise
     }
 
+    /// Replaces the noise the rig applies from the next capture or motion on.
     pub fn set_noise(&mut self, noise: NoiseConfig) {
         self.config.noise = noise;
     }
 
+    /// The configuration the rig was built from (with any noise set since).
     pub fn config(&self) -> &RigConfig {
         &self.config
     }

@@ -16,12 +16,16 @@ pub const TRUTH_LEVELS: u8 = 8;
 /// A per-pixel mask, row-major.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Mask {
+    /// Width, px.
     pub width: u32,
+    /// Height, px.
     pub height: u32,
+    /// Whether each pixel is set, row-major.
     pub set: Vec<bool>,
 }
 
 impl Mask {
+    /// How many pixels are set.
     pub fn count(&self) -> usize {
         self.set.iter().filter(|&&s| s).count()
     }
@@ -40,7 +44,9 @@ impl Mask {
 /// A view: the camera and where it is.
 #[derive(Clone, Copy)]
 pub struct View<'a> {
+    /// The camera (distortion-free).
     pub intrinsics: &'a Intrinsics,
+    /// Where the camera is.
     pub world_from_camera: &'a Isometry3<f64>,
     /// Sub-samples per pixel and axis.
     pub supersampling: u32,

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use acr_protocol::{Intrinsics, RgbImage};
 use nalgebra::{Isometry3, Vector3};
 
+pub(crate) mod coverage;
 mod raster;
 
 use raster::{ceil, clip, floor, raster_triangle, snap, Target};
@@ -40,6 +41,7 @@ pub const NO_OBJECT: u32 = u32::MAX;
 /// the colour is the scene's background).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedFrame {
+    /// Colour, RGB8.
     pub rgb: RgbImage,
     /// Row-major, `width * height` values.
     pub depth: Vec<f32>,
@@ -104,6 +106,7 @@ impl Pinhole {
 }
 
 impl Renderer {
+    /// A renderer with empty buffers (they grow on the first render).
     pub fn new() -> Self {
         Self::default()
     }

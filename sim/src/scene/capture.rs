@@ -7,7 +7,9 @@
 //! every `grid_step`-th pixel, texel coordinates from the photograph's own pixels, and no triangle
 //! across a depth jump of more than [`DEPTH_JUMP`]. Frames after the first add only the cells the
 //! frames before them did not see (tested by rendering what is there from the new frame's pose),
-//! so every surface keeps one photograph. Home: the first frame's pose.
+//! so every surface keeps one photograph. Home: the first frame's pose. What the frames so far
+//! show is drawn by the renderer (`render::coverage`, which calls `fuse`): scenes do not
+//! depend on the renderer that draws them.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -19,7 +21,6 @@ use nalgebra::{Isometry3, Point3};
 use super::toml_file::{self, field_error, CaptureToml, SCENE_TOML};
 use super::{pose_from_written, Scene, SceneSpec, Triangle};
 use crate::camera::undistort;
-use crate::render::Renderer;
 use crate::texture::Texture;
 use crate::SimError;
 
@@ -57,8 +58,14 @@ struct Settings {
     step: usize,
 }
 
-/// Builds the scene of the capture at `path` (a folder with a scene.toml, or a scene TOML file).
-pub(super) fn load(path: &Path) -> Result<Scene, SimError> {
+/// Builds the scene of the capture at `path` (a folder with a scene.toml, or a scene TOML file);
+/// `coverage(scene, pinhole, world_from_camera)` is the depth (metres, row-major, 0 where no
+/// surface) that `scene`, the frames fused so far, shows through the distortion-free camera
+/// `pinhole` from a new frame's pose.
+pub(crate) fn fuse(
+    path: &Path,
+    mut coverage: impl FnMut(&Scene, &Intrinsics, &Isometry3<f64>) -> Vec<f32>,
+) -> Result<Scene, SimError> {
     let (toml_path, base) = if path.is_dir() {
         (path.join(SCENE_TOML), path.to_owned())
     } else {
@@ -71,7 +78,6 @@ pub(super) fn load(path: &Path) -> Result<Scene, SimError> {
     let name = SceneSpec::Rgbd(path.to_owned()).to_string();
     let mut settings: Option<Settings> = None;
     let mut scene = Scene::from_parts(name.clone(), Vec::new(), Vec::new(), rows[selected[0]].world_from_camera, None);
-    let mut renderer = Renderer::new();
     for &index in &selected {
         let row = &rows[index];
         let (width, height, rgb) = load_rgb(&row.rgb)?;
@@ -90,7 +96,7 @@ pub(super) fn load(path: &Path) -> Result<Scene, SimError> {
         // What the frames so far show from this one's pose: only cells they miss are added.
         let seen = (!scene.triangles.is_empty()).then(|| {
             let pinhole = Intrinsics { distortion: Vec::new(), ..s.camera.clone() };
-            renderer.draw(&scene, &pinhole, &row.world_from_camera, 1).depth
+            coverage(&scene, &pinhole, &row.world_from_camera)
         });
         scene.textures.push(Arc::new(texture));
         let texture = (scene.textures.len() - 1) as u32;

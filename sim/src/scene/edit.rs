@@ -39,15 +39,38 @@ const STREAM_EDITS: u64 = 3 << 48;
 #[derive(Clone, Debug, PartialEq)]
 pub enum SceneEdit {
     /// The object disappears.
-    Remove { object: String },
+    Remove {
+        /// The object's name.
+        object: String,
+    },
     /// The object moves by `by_m` (world frame, metres).
-    Move { object: String, by_m: [f64; 3] },
+    Move {
+        /// The object's name.
+        object: String,
+        /// How far it moves, world frame, metres.
+        by_m: [f64; 3],
+    },
     /// A box of side `size_m` appears on the surface of object `on`.
-    Add { on: String, size_m: f64 },
+    Add {
+        /// The object whose surface it stands on.
+        on: String,
+        /// The box's side, metres.
+        size_m: f64,
+    },
     /// A dark blot of about `diameter_m` on the surface of object `on`.
-    Stain { on: String, diameter_m: f64 },
+    Stain {
+        /// The object whose surface it marks.
+        on: String,
+        /// About how wide it is, metres.
+        diameter_m: f64,
+    },
     /// A thin dark jagged line of `length_m` on the surface of object `on`.
-    Crack { on: String, length_m: f64 },
+    Crack {
+        /// The object whose surface it marks.
+        on: String,
+        /// How long it is, metres.
+        length_m: f64,
+    },
 }
 
 impl SceneEdit {
@@ -111,7 +134,9 @@ impl fmt::Display for SceneEdit {
 
 /// The view that edits are placed in: what the reference photograph sees.
 pub struct View<'a> {
+    /// The reference camera.
     pub intrinsics: &'a Intrinsics,
+    /// Where the reference was taken from.
     pub world_from_camera: &'a Isometry3<f64>,
 }
 

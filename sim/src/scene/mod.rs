@@ -7,9 +7,7 @@
 mod builtin;
 pub mod capture;
 pub mod edit;
-mod gltf_file;
-mod mesh;
-mod obj_file;
+pub(crate) mod mesh;
 mod toml_file;
 
 use std::fmt;
@@ -148,21 +146,6 @@ impl Scene {
         })
     }
 
-    /// Builds the scene `spec` names; `seed` makes the built-in scenes' textures. `home`
-    /// (world_from_camera), when given, replaces the scene's own default viewpoint (a mesh's
-    /// scene.toml, a capture's first frame); a mesh needs one or the other.
-    pub fn load(spec: &SceneSpec, seed: u64, home: Option<Isometry3<f64>>) -> Result<Scene, SimError> {
-        let mut scene = match spec {
-            SceneSpec::Builtin(name) => Scene::builtin(name, seed)?,
-            SceneSpec::Rgbd(path) => capture::load(path)?,
-            SceneSpec::Mesh(path) => mesh::load(path, home)?,
-        };
-        if let Some(home) = home {
-            scene.default_world_from_camera = home;
-        }
-        Ok(scene)
-    }
-
     /// A scene from its parts (the loaders'); `name` is the [`SceneSpec`] that names it.
     pub(crate) fn from_parts(
         name: String,
@@ -182,6 +165,7 @@ impl Scene {
         }
     }
 
+    /// The scene's name: the [`SceneSpec`] that names it (`desk`, `rgbd:PATH`, ...).
     pub fn name(&self) -> &str {
         &self.name
     }
@@ -189,6 +173,11 @@ impl Scene {
     /// The camera pose (OpenCV camera frame in the world) looking at the scene's interesting part.
     pub fn default_world_from_camera(&self) -> Isometry3<f64> {
         self.default_world_from_camera
+    }
+
+    /// Replaces the default viewpoint ([`Scene::load`]'s `home`).
+    pub(crate) fn set_default_world_from_camera(&mut self, world_from_camera: Isometry3<f64>) {
+        self.default_world_from_camera = world_from_camera;
     }
 
     /// The distortion-free camera the scene was captured with, if any (RGB-D captures): a rig
@@ -202,6 +191,7 @@ impl Scene {
         self.background
     }
 
+    /// How many triangles the scene draws.
     pub fn triangle_count(&self) -> usize {
         self.triangles.len()
     }

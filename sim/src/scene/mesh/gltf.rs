@@ -10,7 +10,7 @@ use gltf::mesh::Mode;
 use gltf::texture::WrappingMode;
 use nalgebra::{Matrix4, Point3};
 
-use super::mesh::{Look, MeshBuilder};
+use super::builder::{Look, MeshBuilder};
 use crate::SimError;
 
 /// Deepest node nesting followed (the format forbids cycles; this bounds a file that has one).

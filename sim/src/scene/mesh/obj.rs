@@ -6,7 +6,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 
-use super::mesh::{Look, MeshBuilder};
+use super::builder::{Look, MeshBuilder};
 use crate::SimError;
 
 pub(super) fn read(path: &Path) -> Result<MeshBuilder, SimError> {
