@@ -2,7 +2,8 @@
 //! frame by pyramidal Lucas-Kanade (forward, then back to where they started), a RANSAC
 //! homography over the survivors, and the frame resampled onto the reference's pixels.
 
-use opencv::core::{Mat, Point2f, Scalar, Size, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS, Vector, CV_64F};
+use acr_estimator::lucas_kanade as lk;
+use opencv::core::{Mat, Point2f, Scalar, Size, Vector, CV_64F};
 use opencv::prelude::*;
 use serde::Serialize;
 
@@ -10,16 +11,14 @@ use crate::ChangeError;
 
 /// Fewest corners that must follow into the frame for it to count as the same view.
 pub const MIN_TRACKS: usize = 30;
+/// Shi-Tomasi corners of the reference: at most this many, of at least this quality (of the
+/// strongest), this far apart, px.
 const CORNERS: i32 = 2000;
 const CORNER_QUALITY: f64 = 0.005;
 const CORNER_SPACING_PX: f64 = 6.0;
-const CORNER_BLOCK: i32 = 3;
-const HARRIS_K: f64 = 0.04;
+/// Lucas-Kanade window, px, and pyramid levels (the rest of its settings: [`lk`]).
 const WINDOW_PX: i32 = 21;
 const LEVELS: i32 = 3;
-const LK_ITERATIONS: i32 = 30;
-const LK_EPSILON: f64 = 0.01;
-const LK_MIN_EIGENVALUE: f64 = 1e-4;
 /// A corner tracked forward and back must land this close to where it started, px.
 const FORWARD_BACKWARD_PX: f64 = 0.3;
 /// RANSAC inlier distance of the homography, px.
@@ -37,8 +36,9 @@ pub struct Alignment {
     pub afd_px: f64,
     /// Mean distance of the inlier corners from where the homography puts them, px.
     pub residual_px: f64,
-    /// Corners followed forward and back, and the homography's inliers among them.
+    /// Corners followed forward and back.
     pub tracks: usize,
+    /// The homography's inliers among them.
     pub inliers: usize,
 }
 
@@ -53,9 +53,9 @@ pub fn track(reference: &Mat, image: &Mat) -> Result<Alignment, ChangeError> {
         CORNER_QUALITY,
         CORNER_SPACING_PX,
         &opencv::core::no_array(),
-        CORNER_BLOCK,
+        lk::CORNER_BLOCK,
         false,
-        HARRIS_K,
+        lk::HARRIS_K,
     )?;
     let forward = lucas_kanade(reference, image, &corners)?;
     let ahead: Vector<Point2f> = forward.iter().map(|(p, _)| *p).collect();
@@ -142,7 +142,7 @@ fn lucas_kanade(from: &Mat, to: &Mat, points: &Vector<Point2f>) -> Result<Vec<(P
     let mut next = Vector::<Point2f>::new();
     let mut status = Vector::<u8>::new();
     let mut err = Vector::<f32>::new();
-    let criteria = TermCriteria::new(TermCriteria_COUNT + TermCriteria_EPS, LK_ITERATIONS, LK_EPSILON)?;
+    let criteria = lk::criteria()?;
     opencv::video::calc_optical_flow_pyr_lk(
         from,
         to,
@@ -154,7 +154,7 @@ fn lucas_kanade(from: &Mat, to: &Mat, points: &Vector<Point2f>) -> Result<Vec<(P
         LEVELS,
         criteria,
         0,
-        LK_MIN_EIGENVALUE,
+        lk::MIN_EIGENVALUE,
     )?;
     Ok(next.iter().zip(status.iter()).map(|(p, s)| (p, s != 0)).collect())
 }

@@ -9,7 +9,8 @@ use opencv::features2d::{BFMatcher, SIFT};
 use opencv::prelude::*;
 
 use crate::align::warp;
-use crate::detect::{comparable, detect_with, grey, rgb_mat, ChangeConfig, Changes};
+use crate::detect::{comparable, detect_with, ChangeConfig, Changes};
+use crate::pixels::{grey, rgb_mat};
 use crate::ChangeError;
 
 /// Grey-level difference over which [`absdiff`] flags a pixel.

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::align::{self, Alignment};
 use crate::displacement;
 use crate::photometric::Photometric;
+use crate::pixels::{grey, neighbours, rgb_mat};
 use crate::ChangeError;
 
 /// How the detector compares; `Default` is what `acr changes` uses.
@@ -27,6 +28,7 @@ pub struct ChangeConfig {
     pub moved_px: f64,
     /// Gaussian smoothing of the score (sigma), px.
     pub smoothing_px: f64,
+    /// How the score becomes a mask.
     pub rule: ThresholdRule,
 }
 
@@ -52,8 +54,11 @@ impl Default for ChangeConfig {
 /// score over `high_sigmas` and covers at least `min_area_px` pixels.
 #[derive(Clone, Debug, Serialize)]
 pub struct ThresholdRule {
+    /// A region must hold a score over this, noise sigmas.
     pub high_sigmas: f64,
+    /// A region is connected pixels of scores over this, noise sigmas.
     pub low_sigmas: f64,
+    /// A region must cover at least this many pixels.
     pub min_area_px: usize,
 }
 
@@ -66,19 +71,24 @@ impl Default for ThresholdRule {
 /// One connected changed region.
 #[derive(Clone, Debug, Serialize)]
 pub struct Region {
+    /// Pixels in the region.
     pub area_px: usize,
     /// Left, top, width, height, px.
     pub bbox: [u32; 4],
+    /// Mean pixel position (x, y), px.
     pub centroid: [f64; 2],
-    /// Mean and largest score inside, noise sigmas.
+    /// Mean score inside, noise sigmas.
     pub mean_score: f64,
+    /// Largest score inside, noise sigmas.
     pub max_score: f64,
 }
 
 /// What changed between the reference and the frame.
 #[derive(Clone, Debug, Serialize)]
 pub struct Changes {
+    /// Width of the compared images, px.
     pub width: u32,
+    /// Height of the compared images, px.
     pub height: u32,
     /// Changed pixels, row-major.
     #[serde(skip)]
@@ -86,18 +96,25 @@ pub struct Changes {
     /// The score of every pixel, noise sigmas, row-major.
     #[serde(skip)]
     pub score: Vec<f32>,
-    /// Largest first.
+    /// The changed regions, largest first.
     pub regions: Vec<Region>,
+    /// Fraction of the image that changed.
     pub changed_fraction: f64,
     /// Fraction of the reference the frame covers after alignment (the rest is not compared).
     pub compared_fraction: f64,
     /// Fraction of the image whose neighbourhood moved (compared without the tolerance).
     pub moved_fraction: f64,
+    /// How the frame was put onto the reference's pixels.
     pub alignment: Alignment,
+    /// The illumination change removed, and the noise measured.
     pub photometric: Photometric,
+    /// The rule the mask was made with ([`ChangeConfig::rule`]).
     pub rule: ThresholdRule,
+    /// [`ChangeConfig::tolerance_px`] of the comparison.
     pub tolerance_px: f64,
+    /// [`ChangeConfig::moved_px`] of the comparison.
     pub moved_px: f64,
+    /// [`ChangeConfig::smoothing_px`] of the comparison.
     pub smoothing_px: f64,
 }
 
@@ -187,18 +204,6 @@ pub(crate) fn comparable(reference: &RgbImage, image: &RgbImage) -> Result<(), C
     Ok(())
 }
 
-/// An RGB image as an 8-bit 3-channel Mat (a copy).
-pub(crate) fn rgb_mat(image: &RgbImage) -> Result<Mat, ChangeError> {
-    let flat = Mat::new_rows_cols_with_data(image.height as i32, (image.width * 3) as i32, &image.data)?;
-    Ok(flat.reshape(3, image.height as i32)?.try_clone()?)
-}
-
-pub(crate) fn grey(rgb: &Mat) -> Result<Mat, ChangeError> {
-    let mut out = Mat::default();
-    opencv::imgproc::cvt_color(rgb, &mut out, opencv::imgproc::COLOR_RGB2GRAY, 0)?;
-    Ok(out)
-}
-
 /// Per pixel: how far the frame lies outside the range the relit reference takes within the
 /// pixel's `tolerance` px (itself and its bilinear shifts by that much left, right, up and down),
 /// per channel in units of that channel's noise sigma, root mean square over the channels. Zero
@@ -237,11 +242,6 @@ fn residual_score(
         }
     }
     out
-}
-
-/// The columns left and right of `(x, y)` and the rows above and below it, clamped to the image.
-pub(crate) fn neighbours(x: usize, y: usize, w: usize, h: usize) -> [usize; 4] {
-    [x.saturating_sub(1), (x + 1).min(w - 1), y.saturating_sub(1), (y + 1).min(h - 1)]
 }
 
 fn smooth(score: &[f32], w: usize, h: usize, sigma: f64) -> Result<Vec<f32>, ChangeError> {

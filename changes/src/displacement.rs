@@ -10,7 +10,7 @@
 use opencv::core::{Mat, Size, BORDER_REPLICATE};
 use opencv::prelude::*;
 
-use crate::detect::neighbours;
+use crate::pixels::neighbours;
 use crate::ChangeError;
 
 /// Sigma of the Gaussian window, px.

@@ -7,13 +7,19 @@ use serde::Serialize;
 /// find, or nothing flagged for precision). Fractions are of the whole image.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct PixelScores {
+    /// Flagged pixels that changed, of all flagged.
     pub precision: Option<f64>,
+    /// Changed pixels flagged, of all changed.
     pub recall: Option<f64>,
+    /// Harmonic mean of precision and recall.
     pub f1: Option<f64>,
+    /// Intersection over union of the flagged and the changed pixels.
     pub iou: Option<f64>,
+    /// Pixels the truth says changed.
     pub changed_fraction_truth: f64,
     /// Flagged pixels the truth says did not change.
     pub false_change_fraction: f64,
+    /// Flagged pixels.
     pub flagged_fraction: f64,
 }
 

@@ -8,7 +8,8 @@ use acr_protocol::RgbImage;
 use opencv::core::{Mat, Point, Scalar, Vector};
 use opencv::prelude::*;
 
-use crate::detect::{rgb_mat, Changes};
+use crate::detect::Changes;
+use crate::pixels::rgb_mat;
 use crate::ChangeError;
 
 /// Tint of changed pixels in changes.png: this much of the colour below is replaced by red.
@@ -16,10 +17,7 @@ const TINT: f32 = 0.45;
 
 /// Writes the three files into `dir` (created if needed); returns their paths.
 pub fn write(dir: &Path, reference: &RgbImage, changes: &Changes) -> Result<Vec<PathBuf>, ChangeError> {
-    let io = |e: std::io::Error, p: &Path| ChangeError::BadImage {
-        which: "output",
-        detail: format!("{}: {e}", p.display()),
-    };
+    let io = |e: std::io::Error, p: &Path| ChangeError::Output { path: p.to_path_buf(), detail: e.to_string() };
     std::fs::create_dir_all(dir).map_err(|e| io(e, dir))?;
     let (w, h) = (changes.width as i32, changes.height as i32);
     let mask: Vec<u8> = changes.mask.iter().map(|&m| if m { 255 } else { 0 }).collect();
@@ -69,20 +67,16 @@ pub fn write(dir: &Path, reference: &RgbImage, changes: &Changes) -> Result<Vec<
 
     let json_path = dir.join("changes.json");
     let text = serde_json::to_string_pretty(changes)
-        .map_err(|e| ChangeError::BadImage { which: "output", detail: e.to_string() })?;
+        .map_err(|e| ChangeError::Output { path: json_path.clone(), detail: e.to_string() })?;
     std::fs::write(&json_path, text).map_err(|e| io(e, &json_path))?;
     Ok(vec![picture_path, mask_path, json_path])
 }
 
 fn png(path: &Path, mat: &Mat) -> Result<(), ChangeError> {
-    let name = path
-        .to_str()
-        .ok_or_else(|| ChangeError::BadImage { which: "output", detail: format!("{} is not UTF-8", path.display()) })?;
+    let output = |detail: &str| ChangeError::Output { path: path.to_path_buf(), detail: detail.into() };
+    let name = path.to_str().ok_or_else(|| output("the path is not UTF-8"))?;
     if !opencv::imgcodecs::imwrite(name, mat, &Vector::new())? {
-        return Err(ChangeError::BadImage {
-            which: "output",
-            detail: format!("{}: could not be written", path.display()),
-        });
+        return Err(output("could not be written"));
     }
     Ok(())
 }

@@ -32,6 +32,7 @@ impl ReferenceCache {
         ReferenceCache { capacity: capacity.max(1), inner: Mutex::new(Inner::default()) }
     }
 
+    /// How many references the cache holds at most.
     pub fn capacity(&self) -> usize {
         self.capacity
     }
@@ -71,10 +72,12 @@ impl ReferenceCache {
         evicted
     }
 
+    /// How many references the cache holds.
     pub fn len(&self) -> usize {
         self.lock().entries.len()
     }
 
+    /// Whether the cache holds no reference.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

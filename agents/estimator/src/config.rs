@@ -11,9 +11,15 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum Detector {
     /// SIFT (float descriptors, L2 matching). `features` = 0 keeps every keypoint found.
-    Sift { features: usize },
+    Sift {
+        /// Keypoints kept, strongest first (0: all).
+        features: usize,
+    },
     /// ORB (binary descriptors, Hamming matching): the fast option.
-    Orb { features: usize },
+    Orb {
+        /// Keypoints kept.
+        features: usize,
+    },
 }
 
 impl Default for Detector {
@@ -35,7 +41,14 @@ pub enum Matcher {
     /// 16.1 / 31.0 ms at 1000, 104 / 68 ms at 2000, 183 / 138 ms at 3000, 365 / 157 ms at 4000
     /// (another run: 18.6 / 32.1, 73.7 / 65.9, 186 / 113, 323 / 165); hence FLANN above 4 M
     /// pairs (2000 x 2000). Approximate, but seeded: a frame always gives the same matches.
-    Flann { trees: u32, checks: u32, above: u64 },
+    Flann {
+        /// Randomized k-d trees.
+        trees: u32,
+        /// Leaves searched per query.
+        checks: u32,
+        /// Current x reference keypoints above which FLANN is used.
+        above: u64,
+    },
 }
 
 impl Default for Matcher {
@@ -55,6 +68,7 @@ pub const LOW_TEXTURE_ORB_FEATURES: usize = 5000;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct EstimatorConfig {
+    /// The keypoint detector and descriptor.
     pub detector: Detector,
     /// SIFT contrast threshold (OpenCV's default is 0.04; lower finds more keypoints in flat or
     /// compressed images).
@@ -69,6 +83,7 @@ pub struct EstimatorConfig {
     pub ratio: f64,
     /// Keep only matches that are also the best reference-to-current match.
     pub mutual_check: bool,
+    /// How descriptors are matched (brute force or FLANN).
     pub matcher: Matcher,
     /// Fewest keypoints per image before an estimate is attempted.
     pub min_features: usize,
@@ -100,6 +115,7 @@ pub struct EstimatorConfig {
     pub depth_edge_ratio: f64,
     /// Depth readings outside [min, max] metres are treated as missing.
     pub min_depth_m: f64,
+    /// The far end of the trusted depth range, metres.
     pub max_depth_m: f64,
     /// Multiplier applied to every depth reading (a sensor's scale correction; 1 = none).
     pub depth_correction: f64,
@@ -256,6 +272,7 @@ impl Profile {
         }
     }
 
+    /// The profile's name, as `--profile` takes it.
     pub fn as_str(self) -> &'static str {
         match self {
             Profile::Default => "default",
@@ -317,6 +334,7 @@ pub struct GuidedConfig {
     /// A track is refused when its patch and the corner's correlate less than this (zero-mean
     /// normalised cross-correlation over `ncc_patch_px` squared).
     pub min_ncc: f64,
+    /// Side of the correlated patch, pixels (odd).
     pub ncc_patch_px: u32,
     /// The search window: a track that ends farther than this from where the prediction put it
     /// is refused, pixels. A prediction off by more (e.g. 10 degrees, ~90 px at 525 px focal
@@ -391,7 +409,9 @@ impl GuidedConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct Pipeline {
+    /// Which settings the full path tries, in order.
     pub profile: Profile,
+    /// Guided matching for frames with a prediction.
     pub guided: GuidedConfig,
 }
 
@@ -402,6 +422,7 @@ impl Pipeline {
         Pipeline { profile: Profile::Default, guided: GuidedConfig { enabled: false, ..GuidedConfig::default() } }
     }
 
+    /// Checks every profile's settings and the guided settings; the message names the bad field.
     pub fn validate(&self) -> Result<(), String> {
         for p in self.profile.attempts() {
             EstimatorConfig::of_profile(*p).validate()?;

@@ -12,7 +12,9 @@ const MIN_BILINEAR_WEIGHT: f64 = 1e-6;
 pub struct DepthSampling {
     /// Valid neighbours may differ by at most this fraction of the nearest one.
     pub edge_ratio: f64,
+    /// Readings nearer than this are missing, metres.
     pub min_m: f64,
+    /// Readings farther than this are missing, metres.
     pub max_m: f64,
     /// Multiplier on every reading.
     pub correction: f64,

@@ -28,14 +28,20 @@ const LUMA_SHIFT: u32 = 14;
 /// is described with the reference's settings, so the two always match.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DetectorSettings {
+    /// The detector and descriptor.
     pub detector: Detector,
+    /// [`EstimatorConfig::sift_contrast_threshold`].
     pub sift_contrast_threshold: f64,
+    /// [`EstimatorConfig::sift_octave_layers`].
     pub sift_octave_layers: u32,
+    /// [`EstimatorConfig::orb_fast_threshold`].
     pub orb_fast_threshold: u32,
+    /// [`EstimatorConfig::orb_levels`].
     pub orb_levels: u32,
 }
 
 impl DetectorSettings {
+    /// The detector settings of `config`.
     pub fn from_config(config: &EstimatorConfig) -> Self {
         DetectorSettings {
             detector: config.detector,
@@ -51,12 +57,23 @@ impl DetectorSettings {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Descriptors {
     /// SIFT: `cols` f32 per row, matched with L2.
-    Float { cols: usize, data: Vec<f32> },
+    Float {
+        /// Values per descriptor.
+        cols: usize,
+        /// The descriptors, row-major.
+        data: Vec<f32>,
+    },
     /// ORB: `cols` bytes per row, matched with Hamming.
-    Binary { cols: usize, data: Vec<u8> },
+    Binary {
+        /// Bytes per descriptor.
+        cols: usize,
+        /// The descriptors, row-major.
+        data: Vec<u8>,
+    },
 }
 
 impl Descriptors {
+    /// How many descriptors (rows) there are.
     pub fn rows(&self) -> usize {
         match self {
             Descriptors::Float { cols, data } => data.len().checked_div(*cols).unwrap_or(0),
@@ -78,15 +95,19 @@ impl Descriptors {
 /// their descriptors, index-aligned.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Features {
+    /// Keypoint positions, pixels.
     pub keypoints: Vec<[f64; 2]>,
+    /// One descriptor per keypoint.
     pub descriptors: Descriptors,
 }
 
 impl Features {
+    /// How many keypoints there are.
     pub fn len(&self) -> usize {
         self.keypoints.len()
     }
 
+    /// Whether there is no keypoint.
     pub fn is_empty(&self) -> bool {
         self.keypoints.is_empty()
     }
@@ -172,9 +193,13 @@ pub struct ReferenceFeatures {
     pub hash: String,
     /// The reference camera (may differ from the current camera).
     pub intrinsics: Intrinsics,
+    /// Width of the reference image, px.
     pub width: u32,
+    /// Height of the reference image, px.
     pub height: u32,
+    /// The detector settings the features were computed with.
     pub settings: DetectorSettings,
+    /// The reference's keypoints and descriptors.
     pub features: Features,
 }
 

@@ -11,7 +11,7 @@
 
 use acr_protocol::{DepthImage, Frame, Intrinsics};
 use nalgebra::{Isometry3, Point3};
-use opencv::core::{Mat, Point2f, Size, TermCriteria, TermCriteria_COUNT, TermCriteria_EPS, Vector, BORDER_CONSTANT};
+use opencv::core::{Mat, Point2f, Size, Vector, BORDER_CONSTANT};
 use opencv::imgproc::good_features_to_track;
 use opencv::prelude::*;
 use opencv::video::{build_optical_flow_pyramid, calc_optical_flow_pyr_lk, OPTFLOW_USE_INITIAL_FLOW};
@@ -19,13 +19,8 @@ use opencv::video::{build_optical_flow_pyramid, calc_optical_flow_pyr_lk, OPTFLO
 use crate::config::GuidedConfig;
 use crate::depth::{self, DepthSampling};
 use crate::geometry;
+use crate::lucas_kanade as lk;
 
-/// Lucas-Kanade iterations per level and the step (pixels) below which it stops.
-const LK_ITERATIONS: i32 = 30;
-const LK_EPSILON: f64 = 0.01;
-/// Tracks whose spatial gradient matrix is this weak (per pixel, OpenCV's normalisation) are
-/// refused by OpenCV: flat patches.
-const LK_MIN_EIGENVALUE: f64 = 1e-4;
 /// Placing a corner: fixed-point iterations of "move the guess by the reprojection residual",
 /// and the residual (pixels) that counts as placed. Near the identity the residual map is close
 /// to a translation, so this converges in a few steps; a guess that keeps jumping (a depth edge)
@@ -34,10 +29,6 @@ const PLACE_ITERATIONS: usize = 10;
 const PLACE_TOLERANCE_PX: f64 = 0.05;
 /// Grid step of the depth samples whose median starts the placement, pixels.
 const DEPTH_GUESS_STEP: u32 = 8;
-/// Block size of the corner response (OpenCV's default).
-const CORNER_BLOCK: i32 = 3;
-/// Harris' k, unused by the Shi-Tomasi response (OpenCV's default).
-const HARRIS_K: f64 = 0.04;
 /// Depth samples of the depth-edge check, every this many pixels across the window.
 const EDGE_STEP: usize = 2;
 
@@ -129,9 +120,9 @@ impl Guide {
             config.corner_quality,
             config.corner_spacing_px,
             &opencv::core::no_array(),
-            CORNER_BLOCK,
+            lk::CORNER_BLOCK,
             false,
-            HARRIS_K,
+            lk::HARRIS_K,
         )?;
         let corners: Vec<[f64; 2]> = found.iter().map(|p| [p.x as f64, p.y as f64]).collect();
         let rays = geometry::normalise(&corners, k)?;
@@ -145,25 +136,36 @@ impl Guide {
 /// Guided correspondences: current and reference pixels, index-aligned.
 #[derive(Clone, Debug, Default)]
 pub struct Tracks {
+    /// Where each track ended in the frame, pixels.
     pub current: Vec<[f64; 2]>,
+    /// The reference corner it started from, pixels.
     pub reference: Vec<[f64; 2]>,
     /// Corners the prediction placed inside the frame (the candidates before any check).
     pub placed: usize,
 }
 
-/// Places the reference's corners in the frame through the predicted `ref_from_cur` and tracks
-/// them (see the module docs).
-#[allow(clippy::too_many_arguments)]
+/// The frame's side of guided matching: the frame, its grey image and its depth.
+#[derive(Clone, Copy, Debug)]
+pub struct Current<'a> {
+    /// The frame (its camera and image size).
+    pub frame: &'a Frame,
+    /// Its image in grey, row-major ([`crate::features::grayscale`]).
+    pub gray: &'a [u8],
+    /// Its depth.
+    pub depth: &'a DepthImage,
+}
+
+/// Places the reference's corners in the frame through the predicted `ref_from_cur` (the
+/// reference camera is `reference_k`) and tracks them (see the module docs).
 pub fn track(
     guide: &Guide,
-    frame: &Frame,
-    gray: &[u8],
-    depth: &DepthImage,
+    current: &Current<'_>,
     ref_from_cur: &Isometry3<f64>,
     reference_k: &Intrinsics,
     config: &GuidedConfig,
     sampling: &DepthSampling,
 ) -> opencv::Result<Tracks> {
+    let Current { frame, gray, depth } = *current;
     let margin = f64::from(config.ncc_patch_px / 2 + 1);
     let inside = |p: &[f64; 2], w: u32, h: u32| {
         p[0] >= margin && p[1] >= margin && p[0] < f64::from(w) - 1.0 - margin && p[1] < f64::from(h) - 1.0 - margin
@@ -233,7 +235,7 @@ fn lucas_kanade(
 ) -> opencv::Result<(Vec<bool>, Vector<f32>)> {
     let mut status = Vector::<u8>::new();
     let mut err = Vector::<f32>::new();
-    let criteria = TermCriteria::new(TermCriteria_COUNT + TermCriteria_EPS, LK_ITERATIONS, LK_EPSILON)?;
+    let criteria = lk::criteria()?;
     calc_optical_flow_pyr_lk(
         from,
         to,
@@ -245,7 +247,7 @@ fn lucas_kanade(
         guide.levels,
         criteria,
         OPTFLOW_USE_INITIAL_FLOW,
-        LK_MIN_EIGENVALUE,
+        lk::MIN_EIGENVALUE,
     )?;
     Ok((status.iter().map(|s| s != 0).collect(), err))
 }

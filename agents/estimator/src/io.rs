@@ -10,14 +10,33 @@ use opencv::imgproc::{cvt_color, resize, COLOR_BGR2RGB, INTER_LINEAR, INTER_NEAR
 use opencv::prelude::*;
 use thiserror::Error;
 
+/// Why an image file could not be read, or an image converted, through OpenCV (the estimator's
+/// own image I/O, used by `acr estimate` and the tests; not the ROS 2 image messages of acr-ros2).
 #[derive(Debug, Error)]
 pub enum ImageError {
+    /// OpenCV failed on the file.
     #[error("{path}: {source}")]
-    OpenCv { path: PathBuf, source: opencv::Error },
+    OpenCv {
+        /// The file.
+        path: PathBuf,
+        /// OpenCV's error.
+        source: opencv::Error,
+    },
+    /// The file is missing, unreadable, or not an image OpenCV decodes.
     #[error("{path}: cannot be read or decoded")]
-    Unreadable { path: PathBuf },
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The image decoded but is not of the kind asked for (e.g. depth that is not 16-bit).
     #[error("{path}: {what}")]
-    Format { path: PathBuf, what: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What it is instead.
+        what: String,
+    },
+    /// Converting or resizing an image in memory failed (or the image was malformed).
     #[error("image operation failed: {0}")]
     Convert(#[from] opencv::Error),
 }

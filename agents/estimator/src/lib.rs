@@ -25,6 +25,8 @@
 //! at about a tenth of the time (release, cached reference: ~20 ms against ~180 ms).
 //! [`EstimatorConfig::low_texture`] serves strongly compressed, weakly textured images.
 
+#![warn(missing_docs)]
+
 pub mod agent;
 pub mod cache;
 pub mod config;
@@ -34,6 +36,7 @@ pub mod features;
 pub mod geometry;
 pub mod guided;
 pub mod io;
+pub mod lucas_kanade;
 pub mod matching;
 pub mod pipeline;
 pub mod reference;

@@ -58,8 +58,11 @@ fn flann_matcher(trees: u32, checks: u32) -> opencv::Result<FlannBasedMatcher> {
 /// A putative correspondence: index into the current and the reference keypoints.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Match {
+    /// Index into the current keypoints.
     pub current: usize,
+    /// Index into the reference keypoints.
     pub reference: usize,
+    /// Descriptor distance (L2 or Hamming).
     pub distance: f32,
 }
 

@@ -13,7 +13,7 @@ use acr_protocol::{
 };
 
 use crate::config::{EstimatorConfig, Pipeline};
-use crate::estimate::{check_request, full, guided, ms, Inliers, Target};
+use crate::estimate::{check_request, full, guided, ms, Attempt, Inliers, Target};
 use crate::reference::Reference;
 
 /// Failures another attempt (other settings, or the full path after the guided one) may
@@ -72,32 +72,35 @@ pub fn estimate_with_inliers(
         e.timings = StageTimings { total_ms: ms(start), ..timings };
         (e, inliers)
     };
-    let target = Target { hash: &reference.hash, intrinsics: &reference.intrinsics };
 
     // Guided: with the first profile's solver settings (the tracking is the same for all).
     let first = attempts.first().copied().unwrap_or(EstimatorProfile::Default);
     if let (Some(p), Some(depth), true) = (prediction, depth, pipeline.guided.enabled) {
+        let target = Target { hash: &reference.hash, intrinsics: &reference.intrinsics };
         let config = EstimatorConfig::of_profile(first);
+        let attempt = Attempt { config: &config, target, frame, method };
         let outcome = reference.guide(&pipeline.guided).and_then(|guide| {
             let ref_from_cur = p.ref_from_cur.to_isometry();
-            guided(&config, &pipeline.guided, &target, &guide, frame, method, depth, &ref_from_cur, &mut timings)
+            guided(&attempt, depth, &pipeline.guided, &guide, &ref_from_cur, &mut timings)
         });
         match outcome {
             Ok(out) => return Ok(done(out, first, timings, failed)),
-            Err(e) => failed.push(attempt(first, EstimatePath::Guided, e)),
+            Err(e) => failed.push(failed_attempt(first, EstimatePath::Guided, e)),
         }
     }
 
     let mut last: Option<EstimateError> = None;
     for (i, &profile) in attempts.iter().enumerate() {
         let config = EstimatorConfig::of_profile(profile);
-        let outcome = reference
-            .features(profile)
-            .and_then(|f| full(&config, &f.features, Some(&f.index), frame, method, depth, &mut timings));
+        let outcome = reference.features(profile).and_then(|f| {
+            let target = Target { hash: &f.features.hash, intrinsics: &f.features.intrinsics };
+            let attempt = Attempt { config: &config, target, frame, method };
+            full(&attempt, &f.features, Some(&f.index), depth, &mut timings)
+        });
         match outcome {
             Ok(out) => return Ok(done(out, profile, timings, failed)),
             Err(e) if worth_another_attempt(&e) && i + 1 < attempts.len() => {
-                failed.push(attempt(profile, EstimatePath::Full, e));
+                failed.push(failed_attempt(profile, EstimatePath::Full, e));
             }
             Err(e) => {
                 last = Some(e);
@@ -116,6 +119,6 @@ pub fn estimate_with_inliers(
     Err(e)
 }
 
-fn attempt(profile: EstimatorProfile, path: EstimatePath, e: EstimateError) -> FailedAttempt {
+fn failed_attempt(profile: EstimatorProfile, path: EstimatePath, e: EstimateError) -> FailedAttempt {
     FailedAttempt { profile, path, code: e.code, message: e.message }
 }

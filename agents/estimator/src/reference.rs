@@ -16,7 +16,9 @@ use crate::validation::internal;
 /// One profile's features of the reference and their k-d trees.
 #[derive(Debug)]
 pub struct ProfileFeatures {
+    /// The features of the reference with the profile's settings.
     pub features: ReferenceFeatures,
+    /// Their k-d trees, built on first use.
     pub index: ReferenceIndex,
 }
 
@@ -41,6 +43,7 @@ fn slot(profile: EstimatorProfile) -> usize {
 pub struct Reference {
     /// [`acr_protocol::reference_hash`] of the intrinsics and image.
     pub hash: String,
+    /// The reference camera.
     pub intrinsics: Intrinsics,
     /// Keypoints found at registration (by the first profile that found enough).
     pub keypoints: usize,
@@ -94,10 +97,12 @@ impl Reference {
         }
     }
 
+    /// Width of the reference image, px.
     pub fn width(&self) -> u32 {
         self.image.width
     }
 
+    /// Height of the reference image, px.
     pub fn height(&self) -> u32 {
         self.image.height
     }

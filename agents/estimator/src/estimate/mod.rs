@@ -56,7 +56,9 @@ pub fn estimate_with_inliers(
     config.validate().map_err(|m| EstimateError::new(EstimateErrorCode::Internal, m))?;
     let depth = check_request(frame, &reference.intrinsics, method)?;
     let mut timings = StageTimings::default();
-    let out = full(config, reference, None, frame, method, depth, &mut timings);
+    let target = Target { hash: &reference.hash, intrinsics: &reference.intrinsics };
+    let attempt = Attempt { config, target, frame, method };
+    let out = full(&attempt, reference, None, depth, &mut timings);
     out.map(|(mut e, inliers)| {
         timings.total_ms = ms(start);
         e.timings = timings;
@@ -80,17 +82,17 @@ pub(crate) fn check_request<'a>(
     }
 }
 
-/// The full path: detect over the whole frame, match against the reference's descriptors (with
-/// its cached k-d trees when given), solve, check. Stage times are added to `timings`.
+/// The full path: detect over the whole frame, match against the descriptors of `reference` (the
+/// attempt's target, with its cached k-d trees when given), solve, check. Stage times are added
+/// to `timings`.
 pub(crate) fn full(
-    config: &EstimatorConfig,
+    attempt: &Attempt<'_>,
     reference: &ReferenceFeatures,
     index: Option<&ReferenceIndex>,
-    frame: &Frame,
-    method: Method,
     depth: Option<&DepthImage>,
     timings: &mut StageTimings,
 ) -> Result<(Estimate, Inliers), EstimateError> {
+    let (config, frame) = (attempt.config, attempt.frame);
     let stage = Instant::now();
     let current = detect(&reference.settings, &frame.rgb).map_err(internal("detection"))?;
     timings.detect_ms += ms(stage);
@@ -117,29 +119,26 @@ pub(crate) fn full(
             "matches",
         ));
     }
-    let target = Target { hash: &reference.hash, intrinsics: &reference.intrinsics };
-    conclude(config, &target, frame, method, depth, &pairs, EstimatePath::Full, None, timings)
+    conclude(attempt, depth, &pairs, EstimatePath::Full, None, timings)
 }
 
 /// The guided path: track the reference's corners from where `ref_from_cur` (a prediction)
 /// puts them, then solve and check as the full path does, with the guided inlier ratio on top.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn guided(
-    config: &EstimatorConfig,
-    guided_config: &GuidedConfig,
-    target: &Target<'_>,
-    guide: &Guide,
-    frame: &Frame,
-    method: Method,
+    attempt: &Attempt<'_>,
     depth: &DepthImage,
+    guided_config: &GuidedConfig,
+    guide: &Guide,
     ref_from_cur: &Isometry3<f64>,
     timings: &mut StageTimings,
 ) -> Result<(Estimate, Inliers), EstimateError> {
+    let (config, frame) = (attempt.config, attempt.frame);
     let stage = Instant::now();
     let gray = crate::features::grayscale(&frame.rgb);
-    let tracks =
-        guided::track(guide, frame, &gray, depth, ref_from_cur, target.intrinsics, guided_config, &sampling(config))
-            .map_err(internal("guided tracking"))?;
+    let current = guided::Current { frame, gray: &gray, depth };
+    let reference_k = attempt.target.intrinsics;
+    let tracks = guided::track(guide, &current, ref_from_cur, reference_k, guided_config, &sampling(config))
+        .map_err(internal("guided tracking"))?;
     timings.track_ms += ms(stage);
     if tracks.current.len() < config.min_matches {
         return Err(EstimateError::counted(
@@ -151,7 +150,16 @@ pub(crate) fn guided(
     }
     let pairs = Pairs { current: tracks.current, reference: tracks.reference };
     let ratio = guided_config.min_inlier_ratio;
-    conclude(config, target, frame, method, Some(depth), &pairs, EstimatePath::Guided, Some(ratio), timings)
+    conclude(attempt, Some(depth), &pairs, EstimatePath::Guided, Some(ratio), timings)
+}
+
+/// One attempt at an estimate: the settings it solves with, the reference it is posed against,
+/// the frame and the method.
+pub(crate) struct Attempt<'a> {
+    pub config: &'a EstimatorConfig,
+    pub target: Target<'a>,
+    pub frame: &'a Frame,
+    pub method: Method,
 }
 
 /// The reference an attempt is posed against: its hash and camera.

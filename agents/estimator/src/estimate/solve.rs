@@ -10,7 +10,7 @@ use acr_protocol::{
 };
 use nalgebra::{Isometry3, Matrix2, Matrix3, Point3, Vector3};
 
-use super::{ms, sampling, Inliers, Pairs, Target};
+use super::{ms, sampling, Attempt, Inliers, Pairs};
 use crate::config::EstimatorConfig;
 use crate::depth;
 use crate::geometry::{self, GeometryError, PnpSettings, TwoViewSettings};
@@ -21,18 +21,15 @@ const PNP_MIN_POINTS: usize = 4;
 /// Solves `pairs` with `method` and checks the result: enough inliers (and, when given, at
 /// least `min_inlier_ratio` of the pairs with depth), spread out, reprojecting within the
 /// inlier threshold, finite. Never a pose that fails one of these.
-#[allow(clippy::too_many_arguments)]
 pub(super) fn conclude(
-    config: &EstimatorConfig,
-    target: &Target<'_>,
-    frame: &Frame,
-    method: Method,
+    attempt: &Attempt<'_>,
     depth: Option<&DepthImage>,
     pairs: &Pairs,
     path: EstimatePath,
     min_inlier_ratio: Option<f64>,
     timings: &mut StageTimings,
 ) -> Result<(Estimate, Inliers), EstimateError> {
+    let (config, target, frame, method) = (attempt.config, &attempt.target, attempt.frame, attempt.method);
     let solved = match method {
         Method::Epnp => solve_epnp(config, target.intrinsics, frame, depth, pairs)?,
         Method::FivePoint => solve_five_point(config, target.intrinsics, frame, pairs)?,

@@ -26,14 +26,24 @@ const ADAPTIVE_FLOOR_PX: f64 = 1.0;
 /// Why a solver produced no pose.
 #[derive(Debug, Error)]
 pub enum GeometryError {
+    /// OpenCV's solver failed.
     #[error("solver failed: {0}")]
     Solver(#[from] opencv::Error),
+    /// RANSAC found no model.
     #[error("solver found no model")]
     NoModel,
+    /// The model has too few inliers.
     #[error("{found} inliers, need at least {required}")]
-    TooFewInliers { required: usize, found: usize },
+    TooFewInliers {
+        /// Inliers needed.
+        required: usize,
+        /// Inliers found.
+        found: usize,
+    },
+    /// The pose is not finite.
     #[error("non-finite pose")]
     NonFinite,
+    /// No decomposition of the homography is physical.
     #[error("no homography decomposition has the points in front of both cameras")]
     NoValidDecomposition,
 }
@@ -129,20 +139,30 @@ fn isometry(rotation: &Matrix3<f64>, translation: Vector3<f64>) -> Result<Isomet
 /// RANSAC and refinement settings for [`solve_pnp`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PnpSettings {
+    /// RANSAC inlier threshold, reference pixels.
     pub threshold_px: f64,
+    /// RANSAC confidence in (0, 1).
     pub confidence: f64,
+    /// RANSAC iteration cap.
     pub iterations: u32,
+    /// Inlier threshold after refinement, reference pixels.
     pub refine_threshold_px: f64,
+    /// Refine-and-reselect rounds after RANSAC.
     pub refine_rounds: u32,
+    /// Fewest inliers accepted.
     pub min_inliers: usize,
 }
 
 /// A PnP pose with its inliers (indices into the input) and how long each half took.
 #[derive(Clone, Debug)]
 pub struct PnpSolution {
+    /// The pose.
     pub ref_from_cur: Isometry3<f64>,
+    /// Inlier indices into the input points.
     pub inliers: Vec<usize>,
+    /// Time of the RANSAC solve, ms.
     pub solve_ms: f64,
+    /// Time of the refinement, ms.
     pub refine_ms: f64,
 }
 

@@ -25,17 +25,22 @@ const PURE_ROTATION_T_OVER_D: f64 = 1e-9;
 /// RANSAC settings for the two-view solvers, thresholds in normalised image units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TwoViewSettings {
+    /// RANSAC inlier threshold, normalised image units.
     pub threshold: f64,
     /// Fewer RANSAC inliers than this is a failure before any decomposition.
     pub min_inliers: usize,
+    /// RANSAC confidence in (0, 1).
     pub confidence: f64,
+    /// RANSAC iteration cap.
     pub iterations: u32,
 }
 
 /// A two-view pose: `ref_from_cur` (unit translation for the essential matrix) and inliers.
 #[derive(Clone, Debug)]
 pub struct TwoViewSolution {
+    /// The pose (unit translation for the essential matrix).
     pub ref_from_cur: Isometry3<f64>,
+    /// Inlier indices into the input points.
     pub inliers: Vec<usize>,
 }
 
@@ -145,9 +150,11 @@ fn pure_rotation(
 /// One decomposition of `H = R + t n^T / d` (plane `n . X = d` in the current camera).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HomographyCandidate {
+    /// The rotation `R`.
     pub rotation: Matrix3<f64>,
     /// Translation divided by the plane distance.
     pub t_over_d: Vector3<f64>,
+    /// The plane's unit normal `n`, current camera.
     pub normal: Vector3<f64>,
 }
 
