@@ -13,10 +13,10 @@
 
 mod support;
 
-use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use acr_testdata::{parse_pose as pose, root as data_root};
+use nalgebra::Isometry3;
 use support::*;
 
 const LIMIT: Duration = Duration::from_secs(120);
@@ -25,28 +25,6 @@ const FR1_DISTORTION: &str = "0.2624,-0.9531,-0.0054,0.0026,1.1633";
 const FR3: &str = "535.4,539.2,320.1,247.6";
 /// The error codes an estimate may fail with on a real frame that is valid.
 const TYPED: [&str; 5] = ["too_few_features", "too_few_matches", "too_few_inliers", "no_depth", "degenerate"];
-
-fn data_root() -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/tum");
-    if root.is_dir() {
-        return Some(root);
-    }
-    if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("TUM data folder {} is missing (CI=true: failing instead of skipping)", root.display());
-    }
-    eprintln!("skipping: TUM data folder {} is missing", root.display());
-    None
-}
-
-fn numbers(line: &str) -> Vec<f64> {
-    line.split_whitespace().filter_map(|w| w.parse().ok()).collect()
-}
-
-/// `tx ty tz qx qy qz qw` as world_from_camera.
-fn pose(f: &[f64]) -> Isometry3<f64> {
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(f[6], f[3], f[4], f[5]));
-    Isometry3::from_parts(Translation3::new(f[0], f[1], f[2]), q)
-}
 
 /// (rotation deg, translation mm) of an `acr estimate` line's pose against the truth.
 fn error(line: &serde_json::Value, truth: &Isometry3<f64>) -> (f64, f64) {
@@ -73,24 +51,10 @@ fn median(v: &[f64]) -> f64 {
 #[test]
 fn acr_estimate_on_fr1_desk_meets_the_accuracy_targets() {
     let Some(root) = data_root() else { return };
-    let dir = root.join("fr1_desk");
-    let assoc = std::fs::read_to_string(dir.join("associations.txt")).unwrap();
-    let files: Vec<(String, String)> = assoc
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .map(|l| {
-            let f: Vec<&str> = l.split_whitespace().collect();
-            (dir.join(f[1]).display().to_string(), dir.join(f[3]).display().to_string())
-        })
-        .collect();
-    let gt: Vec<Isometry3<f64>> = std::fs::read_to_string(dir.join("frames_gt.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(numbers)
-        .filter(|v| v.len() == 8)
-        .map(|v| pose(&v[1..]))
-        .collect();
+    let captures = acr_testdata::fr1_desk(&root);
+    let files: Vec<(String, String)> =
+        captures.iter().map(|c| (c.rgb.display().to_string(), c.depth.display().to_string())).collect();
+    let gt: Vec<Isometry3<f64>> = captures.iter().map(|c| c.world_from_camera).collect();
     assert_eq!((files.len(), gt.len()), (9, 9));
     let mut a = args(&["estimate", "--reference", &files[0].0, "--intrinsics", FR1, "--distortion", FR1_DISTORTION]);
     for (rgb, depth) in &files[1..] {
@@ -119,17 +83,11 @@ fn acr_estimate_on_fr1_desk_meets_the_accuracy_targets() {
 fn acr_estimate_on_fr3_cabinet_estimates_twenty_of_twenty_one_pairs_without_flags() {
     const PAIRS: usize = 21;
     let Some(root) = data_root() else { return };
-    let dir = root.join("fr3_cabinet_keyframes");
-    let gt: Vec<Isometry3<f64>> = std::fs::read_to_string(dir.join("truth_cam_poses.txt"))
-        .unwrap()
-        .lines()
-        .map(numbers)
-        .filter(|v| v.len() == 8)
-        .map(|v| pose(&v[1..]))
-        .collect();
-    assert!(gt.len() > PAIRS);
-    let rgb = |i: usize| dir.join(format!("raw_imgs/{i:04}_rgb_raw.jpg")).display().to_string();
-    let depth = |i: usize| dir.join(format!("depth_imgs/{i:04}_depth_raw.png")).display().to_string();
+    let captures = acr_testdata::fr3_cabinet(&root, PAIRS + 1);
+    assert_eq!(captures.len(), PAIRS + 1);
+    let gt: Vec<Isometry3<f64>> = captures.iter().map(|c| c.world_from_camera).collect();
+    let rgb = |i: usize| captures[i].rgb.display().to_string();
+    let depth = |i: usize| captures[i].depth.display().to_string();
     let mut within = 0;
     for i in 0..PAIRS {
         let a = args(&[

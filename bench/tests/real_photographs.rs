@@ -23,15 +23,8 @@ const MAX_AFD_PX: f64 = 0.5;
 /// The suite, or `None` (the test skips) when the data folder is missing, unless CI=true, where
 /// the test fails.
 fn suite() -> Option<Vec<Scenario>> {
+    acr_testdata::root()?;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let data = root.join("../../shared/data/tum/fr1_desk");
-    if !data.is_dir() {
-        if std::env::var("CI").is_ok_and(|v| v == "true") {
-            panic!("TUM data folder {} is missing (CI=true: failing instead of skipping)", data.display());
-        }
-        eprintln!("skipping: TUM data folder {} is missing", data.display());
-        return None;
-    }
     let file: PathBuf = root.join("suites/tum_fr1_desk.toml");
     Some(read_suite(&file).expect("suite file"))
 }

@@ -54,7 +54,7 @@ fn gltf_room() -> Scene {
 fn bench_render(c: &mut Criterion) {
     bench_scene(c, "render_desk_640x480_ss2", &Scene::builtin("desk", 1).expect("built-in scene"));
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/scenes");
-    if Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/tum/fr1_desk").is_dir() {
+    if acr_testdata::folder().join("fr1_desk").is_dir() {
         for (name, file) in CAPTURES {
             let scene = Scene::load(&SceneSpec::Rgbd(scenes.join(file)), 1, None).expect("capture scene");
             bench_scene(c, name, &scene);

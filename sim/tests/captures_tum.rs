@@ -11,10 +11,8 @@ use std::path::Path;
 
 use acr_protocol::Intrinsics;
 use acr_sim::{distort, RenderedFrame, Renderer, Scene, SceneSpec};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-
-/// The fr1 colour camera's distortion (the data folder's README, as in the scene files).
-const FR1_DISTORTION: [f64; 5] = [0.2624, -0.9531, -0.0054, 0.0026, 1.1633];
+use acr_testdata::{DEPTH_SCALE, FR1_DISTORTION};
+use nalgebra::Isometry3;
 
 fn load(path: &Path) -> Scene {
     Scene::load(&SceneSpec::Rgbd(path.to_owned()), 1, None).expect("fr1_desk scene")
@@ -26,25 +24,17 @@ fn render(scene: &Scene, world_from_camera: &Isometry3<f64>) -> (Intrinsics, Ren
     (k, frame)
 }
 
-/// frames_gt.txt read here, apart from the loader: world_from_camera of each frame.
+/// frames_gt.txt read by the test data crate, apart from the loader: world_from_camera of each
+/// frame.
 fn poses(root: &Path) -> Vec<Isometry3<f64>> {
-    let text = std::fs::read_to_string(root.join("fr1_desk/frames_gt.txt")).expect("frames_gt.txt");
-    let rows = text.lines().filter(|l| !l.starts_with('#'));
-    rows.map(|l| l.split_whitespace().map(|v| v.parse::<f64>().expect("number")).collect::<Vec<_>>())
-        .map(|v| {
-            let q = UnitQuaternion::from_quaternion(Quaternion::new(v[7], v[4], v[5], v[6]));
-            Isometry3::from_parts(Translation3::new(v[1], v[2], v[3]), q)
-        })
-        .collect()
+    acr_testdata::fr1_desk(root).into_iter().map(|c| c.world_from_camera).collect()
 }
 
 /// Photograph `i` (grey) and depth image `i` of fr1_desk, by associations.txt.
 fn photo(root: &Path, i: usize) -> (image::GrayImage, image::ImageBuffer<image::Luma<u16>, Vec<u16>>) {
-    let dir = root.join("fr1_desk");
-    let assoc = std::fs::read_to_string(dir.join("associations.txt")).expect("associations.txt");
-    let row: Vec<&str> = assoc.lines().nth(i).expect("row").split_whitespace().collect();
-    let rgb = image::open(dir.join(row[1])).expect("rgb").into_luma8();
-    let depth = image::open(dir.join(row[3])).expect("depth").into_luma16();
+    let capture = acr_testdata::fr1_desk(root).into_iter().nth(i).expect("row");
+    let rgb = image::open(&capture.rgb).expect("rgb").into_luma8();
+    let depth = image::open(&capture.depth).expect("depth").into_luma16();
     (rgb, depth)
 }
 
@@ -120,7 +110,7 @@ fn fr1_desk_home_view_reproduces_photograph_0() {
             if z <= 0.0 || x < 0.0 || y < 0.0 || x >= k.width as f64 || y >= k.height as f64 {
                 continue;
             }
-            let measured = depth.get_pixel(x as u32, y as u32)[0] as f64 / tum::SCALE;
+            let measured = depth.get_pixel(x as u32, y as u32)[0] as f64 / DEPTH_SCALE;
             if measured > 0.0 {
                 relative.push((z - measured).abs() / measured);
             }

@@ -5,8 +5,6 @@
 //! reference (as in a job's later iterations), the full path against guided matching, with the
 //! reference's k-d trees built per call (the pipeline before) and cached.
 
-use std::path::Path;
-
 use acr_estimator::config::Matcher;
 use acr_estimator::features::detect;
 use acr_estimator::geometry::{solve_pnp, PnpSettings};
@@ -20,28 +18,20 @@ use acr_sim::{Rig, RigConfig};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Vector3};
 
-const DATA: &str = "../../../shared/data/tum/fr1_desk";
 const REFERENCE: &str = "rgb/1305031453.359684.png";
 const CURRENT: (&str, &str) = ("rgb/1305031453.491698.png", "depth/1305031453.505218.png");
 
 fn intrinsics(width: u32, height: u32) -> Intrinsics {
-    let (sx, sy) = (width as f64 / 640.0, height as f64 / 480.0);
-    Intrinsics {
-        fx: 517.3 * sx,
-        fy: 516.5 * sy,
-        cx: 318.6 * sx,
-        cy: 255.3 * sy,
-        width,
-        height,
-        distortion: vec![0.2624, -0.9531, -0.0054, 0.0026, 1.1633],
-    }
+    let k = acr_testdata::fr1_intrinsics();
+    let (sx, sy) = (width as f64 / k.width as f64, height as f64 / k.height as f64);
+    Intrinsics { fx: k.fx * sx, fy: k.fy * sy, cx: k.cx * sx, cy: k.cy * sy, width, height, ..k }
 }
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(DATA);
+    let dir = acr_testdata::folder().join("fr1_desk");
     let reference_rgb = load_rgb(&dir.join(REFERENCE)).expect("reference image");
     let rgb = load_rgb(&dir.join(CURRENT.0)).expect("current image");
-    let depth = load_depth(&dir.join(CURRENT.1), 5000.0).expect("current depth");
+    let depth = load_depth(&dir.join(CURRENT.1), acr_testdata::DEPTH_SCALE).expect("current depth");
     for (width, height) in [(640, 480), (1280, 720)] {
         let k = intrinsics(width, height);
         let reference_rgb = resize_rgb(&reference_rgb, width, height).expect("resize");

@@ -1,8 +1,9 @@
 //! Capture folders for the capture tests: a synthetic one in the TUM layout, written by the test
 //! (a box face 1 m away in front of a wall 2 m away, photographs painted from closed-form world
-//! colours), and the real TUM RGB-D frames of ../shared/data/tum (TUM RGB-D benchmark: Sturm,
-//! Engelhard, Endres, Burgard, Cremers, "A Benchmark for the Evaluation of RGB-D SLAM Systems",
-//! IROS 2012; Creative Commons Attribution), which tests fail without when CI=true.
+//! colours), and the real TUM RGB-D frames of ../shared/data/tum through [`acr_testdata`] (TUM
+//! RGB-D benchmark: Sturm, Engelhard, Endres, Burgard, Cremers, "A Benchmark for the Evaluation
+//! of RGB-D SLAM Systems", IROS 2012; Creative Commons Attribution), which tests fail without
+//! when CI=true.
 #![allow(dead_code)] // each user takes a different part
 
 use std::path::{Path, PathBuf};
@@ -100,18 +101,9 @@ pub fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// `<workspace>/../shared/data/tum`. Missing: `None` (the test skips) unless CI=true, where it
-/// panics so that the test fails.
+/// The TUM data folder ([`acr_testdata::root`]: missing, the test skips, or fails when CI=true).
 pub fn tum_root() -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/tum");
-    if root.is_dir() {
-        return Some(root);
-    }
-    if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("TUM data folder {} is missing (CI=true: failing instead of skipping)", root.display());
-    }
-    eprintln!("skipping: TUM data folder {} is missing", root.display());
-    None
+    acr_testdata::root()
 }
 
 /// The project's scene files for fr1_desk (bench/scenes), which read the frames from the data
