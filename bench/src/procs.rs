@@ -148,7 +148,7 @@ impl Router {
             no_multicast_scouting: true,
             ..ZenohArgs::default()
         };
-        args.open().await
+        Ok(args.open().await?)
     }
 }
 

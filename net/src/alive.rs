@@ -2,22 +2,66 @@
 
 use std::time::Duration;
 
+use thiserror::Error;
 use zenoh::Session;
 
 use acr_protocol::keys::{self, AgentId, AgentRole};
+
+/// A liveliness token Zenoh would not declare.
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("liveliness token {key}: {message}")]
+pub struct TokenError {
+    /// The token's key.
+    pub key: String,
+    /// Zenoh's words.
+    pub message: String,
+}
+
+/// A liveliness query Zenoh would not send (not one that found nobody: that is `false`).
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("liveliness query {pattern}: {message}")]
+pub struct LivelinessQueryError {
+    /// The key or pattern asked about.
+    pub pattern: String,
+    /// Zenoh's words.
+    pub message: String,
+}
+
+/// Why [`declare_sole`] declared no token.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum SoleError {
+    /// Another live agent holds the token: this one must not start.
+    #[error(
+        "rig {rig} already has a live {role} agent (its liveliness token {key} is held): two would both act for the rig; stop that one first, or give this one another --rig"
+    )]
+    AlreadyHeld {
+        /// The rig (the agent id).
+        rig: String,
+        /// The role whose token is held.
+        role: AgentRole,
+        /// The token's key.
+        key: String,
+    },
+    /// Whether another agent holds the token could not be asked.
+    #[error(transparent)]
+    Query(#[from] LivelinessQueryError),
+    /// The token could not be declared.
+    #[error(transparent)]
+    Token(#[from] TokenError),
+}
 
 /// Declare this agent's liveliness token; keep the returned token alive for as long as the agent.
 pub async fn declare_alive(
     session: &Session,
     role: AgentRole,
     id: &AgentId,
-) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+) -> Result<zenoh::liveliness::LivelinessToken, TokenError> {
     let key = keys::alive(role, id);
     session
         .liveliness()
         .declare_token(key.expr())
         .await
-        .map_err(|e| anyhow::anyhow!("liveliness token {}: {e}", key.expr()))
+        .map_err(|e| TokenError { key: key.expr(), message: e.to_string() })
 }
 
 /// How long a rig agent's token found at start may take to go before it counts as another live
@@ -36,18 +80,14 @@ pub async fn declare_sole(
     session: &Session,
     roles: &[AgentRole],
     id: &AgentId,
-) -> anyhow::Result<Vec<zenoh::liveliness::LivelinessToken>> {
+) -> Result<Vec<zenoh::liveliness::LivelinessToken>, SoleError> {
     let deadline = tokio::time::Instant::now() + DUPLICATE_WAIT;
     for &role in roles {
         let key = keys::alive(role, id);
         let mut noticed = false;
         while alive_on(session, &key.expr(), CHECK_TIMEOUT).await? {
             if tokio::time::Instant::now() >= deadline {
-                anyhow::bail!(
-                    "rig {} already has a live {role} agent (its liveliness token {} is held): two would both act for the rig; stop that one first, or give this one another --rig",
-                    id.as_str(),
-                    key.expr()
-                );
+                return Err(SoleError::AlreadyHeld { rig: id.as_str().to_string(), role, key: key.expr() });
             }
             if !noticed {
                 tracing::info!(rig = id.as_str(), %role, "another {role} agent's token is held: waiting up to {} s for it to go", DUPLICATE_WAIT.as_secs());
@@ -64,12 +104,17 @@ pub async fn declare_sole(
 }
 
 /// Whether at least one agent of `role` is alive.
-pub async fn any_alive(session: &Session, role: AgentRole, timeout: Duration) -> anyhow::Result<bool> {
+pub async fn any_alive(session: &Session, role: AgentRole, timeout: Duration) -> Result<bool, LivelinessQueryError> {
     alive_on(session, &keys::alive_role_pattern(role), timeout).await
 }
 
 /// Whether agent `role`/`id` is alive.
-pub async fn is_alive(session: &Session, role: AgentRole, id: &AgentId, timeout: Duration) -> anyhow::Result<bool> {
+pub async fn is_alive(
+    session: &Session,
+    role: AgentRole,
+    id: &AgentId,
+    timeout: Duration,
+) -> Result<bool, LivelinessQueryError> {
     alive_on(session, &keys::alive(role, id).expr(), timeout).await
 }
 
@@ -108,13 +153,13 @@ pub async fn token_appears(session: &Session, key: &str, timeout: Duration) -> b
 }
 
 /// Whether a liveliness token matches `pattern`, waiting at most `timeout` for one.
-async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> anyhow::Result<bool> {
+async fn alive_on(session: &Session, pattern: &str, timeout: Duration) -> Result<bool, LivelinessQueryError> {
     let replies = session
         .liveliness()
         .get(pattern)
         .timeout(timeout)
         .await
-        .map_err(|e| anyhow::anyhow!("liveliness query {pattern}: {e}"))?;
+        .map_err(|e| LivelinessQueryError { pattern: pattern.to_string(), message: e.to_string() })?;
     Ok(replies.recv_async().await.is_ok())
 }
 

@@ -2,7 +2,8 @@
 //! (loopback listeners, no scouting unless asked, a bounded wait for the router), and the check
 //! that refuses a configuration exposing the platform to anyone who reaches its port.
 
-use anyhow::Context;
+use std::path::PathBuf;
+
 use thiserror::Error;
 use zenoh::Session;
 
@@ -18,7 +19,7 @@ pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
 pub struct ZenohArgs {
     /// A Zenoh JSON5 configuration file; the flags below override it.
     #[arg(short = 'c', long = "config")]
-    pub config: Option<std::path::PathBuf>,
+    pub config: Option<PathBuf>,
     /// Zenoh mode: peer, client or router.
     #[arg(short = 'm', long = "mode", value_parser = ["peer", "client", "router"])]
     pub mode: Option<String>,
@@ -78,15 +79,16 @@ impl ZenohArgs {
     }
 
     /// The Zenoh configuration these arguments describe.
-    pub fn to_config(&self) -> anyhow::Result<zenoh::Config> {
+    pub fn to_config(&self) -> Result<zenoh::Config, SessionError> {
         let mut config = match &self.config {
             Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| anyhow::anyhow!("{e}"))
-                .with_context(|| format!("reading Zenoh config {}", path.display()))?,
+                .map_err(|e| SessionError::ReadConfig { path: path.clone(), source: ZenohMessage(e.to_string()) })?,
             None => zenoh::Config::default(),
         };
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("Zenoh config {key}: {e}"))
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| SessionError::Setting { key: key.to_string(), message: e.to_string() })
         };
         if let Some(mode) = &self.mode {
             set(&mut config, "mode", serde_json::to_string(mode)?)?;
@@ -118,7 +120,9 @@ impl ZenohArgs {
         Ok(config)
     }
 
-    pub async fn open(&self) -> anyhow::Result<Session> {
+    /// Open the session these arguments describe, refusing one that would expose the platform
+    /// (unless `--insecure`), waiting up to `--router-wait` for the router of `-e`.
+    pub async fn open(&self) -> Result<Session, SessionError> {
         let config = self.to_config()?;
         if !self.insecure {
             check_exposure(&config)?;
@@ -131,35 +135,98 @@ impl ZenohArgs {
             // Zenoh's message ends with the source location of its error: not for people.
             let text = text.split(" at /").next().unwrap_or(&text).trim_end_matches('.').to_string();
             if self.connect.is_empty() {
-                anyhow::anyhow!("opening the Zenoh session: {text}")
+                SessionError::Open { message: text }
             } else {
-                anyhow::anyhow!(
-                    "no router answered at {} within {} s ({text}): is zenohd running there, and reachable? \
-                     (--router-wait sets how long to wait)",
-                    self.connect.join(", "),
-                    self.router_wait_s
-                )
+                SessionError::NoRouter { endpoints: self.connect.clone(), wait_s: self.router_wait_s, message: text }
             }
         })
     }
 }
 
+/// Why a Zenoh session was not opened, or its configuration not made.
+#[derive(Debug, Error)]
+pub enum SessionError {
+    /// The configuration file (`-c`) could not be read.
+    #[error("reading Zenoh config {}", .path.display())]
+    ReadConfig {
+        /// The file.
+        path: PathBuf,
+        /// What Zenoh said of it.
+        source: ZenohMessage,
+    },
+    /// A setting Zenoh refused.
+    #[error("Zenoh config {key}: {message}")]
+    Setting {
+        /// The setting's key.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
+    /// A setting that could not be written as JSON.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// The configuration would let strangers command the platform.
+    #[error(transparent)]
+    Exposed(#[from] Exposure),
+    /// Zenoh would not open the session (no router was asked for).
+    #[error("opening the Zenoh session: {message}")]
+    Open {
+        /// Zenoh's words, without their source location.
+        message: String,
+    },
+    /// No router answered at the endpoints of `-e` within `--router-wait`.
+    #[error(
+        "no router answered at {} within {wait_s} s ({message}): is zenohd running there, and reachable? \
+         (--router-wait sets how long to wait)",
+        .endpoints.join(", ")
+    )]
+    NoRouter {
+        /// The endpoints tried.
+        endpoints: Vec<String>,
+        /// How long they were tried, seconds.
+        wait_s: u32,
+        /// Zenoh's words, without their source location.
+        message: String,
+    },
+}
+
+/// Zenoh's words about an error, as the source of a [`SessionError`].
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("{0}")]
+pub struct ZenohMessage(pub String);
+
 /// A configuration that would let strangers in.
 #[derive(Debug, Error, PartialEq)]
 pub enum Exposure {
+    /// Listeners beyond loopback with no authentication at all.
     #[error(
         "refusing to listen on {endpoints:?} without authentication: anyone who reaches it could command the \
          platform. Listen on loopback, use a secure deployment (`acr ops secure`, docs/security.md), or pass \
          --insecure on a network you trust"
     )]
-    Unauthenticated { endpoints: Vec<String> },
+    Unauthenticated {
+        /// The listeners that authenticate nobody.
+        endpoints: Vec<String>,
+    },
+    /// Listeners beyond loopback whose password dictionary authenticates nobody.
     #[error(
         "refusing to listen on {endpoints:?}: the password dictionary authenticates nobody ({reason}). Fix it, use \
          `acr ops secure` (docs/security.md), or pass --insecure on a network you trust"
     )]
-    BadDictionary { endpoints: Vec<String>, reason: String },
+    BadDictionary {
+        /// The listeners that authenticate nobody.
+        endpoints: Vec<String>,
+        /// What is wrong with the dictionary.
+        reason: String,
+    },
+    /// A setting of the configuration that could not be read.
     #[error("Zenoh config {key}: {message}")]
-    Unreadable { key: &'static str, message: String },
+    Unreadable {
+        /// The setting's key.
+        key: &'static str,
+        /// Zenoh's words.
+        message: String,
+    },
 }
 
 /// Refuse a configuration that listens beyond loopback unless every such listener authenticates

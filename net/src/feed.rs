@@ -1,18 +1,48 @@
 //! Best-effort publishing: one message on a key, or a feed that sends only while somebody
 //! subscribes.
 
+use thiserror::Error;
 use zenoh::Session;
 
 use acr_protocol::keys::Key;
 use acr_protocol::{encode, Message};
 
+/// What Zenoh refused of a publication (a subscriber missing a best-effort message is no error).
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum PublishError {
+    /// The message was not sent.
+    #[error("publish on {key}: {message}")]
+    Put {
+        /// The key published on.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
+    /// The publisher of a [`Feed`] could not be declared.
+    #[error("publisher on {key}: {message}")]
+    Declare {
+        /// The key of the feed.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
+    /// Whether anybody subscribes could not be learnt.
+    #[error("matching on {key}: {message}")]
+    Matching {
+        /// The key of the feed.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
+}
+
 /// Publish `msg` on `key` (best effort: monitors want the latest, not a backlog).
-pub async fn publish<M: Message>(session: &Session, key: &Key, msg: &M) -> anyhow::Result<()> {
+pub async fn publish<M: Message>(session: &Session, key: &Key, msg: &M) -> Result<(), PublishError> {
     session
         .put(key.expr(), encode(msg))
         .congestion_control(zenoh::qos::CongestionControl::Drop)
         .await
-        .map_err(|e| anyhow::anyhow!("publish on {}: {e}", key.expr()))
+        .map_err(|e| PublishError::Put { key: key.expr(), message: e.to_string() })
 }
 
 /// A publisher of one key that encodes and sends a message only while somebody subscribes to it:
@@ -24,23 +54,28 @@ pub struct Feed {
 }
 
 impl Feed {
-    pub async fn declare(session: &Session, key: &Key) -> anyhow::Result<Feed> {
+    /// A feed of `key` (nothing is sent until a message is published and somebody subscribes).
+    pub async fn declare(session: &Session, key: &Key) -> Result<Feed, PublishError> {
         let publisher = session
             .declare_publisher(key.expr())
             .congestion_control(zenoh::qos::CongestionControl::Drop)
             .await
-            .map_err(|e| anyhow::anyhow!("publisher on {}: {e}", key.expr()))?;
+            .map_err(|e| PublishError::Declare { key: key.expr(), message: e.to_string() })?;
         Ok(Feed { publisher })
     }
 
     /// Publish `msg` if anybody subscribes; whether it was sent.
-    pub async fn publish<M: Message>(&self, msg: &M) -> anyhow::Result<bool> {
-        let key = self.publisher.key_expr();
-        let status = self.publisher.matching_status().await.map_err(|e| anyhow::anyhow!("matching on {key}: {e}"))?;
+    pub async fn publish<M: Message>(&self, msg: &M) -> Result<bool, PublishError> {
+        let key = || self.publisher.key_expr().to_string();
+        let status = self
+            .publisher
+            .matching_status()
+            .await
+            .map_err(|e| PublishError::Matching { key: key(), message: e.to_string() })?;
         if !status.matching() {
             return Ok(false);
         }
-        self.publisher.put(encode(msg)).await.map_err(|e| anyhow::anyhow!("publish on {key}: {e}"))?;
+        self.publisher.put(encode(msg)).await.map_err(|e| PublishError::Put { key: key(), message: e.to_string() })?;
         Ok(true)
     }
 }

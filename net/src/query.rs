@@ -15,15 +15,49 @@ const ZENOH_TIMEOUT: &[u8] = b"Timeout";
 /// Pause between attempts of a query that found no queryable.
 const RETRY_PAUSE: Duration = Duration::from_millis(100);
 
-/// A query that got no usable answer.
+/// A query that got no usable answer (an agent's typed refusal is an answer: `Ok(Err(e))`).
 #[derive(Debug, Error)]
 pub enum QueryError {
+    /// Nobody answered before the deadline (or, for [`query_once`], to its one sending).
     #[error("no agent answered on {key} within {timeout:?}")]
-    NoReply { key: String, timeout: Duration },
+    NoReply {
+        /// The key asked on.
+        key: String,
+        /// How long the query waited.
+        timeout: Duration,
+    },
+    /// An answer came that is not the message (or error) expected.
     #[error("reply on {key} could not be decoded: {source}")]
-    Decode { key: String, source: DecodeError },
+    Decode {
+        /// The key asked on.
+        key: String,
+        /// Why the answer is not the message.
+        source: DecodeError,
+    },
+    /// Zenoh would not send the query.
     #[error("zenoh: {0}")]
     Zenoh(String),
+}
+
+/// A reply Zenoh would not send.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum ReplyError {
+    /// A message reply ([`reply`]).
+    #[error("reply on {key}: {message}")]
+    Reply {
+        /// The query's key.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
+    /// An error reply ([`reply_err`]).
+    #[error("error reply on {key}: {message}")]
+    ErrorReply {
+        /// The query's key.
+        key: String,
+        /// Zenoh's words.
+        message: String,
+    },
 }
 
 /// Send `request` on `key` and wait for the first reply, retrying while nobody answers, until
@@ -183,14 +217,17 @@ pub fn accept<Q: Message>(query: &Query, key: &Key, max_bytes: usize) -> Result<
 }
 
 /// Reply to `query` with a message on the query's own key.
-pub async fn reply<R: Message>(query: &Query, msg: &R) -> anyhow::Result<()> {
+pub async fn reply<R: Message>(query: &Query, msg: &R) -> Result<(), ReplyError> {
     query
         .reply(query.key_expr().clone(), encode(msg))
         .await
-        .map_err(|e| anyhow::anyhow!("reply on {}: {e}", query.key_expr()))
+        .map_err(|e| ReplyError::Reply { key: query.key_expr().to_string(), message: e.to_string() })
 }
 
 /// Reply to `query` with a typed error message.
-pub async fn reply_err<E: Message>(query: &Query, msg: &E) -> anyhow::Result<()> {
-    query.reply_err(encode(msg)).await.map_err(|e| anyhow::anyhow!("error reply on {}: {e}", query.key_expr()))
+pub async fn reply_err<E: Message>(query: &Query, msg: &E) -> Result<(), ReplyError> {
+    query
+        .reply_err(encode(msg))
+        .await
+        .map_err(|e| ReplyError::ErrorReply { key: query.key_expr().to_string(), message: e.to_string() })
 }

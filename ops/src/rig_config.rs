@@ -9,6 +9,7 @@ use acr_platform::{LimitsConfig, PlatformLimits};
 use anyhow::Context;
 use serde::Deserialize;
 
+/// A rig configuration file.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigFile {
@@ -21,6 +22,7 @@ pub struct RigFile {
 }
 
 impl RigFile {
+    /// The configuration `text` holds, refusing unknown sections and fields.
     pub fn parse(text: &str) -> anyhow::Result<RigFile> {
         Ok(toml::from_str(text)?)
     }

@@ -35,16 +35,20 @@ pub enum Auth {
 /// What to generate.
 #[derive(Clone, Debug)]
 pub struct Plan {
+    /// The rigs whose agents get identities.
     pub rigs: Vec<RigId>,
+    /// How the agents prove who they are.
     pub auth: Auth,
     /// Names and addresses the router is reached at (its certificate holds all of them); the
     /// first one goes into the agents' `connect` endpoint.
     pub router_hosts: Vec<String>,
+    /// The router's port.
     pub port: u16,
     /// The address `zenohd` listens on (IPv6 without brackets).
     pub listen: String,
     /// Where the files will live on the machines that use them (paths inside the configurations).
     pub install_dir: PathBuf,
+    /// How long the certificates are valid, days.
     pub days: u32,
 }
 
@@ -63,8 +67,10 @@ enum Grant {
     WatchAlive(Vec<String>),
 }
 
+/// One agent or tool of a deployment and what it may do.
 #[derive(Clone, Debug)]
 pub struct Identity {
+    /// Its name: the certificate's common name or the user name.
     pub name: String,
     grants: Vec<Grant>,
 }

@@ -20,7 +20,7 @@ pub use messages::controller::{ControllerStatus, JobRequest, JobResult, JobState
 pub use messages::estimator::{
     Estimate, EstimateError, EstimateErrorCode, EstimatePath, EstimateRequest, EstimatorProfile, EstimatorStatus,
     EstimatorStatusRequest, FailedAttempt, Method, Prediction, ReferenceRegistered, ReferenceRegistration,
-    StageTimings,
+    StageTimings, UnknownMethod,
 };
 pub use messages::platform::{
     ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,

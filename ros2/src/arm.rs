@@ -11,7 +11,7 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_platform::{DriverError, Executed, PlatformDriver};
+use acr_platform::{Executed, MotionDriverError, PlatformDriver};
 use acr_protocol::ExecutionError;
 use nalgebra::Isometry3;
 
@@ -134,10 +134,10 @@ impl RosArm {
     }
 
     /// Publish the goal and wait for the hand to settle there.
-    pub fn move_to(&self, base_from_goal: &Isometry3<f64>) -> Result<ExecutionError, DriverError> {
+    pub fn move_to(&self, base_from_goal: &Isometry3<f64>) -> Result<ExecutionError, MotionDriverError> {
         let s = &self.settings;
         let sent_ns = acr_protocol::now_ns();
-        self.publish_goal(base_from_goal).map_err(|e| DriverError::NotSent(e.to_string()))?;
+        self.publish_goal(base_from_goal).map_err(|e| MotionDriverError::NotSent(e.to_string()))?;
         let start = Instant::now();
         let deadline = start + s.move_timeout;
         let mut next_publish = start + REPUBLISH;
@@ -180,7 +180,7 @@ impl RosArm {
                     ),
                     (None, None) => "TF said nothing of the hand after the goal was sent".into(),
                 };
-                return Err(DriverError::Failed(format!(
+                return Err(MotionDriverError::Failed(format!(
                     "goal on {} not reached within {:.1} s ({where_}); the hand may have moved part of the way",
                     self.goal.topic(),
                     s.move_timeout.as_secs_f64()
@@ -202,8 +202,8 @@ impl RosArm {
 }
 
 impl PlatformDriver for RosArm {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, DriverError> {
-        let hand = self.hand().map_err(|e| DriverError::NotSent(format!("not moved: {e}")))?;
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
+        let hand = self.hand().map_err(|e| MotionDriverError::NotSent(format!("not moved: {e}")))?;
         let goal = hand.base_from_hand * hand_motion;
         let error = self.move_to(&goal)?;
         Ok(Executed { error: Some(error) })

@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use acr_camera::{Acknowledged, CameraDriver, Capture, DriverError};
+use acr_camera::{Acknowledged, CameraDriver, CameraDriverError, Capture};
 use thiserror::Error;
 
 use crate::image::{to_depth, to_intrinsics, to_rgb, ImageError};
@@ -329,8 +329,8 @@ impl RosCamera {
 }
 
 impl CameraDriver for RosCamera {
-    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError> {
-        self.capture_after(after, with_depth).map_err(|e| DriverError::Failed(e.to_string()))
+    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, CameraDriverError> {
+        self.capture_after(after, with_depth).map_err(|e| CameraDriverError::Failed(e.to_string()))
     }
 }
 

@@ -80,7 +80,7 @@ impl SimRig {
 pub struct SimDriver(pub Arc<Mutex<SimRig>>);
 
 impl CameraDriver for SimDriver {
-    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, acr_camera::DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, acr_camera::CameraDriverError> {
         let mut sim = lock(&self.0);
         let (rgb, depth) = sim.rig.capture(with_depth);
         let intrinsics = sim.rig.intrinsics().clone();
@@ -91,7 +91,10 @@ impl CameraDriver for SimDriver {
 }
 
 impl PlatformDriver for SimDriver {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<acr_platform::Executed, acr_platform::DriverError> {
+    fn execute(
+        &mut self,
+        hand_motion: &Isometry3<f64>,
+    ) -> Result<acr_platform::Executed, acr_platform::MotionDriverError> {
         lock(&self.0).rig.execute(hand_motion);
         Ok(acr_platform::Executed::default())
     }

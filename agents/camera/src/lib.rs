@@ -5,6 +5,8 @@
 //! Where acknowledgements come from is a [`MotionAcks`]: the platform in the same process, the
 //! platform's `platform/state` over the network, or none at all.
 
+#![warn(missing_docs)]
+
 pub mod replay;
 
 use std::future::Future;
@@ -18,7 +20,7 @@ use acr_protocol::{
     StateRequest, PROTOCOL_VERSION,
 };
 use thiserror::Error;
-use tracing::{info, warn};
+use tracing::{info, warn, Instrument};
 
 /// How long a capture waits for the platform's acknowledgement of the motion it must follow.
 pub const FRESHNESS_WAIT: Duration = Duration::from_secs(5);
@@ -26,8 +28,11 @@ const FRESHNESS_POLL: Duration = Duration::from_millis(10);
 
 /// One capture from a driver: intrinsics, RGB and (if asked and available) registered depth.
 pub struct Capture {
+    /// The camera's intrinsics for these images.
     pub intrinsics: Intrinsics,
+    /// The colour image.
     pub rgb: RgbImage,
+    /// The depth image registered to it, if asked for and available.
     pub depth: Option<DepthImage>,
     /// When the images were taken (ns since the epoch), if the driver knows; else the frame is
     /// stamped with the time of the capture call.
@@ -38,7 +43,9 @@ pub struct Capture {
 /// `at_ns` (ns since the epoch, platform clock) when known.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Acknowledged {
+    /// The motion id (0 = none).
     pub motion: u64,
+    /// When it was acknowledged, ns since the epoch (platform clock), if known.
     pub at_ns: Option<u64>,
 }
 
@@ -46,12 +53,13 @@ pub struct Acknowledged {
 pub trait CameraDriver: Send {
     /// Images taken after `after` (a live camera waits for them: the platform has settled when
     /// this is called, but frames already in flight were exposed before).
-    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError>;
+    fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Capture, CameraDriverError>;
 }
 
-/// A capture the driver could not make.
+/// A capture the camera driver could not make (nothing moves on the camera's side: the request is
+/// answered with [`CameraDriverError::code`]).
 #[derive(Debug, Error)]
-pub enum DriverError {
+pub enum CameraDriverError {
     /// The camera (or the renderer) failed.
     #[error("camera driver: {0}")]
     Failed(String),
@@ -60,12 +68,12 @@ pub enum DriverError {
     Exhausted(String),
 }
 
-impl DriverError {
+impl CameraDriverError {
     /// The code a requester is told.
     pub fn code(&self) -> AgentErrorCode {
         match self {
-            DriverError::Failed(_) => AgentErrorCode::Driver,
-            DriverError::Exhausted(_) => AgentErrorCode::Exhausted,
+            CameraDriverError::Failed(_) => AgentErrorCode::Driver,
+            CameraDriverError::Exhausted(_) => AgentErrorCode::Exhausted,
         }
     }
 }
@@ -121,6 +129,7 @@ pub struct PlatformStateAcks {
 }
 
 impl PlatformStateAcks {
+    /// Ask `rig`'s platform over `session`.
     pub fn new(session: zenoh::Session, rig: &RigId) -> Self {
         let key = keys::platform_state(rig);
         PlatformStateAcks { session, key, request: StateRequest { v: PROTOCOL_VERSION, rig: rig.clone() } }
@@ -156,16 +165,18 @@ pub struct Camera<D> {
 }
 
 impl<D: CameraDriver> Camera<D> {
+    /// `rig`'s camera behind `driver`; its first frame is number 1.
     pub fn new(rig: &RigId, driver: D) -> Self {
         Camera { rig: rig.clone(), driver, seq: 0 }
     }
 
+    /// The rig it is the camera of.
     pub fn rig(&self) -> &RigId {
         &self.rig
     }
 
     /// Capture a frame taken after acknowledgement `after` (the caller guarantees it happened).
-    pub fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Frame, DriverError> {
+    pub fn capture(&mut self, after: &Acknowledged, with_depth: bool) -> Result<Frame, CameraDriverError> {
         let c = self.driver.capture(after, with_depth)?;
         self.seq += 1;
         let frame = Frame {
@@ -179,7 +190,7 @@ impl<D: CameraDriver> Camera<D> {
             depth: c.depth,
         };
         use acr_protocol::Message;
-        frame.validate().map_err(|e| DriverError::Failed(format!("driver produced an invalid frame: {e}")))?;
+        frame.validate().map_err(|e| CameraDriverError::Failed(format!("driver produced an invalid frame: {e}")))?;
         Ok(frame)
     }
 }
@@ -187,20 +198,31 @@ impl<D: CameraDriver> Camera<D> {
 /// Serve captures for one camera until the session closes, learning acknowledged motions from
 /// `acks`. Each capture waits for its motion on its own, so a request after a motion that never
 /// comes holds up nobody else; the driver captures one frame at a time, and the acknowledgement a
-/// frame is stamped with is the last one `acks` gave before the driver captured it.
+/// frame is stamped with is the last one `acks` gave before the driver captured it. Everything it
+/// logs is in a `camera` span naming the rig.
 pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     session: &zenoh::Session,
     camera: Arc<Mutex<Camera<D>>>,
     acks: A,
 ) -> anyhow::Result<()> {
     let rig = lock(&camera).rig.clone();
-    let capture_key = keys::camera_capture(&rig);
+    let span = tracing::info_span!("camera", rig = %rig);
+    serve_rig(session, camera, acks, &rig).instrument(span).await
+}
+
+async fn serve_rig<D: CameraDriver + 'static, A: MotionAcks>(
+    session: &zenoh::Session,
+    camera: Arc<Mutex<Camera<D>>>,
+    acks: A,
+    rig: &RigId,
+) -> anyhow::Result<()> {
+    let capture_key = keys::camera_capture(rig);
     // Frames go to monitors and recorders only while one subscribes.
-    let frames = Arc::new(Feed::declare(session, &keys::camera_frame(&rig)).await?);
+    let frames = Arc::new(Feed::declare(session, &keys::camera_frame(rig)).await?);
     let queryable = session.declare_queryable(capture_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let acks = Arc::new(acks);
     let mut captures = tokio::task::JoinSet::new();
-    info!(rig = %rig, key = %capture_key.expr(), "camera serving");
+    info!(key = %capture_key.expr(), "camera serving");
     loop {
         let query = tokio::select! {
             q = queryable.recv_async() => match q { Ok(q) => q, Err(_) => break },
@@ -208,7 +230,8 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
             Some(_) = captures.join_next(), if !captures.is_empty() => continue,
         };
         let (camera, acks, frames, key) = (camera.clone(), acks.clone(), frames.clone(), capture_key.clone());
-        captures.spawn(async move { serve_capture(query, &key, camera, acks.as_ref(), &frames).await });
+        let capture = async move { serve_capture(query, &key, camera, acks.as_ref(), &frames).await };
+        captures.spawn(capture.in_current_span());
     }
     Ok(())
 }
@@ -234,7 +257,9 @@ async fn serve_capture<D: CameraDriver + 'static, A: MotionAcks>(
         Ok(acked) => acked,
         Err((code, msg)) => return answer_err(&query, &AgentError::new(code, msg)).await,
     };
-    let captured = tokio::task::spawn_blocking(move || lock(&camera).capture(&acked, req.with_depth)).await;
+    let span = tracing::Span::current();
+    let captured =
+        tokio::task::spawn_blocking(move || span.in_scope(|| lock(&camera).capture(&acked, req.with_depth))).await;
     match captured {
         Ok(Ok(frame)) => {
             if let Err(e) = reply(&query, &frame).await {

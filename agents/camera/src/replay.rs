@@ -4,7 +4,7 @@ use std::collections::VecDeque;
 
 use acr_protocol::Frame;
 
-use crate::{Acknowledged, CameraDriver, Capture, DriverError};
+use crate::{Acknowledged, CameraDriver, CameraDriverError, Capture};
 
 /// A recording's frames, served in recorded order, each once. [`Camera`] gives them a fresh seq,
 /// stamp and acknowledged motion.
@@ -21,9 +21,12 @@ impl Replayed {
 }
 
 impl CameraDriver for Replayed {
-    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, DriverError> {
+    fn capture(&mut self, _after: &Acknowledged, with_depth: bool) -> Result<Capture, CameraDriverError> {
         let frame = self.frames.pop_front().ok_or_else(|| {
-            DriverError::Exhausted(format!("recording exhausted: all {} recorded frames have been served", self.served))
+            CameraDriverError::Exhausted(format!(
+                "recording exhausted: all {} recorded frames have been served",
+                self.served
+            ))
         })?;
         self.served += 1;
         // A frame recorded without depth stays RGB-only, as a camera without depth would answer.

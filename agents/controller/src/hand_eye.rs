@@ -29,10 +29,12 @@ pub struct HandEyeEstimate {
     /// RMS over this job's pairs of the rotation (radians) and translation (metres) by which
     /// `M X` and `X C` disagree.
     pub residual_rad: f64,
+    /// ... and translation (metres).
     pub residual_m: f64,
 }
 
 impl HandEyeEstimate {
+    /// `X` as an isometry.
     pub fn hand_from_camera(&self) -> Isometry3<f64> {
         self.hand_from_camera.to_isometry()
     }
@@ -58,6 +60,7 @@ pub struct HandEyeLimits {
     pub min_axis_spread: f64,
     /// Largest RMS residuals accepted, rotation (radians) and translation (metres).
     pub max_residual_rad: f64,
+    /// ... and translation (metres).
     pub max_residual_m: f64,
 }
 
@@ -80,16 +83,35 @@ impl Default for HandEyeLimits {
 #[derive(Clone, Debug, Error, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum HandEyeError {
+    /// Too few motion pairs.
     #[error("{samples} motion pairs, at least {required} needed")]
-    TooFewSamples { samples: usize, required: usize },
+    TooFewSamples {
+        /// Pairs given.
+        samples: usize,
+        /// Pairs needed.
+        required: usize,
+    },
+    /// No pair rotates enough to show an axis.
     #[error(
         "no motion rotates enough (largest {:.3} deg, need {:.3} deg): translations alone leave X unobservable",
         largest_rad.to_degrees(),
         min_rad.to_degrees()
     )]
-    NoRotation { largest_rad: f64, min_rad: f64 },
+    NoRotation {
+        /// The largest rotation of a pair, radians.
+        largest_rad: f64,
+        /// The least rotation needed, radians.
+        min_rad: f64,
+    },
+    /// The rotation axes are too close to parallel.
     #[error("rotation axes too close to parallel: spread {axis_spread:.3} < {min_axis_spread}")]
-    ParallelAxes { axis_spread: f64, min_axis_spread: f64 },
+    ParallelAxes {
+        /// The spread of the axes.
+        axis_spread: f64,
+        /// The least spread needed.
+        min_axis_spread: f64,
+    },
+    /// The best fit leaves residuals above the limits.
     #[error(
         "pairs disagree with every X: residual {:.3} deg / {:.2} mm (limits {:.3} deg / {:.2} mm)",
         residual_rad.to_degrees(),
@@ -97,7 +119,16 @@ pub enum HandEyeError {
         max_residual_rad.to_degrees(),
         max_residual_m * 1e3
     )]
-    Inconsistent { residual_rad: f64, residual_m: f64, max_residual_rad: f64, max_residual_m: f64 },
+    Inconsistent {
+        /// RMS rotation residual, radians.
+        residual_rad: f64,
+        /// RMS translation residual, metres.
+        residual_m: f64,
+        /// Largest rotation residual accepted, radians.
+        max_residual_rad: f64,
+        /// Largest translation residual accepted, metres.
+        max_residual_m: f64,
+    },
 }
 
 /// Least-squares `X` from `pairs` and a `prior` (weighted as [`PRIOR_WEIGHT`] pairs).

@@ -15,13 +15,17 @@ use rand_distr::{Distribution, StandardNormal, UnitSphere};
 use crate::job::{EstimateFailure, IoError, JobReport, RigIo};
 use crate::strategy::Observation;
 
+/// Width of the model camera's images, pixels.
 pub const WIDTH: u32 = 640;
+/// Height of the model camera's images, pixels.
 pub const HEIGHT: u32 = 480;
 /// 60 degrees horizontal field of view at 640 pixels: 320 / tan(30 deg).
 pub const FOCAL_PX: f64 = 554.256;
-/// Scene points lie this far from the reference camera (metres).
+/// Scene points lie at least this far from the reference camera (metres) ...
 pub const SCENE_NEAR_M: f64 = 1.0;
+/// ... and at most this far (metres).
 pub const SCENE_FAR_M: f64 = 2.5;
+/// How many scene points there are.
 pub const SCENE_POINTS: usize = 200;
 /// Fewer scene points than this in view and the model's estimator fails (`TooFewInliers`).
 pub const MIN_VISIBLE_POINTS: usize = 20;
@@ -29,6 +33,7 @@ pub const MIN_VISIBLE_POINTS: usize = 20;
 pub const HAND_EYE_TRANSLATION_M: f64 = 0.05;
 /// Start offsets of [`random_start`]: rotation angle and translation length ranges.
 pub const START_ROTATION_DEG: (f64, f64) = (3.0, 10.0);
+/// ... and metres.
 pub const START_TRANSLATION_M: (f64, f64) = (0.05, 0.20);
 /// Depth scale of the model's (empty) depth images: millimetres.
 const DEPTH_SCALE: f64 = 1000.0;
@@ -36,11 +41,14 @@ const DEPTH_SCALE: f64 = 1000.0;
 /// Per-axis standard deviations added to a true pose: rotation vector (radians), translation (metres).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Noise {
+    /// Of each rotation vector component, radians.
     pub rotation_rad: f64,
+    /// Of each translation component, metres.
     pub translation_m: f64,
 }
 
 impl Noise {
+    /// No noise: estimates are the truth.
     pub const NONE: Noise = Noise { rotation_rad: 0.0, translation_m: 0.0 };
 }
 
@@ -56,10 +64,12 @@ pub struct ModelConfig {
     /// Homography on a non-planar scene: its decomposition mixes rotation with translation and
     /// the median depth is a crude scale, so it is assumed an order worse than EPnP.
     pub homography_noise: Noise,
+    /// Seed of the scene and the noise.
     pub seed: u64,
 }
 
 impl ModelConfig {
+    /// A rig with hand-eye transform `hand_from_camera`, the default noise, seeded with `seed`.
     pub fn new(hand_from_camera: Isometry3<f64>, seed: u64) -> Self {
         let epnp = Noise { rotation_rad: 0.02_f64.to_radians(), translation_m: 0.3e-3 };
         ModelConfig {
@@ -108,6 +118,7 @@ pub struct GeometryModel {
 }
 
 impl GeometryModel {
+    /// A model of `cfg` whose camera starts at `ref_from_cur` from the reference.
     pub fn new(cfg: ModelConfig, ref_from_cur: Isometry3<f64>) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let scene = (0..SCENE_POINTS)
@@ -201,6 +212,7 @@ fn project(p: &Point3<f64>) -> Option<Vector2<f64>> {
 /// platform that executes each motion id once. Statuses are kept for inspection.
 #[derive(Debug)]
 pub struct ModelRig {
+    /// The geometry behind it.
     pub model: GeometryModel,
     /// Every status the job reported, in order.
     pub statuses: Vec<ControllerStatus>,
@@ -221,6 +233,7 @@ pub struct ModelRig {
 pub const MODEL_EPOCH: u64 = 1;
 
 impl ModelRig {
+    /// `rig` with `model` as its camera, estimator and platform.
     pub fn new(rig: &RigId, model: GeometryModel) -> Self {
         ModelRig {
             model,

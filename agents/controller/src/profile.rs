@@ -14,10 +14,23 @@ use crate::hand_eye::HandEyeEstimate;
 /// A profile that could not be read or written.
 #[derive(Debug, Error)]
 pub enum ProfileError {
+    /// The file could not be read or written.
     #[error("rig profile {}: {source}", path.display())]
-    Io { path: PathBuf, source: io::Error },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why not.
+        source: io::Error,
+    },
+    /// The file is not a profile.
     #[error("rig profile {} is corrupt: {detail}", path.display())]
-    Corrupt { path: PathBuf, detail: String },
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        detail: String,
+    },
+    /// No folder to keep profiles in.
     #[error("no folder for rig profiles: pass --profile-dir or set ACR_CONFIG_DIR or HOME")]
     NoFolder,
 }

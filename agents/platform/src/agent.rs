@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use acr_net::{accept, publish, reply, reply_err, MAX_SMALL_REQUEST_BYTES};
 use acr_protocol::keys::{self, Key};
 use acr_protocol::{AgentError, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, RefusalCode, StateRequest};
-use tracing::{info, warn};
+use tracing::{info, warn, Instrument};
 use zenoh::query::Query;
 
 use crate::{Platform, PlatformDriver};
@@ -20,15 +20,26 @@ use crate::{Platform, PlatformDriver};
 const TOKEN_WAIT: Duration = Duration::from_secs(2);
 
 /// Serve the rig's platform keys until the session closes. `on_executed` is told each newly
-/// executed motion id (the camera uses it for freshness).
+/// executed motion id (the camera uses it for freshness). Everything it logs is in a `platform`
+/// span naming the rig.
 pub async fn serve<D: PlatformDriver + 'static>(
     session: &zenoh::Session,
     platform: Arc<Mutex<Platform<D>>>,
     on_executed: impl Fn(u64) + Send + 'static,
 ) -> anyhow::Result<()> {
     let rig = lock(&platform).rig.clone();
+    let span = tracing::info_span!("platform", rig = %rig);
+    serve_rig(session, platform, on_executed, &rig).instrument(span).await
+}
+
+async fn serve_rig<D: PlatformDriver + 'static>(
+    session: &zenoh::Session,
+    platform: Arc<Mutex<Platform<D>>>,
+    on_executed: impl Fn(u64) + Send + 'static,
+    rig: &acr_protocol::RigId,
+) -> anyhow::Result<()> {
     let (move_key, state_key, lease_key) =
-        (keys::platform_move(&rig), keys::platform_state(&rig), keys::platform_lease(&rig));
+        (keys::platform_move(rig), keys::platform_state(rig), keys::platform_lease(rig));
     let declare = |key: &Key| session.declare_queryable(key.expr());
     let moves = declare(&move_key).await.map_err(|e| anyhow::anyhow!("{}: {e}", move_key.expr()))?;
     let states = declare(&state_key).await.map_err(|e| anyhow::anyhow!("{}: {e}", state_key.expr()))?;
@@ -36,7 +47,7 @@ pub async fn serve<D: PlatformDriver + 'static>(
     // Jobs whose holder's token went away, from the liveliness subscribers' callbacks.
     let (gone_tx, mut gone) = tokio::sync::mpsc::unbounded_channel::<u64>();
     let mut watches: HashMap<u64, zenoh::pubsub::Subscriber<()>> = HashMap::new();
-    info!(rig = %rig, epoch = lock(&platform).epoch(), "platform serving");
+    info!(epoch = lock(&platform).epoch(), "platform serving");
     loop {
         tokio::select! {
             q = moves.recv_async() => match q {
@@ -46,7 +57,7 @@ pub async fn serve<D: PlatformDriver + 'static>(
                     }
                     let state = lock(&platform).state();
                     if let Err(e) = publish(session, &state_key, &state).await {
-                        warn!(rig = %rig, error = %e, "state not published");
+                        warn!(error = %e, "state not published");
                     }
                 }
                 Err(_) => break,
@@ -66,7 +77,7 @@ pub async fn serve<D: PlatformDriver + 'static>(
             Some(job) = gone.recv() => {
                 watches.remove(&job);
                 if lock(&platform).token_gone(job) {
-                    info!(rig = %rig, job, "lease ended: its holder's token went away");
+                    info!(job, "lease ended: its holder's token went away");
                 }
             },
         }
@@ -88,8 +99,8 @@ async fn motion<D: PlatformDriver + 'static>(
             return None;
         }
     };
-    let p = platform.clone();
-    let result = match tokio::task::spawn_blocking(move || lock(&p).handle(&cmd)).await {
+    let (p, span) = (platform.clone(), tracing::Span::current());
+    let result = match tokio::task::spawn_blocking(move || span.in_scope(|| lock(&p).handle(&cmd))).await {
         Ok(r) => r,
         Err(e) => {
             // The driver panicked mid-motion: nobody knows where the hand is.
@@ -98,22 +109,22 @@ async fn motion<D: PlatformDriver + 'static>(
             return None;
         }
     };
-    let (rig, id, job) = (&result.rig, result.id, result.job);
+    let (id, job) = (result.id, result.job);
     match result.outcome {
-        MotionOutcome::Executed => info!(rig = %rig, id, job, "motion executed"),
-        MotionOutcome::AlreadyExecuted => info!(rig = %rig, id, job, "repeated motion id: not moved again"),
+        MotionOutcome::Executed => info!(id, job, "motion executed"),
+        MotionOutcome::AlreadyExecuted => info!(id, job, "repeated motion id: not moved again"),
         // Too soon for the rate limit: the controller sends it again when the limit allows.
         MotionOutcome::Refused if result.refusal == Some(RefusalCode::RateExceeded) => {
-            info!(rig = %rig, id, job, retry_after_ms = ?result.retry_after_ms, "motion too soon for the rate limit")
+            info!(id, job, retry_after_ms = ?result.retry_after_ms, "motion too soon for the rate limit")
         }
         MotionOutcome::Refused | MotionOutcome::Unknown => {
             let code = result.refusal.map_or("", RefusalCode::as_str);
-            warn!(rig = %rig, id, job, outcome = ?result.outcome, code, reason = %result.reason, "motion not executed")
+            warn!(id, job, outcome = ?result.outcome, code, reason = %result.reason, "motion not executed")
         }
     }
     let executed = (result.outcome == MotionOutcome::Executed).then_some(id);
     if let Err(e) = reply(query, &result).await {
-        warn!(rig = %rig, id, error = %e, "motion result not sent");
+        warn!(id, error = %e, "motion result not sent");
     }
     executed
 }
@@ -156,11 +167,11 @@ async fn lease<D: PlatformDriver + 'static>(
                 Err(e) => warn!(token, error = %e, "the holder's token is not watched; the lease ends by expiry only"),
             }
         }
-        info!(rig = %req.rig, job = req.job, holder = %req.holder, "lease granted");
+        info!(job = req.job, holder = %req.holder, "lease granted");
     }
     if let (Ok(_), LeaseOp::Release) = (&answer, req.op) {
         watches.remove(&req.job);
-        info!(rig = %req.rig, job = req.job, "lease released");
+        info!(job = req.job, "lease released");
     }
     answer_with(query, answer).await;
 }

@@ -11,7 +11,7 @@
 //!   radians) about the hand's origin.
 //!
 //! A child that dies, stays silent past the timeout, or answers with anything else during a move
-//! leaves the move's outcome unknown ([`DriverError::Unknown`]): the child is killed, the motion
+//! leaves the move's outcome unknown ([`MotionDriverError::Unknown`]): the child is killed, the motion
 //! reported `unknown` (the job ends; the id is never sent again), and a new child is started only
 //! when the next motion comes, which is the next job's. `ok: false` with `moved: false` is a
 //! refusal before anything moved; `ok: false` otherwise is a failure that may have moved the hand.
@@ -25,7 +25,7 @@ use nalgebra::Isometry3;
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::{DriverError, Executed, PlatformDriver};
+use crate::{Executed, MotionDriverError, PlatformDriver};
 
 /// How long a child may take to answer.
 #[derive(Clone, Debug)]
@@ -45,20 +45,63 @@ impl Default for ExecTimeouts {
 /// A child that cannot serve as a driver.
 #[derive(Debug, Error)]
 pub enum ExecError {
+    /// No command to run.
     #[error("no driver command given (acr platform --driver exec -- COMMAND [ARGS])")]
     NoCommand,
+    /// The child could not be started.
     #[error("starting driver {program:?}: {source}")]
-    Spawn { program: String, source: std::io::Error },
+    Spawn {
+        /// The driver's program.
+        program: String,
+        /// Why not.
+        source: std::io::Error,
+    },
+    /// The child did not answer in time.
     #[error("driver {program:?} did not answer {op} within {timeout:?}")]
-    Silent { program: String, op: &'static str, timeout: Duration },
+    Silent {
+        /// The driver's program.
+        program: String,
+        /// The request unanswered.
+        op: &'static str,
+        /// How long it was waited for.
+        timeout: Duration,
+    },
+    /// The child is gone.
     #[error("driver {program:?} exited or closed its output")]
-    Exited { program: String },
+    Exited {
+        /// The driver's program.
+        program: String,
+    },
+    /// The child answered something that is no answer.
     #[error("driver {program:?} answered {op} with {line:?}: {why}")]
-    Garbage { program: String, op: &'static str, line: String, why: String },
+    Garbage {
+        /// The driver's program.
+        program: String,
+        /// The request.
+        op: &'static str,
+        /// The line it answered.
+        line: String,
+        /// Why it is no answer.
+        why: String,
+    },
+    /// The child said no.
     #[error("driver {program:?} refused {op}: {error}")]
-    Refused { program: String, op: &'static str, error: String },
+    Refused {
+        /// The driver's program.
+        program: String,
+        /// The request.
+        op: &'static str,
+        /// The child's words.
+        error: String,
+    },
+    /// The request could not be written to the child.
     #[error("writing to driver {program:?}: {source}")]
-    Write { program: String, source: std::io::Error },
+    Write {
+        /// The driver's program.
+        program: String,
+        /// Why not.
+        source: std::io::Error,
+    },
 }
 
 /// One answer line. Unknown fields are ignored, so a child may say more.
@@ -172,10 +215,10 @@ impl ExecDriver {
 }
 
 impl PlatformDriver for ExecDriver {
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, DriverError> {
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
         if self.running.is_none() {
             // The previous child failed during an earlier job (which then ended): a new one.
-            self.spawn().map_err(|e| DriverError::NotSent(e.to_string()))?;
+            self.spawn().map_err(|e| MotionDriverError::NotSent(e.to_string()))?;
         }
         let id = self.next_id;
         self.next_id += 1;
@@ -186,7 +229,7 @@ impl PlatformDriver for ExecDriver {
         let unknown = |driver: &mut ExecDriver, why: String| {
             // Killed: a child that lost track of a move must not finish it later.
             driver.running = None;
-            DriverError::Unknown(why)
+            MotionDriverError::Unknown(why)
         };
         let answer = match self.ask(&request, "move", self.timeouts.motion) {
             Ok(a) => a,
@@ -198,8 +241,8 @@ impl PlatformDriver for ExecDriver {
         }
         match (answer.ok, answer.moved) {
             (true, _) => Ok(Executed::default()),
-            (false, Some(false)) => Err(DriverError::NotSent(answer.error.unwrap_or_else(|| "refused".into()))),
-            (false, _) => Err(DriverError::Failed(answer.error.unwrap_or_else(|| "move failed".into()))),
+            (false, Some(false)) => Err(MotionDriverError::NotSent(answer.error.unwrap_or_else(|| "refused".into()))),
+            (false, _) => Err(MotionDriverError::Failed(answer.error.unwrap_or_else(|| "move failed".into()))),
         }
     }
 }
@@ -236,7 +279,7 @@ mod tests {
         for (script, words) in [(died, "exited"), (silent, "did not answer"), (garbage, "moving...")] {
             let mut d = sh(&script, Duration::from_millis(500)).unwrap();
             match d.execute(&step()) {
-                Err(DriverError::Unknown(why)) => assert!(why.contains(words), "{why}"),
+                Err(MotionDriverError::Unknown(why)) => assert!(why.contains(words), "{why}"),
                 other => panic!("{script}: {other:?}"),
             }
             assert!(d.running.is_none(), "the child is killed, restarted only for the next motion");
@@ -247,8 +290,8 @@ mod tests {
     fn refusals_and_failures_are_told_apart() {
         let refuses = format!("{STATE_OK} read l; echo '{{\"id\": 1, \"ok\": false, \"moved\": false, \"error\": \"estop\"}}'; read l; echo '{{\"id\": 2, \"ok\": false, \"error\": \"jammed\"}}'; sleep 5");
         let mut d = sh(&refuses, Duration::from_secs(5)).unwrap();
-        assert_eq!(d.execute(&step()), Err(DriverError::NotSent("estop".into())));
-        assert_eq!(d.execute(&step()), Err(DriverError::Failed("jammed".into())));
+        assert_eq!(d.execute(&step()), Err(MotionDriverError::NotSent("estop".into())));
+        assert_eq!(d.execute(&step()), Err(MotionDriverError::Failed("jammed".into())));
     }
 
     #[test]

@@ -10,9 +10,13 @@ use acr_protocol::{AgentError, AgentErrorCode, LeaseHolder, LeaseOp, LeaseReques
 /// The lease as the platform holds it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Held {
+    /// The job holding it.
     pub job: u64,
+    /// Who runs the job, as it said.
     pub holder: String,
+    /// How long it lasts without a motion or a renewal.
     pub ttl: Duration,
+    /// When it ends unless renewed.
     pub expires_at: Instant,
 }
 

@@ -6,6 +6,8 @@
 //! [`RefusalCode`]. Drivers of real hardware keep their state across restarts ([`persist`]).
 //! The hardware (or the simulator) sits behind [`PlatformDriver`]. docs/safety.md.
 
+#![warn(missing_docs)]
+
 pub mod agent;
 pub mod exec;
 pub mod lease;
@@ -27,7 +29,7 @@ pub use agent::serve;
 pub use lease::LeaseBook;
 pub use limits::{LimitsConfig, LimitsError, PlatformLimits, DEFAULT_MAX_RATE_HZ};
 pub use persist::StateFileError;
-pub use refusal::{DriverError, Refusal};
+pub use refusal::{MotionDriverError, Refusal};
 
 /// How many executed commands are remembered to tell a repeat from a conflict; older ids are
 /// refused as stale.
@@ -39,7 +41,7 @@ const RECENT_JOBS: usize = 16;
 pub trait PlatformDriver: Send {
     /// Move the hand by `hand_motion` (`before_from_after` in the hand frame) and return once it
     /// settled, with what the driver measured of it; `Err` says whether anything may have moved.
-    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, DriverError>;
+    fn execute(&mut self, hand_motion: &Isometry3<f64>) -> Result<Executed, MotionDriverError>;
 }
 
 /// What a driver measured of a motion it executed.
@@ -53,6 +55,7 @@ pub struct Executed {
 /// motion log (both optional).
 #[derive(Clone, Debug, Default)]
 pub struct PlatformOptions {
+    /// The limits no command may break.
     pub limits: PlatformLimits,
     /// See [`Platform::with_state_file`].
     pub state_file: Option<PathBuf>,
@@ -97,12 +100,20 @@ enum Verdict {
 /// A platform that cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
+    /// A limit that cannot be enforced.
     #[error(transparent)]
     Limits(#[from] LimitsError),
+    /// A state file that cannot be used.
     #[error(transparent)]
     StateFile(#[from] StateFileError),
+    /// The motion log could not be opened.
     #[error("motion log {path}: {source}")]
-    MotionLog { path: String, source: std::io::Error },
+    MotionLog {
+        /// The log's path.
+        path: String,
+        /// Why not.
+        source: std::io::Error,
+    },
 }
 
 /// The platform's state machine, independent of the transport and of the clock (every command is
@@ -185,22 +196,27 @@ impl<D: PlatformDriver> Platform<D> {
         Ok(p)
     }
 
+    /// The rig it moves.
     pub fn rig(&self) -> &RigId {
         &self.rig
     }
 
+    /// This start's epoch.
     pub fn epoch(&self) -> u64 {
         self.epoch
     }
 
+    /// The last id that reached the driver (0 = none).
     pub fn last_motion(&self) -> u64 {
         self.last_motion
     }
 
+    /// The driver.
     pub fn driver(&self) -> &D {
         &self.driver
     }
 
+    /// The limits it enforces.
     pub fn limits(&self) -> &PlatformLimits {
         &self.limits
     }
@@ -342,11 +358,11 @@ impl<D: PlatformDriver> Platform<D> {
                     self.executed_now(cmd, m, now);
                     (MotionOutcome::Executed, None, String::new())
                 }
-                Err(DriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why),
+                Err(MotionDriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why),
                 Err(e) => {
                     let (outcome, refusal, why) = match e {
-                        DriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
-                        DriverError::Failed(why) | DriverError::NotSent(why) => {
+                        MotionDriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
+                        MotionDriverError::Failed(why) | MotionDriverError::NotSent(why) => {
                             (MotionOutcome::Refused, Some(RefusalCode::Driver), why)
                         }
                     };
@@ -431,7 +447,7 @@ impl<D: PlatformDriver> Platform<D> {
             });
             use std::io::Write;
             if let Err(e) = writeln!(log, "{line}").and_then(|()| log.sync_data()) {
-                tracing::warn!(rig = %self.rig, error = %e, "motion log not written");
+                tracing::warn!(error = %e, "motion log not written");
             }
         }
         self.save_state();

@@ -45,11 +45,14 @@ impl Default for PlatformLimits {
 #[derive(Debug, Error, PartialEq)]
 #[error("platform limit {field} = {value} must be a finite number above zero")]
 pub struct LimitsError {
+    /// The limit's field.
     pub field: &'static str,
+    /// Its value.
     pub value: f64,
 }
 
 impl PlatformLimits {
+    /// Whether every limit can be enforced: each a finite number above zero.
     pub fn validate(&self) -> Result<(), LimitsError> {
         let box_m = self.workspace_box_m.unwrap_or([1.0; 3]);
         for (field, value) in [
@@ -80,12 +83,17 @@ impl PlatformLimits {
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LimitsConfig {
+    /// Largest rotation of one command, degrees.
     pub max_step_deg: Option<f64>,
+    /// Largest translation of one command, millimetres.
     pub max_step_mm: Option<f64>,
+    /// Largest distance of the hand from home, millimetres.
     pub workspace_radius_mm: Option<f64>,
+    /// Largest rotation of the hand from home, degrees.
     pub workspace_angle_deg: Option<f64>,
     /// Half extents of the workspace box along home's x, y, z, millimetres.
     pub workspace_box_mm: Option<[f64; 3]>,
+    /// Most executed motions per second.
     pub max_rate_hz: Option<f64>,
 }
 

@@ -12,8 +12,11 @@ use thiserror::Error;
 /// One executed command as remembered: enough to tell a repeat from a conflict.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Executed {
+    /// The motion id.
     pub id: u64,
+    /// The job that sent it.
     pub job: u64,
+    /// The motion, `before_from_after` in the hand frame.
     pub hand_motion: Pose,
 }
 
@@ -21,7 +24,9 @@ pub struct Executed {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Saved {
+    /// The rig whose state it is: another rig's file is refused.
     pub rig: RigId,
+    /// The last id that reached the driver (executed or spent).
     pub last_motion: u64,
     /// `home_from_hand` as commanded.
     pub odometry: Pose,
@@ -32,12 +37,32 @@ pub struct Saved {
 /// A state file that cannot be used: the platform does not start on it.
 #[derive(Debug, Error)]
 pub enum StateFileError {
+    /// The file could not be read.
     #[error("platform state file {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        /// The file.
+        path: String,
+        /// Why not.
+        source: std::io::Error,
+    },
+    /// The file is not a state file.
     #[error("platform state file {path} is corrupt: {detail}")]
-    Corrupt { path: String, detail: String },
+    Corrupt {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        detail: String,
+    },
+    /// The file is another rig's.
     #[error("platform state file {path} belongs to rig {found}, not {expected}")]
-    OtherRig { path: String, found: RigId, expected: RigId },
+    OtherRig {
+        /// The file.
+        path: String,
+        /// The rig it names.
+        found: RigId,
+        /// The rig of this platform.
+        expected: RigId,
+    },
 }
 
 /// The saved state at `path` for `rig`, or `None` when there is no file yet.

@@ -9,7 +9,7 @@ use std::time::Duration;
 struct Recorder(Vec<Isometry3<f64>>);
 
 impl PlatformDriver for Recorder {
-    fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
+    fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
         self.0.push(*m);
         Ok(Executed::default())
     }
@@ -91,8 +91,8 @@ fn every_refusal_has_its_code_and_nothing_moves() {
 fn a_failing_driver_is_a_driver_refusal() {
     struct Broken;
     impl PlatformDriver for Broken {
-        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, DriverError> {
-            Err(DriverError::NotSent("axis 3 fault".into()))
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
+            Err(MotionDriverError::NotSent("axis 3 fault".into()))
         }
     }
     let mut p = leased(Broken, PlatformLimits::default(), Instant::now());
@@ -284,9 +284,9 @@ fn repeats_conflicts_and_epochs() {
 #[test]
 fn a_failed_or_unknown_motion_is_never_sent_twice_and_stops_its_job() {
     #[derive(Default)]
-    struct Flaky(Vec<u64>, Vec<DriverError>);
+    struct Flaky(Vec<u64>, Vec<MotionDriverError>);
     impl PlatformDriver for Flaky {
-        fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, DriverError> {
+        fn execute(&mut self, m: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
             self.0.push((m.translation.vector.x * 1e3).round() as u64);
             match self.1.pop() {
                 Some(e) => Err(e),
@@ -294,7 +294,8 @@ fn a_failed_or_unknown_motion_is_never_sent_twice_and_stops_its_job() {
             }
         }
     }
-    let faults = vec![DriverError::Unknown("child died".into()), DriverError::Failed("goal not reached".into())];
+    let faults =
+        vec![MotionDriverError::Unknown("child died".into()), MotionDriverError::Failed("goal not reached".into())];
     let t0 = Instant::now();
     let mut p = leased(Flaky(Vec::new(), faults), PlatformLimits::default(), t0);
     let e = p.epoch();
@@ -371,8 +372,8 @@ fn a_state_file_keeps_ids_and_home_across_restarts() {
 fn a_spent_id_survives_a_restart() {
     struct Lost;
     impl PlatformDriver for Lost {
-        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, DriverError> {
-            Err(DriverError::Unknown("connection lost mid-motion".into()))
+        fn execute(&mut self, _: &Isometry3<f64>) -> Result<Executed, MotionDriverError> {
+            Err(MotionDriverError::Unknown("connection lost mid-motion".into()))
         }
     }
     let dir = std::env::temp_dir().join(format!("acr-platform-spent-{}", std::process::id()));

@@ -70,14 +70,22 @@ impl Method {
     }
 }
 
+/// A method name that is none of [`Method`]'s.
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
+#[error("unknown method {0:?} (epnp, five-point, homography)")]
+pub struct UnknownMethod(
+    /// The name given.
+    pub String,
+);
+
 impl std::str::FromStr for Method {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownMethod;
+    fn from_str(s: &str) -> Result<Self, UnknownMethod> {
         match s {
             "epnp" => Ok(Method::Epnp),
             "five-point" => Ok(Method::FivePoint),
             "homography" => Ok(Method::Homography),
-            _ => Err(format!("unknown method {s:?} (epnp, five-point, homography)")),
+            _ => Err(UnknownMethod(s.to_string())),
         }
     }
 }

@@ -10,7 +10,7 @@ use acr_protocol::{
 };
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-use tracing::{debug, info, warn};
+use tracing::{debug, info, warn, Instrument};
 
 /// Waits for the platform's rate limit in one motion's sending, at most: a platform that keeps
 /// saying "later" still ends the job.
@@ -61,7 +61,13 @@ impl JobConfig {
 
 /// Runs one relocalization job to its end; never panics on rig input and never sends a motion
 /// except in answer to an estimate of a frame taken after the previous motion's acknowledgement.
+/// Everything it logs (the rig I/O's included) is in a `job` span naming the rig and the job.
 pub async fn run_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
+    let span = tracing::info_span!("job", rig = %rig, job = cfg.job);
+    drive_job(io, rig, strategy, cfg).instrument(span).await
+}
+
+async fn drive_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
     let mut job = Job::new(io, rig, strategy.name(), cfg);
     job.status(JobState::Starting, "job started".into()).await;
     let reason = match job.take_lease().await {
@@ -132,14 +138,14 @@ impl<'a, I: RigIo> Job<'a, I> {
         self.epoch = lease.epoch;
         self.last_ack = lease.last_motion;
         self.next_id = next_id(lease.last_motion)?;
-        info!(rig = %self.rig, job = self.cfg.job, epoch = lease.epoch, after = lease.last_motion, "lease taken");
+        info!(epoch = lease.epoch, after = lease.last_motion, "lease taken");
         Ok(())
     }
 
     /// Gives the lease up at the end of the job (best effort: it also ends with the holder's token).
     async fn give_up_lease(&mut self) {
         if let Err(e) = self.io.lease(LeaseOp::Release, self.cfg.job).await {
-            warn!(rig = %self.rig, job = self.cfg.job, error = %e, "lease not released; it ends with its token");
+            warn!(error = %e, "lease not released; it ends with its token");
         }
     }
 
@@ -189,7 +195,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             if attempt > 1 {
                 self.failed_attempts += 1;
                 let message = format!("retrying ({attempt}/{attempts}) after: {last_error}");
-                warn!(rig = %self.rig, attempt, error = %last_error, "estimate attempt failed");
+                warn!(attempt, error = %last_error, "estimate attempt failed");
                 self.status(JobState::Capturing, message).await;
                 if self.cfg.retry_delay_ms > 0 {
                     tokio::time::sleep(Duration::from_millis(self.cfg.retry_delay_ms)).await;
@@ -272,7 +278,7 @@ impl<'a, I: RigIo> Job<'a, I> {
                         if let Some(record) = self.history.last_mut() {
                             record.motion_id = Some(id);
                         }
-                        info!(rig = %self.rig, motion = id, outcome = ?result.outcome, "motion acknowledged");
+                        info!(motion = id, outcome = ?result.outcome, "motion acknowledged");
                         return Ok(());
                     }
                     // Too soon after the previous motion: nothing moved, the same id may go again.
@@ -283,7 +289,7 @@ impl<'a, I: RigIo> Job<'a, I> {
                         if let Some(ms) = wait {
                             // Nothing moved and nothing failed: wait as long as the limit says.
                             rate_waits += 1;
-                            debug!(rig = %self.rig, motion = id, wait_ms = ms, "rate limit: sending again when it allows");
+                            debug!(motion = id, wait_ms = ms, "rate limit: sending again when it allows");
                             tokio::time::sleep(Duration::from_millis(ms.saturating_add(RATE_MARGIN_MS))).await;
                             continue;
                         }
@@ -304,7 +310,7 @@ impl<'a, I: RigIo> Job<'a, I> {
                 },
                 Err(e) => last_error = e.to_string(),
             }
-            warn!(rig = %self.rig, motion = id, attempt, error = %last_error, "motion not acknowledged");
+            warn!(motion = id, attempt, error = %last_error, "motion not acknowledged");
             if attempt < attempts && self.cfg.retry_delay_ms > 0 {
                 tokio::time::sleep(Duration::from_millis(self.cfg.retry_delay_ms)).await;
             }
@@ -342,7 +348,6 @@ impl<'a, I: RigIo> Job<'a, I> {
             true_error_deg: None,
         };
         info!(
-            rig = %self.rig,
             iter = record.iteration,
             afd_px = e.afd_px,
             rot_deg = record.estimated_rotation_deg,
@@ -378,7 +383,7 @@ impl<'a, I: RigIo> Job<'a, I> {
 
     async fn finish(mut self, (converged, stop_reason): (bool, StopReason)) -> JobReport {
         let state = if converged { JobState::Converged } else { JobState::Failed };
-        info!(rig = %self.rig, converged, iterations = self.iterations, reason = %stop_reason, "job ended");
+        info!(converged, iterations = self.iterations, reason = %stop_reason, "job ended");
         self.status(state, stop_reason.to_string()).await;
         JobReport {
             final_afd_px: self.final_afd(),

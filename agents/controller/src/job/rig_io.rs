@@ -11,13 +11,32 @@ use thiserror::Error;
 /// A transport-level failure talking to a camera, platform or estimator.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum IoError {
+    /// No answer in time.
     #[error("{operation} timed out after {after_ms} ms")]
-    Timeout { operation: &'static str, after_ms: u64 },
+    Timeout {
+        /// What was asked.
+        operation: &'static str,
+        /// How long it was waited for, ms.
+        after_ms: u64,
+    },
+    /// The transport failed (or the answer was unusable).
     #[error("{operation} failed: {detail}")]
-    Transport { operation: &'static str, detail: String },
+    Transport {
+        /// What was asked.
+        operation: &'static str,
+        /// What went wrong.
+        detail: String,
+    },
     /// The agent answered with a typed refusal.
     #[error("{operation} refused ({}): {message}", code.as_str())]
-    Refused { operation: &'static str, code: AgentErrorCode, message: String },
+    Refused {
+        /// What was asked.
+        operation: &'static str,
+        /// The refusal's code.
+        code: AgentErrorCode,
+        /// The agent's words.
+        message: String,
+    },
 }
 
 /// Why [`RigIo::estimate`] produced no estimate.

@@ -23,8 +23,10 @@ pub struct AcrB {
 }
 
 impl AcrB {
+    /// The strategy's name (`--strategy`).
     pub const NAME: &'static str = "acr-b";
 
+    /// The strategy with settings `cfg`.
     pub fn new(cfg: StrategyConfig) -> Self {
         // Bisection reciprocates by design: every overshoot raises the AFD before the halved step
         // brings it down, so a run of rises is its normal course, not divergence.

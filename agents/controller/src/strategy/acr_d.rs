@@ -18,8 +18,10 @@ pub struct AcrD {
 }
 
 impl AcrD {
+    /// The strategy's name (`--strategy`).
     pub const NAME: &'static str = "acr-d";
 
+    /// The strategy with settings `cfg`.
     pub fn new(cfg: StrategyConfig) -> Self {
         AcrD { rules: StopRules::new(&cfg), cfg, bounds: None }
     }

@@ -27,9 +27,15 @@ const MIN_PROBE_ROTATION_DEG: f64 = 2.0;
 #[serde(tag = "state", rename_all = "snake_case")]
 pub enum HandEyeStatus {
     /// No trusted fit: motions are ACR-D's (hand-eye guessed as identity), for this reason.
-    Uncalibrated { reason: HandEyeError },
+    Uncalibrated {
+        /// Why no fit is trusted.
+        reason: HandEyeError,
+    },
     /// Motions are `X P^-1 X^-1` with this fit's `X`.
-    Calibrated { estimate: HandEyeEstimate },
+    Calibrated {
+        /// The fit.
+        estimate: HandEyeEstimate,
+    },
 }
 
 impl fmt::Display for HandEyeStatus {
@@ -67,6 +73,7 @@ pub struct AcrDx {
 }
 
 impl AcrDx {
+    /// The strategy's name (`--strategy`).
     pub const NAME: &'static str = "acr-dx";
 
     /// Starts uncalibrated, as ACR-D.

@@ -16,8 +16,10 @@ pub struct AcrH {
 }
 
 impl AcrH {
+    /// The strategy's name (`--strategy`).
     pub const NAME: &'static str = "acr-h";
 
+    /// The strategy with settings `cfg`.
     pub fn new(cfg: StrategyConfig) -> Self {
         AcrH { rules: StopRules::new(&cfg), cfg }
     }

@@ -39,6 +39,7 @@ pub struct Observation {
     pub metric: bool,
     /// Average feature displacement against the reference, pixels.
     pub afd_px: f64,
+    /// Correspondences the estimate kept.
     pub inliers: u32,
 }
 
@@ -59,16 +60,22 @@ impl From<&Estimate> for Observation {
 pub enum Decision {
     /// Send this hand motion (`before_from_after`, hand frame), already bounded.
     Move {
+        /// The motion.
         #[serde(serialize_with = "serialize_isometry")]
         hand_motion: Isometry3<f64>,
-        /// Bounds the motion was clipped to: rotation angle (radians), translation length (metres).
+        /// Bounds the motion was clipped to: rotation angle (radians) ...
         rotation_bound_rad: f64,
+        /// ... and translation length (metres).
         translation_bound_m: f64,
     },
+    /// Relocalized: the job ends.
     Converged {
+        /// By which rule.
         reason: StopReason,
     },
+    /// No relocalization to be had: the job ends.
     GiveUp {
+        /// Why.
         reason: StopReason,
     },
 }
@@ -108,16 +115,19 @@ pub struct StrategyConfig {
     pub max_iterations: u32,
     /// Smallest translation and rotation the platform executes.
     pub resolution_translation_m: f64,
+    /// ... and rotation.
     pub resolution_rotation_rad: f64,
     /// ACR-D: bound shrink ratio per iteration.
     pub lambda: f64,
     /// ACR-D: floors of the rotation and translation bounds.
     pub phi_min_rad: f64,
+    /// ... and translation.
     pub tau_min_m: f64,
     /// Give up when the AFD grew this many iterations in a row.
     pub divergence_window: u32,
     /// ACR-B: initial translation step length and rotation angle bound.
     pub initial_step_m: f64,
+    /// ... and rotation angle bound.
     pub initial_angle_bound_rad: f64,
     /// ACR-H: fraction of the estimated correction applied per iteration.
     pub homography_gain: f64,
@@ -148,13 +158,26 @@ impl Default for StrategyConfig {
 /// A configuration or name [`strategy_by_name`] cannot build a strategy from.
 #[derive(Debug, Error, PartialEq)]
 pub enum StrategyError {
+    /// No strategy of this name.
     #[error("unknown strategy {name:?} (expected one of {STRATEGY_NAMES:?})")]
-    Unknown { name: String },
+    Unknown {
+        /// The name given.
+        name: String,
+    },
+    /// A setting out of its range.
     #[error("strategy setting {field} = {value} is out of range ({expected})")]
-    InvalidConfig { field: &'static str, value: f64, expected: &'static str },
+    InvalidConfig {
+        /// The setting.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// Its range.
+        expected: &'static str,
+    },
 }
 
 impl StrategyConfig {
+    /// Whether every setting is in its range.
     pub fn validate(&self) -> Result<(), StrategyError> {
         let positive = [
             ("afd_threshold_px", self.afd_threshold_px),

@@ -13,41 +13,107 @@ use super::{Decision, Observation, StrategyConfig};
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StopReason {
     /// The AFD fell under the threshold: relocalized.
-    AfdBelowThreshold { afd_px: f64, threshold_px: f64 },
+    AfdBelowThreshold {
+        /// The last AFD, pixels.
+        afd_px: f64,
+        /// The threshold, pixels.
+        threshold_px: f64,
+    },
     /// The estimated motion is smaller than the platform can execute.
-    BelowResolution { rotation_rad: f64, translation_m: f64 },
+    BelowResolution {
+        /// The estimated rotation, radians.
+        rotation_rad: f64,
+        /// The estimated translation, metres.
+        translation_m: f64,
+    },
     /// ACR-B: the bisected step length and the angle bound are both below the platform's resolution.
-    StepsExhausted { step_m: f64, angle_bound_rad: f64 },
+    StepsExhausted {
+        /// The step length, metres.
+        step_m: f64,
+        /// The angle bound, radians.
+        angle_bound_rad: f64,
+    },
     /// The iteration budget is spent.
-    MaxIterations { iterations: u32 },
+    MaxIterations {
+        /// The budget.
+        iterations: u32,
+    },
     /// The AFD grew `rises` times in a row (e.g. a hand-eye rotation beyond 60 degrees).
-    Diverging { rises: u32, afd_px: f64 },
+    Diverging {
+        /// How many rises in a row.
+        rises: u32,
+        /// The last AFD, pixels.
+        afd_px: f64,
+    },
     /// The strategy needs a metric translation and was given a direction only.
     NotMetric,
     /// Capture or estimation failed `attempts` times in a row; no motion was guessed.
-    EstimatesFailed { attempts: u32, last_error: String },
+    EstimatesFailed {
+        /// How many attempts.
+        attempts: u32,
+        /// Why the last one failed.
+        last_error: String,
+    },
     /// The estimator does not know the reference and the rig I/O did not re-register it.
-    UnknownReference { message: String },
+    UnknownReference {
+        /// The estimator's words.
+        message: String,
+    },
     /// The platform refused motion `id`.
-    MotionRefused { id: u64, reason: String },
+    MotionRefused {
+        /// The motion id.
+        id: u64,
+        /// The platform's reason.
+        reason: String,
+    },
     /// The platform cannot say whether motion `id` moved the hand (its driver died or hung
     /// mid-move); the job ends rather than send it again.
-    MotionOutcomeUnknown { id: u64, reason: String },
+    MotionOutcomeUnknown {
+        /// The motion id.
+        id: u64,
+        /// The platform's reason.
+        reason: String,
+    },
     /// Motion `id` was sent `attempts` times without an acknowledgement: the platform state is unknown.
-    MotionUnacknowledged { id: u64, attempts: u32, last_error: String },
+    MotionUnacknowledged {
+        /// The motion id.
+        id: u64,
+        /// How many sendings.
+        attempts: u32,
+        /// Why the last one got no acknowledgement.
+        last_error: String,
+    },
     /// The job configuration is inconsistent.
-    InvalidJob { detail: String },
+    InvalidJob {
+        /// What is inconsistent.
+        detail: String,
+    },
     /// Another job holds the rig (the message names it); nothing moved.
-    RigBusy { message: String },
+    RigBusy {
+        /// The platform's words.
+        message: String,
+    },
     /// The platform would not grant the lease (or could not be asked); nothing moved.
-    LeaseRefused { reason: String },
+    LeaseRefused {
+        /// Why.
+        reason: String,
+    },
     /// The job's lease ended before the job did (it expired, or its token went away).
-    LeaseLost { reason: String },
+    LeaseLost {
+        /// The platform's reason.
+        reason: String,
+    },
     /// The platform restarted during the job: its next motion was planned for a pose the
     /// platform no longer knows, so the job ends.
-    PlatformRestarted { reason: String },
+    PlatformRestarted {
+        /// The platform's reason.
+        reason: String,
+    },
     /// Motion ids reached 2^53 - 1 on this platform.
-    IdsExhausted { last: u64 },
+    IdsExhausted {
+        /// The last id used.
+        last: u64,
+    },
 }
 
 impl fmt::Display for StopReason {
