@@ -9,8 +9,9 @@ use std::io::Write;
 use std::process::Stdio;
 use std::time::Duration;
 
-use acr_ros2::msg::*;
-use acr_ros2::{keys, RosMessage};
+use acr_ros2::wire::keys;
+use acr_ros2::wire::msg::*;
+use acr_ros2::RosMessage;
 use support::*;
 
 fn hex(b: &[u8]) -> String {

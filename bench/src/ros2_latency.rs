@@ -12,10 +12,10 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use acr_camera::Acknowledged;
-use acr_ros2::camera::{CameraSettings, RosCamera};
-use acr_ros2::config::Ros2Config;
-use acr_ros2::image::{from_depth, from_intrinsics, from_rgb};
-use acr_ros2::msg::{CameraInfo, Header, Image};
+use acr_ros2::drivers::camera::{CameraSettings, RosCamera};
+use acr_ros2::drivers::image::{from_depth, from_intrinsics, from_rgb};
+use acr_ros2::wire::msg::{CameraInfo, Header, Image};
+use acr_ros2::Ros2Config;
 use acr_ros2::{Graph, Node, NodeName, Qos};
 use clap::Args;
 

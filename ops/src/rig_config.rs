@@ -17,7 +17,7 @@ pub struct RigFile {
     pub limits: LimitsConfig,
     /// Topics, frames and tolerances of a ROS 2 camera and arm; the flags of the same names win.
     #[serde(default)]
-    pub ros2: acr_ros2::config::Ros2Config,
+    pub ros2: acr_ros2::Ros2Config,
 }
 
 impl RigFile {

@@ -15,12 +15,13 @@ use std::time::{Duration, Instant};
 
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{reference_hash, AgentId, RigId};
-use acr_ros2::config::Ros2Config;
-use acr_ros2::image::{from_intrinsics, to_intrinsics};
-use acr_ros2::msg::{CameraInfo, Header, Image, Pose, PoseStamped, RosMessage, TFMessage, TransformStamped};
-use acr_ros2::{Node, NodeName, Qos, Received};
+use acr_ros2::drivers::arm::ArmSettings;
+use acr_ros2::drivers::camera::CameraSettings;
+use acr_ros2::drivers::image::{from_depth, from_intrinsics, from_rgb, to_intrinsics};
+use acr_ros2::wire::msg::{CameraInfo, Header, Image, Pose, PoseStamped, RosMessage, TFMessage, TransformStamped};
+use acr_ros2::{Node, NodeError, NodeName, Publisher, Qos, Received, Ros2Config, Subscription};
 use nalgebra::Isometry3;
-use tracing::{info, warn};
+use tracing::{info, warn, Instrument};
 
 use crate::agent::{serve_truth, Hand, SimRig};
 use crate::Rig;
@@ -111,6 +112,10 @@ impl Arm {
 /// Serve `rig` as a ROS 2 camera and arm (and its `sim/truth` under `rig_id`) until the session
 /// closes.
 pub async fn serve(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros2RigOptions) -> anyhow::Result<()> {
+    serve_rig(session, rig_id, rig, opts).instrument(tracing::info_span!("sim_ros2", rig = %rig_id)).await
+}
+
+async fn serve_rig(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros2RigOptions) -> anyhow::Result<()> {
     let camera_cfg = opts.ros2.camera()?;
     let arm_cfg = opts.ros2.arm()?;
     let graph = opts.ros2.graph()?;
@@ -120,107 +125,149 @@ pub async fn serve(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros
     );
     let sim = Arc::new(Mutex::new(SimRig::new(rig)));
     let node = Node::declare(session, &graph, NodeName::new("sim_rgbd_arm")?).await?;
-    let color = node.publisher::<Image>(&camera_cfg.color_topic, Qos::SENSOR_DATA).await?;
-    let depth = node.publisher::<Image>(&camera_cfg.depth_topic, Qos::SENSOR_DATA).await?;
-    let info_pub = node.publisher::<CameraInfo>(&camera_cfg.info_topic, Qos::SENSOR_DATA).await?;
+    let camera = CameraTopics::declare(&node, &camera_cfg).await?;
     let tf = node.publisher::<TFMessage>(&arm_cfg.tf_topic, Qos::reliable(100)).await?;
     let arm =
         Arc::new(Mutex::new(Arm { sim: sim.clone(), moving: None, last_goal: None, motion_time: opts.motion_time }));
-    let goals = {
-        let (arm, base, reach) = (arm.clone(), arm_cfg.base_frame.clone(), opts.reach_m);
-        node.subscribe::<PoseStamped>(&arm_cfg.goal_topic, Qos::reliable(10), move |r: Received| {
-            match PoseStamped::decode(&r.payload) {
-                Ok(goal) if goal.header.frame_id == base => match goal.pose.to_isometry() {
-                    Some(g) => lock(&arm).take_goal(g, reach),
-                    None => warn!("goal with a broken pose ignored"),
-                },
-                Ok(goal) => warn!(frame = %goal.header.frame_id, "goal not in the base frame: ignored"),
-                Err(e) => warn!(error = %e, "unreadable goal ignored"),
-            }
-        })
-        .await?
-    };
+    let _goals = follow_goals(&node, &arm_cfg, arm.clone(), opts.reach_m).await?;
     let stalls = Arc::new(Stalls::default());
-    {
-        let stalls = stalls.clone();
-        std::thread::spawn(move || {
-            for line in std::io::stdin().lock().lines().map_while(Result::ok) {
-                let mut words = line.split_whitespace();
-                let (cmd, topic) = (words.next(), words.next().and_then(|t| stalls.get(t)));
-                match (cmd, topic) {
-                    (Some("stall"), Some(flag)) => flag.store(true, Ordering::SeqCst),
-                    (Some("resume"), Some(flag)) => flag.store(false, Ordering::SeqCst),
-                    _ => warn!(%line, "fault commands are `stall|resume color|depth|info|tf`"),
-                }
-                info!(%line, "fault injection");
-            }
-        });
-    }
+    read_faults(stalls.clone());
     let _sim_alive = acr_net::declare_sole(session, &[AgentRole::Sim], &AgentId::from(rig_id)).await?;
-    info!(rig = %rig_id, color = %camera_cfg.color_topic, goal = %arm_cfg.goal_topic, "sim ROS 2 rig up");
-
-    let tf_loop = async {
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.tf_hz));
-        loop {
-            tick.tick().await;
-            let hand = lock(&arm).hand();
-            if stalls.tf.load(Ordering::SeqCst) {
-                continue;
-            }
-            let t = TransformStamped {
-                header: Header::new(acr_protocol::now_ns(), arm_cfg.base_frame.clone()),
-                child_frame_id: arm_cfg.hand_frame.clone(),
-                transform: Pose::from_isometry(&hand),
-            };
-            tf.put(&TFMessage { transforms: vec![t] }).await?;
-        }
-        #[allow(unreachable_code)]
-        anyhow::Ok(())
-    };
-    let camera_loop = async {
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.fps));
-        loop {
-            tick.tick().await;
-            if !color.matched().await && !depth.matched().await {
-                continue;
-            }
-            let (arm, sim) = (arm.clone(), sim.clone());
-            let frame = tokio::task::spawn_blocking(move || {
-                let stamp_ns = acr_protocol::now_ns();
-                lock(&arm).hand();
-                let mut sim = lock(&sim);
-                let (rgb, depth) = sim.rig.capture(true);
-                let pose = sim.rig.world_from_camera();
-                let k = sim.rig.intrinsics().clone();
-                let scale = sim.rig.depth_scale();
-                // What acr will make of it: the truth of this frame is keyed by that hash.
-                let info = from_intrinsics(&k, Header::new(stamp_ns, "camera_color_optical_frame"));
-                if let Ok(seen) = to_intrinsics(&info, "") {
-                    sim.remember(reference_hash(&seen, &rgb), pose);
-                }
-                (stamp_ns, rgb, depth, info, scale)
-            })
-            .await?;
-            let (stamp_ns, rgb, depth_img, info, scale) = frame;
-            let header = Header::new(stamp_ns, "camera_color_optical_frame");
-            if !stalls.color.load(Ordering::SeqCst) {
-                color.put(&acr_ros2::image::from_rgb(&rgb, header.clone())).await?;
-            }
-            if let (Some(d), false) = (depth_img, stalls.depth.load(Ordering::SeqCst)) {
-                let mm: Vec<u16> = d.values().iter().map(|&v| (f64::from(v) * 1000.0 / scale).round() as u16).collect();
-                let d = acr_protocol::DepthImage::from_values(d.width, d.height, 1000.0, &mm);
-                depth.put(&acr_ros2::image::from_depth(&d, header.clone())).await?;
-            }
-            if !stalls.info.load(Ordering::SeqCst) {
-                info_pub.put(&info).await?;
-            }
-        }
-        #[allow(unreachable_code)]
-        anyhow::Ok(())
-    };
-    let _goals = goals;
-    tokio::try_join!(tf_loop, camera_loop, serve_truth(session, rig_id, sim.clone(), Hand::Here))?;
+    info!(color = %camera_cfg.color_topic, goal = %arm_cfg.goal_topic, "sim ROS 2 rig up");
+    tokio::try_join!(
+        publish_tf(&tf, &arm, &stalls, &arm_cfg, opts.tf_hz),
+        publish_camera(&camera, &arm, &sim, &stalls, opts.fps),
+        serve_truth(session, rig_id, sim.clone(), Hand::Here)
+    )?;
     Ok(())
+}
+
+/// The camera's three topics.
+struct CameraTopics {
+    color: Publisher<Image>,
+    depth: Publisher<Image>,
+    info: Publisher<CameraInfo>,
+}
+
+impl CameraTopics {
+    async fn declare(node: &Node, cfg: &CameraSettings) -> Result<Self, NodeError> {
+        Ok(CameraTopics {
+            color: node.publisher::<Image>(&cfg.color_topic, Qos::SENSOR_DATA).await?,
+            depth: node.publisher::<Image>(&cfg.depth_topic, Qos::SENSOR_DATA).await?,
+            info: node.publisher::<CameraInfo>(&cfg.info_topic, Qos::SENSOR_DATA).await?,
+        })
+    }
+}
+
+/// Subscribe to the goal topic: each goal in the base frame is handed to the arm.
+async fn follow_goals(
+    node: &Node,
+    cfg: &ArmSettings,
+    arm: Arc<Mutex<Arm>>,
+    reach_m: f64,
+) -> Result<Subscription, NodeError> {
+    let base = cfg.base_frame.clone();
+    node.subscribe::<PoseStamped>(&cfg.goal_topic, Qos::reliable(10), move |r: Received| {
+        match PoseStamped::decode(&r.payload) {
+            Ok(goal) if goal.header.frame_id == base => match goal.pose.to_isometry() {
+                Some(g) => lock(&arm).take_goal(g, reach_m),
+                None => warn!("goal with a broken pose ignored"),
+            },
+            Ok(goal) => warn!(frame = %goal.header.frame_id, "goal not in the base frame: ignored"),
+            Err(e) => warn!(error = %e, "unreadable goal ignored"),
+        }
+    })
+    .await
+}
+
+/// Fault injection: a thread reading `stall TOPIC` and `resume TOPIC` lines from stdin.
+fn read_faults(stalls: Arc<Stalls>) {
+    let span = tracing::Span::current();
+    std::thread::spawn(move || {
+        let _in = span.enter();
+        for line in std::io::stdin().lock().lines().map_while(Result::ok) {
+            let mut words = line.split_whitespace();
+            let (cmd, topic) = (words.next(), words.next().and_then(|t| stalls.get(t)));
+            match (cmd, topic) {
+                (Some("stall"), Some(flag)) => flag.store(true, Ordering::SeqCst),
+                (Some("resume"), Some(flag)) => flag.store(false, Ordering::SeqCst),
+                _ => warn!(%line, "fault commands are `stall|resume color|depth|info|tf`"),
+            }
+            info!(%line, "fault injection");
+        }
+    });
+}
+
+/// The hand's TF at `hz`, unless stalled.
+async fn publish_tf(
+    tf: &Publisher<TFMessage>,
+    arm: &Mutex<Arm>,
+    stalls: &Stalls,
+    cfg: &ArmSettings,
+    hz: f64,
+) -> anyhow::Result<()> {
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+    loop {
+        tick.tick().await;
+        let hand = lock(arm).hand();
+        if stalls.tf.load(Ordering::SeqCst) {
+            continue;
+        }
+        let t = TransformStamped {
+            header: Header::new(acr_protocol::now_ns(), cfg.base_frame.clone()),
+            child_frame_id: cfg.hand_frame.clone(),
+            transform: Pose::from_isometry(&hand),
+        };
+        tf.put(&TFMessage { transforms: vec![t] }).await?;
+    }
+}
+
+/// Colour, depth (in millimetres) and camera_info at `fps` while anybody subscribes to an image,
+/// each unless stalled.
+async fn publish_camera(
+    camera: &CameraTopics,
+    arm: &Arc<Mutex<Arm>>,
+    sim: &Arc<Mutex<SimRig>>,
+    stalls: &Stalls,
+    fps: f64,
+) -> anyhow::Result<()> {
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / fps));
+    loop {
+        tick.tick().await;
+        if !camera.color.matched().await && !camera.depth.matched().await {
+            continue;
+        }
+        let (arm, sim) = (arm.clone(), sim.clone());
+        let frame = tokio::task::spawn_blocking(move || {
+            let stamp_ns = acr_protocol::now_ns();
+            lock(&arm).hand();
+            let mut sim = lock(&sim);
+            let (rgb, depth) = sim.rig.capture(true);
+            let pose = sim.rig.world_from_camera();
+            let k = sim.rig.intrinsics().clone();
+            let scale = sim.rig.depth_scale();
+            // What acr will make of it: the truth of this frame is keyed by that hash.
+            let info = from_intrinsics(&k, Header::new(stamp_ns, "camera_color_optical_frame"));
+            if let Ok(seen) = to_intrinsics(&info, "") {
+                sim.remember(reference_hash(&seen, &rgb), pose);
+            }
+            (stamp_ns, rgb, depth, info, scale)
+        })
+        .await?;
+        let (stamp_ns, rgb, depth_img, info, scale) = frame;
+        let header = Header::new(stamp_ns, "camera_color_optical_frame");
+        if !stalls.color.load(Ordering::SeqCst) {
+            camera.color.put(&from_rgb(&rgb, header.clone())).await?;
+        }
+        if let (Some(d), false) = (depth_img, stalls.depth.load(Ordering::SeqCst)) {
+            let mm: Vec<u16> = d.values().iter().map(|&v| (f64::from(v) * 1000.0 / scale).round() as u16).collect();
+            let d = acr_protocol::DepthImage::from_values(d.width, d.height, 1000.0, &mm);
+            camera.depth.put(&from_depth(&d, header.clone())).await?;
+        }
+        if !stalls.info.load(Ordering::SeqCst) {
+            camera.info.put(&info).await?;
+        }
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

@@ -12,7 +12,7 @@ use acr_camera::{Camera, NoPlatform, PlatformStateAcks};
 use acr_net::ZenohArgs;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{AgentId, RigId};
-use acr_ros2::config::Ros2Config;
+use acr_ros2::Ros2Config;
 use acr_sim::args::RigArgs;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
@@ -72,9 +72,9 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
             let path = args.recording.as_ref().ok_or_else(|| anyhow::anyhow!("--driver replay needs --recording"))?;
             let ros2 = args.ros2.over(&acr_ops::rig_config::load(args.rig_config.as_deref())?.ros2);
             let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
-            let frames = if acr_ros2::bag::is_ros2(&bytes)? {
-                acr_ros2::bag::frames_of(&bytes, &args.rig, &ros2)
-                    .map_err(|e| anyhow::anyhow!("ROS 2 bag {}: {e:#}", path.display()))?
+            let frames = if acr_ros2::drivers::bag::is_ros2(&bytes)? {
+                acr_ros2::drivers::bag::frames_of(&bytes, &args.rig, &ros2)
+                    .map_err(|e| anyhow::Error::new(e).context(format!("ROS 2 bag {}", path.display())))?
             } else {
                 acr_record::camera_frames(&acr_record::read(path)?, &args.rig)?
             };
@@ -99,10 +99,10 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
             let session = args.zenoh.open().await?;
             let serve = async {
                 if args.no_platform {
-                    acr_ros2::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await
+                    acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await
                 } else {
                     let acks = PlatformStateAcks::new(session.clone(), &args.rig);
-                    acr_ros2::agent::serve_camera(&session, &args.rig, &ros2, acks).await
+                    acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, acks).await
                 }
             };
             serve_until_signal(session.clone(), serve).await

@@ -8,7 +8,7 @@ use std::time::Duration;
 use acr_jobs::daemon::{serve, DaemonConfig};
 use acr_net::ZenohArgs;
 use acr_protocol::RigId;
-use acr_ros2::config::MonitorArgs;
+use acr_ros2::MonitorArgs;
 use clap::Args;
 
 #[derive(Args, Debug)]

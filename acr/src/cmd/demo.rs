@@ -9,7 +9,7 @@ use acr_bench::lab::{EpisodePlan, Lab, Perturbation};
 use acr_jobs::{HandEyeProfile, Watch};
 use acr_protocol::RigId;
 use acr_record::Recording;
-use acr_ros2::config::MonitorArgs;
+use acr_ros2::MonitorArgs;
 use acr_sim::args::RigArgs;
 use anyhow::Context;
 use clap::Args;

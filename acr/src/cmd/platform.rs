@@ -14,7 +14,7 @@ use acr_platform::exec::{ExecDriver, ExecTimeouts};
 use acr_platform::PlatformOptions;
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{AgentId, RigId};
-use acr_ros2::config::Ros2Config;
+use acr_ros2::Ros2Config;
 use acr_sim::args::RigArgs;
 use acr_sim::Rig;
 use clap::{Args, ValueEnum};
@@ -86,7 +86,11 @@ pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
         PlatformDriverKind::Ros2 => {
             let ros2 = args.ros2.over(&file.ros2);
             let session = args.zenoh.open().await?;
-            serve_until_signal(session.clone(), acr_ros2::agent::serve_arm(&session, &args.rig, &ros2, &options)).await
+            serve_until_signal(
+                session.clone(),
+                acr_ros2::drivers::agent::serve_arm(&session, &args.rig, &ros2, &options),
+            )
+            .await
         }
         PlatformDriverKind::Exec => {
             anyhow::ensure!(

@@ -14,7 +14,7 @@ use acr_jobs::{
 use acr_net::ZenohArgs;
 use acr_protocol::{Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
-use acr_ros2::config::MonitorArgs;
+use acr_ros2::MonitorArgs;
 use anyhow::Context;
 use clap::Args;
 use zenoh::Session;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use acr_net::ZenohArgs;
 use acr_protocol::{Pose, RigId};
-use acr_ros2::config::Ros2Config;
+use acr_ros2::Ros2Config;
 use acr_sim::args::RigArgs;
 use acr_sim::ros2_rig::Ros2RigOptions;
 use acr_sim::Rig;

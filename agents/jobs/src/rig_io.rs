@@ -68,7 +68,7 @@ pub struct ZenohRig {
     /// The lease the job holds, once taken.
     lease: Option<LeaseKeeper>,
     /// Show the job to ROS 2 tools (frames, estimates, statuses).
-    pub ros2: Option<std::sync::Arc<acr_ros2::monitor::Monitor>>,
+    pub ros2: Option<std::sync::Arc<acr_ros2::drivers::monitor::Monitor>>,
 }
 
 fn transport(operation: &'static str) -> impl Fn(QueryError) -> IoError {

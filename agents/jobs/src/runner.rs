@@ -146,7 +146,7 @@ pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyh
     let mut zenoh_rig = ZenohRig::new(session.clone(), rig, registration, timeouts.clone()).await;
     zenoh_rig.progress = watch.progress;
     if let Some(graph) = &watch.ros2 {
-        let monitor = acr_ros2::monitor::Monitor::start(session, graph, rig).await?;
+        let monitor = acr_ros2::drivers::monitor::Monitor::start(session, graph, rig).await?;
         monitor.reference(&spec.reference).await;
         zenoh_rig.ros2 = Some(std::sync::Arc::new(monitor));
     }

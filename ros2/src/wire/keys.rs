@@ -16,7 +16,7 @@ use std::str::FromStr;
 
 use thiserror::Error;
 
-use crate::msg::RosMessage;
+use crate::wire::msg::RosMessage;
 
 /// Admin space of rmw_zenoh's graph tokens; `*` and `**` never match it.
 pub const ADMIN_SPACE: &str = "@ros2_lv";
@@ -28,24 +28,50 @@ pub const MAX_DOMAIN: u32 = 232;
 /// A name that ROS 2 would refuse.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum NameError {
+    /// Not a topic name.
     #[error("ROS topic name {name:?}: {why}")]
-    Topic { name: String, why: &'static str },
+    Topic {
+        /// The name.
+        name: String,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// Not a node name.
     #[error("ROS node name {name:?} is not [A-Za-z_][A-Za-z0-9_]*")]
-    Node { name: String },
+    Node {
+        /// The name.
+        name: String,
+    },
+    /// Not a namespace.
     #[error("ROS namespace {name:?}: {why}")]
-    Namespace { name: String, why: &'static str },
+    Namespace {
+        /// The name.
+        name: String,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// A domain id over [`MAX_DOMAIN`].
     #[error("ROS domain {domain} is over {MAX_DOMAIN}")]
-    Domain { domain: u32 },
+    Domain {
+        /// The id.
+        domain: u32,
+    },
+    /// A distribution acr does not speak.
     #[error("ROS distribution {name:?} is not one of jazzy (also kilted, lyrical, rolling) or humble")]
-    Distro { name: String },
+    Distro {
+        /// The name.
+        name: String,
+    },
 }
 
 /// Which rmw_zenoh dialect to speak. Jazzy, Kilted, Lyrical and Rolling put RIHS01 type hashes
 /// into keys and tokens; Humble puts `TypeHashNotSupported`. Everything else is the same.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Distro {
+    /// Jazzy, and Kilted, Lyrical, Rolling: type hashes in keys.
     #[default]
     Jazzy,
+    /// Humble: no type hashes.
     Humble,
 }
 
@@ -58,6 +84,7 @@ impl Distro {
         }
     }
 
+    /// `jazzy` or `humble`.
     pub fn as_str(self) -> &'static str {
         match self {
             Distro::Jazzy => "jazzy",
@@ -88,6 +115,7 @@ impl fmt::Display for Distro {
 pub struct Domain(u32);
 
 impl Domain {
+    /// Domain `domain`, at most [`MAX_DOMAIN`].
     pub fn new(domain: u32) -> Result<Self, NameError> {
         if domain > MAX_DOMAIN {
             return Err(NameError::Domain { domain });
@@ -95,6 +123,7 @@ impl Domain {
         Ok(Domain(domain))
     }
 
+    /// The `ROS_DOMAIN_ID`.
     pub fn id(self) -> u32 {
         self.0
     }
@@ -118,6 +147,7 @@ fn valid_token(t: &str) -> bool {
 pub struct Namespace(String);
 
 impl Namespace {
+    /// `/`.
     pub fn root() -> Self {
         Namespace("/".into())
     }
@@ -135,6 +165,7 @@ impl Namespace {
         Ok(Namespace(format!("/{inner}")))
     }
 
+    /// The name as ROS writes it.
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -151,6 +182,7 @@ impl Default for Namespace {
 pub struct NodeName(String);
 
 impl NodeName {
+    /// A single token, no slashes.
     pub fn new(name: &str) -> Result<Self, NameError> {
         if !valid_token(name) {
             return Err(NameError::Node { name: name.to_string() });
@@ -163,6 +195,7 @@ impl NodeName {
         Self::new(&format!("{prefix}_{}", id.replace('-', "_")))
     }
 
+    /// The name as ROS writes it.
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -175,6 +208,7 @@ impl NodeName {
 pub struct TopicName(String);
 
 impl TopicName {
+    /// `name`, fully qualified (in `namespace` when relative).
     pub fn new(name: &str, namespace: &Namespace) -> Result<Self, NameError> {
         let err = |why| NameError::Topic { name: name.to_string(), why };
         if name.is_empty() {
@@ -202,6 +236,7 @@ impl TopicName {
         }
     }
 
+    /// The name as ROS writes it.
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -233,7 +268,9 @@ pub fn data_key_any_hash<M: RosMessage>(domain: Domain, topic: &TopicName) -> St
 /// Data flow does not depend on it: Zenoh routes by key.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Qos {
+    /// Reliable, or best effort.
     pub reliable: bool,
+    /// Transient local (late joiners get the last samples), or volatile.
     pub transient_local: bool,
     /// History depth (keep last).
     pub depth: u32,
@@ -267,7 +304,9 @@ impl Qos {
 /// Whether an endpoint publishes or subscribes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EndpointKind {
+    /// A publisher (`MP` in tokens).
     Publisher,
+    /// A subscription (`MS` in tokens).
     Subscription,
 }
 
@@ -283,12 +322,17 @@ impl EndpointKind {
 /// Who a node is in the ROS graph: its domain, session, id within the session, namespace, name.
 #[derive(Clone, Debug)]
 pub struct NodeIdentity {
+    /// The ROS domain.
     pub domain: Domain,
+    /// The dialect its keys are written in.
     pub distro: Distro,
     /// `session.zid().to_string()`.
     pub zid: String,
+    /// The node's number within its session (entities of the session share the count).
     pub node_id: u64,
+    /// The node's namespace.
     pub namespace: Namespace,
+    /// The node's name.
     pub name: NodeName,
 }
 
@@ -341,7 +385,7 @@ pub fn gid(token: &str) -> [u8; 16] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{Image, StringMsg};
+    use crate::wire::msg::{Image, StringMsg};
 
     fn talker(domain: u32, node_id: u64) -> NodeIdentity {
         NodeIdentity {
@@ -355,7 +399,7 @@ mod tests {
     }
 
     /// The talker of rmw_zenoh's design.md (domain 0): its token, and the GID of that token
-    /// (XXH3-128 computed independently with Python's xxhash: tests/rosbags.rs checks more).
+    /// (XXH3-128 computed independently with Python's xxhash: tests/ros2_cdr.rs checks more).
     #[test]
     fn design_doc_talker_token_and_gid() {
         let chatter = TopicName::new("chatter", &Namespace::root()).unwrap();

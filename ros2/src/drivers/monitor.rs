@@ -14,10 +14,12 @@
 //! logged, never a reason to stop a job.
 
 use acr_protocol::{ControllerStatus, Estimate, Frame, JobState, RgbImage, RigId};
+use thiserror::Error;
 
-use crate::image::from_rgb;
-use crate::msg::{DiagnosticArray, DiagnosticStatus, Header, Image, KeyValue, Pose, PoseStamped};
-use crate::node::{Graph, Node, NodeError, Publisher};
+use crate::drivers::image::from_rgb;
+use crate::wire::keys::NameError;
+use crate::wire::msg::{DiagnosticArray, DiagnosticStatus, Header, Image, KeyValue, Pose, PoseStamped};
+use crate::wire::node::{Graph, Node, NodeError, Publisher};
 use crate::{NodeName, Qos, TopicName};
 
 /// The TF frame of the reference camera (the estimate's frame).
@@ -25,6 +27,18 @@ pub const REFERENCE_FRAME: &str = "acr_reference";
 /// The TF frame of the current camera.
 pub const CAMERA_FRAME: &str = "acr_camera";
 
+/// Why the monitor did not start.
+#[derive(Debug, Error)]
+pub enum MonitorError {
+    /// The node's or a topic's name cannot be made from the rig id.
+    #[error(transparent)]
+    Name(#[from] NameError),
+    /// Declaring the node or a publisher failed.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+}
+
+/// The node publishing one job's reference, frames, estimates and statuses.
 pub struct Monitor {
     rig: RigId,
     reference_image: std::sync::Mutex<Option<RgbImage>>,
@@ -42,7 +56,8 @@ fn warn_on(what: &str, r: Result<(), NodeError>) {
 }
 
 impl Monitor {
-    pub async fn start(session: &zenoh::Session, graph: &Graph, rig: &RigId) -> anyhow::Result<Monitor> {
+    /// Declare the node `acr_controller_<rig>` in `graph` and its four publishers.
+    pub async fn start(session: &zenoh::Session, graph: &Graph, rig: &RigId) -> Result<Monitor, MonitorError> {
         let node = Node::declare(session, graph, NodeName::for_agent("acr_controller", rig.as_str())?).await?;
         let base = format!("acr/{}", rig.as_str().replace('-', "_"));
         let topic = |leaf: &str| TopicName::new(&format!("{base}/{leaf}"), node.namespace());
@@ -72,6 +87,7 @@ impl Monitor {
         }
     }
 
+    /// A frame captured: published if anybody subscribes, and the reference again.
     pub async fn frame(&self, frame: &Frame) {
         if self.frame.matched().await {
             let msg = from_rgb(&frame.rgb, Header::new(frame.stamp_ns, CAMERA_FRAME));
@@ -80,6 +96,7 @@ impl Monitor {
         self.publish_reference().await;
     }
 
+    /// An estimate, `ref_from_cur`, stamped `stamp_ns`.
     pub async fn estimate(&self, estimate: &Estimate, stamp_ns: u64) {
         let msg = PoseStamped {
             header: Header::new(stamp_ns, REFERENCE_FRAME),
@@ -88,6 +105,7 @@ impl Monitor {
         warn_on("estimate", self.estimate.put(&msg).await);
     }
 
+    /// A controller status, as [`diagnostics`].
     pub async fn status(&self, s: &ControllerStatus) {
         warn_on("status", self.status.put(&diagnostics(&self.rig, s)).await);
     }

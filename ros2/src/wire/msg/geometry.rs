@@ -7,23 +7,30 @@
 
 use nalgebra::{Isometry3, Quaternion as NaQuaternion, Translation3, UnitQuaternion};
 
-use super::{impl_message, ros_type, Header};
-use crate::cdr::{CdrError, Reader, Writer};
+use super::{cdr_struct, impl_message, Header};
+use crate::wire::cdr::{CdrError, Field, Reader, Writer};
 
 /// `geometry_msgs/Vector3` (and `Point`, the same layout).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Vector3 {
+    /// Metres (or any unit, for a plain vector).
     pub x: f64,
+    /// Metres.
     pub y: f64,
+    /// Metres.
     pub z: f64,
 }
 
 /// `geometry_msgs/Quaternion`, `x y z w`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Quaternion {
+    /// The `i` component.
     pub x: f64,
+    /// The `j` component.
     pub y: f64,
+    /// The `k` component.
     pub z: f64,
+    /// The real part.
     pub w: f64,
 }
 
@@ -37,7 +44,9 @@ impl Default for Quaternion {
 /// `geometry_msgs/Pose`: position (a `Point`) and orientation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Pose {
+    /// Where the body's origin is.
     pub position: Vector3,
+    /// How the body is turned.
     pub orientation: Quaternion,
 }
 
@@ -65,124 +74,92 @@ impl Pose {
         let rotation = UnitQuaternion::try_new(NaQuaternion::new(q.w, q.x, q.y, q.z), 1e-6)?;
         Some(Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), rotation))
     }
+}
 
-    fn write(&self, w: &mut Writer) {
-        let (p, q) = (self.position, self.orientation);
-        for v in [p.x, p.y, p.z, q.x, q.y, q.z, q.w] {
-            w.f64(v);
-        }
+/// Seven doubles, `x y z qx qy qz qw`, named `pose` in errors (both directions destructure the
+/// whole struct, so a field cannot be left out of one).
+impl Field for Pose {
+    const MIN_BYTES: usize = 7 * 8;
+
+    fn put(&self, w: &mut Writer, field: &'static str) -> Result<(), CdrError> {
+        let Pose { position: Vector3 { x, y, z }, orientation: Quaternion { x: qx, y: qy, z: qz, w: qw } } = *self;
+        [x, y, z, qx, qy, qz, qw].put(w, field)
     }
 
-    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
-        let [x, y, z, qx, qy, qz, qw] = r.f64_array::<7>("pose")?;
+    fn get(r: &mut Reader<'_>, _field: &'static str) -> Result<Self, CdrError> {
+        let [x, y, z, qx, qy, qz, qw] = <[f64; 7]>::get(r, "pose")?;
         Ok(Pose { position: Vector3 { x, y, z }, orientation: Quaternion { x: qx, y: qy, z: qz, w: qw } })
     }
 }
 
-/// `geometry_msgs/PoseStamped`: `frame_from_body`, `header.frame_id` being the frame.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct PoseStamped {
-    pub header: Header,
-    pub pose: Pose,
+cdr_struct! {
+    /// `geometry_msgs/PoseStamped`: `frame_from_body`, `header.frame_id` being the frame.
+    #[derive(Clone, Debug, Default, PartialEq)]
+    pub struct PoseStamped {
+        /// When, and the frame the pose is in.
+        pub header: Header,
+        /// The body's pose in `header.frame_id`.
+        pub pose: Pose,
+    }
 }
 
-ros_type!(
+impl_message!(
     PoseStamped,
     "geometry_msgs",
     "PoseStamped",
-    "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"
+    "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    |m| 88 + m.header.frame_id.len()
 );
-impl_message!(PoseStamped);
 
-impl PoseStamped {
-    fn write_fields(&self, w: &mut Writer) -> Result<(), CdrError> {
-        self.header.write_fields(w)?;
-        self.pose.write(w);
-        Ok(())
-    }
-
-    fn read_fields(r: &mut Reader<'_>) -> Result<Self, CdrError> {
-        Ok(PoseStamped { header: Header::read_fields(r)?, pose: Pose::read(r)? })
-    }
-
-    fn payload_hint(&self) -> usize {
-        88 + self.header.frame_id.len()
+cdr_struct! {
+    /// `geometry_msgs/TransformStamped`: `parent_from_child`, parent `header.frame_id`.
+    #[derive(Clone, Debug, Default, PartialEq)]
+    pub struct TransformStamped {
+        /// When, and the parent frame.
+        pub header: Header,
+        /// The child frame.
+        pub child_frame_id: String,
+        /// The child frame's pose in the parent.
+        pub transform: Transform,
     }
 }
 
-/// `geometry_msgs/TransformStamped`: `parent_from_child`, parent `header.frame_id`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct TransformStamped {
-    pub header: Header,
-    pub child_frame_id: String,
-    pub transform: Transform,
-}
-
-ros_type!(
+impl_message!(
     TransformStamped,
     "geometry_msgs",
     "TransformStamped",
-    "RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206"
+    "RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206",
+    |m| m.payload_hint()
 );
-impl_message!(TransformStamped);
 
 impl TransformStamped {
-    fn write_fields(&self, w: &mut Writer) -> Result<(), CdrError> {
-        self.header.write_fields(w)?;
-        w.string("child_frame_id", &self.child_frame_id)?;
-        self.transform.write(w);
-        Ok(())
-    }
-
-    fn read_fields(r: &mut Reader<'_>) -> Result<Self, CdrError> {
-        Ok(TransformStamped {
-            header: Header::read_fields(r)?,
-            child_frame_id: r.string("child_frame_id")?,
-            transform: Pose::read(r)?,
-        })
-    }
-
     fn payload_hint(&self) -> usize {
         96 + self.header.frame_id.len() + self.child_frame_id.len()
     }
 }
 
-/// `tf2_msgs/TFMessage`: what `/tf` and `/tf_static` carry.
-#[derive(Clone, Debug, Default, PartialEq)]
-#[allow(clippy::upper_case_acronyms)]
-pub struct TFMessage {
-    pub transforms: Vec<TransformStamped>,
+cdr_struct! {
+    /// `tf2_msgs/TFMessage`: what `/tf` and `/tf_static` carry.
+    #[derive(Clone, Debug, Default, PartialEq)]
+    #[allow(clippy::upper_case_acronyms)]
+    pub struct TFMessage {
+        /// The transforms, each from its parent to its child.
+        pub transforms: Vec<TransformStamped>,
+    }
 }
 
-ros_type!(
+impl_message!(
     TFMessage,
     "tf2_msgs",
     "TFMessage",
-    "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+    "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+    |m| 8 + m.transforms.iter().map(TransformStamped::payload_hint).sum::<usize>()
 );
-impl_message!(TFMessage);
-
-/// The smallest CDR a TransformStamped can take: two empty strings and seven doubles.
-const MIN_TRANSFORM_BYTES: usize = 8 + 5 + 5 + 56;
-
-impl TFMessage {
-    fn write_fields(&self, w: &mut Writer) -> Result<(), CdrError> {
-        w.seq("transforms", &self.transforms, |w, t| t.write_fields(w))
-    }
-
-    fn read_fields(r: &mut Reader<'_>) -> Result<Self, CdrError> {
-        Ok(TFMessage { transforms: r.seq("transforms", MIN_TRANSFORM_BYTES, TransformStamped::read_fields)? })
-    }
-
-    fn payload_hint(&self) -> usize {
-        8 + self.transforms.iter().map(TransformStamped::payload_hint).sum::<usize>()
-    }
-}
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{RosMessage, Time};
+    use crate::wire::msg::{RosMessage, Time};
 
     fn map_to_base() -> TransformStamped {
         TransformStamped {
@@ -204,6 +181,14 @@ mod tests {
         assert_eq!(tf.len(), 92);
         assert_eq!(&tf[4..8], &[1, 0, 0, 0]);
         assert_eq!(TFMessage::decode(&tf).unwrap().transforms, vec![map_to_base()]);
+    }
+
+    /// The smallest TransformStamped, what a TF message's count is checked against: two empty
+    /// strings and seven doubles after the stamp.
+    #[test]
+    fn minimum_sizes_add_up_from_the_fields() {
+        assert_eq!(<TransformStamped as Field>::MIN_BYTES, 8 + 5 + 5 + 56);
+        assert_eq!(<TFMessage as Field>::MIN_BYTES, 4);
     }
 
     #[test]

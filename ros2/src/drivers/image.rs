@@ -6,26 +6,73 @@
 use acr_protocol::{DepthImage, Intrinsics, RgbImage};
 use thiserror::Error;
 
-use crate::msg::{CameraInfo, Header, Image};
+use crate::wire::msg::{CameraInfo, Header, Image};
 
 /// Depth units per metre of a `16UC1` image (millimetres, as RealSense and Orbbec drivers send).
 pub const MM_PER_M: f64 = 1000.0;
 /// Depth units per metre acr stores `32FC1` depth in: 0.2 mm steps up to 13.1 m.
 pub const FLOAT_DEPTH_SCALE: f64 = 5000.0;
 
-/// An image or camera model acr cannot use.
+/// A ROS image or camera model acr cannot use (the ROS side's messages; the estimator's
+/// `ImageError` is about image files).
 #[derive(Debug, Error, PartialEq)]
-pub enum ImageError {
+pub enum RosImageError {
+    /// A pixel encoding acr does not read.
     #[error("{topic}: encoding {encoding:?} is not one of {supported}")]
-    Encoding { topic: String, encoding: String, supported: &'static str },
+    Encoding {
+        /// The topic.
+        topic: String,
+        /// The image's encoding.
+        encoding: String,
+        /// Those acr reads.
+        supported: &'static str,
+    },
+    /// Fewer bytes than the size and step need, or a step shorter than a row.
     #[error("{topic}: {width}x{height} with step {step} needs {needed} bytes, the image has {len}")]
-    Length { topic: String, width: u32, height: u32, step: u32, needed: usize, len: usize },
+    Length {
+        /// The topic.
+        topic: String,
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// Bytes per row.
+        step: u32,
+        /// Bytes needed.
+        needed: usize,
+        /// Bytes there.
+        len: usize,
+    },
+    /// A size acr's images refuse.
     #[error("{topic}: size {width}x{height} is refused: {detail}")]
-    Size { topic: String, width: u32, height: u32, detail: String },
+    Size {
+        /// The topic.
+        topic: String,
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// Why.
+        detail: String,
+    },
+    /// Distortion coefficients of a model acr does not know.
     #[error("camera_info {topic}: distortion model {model:?} with {len} coefficients is not plumb_bob (5) or rational_polynomial (8)")]
-    Distortion { topic: String, model: String, len: usize },
+    Distortion {
+        /// The camera_info topic.
+        topic: String,
+        /// The model.
+        model: String,
+        /// How many coefficients.
+        len: usize,
+    },
+    /// A camera model acr cannot use (binning, a region of interest, bad intrinsics).
     #[error("camera_info {topic}: {detail}")]
-    CameraModel { topic: String, detail: String },
+    CameraModel {
+        /// The camera_info topic.
+        topic: String,
+        /// Why.
+        detail: String,
+    },
 }
 
 /// Colour encodings acr reads.
@@ -34,8 +81,12 @@ pub const COLOUR_ENCODINGS: &str = "rgb8, bgr8, rgba8, bgra8, mono8";
 pub const DEPTH_ENCODINGS: &str = "16UC1 (mm), 32FC1 (m)";
 
 /// Rows of `bytes_per_pixel * width` bytes out of an image whose rows are `step` bytes apart.
-fn rows<'a>(img: &'a Image, topic: &str, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &'a [u8]>, ImageError> {
-    acr_protocol::camera::validate_size(img.width, img.height).map_err(|e| ImageError::Size {
+fn rows<'a>(
+    img: &'a Image,
+    topic: &str,
+    bytes_per_pixel: usize,
+) -> Result<impl Iterator<Item = &'a [u8]>, RosImageError> {
+    acr_protocol::camera::validate_size(img.width, img.height).map_err(|e| RosImageError::Size {
         topic: topic.to_string(),
         width: img.width,
         height: img.height,
@@ -45,7 +96,7 @@ fn rows<'a>(img: &'a Image, topic: &str, bytes_per_pixel: usize) -> Result<impl 
     let step = img.step as usize;
     let needed = if img.height == 0 { 0 } else { step * (img.height as usize - 1) + row };
     if step < row || img.data.len() < needed {
-        return Err(ImageError::Length {
+        return Err(RosImageError::Length {
             topic: topic.to_string(),
             width: img.width,
             height: img.height,
@@ -58,7 +109,7 @@ fn rows<'a>(img: &'a Image, topic: &str, bytes_per_pixel: usize) -> Result<impl 
 }
 
 /// A colour image as RGB8.
-pub fn to_rgb(img: &Image, topic: &str) -> Result<RgbImage, ImageError> {
+pub fn to_rgb(img: &Image, topic: &str) -> Result<RgbImage, RosImageError> {
     let (bpp, order): (usize, [usize; 3]) = match img.encoding.as_str() {
         "rgb8" => (3, [0, 1, 2]),
         "bgr8" => (3, [2, 1, 0]),
@@ -66,7 +117,7 @@ pub fn to_rgb(img: &Image, topic: &str) -> Result<RgbImage, ImageError> {
         "bgra8" => (4, [2, 1, 0]),
         "mono8" => (1, [0, 0, 0]),
         other => {
-            return Err(ImageError::Encoding {
+            return Err(RosImageError::Encoding {
                 topic: topic.to_string(),
                 encoding: other.to_string(),
                 supported: COLOUR_ENCODINGS,
@@ -88,7 +139,7 @@ pub fn to_rgb(img: &Image, topic: &str) -> Result<RgbImage, ImageError> {
 
 /// A depth image as u16 with its scale; invalid readings (0, NaN, infinite, negative, beyond the
 /// u16 range) become 0, "no reading".
-pub fn to_depth(img: &Image, topic: &str) -> Result<DepthImage, ImageError> {
+pub fn to_depth(img: &Image, topic: &str) -> Result<DepthImage, RosImageError> {
     let big = img.is_bigendian != 0;
     let mut values = Vec::with_capacity(img.width as usize * img.height as usize);
     let scale = match img.encoding.as_str() {
@@ -120,7 +171,7 @@ pub fn to_depth(img: &Image, topic: &str) -> Result<DepthImage, ImageError> {
             FLOAT_DEPTH_SCALE
         }
         other => {
-            return Err(ImageError::Encoding {
+            return Err(RosImageError::Encoding {
                 topic: topic.to_string(),
                 encoding: other.to_string(),
                 supported: DEPTH_ENCODINGS,
@@ -132,8 +183,8 @@ pub fn to_depth(img: &Image, topic: &str) -> Result<DepthImage, ImageError> {
 
 /// The intrinsics of a camera_info: `k` for the pinhole, `d` for the distortion. Binning and a
 /// region of interest are refused (acr needs the full, unbinned image the model describes).
-pub fn to_intrinsics(info: &CameraInfo, topic: &str) -> Result<Intrinsics, ImageError> {
-    let model_err = |detail: String| ImageError::CameraModel { topic: topic.to_string(), detail };
+pub fn to_intrinsics(info: &CameraInfo, topic: &str) -> Result<Intrinsics, RosImageError> {
+    let model_err = |detail: String| RosImageError::CameraModel { topic: topic.to_string(), detail };
     if info.binning_x > 1 || info.binning_y > 1 {
         return Err(model_err(format!("binning {}x{} is not supported", info.binning_x, info.binning_y)));
     }
@@ -148,7 +199,9 @@ pub fn to_intrinsics(info: &CameraInfo, topic: &str) -> Result<Intrinsics, Image
     let distortion = match (info.distortion_model.as_str(), info.d.len()) {
         (_, 0) => Vec::new(),
         ("plumb_bob", 5) | ("rational_polynomial", 8) => info.d.clone(),
-        (model, len) => return Err(ImageError::Distortion { topic: topic.to_string(), model: model.to_string(), len }),
+        (model, len) => {
+            return Err(RosImageError::Distortion { topic: topic.to_string(), model: model.to_string(), len })
+        }
     };
     let k = info.k;
     let intrinsics =
@@ -226,7 +279,7 @@ mod tests {
         let err = to_rgb(&image("yuv422", 1, 1, 2, vec![0, 0]), "/cam").unwrap_err();
         assert!(err.to_string().contains("/cam") && err.to_string().contains("yuv422"), "{err}");
         let short = to_rgb(&image("rgb8", 2, 2, 6, vec![0; 11]), "/cam").unwrap_err();
-        assert!(matches!(short, ImageError::Length { needed: 12, len: 11, .. }), "{short:?}");
+        assert!(matches!(short, RosImageError::Length { needed: 12, len: 11, .. }), "{short:?}");
     }
 
     #[test]
@@ -263,13 +316,13 @@ mod tests {
         assert_eq!(to_intrinsics(&info, "i").unwrap().distortion, vec![0.1; 8]);
         info.distortion_model = "equidistant".into();
         info.d = vec![0.1; 4];
-        assert!(matches!(to_intrinsics(&info, "i"), Err(ImageError::Distortion { len: 4, .. })));
+        assert!(matches!(to_intrinsics(&info, "i"), Err(RosImageError::Distortion { len: 4, .. })));
         info.d.clear();
         assert!(to_intrinsics(&info, "i").unwrap().distortion.is_empty(), "no coefficients: no distortion");
         info.binning_x = 2;
-        assert!(matches!(to_intrinsics(&info, "i"), Err(ImageError::CameraModel { .. })));
+        assert!(matches!(to_intrinsics(&info, "i"), Err(RosImageError::CameraModel { .. })));
         info.binning_x = 0;
         info.k[0] = 0.0;
-        assert!(matches!(to_intrinsics(&info, "i"), Err(ImageError::CameraModel { .. })), "fx = 0 is refused");
+        assert!(matches!(to_intrinsics(&info, "i"), Err(RosImageError::CameraModel { .. })), "fx = 0 is refused");
     }
 }

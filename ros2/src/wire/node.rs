@@ -1,7 +1,7 @@
 //! A ROS 2 node over a Zenoh session, as rmw_zenoh makes one: a node token, and for each
 //! publisher or subscription an endpoint token (so `ros2 node list` and `ros2 topic list / info /
 //! echo` see acr), a Zenoh publisher putting CDR with the 33-byte attachment, or a Zenoh subscriber
-//! handing over each sample's payload. No ROS install: only the keys of [`crate::keys`].
+//! handing over each sample's payload. No ROS install: only the keys of [`crate::wire::keys`].
 
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
@@ -12,10 +12,10 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
-use crate::attachment::Attachment;
-use crate::cdr::CdrError;
-use crate::keys::{self, Distro, Domain, EndpointKind, Namespace, NodeIdentity, NodeName, Qos, TopicName};
-use crate::msg::RosMessage;
+use crate::wire::attachment::Attachment;
+use crate::wire::cdr::CdrError;
+use crate::wire::keys::{self, Distro, Domain, EndpointKind, Namespace, NodeIdentity, NodeName, Qos, TopicName};
+use crate::wire::msg::RosMessage;
 
 /// Entity ids (nodes and endpoints alike) are unique within a process, as rmw_zenoh's are
 /// within a context: a token then never repeats, nor does a GID.
@@ -25,12 +25,29 @@ fn next_entity() -> u64 {
     NEXT_ENTITY.fetch_add(1, Ordering::Relaxed)
 }
 
+/// Why a node, publisher or subscription could not do what was asked.
 #[derive(Debug, Error)]
 pub enum NodeError {
+    /// Zenoh refused a declaration or a put.
     #[error("zenoh: {what} {key}: {detail}")]
-    Zenoh { what: &'static str, key: String, detail: String },
+    Zenoh {
+        /// What was declared or done.
+        what: &'static str,
+        /// The key or topic.
+        key: String,
+        /// Zenoh's error.
+        detail: String,
+    },
+    /// A message that cannot be written as CDR.
     #[error("encoding a {message} for {topic}: {source}")]
-    Encode { message: &'static str, topic: String, source: CdrError },
+    Encode {
+        /// The message type.
+        message: &'static str,
+        /// The topic.
+        topic: String,
+        /// Why.
+        source: CdrError,
+    },
 }
 
 fn zenoh_err<'a>(what: &'static str, key: &'a str) -> impl Fn(zenoh::Error) -> NodeError + 'a {
@@ -40,8 +57,11 @@ fn zenoh_err<'a>(what: &'static str, key: &'a str) -> impl Fn(zenoh::Error) -> N
 /// Where a node lives in the ROS graph.
 #[derive(Clone, Debug, Default)]
 pub struct Graph {
+    /// The ROS domain.
     pub domain: Domain,
+    /// The rmw_zenoh dialect.
     pub distro: Distro,
+    /// The node's namespace.
     pub namespace: Namespace,
 }
 
@@ -53,6 +73,7 @@ pub struct Node {
 }
 
 impl Node {
+    /// Declare node `name` in `graph` on `session`: its token, so ROS 2 tools see it.
     pub async fn declare(session: &Session, graph: &Graph, name: NodeName) -> Result<Node, NodeError> {
         let identity = NodeIdentity {
             domain: graph.domain,
@@ -68,6 +89,7 @@ impl Node {
         Ok(Node { session: session.clone(), identity, _token: token })
     }
 
+    /// Who the node is in the ROS graph.
     pub fn identity(&self) -> &NodeIdentity {
         &self.identity
     }
@@ -166,15 +188,17 @@ pub struct Publisher<M> {
 }
 
 impl<M: RosMessage> Publisher<M> {
+    /// The topic published on.
     pub fn topic(&self) -> &TopicName {
         &self.topic
     }
 
+    /// The publisher's GID, as its attachments and token carry it.
     pub fn gid(&self) -> [u8; 16] {
         self.gid
     }
 
-    fn attachment(&self) -> [u8; crate::attachment::LEN] {
+    fn attachment(&self) -> [u8; crate::wire::attachment::LEN] {
         let now = i64::try_from(acr_protocol::now_ns()).unwrap_or(i64::MAX);
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
         Attachment { sequence_number: seq, source_timestamp_ns: now, gid: self.gid }.encode()

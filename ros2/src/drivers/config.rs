@@ -7,10 +7,10 @@ use std::time::Duration;
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::arm::ArmSettings;
-use crate::camera::CameraSettings;
-use crate::keys::{Distro, Domain, NameError, Namespace, TopicName};
-use crate::node::Graph;
+use crate::drivers::arm::ArmSettings;
+use crate::drivers::camera::CameraSettings;
+use crate::wire::keys::{Distro, Domain, NameError, Namespace, TopicName};
+use crate::wire::node::Graph;
 
 /// The `[ros2]` section, and the flags: every field optional.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize, clap::Args)]
@@ -74,7 +74,7 @@ pub struct Ros2Config {
     pub tf_max_age_ms: Option<f64>,
 }
 
-/// `--ros2` on the tools that run jobs: show the job to ROS 2 tools ([`crate::monitor`]).
+/// `--ros2` on the tools that run jobs: show the job to ROS 2 tools ([`crate::drivers::monitor`]).
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct MonitorArgs {
     /// Publish the job to ROS 2 tools: reference and latest frame (sensor_msgs/Image), estimate
@@ -111,12 +111,30 @@ impl MonitorArgs {
 /// A `[ros2]` setting that cannot be used.
 #[derive(Debug, Error, PartialEq)]
 pub enum ConfigError {
+    /// A duration or tolerance that is not a positive number.
     #[error("ros2 {field} = {value} must be a finite number above zero")]
-    NotPositive { field: &'static str, value: f64 },
+    NotPositive {
+        /// The setting.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A topic, namespace or distro that is not a valid name.
     #[error("ros2 {field}: {source}")]
-    Name { field: &'static str, source: NameError },
+    Name {
+        /// The setting.
+        field: &'static str,
+        /// Why.
+        source: NameError,
+    },
+    /// A frame name with spaces, or empty.
     #[error("ros2 {field} {value:?} is not a TF frame name (no spaces, not empty)")]
-    Frame { field: &'static str, value: String },
+    Frame {
+        /// The setting.
+        field: &'static str,
+        /// Its value.
+        value: String,
+    },
 }
 
 fn positive(field: &'static str, v: Option<f64>, default: f64) -> Result<f64, ConfigError> {
@@ -181,6 +199,7 @@ impl Ros2Config {
         TopicName::new(v.as_deref().unwrap_or(default), &ns).map_err(|source| ConfigError::Name { field, source })
     }
 
+    /// The camera driver's settings, defaults filled in.
     pub fn camera(&self) -> Result<CameraSettings, ConfigError> {
         let ms = |field, v, d| positive(field, v, d).map(|ms| Duration::from_secs_f64(ms / 1e3));
         Ok(CameraSettings {
@@ -197,6 +216,7 @@ impl Ros2Config {
         })
     }
 
+    /// The arm driver's settings, defaults filled in.
     pub fn arm(&self) -> Result<ArmSettings, ConfigError> {
         Ok(ArmSettings {
             goal_topic: self.topic("goal_topic", &self.goal_topic, ArmSettings::DEFAULT_GOAL)?,

@@ -9,21 +9,48 @@ use std::time::Duration;
 use nalgebra::Isometry3;
 use thiserror::Error;
 
-use crate::msg::TFMessage;
+use crate::wire::msg::TFMessage;
 
 /// Frames between a hand and its base, at most (a loop in a broken tree stops here).
 const MAX_DEPTH: usize = 64;
 
+/// Why TF gives no pose of one frame in another.
 #[derive(Debug, Error, PartialEq)]
 pub enum TfError {
+    /// No transform names the frame as its child.
     #[error("TF has no transform to frame {frame:?} yet (nothing on /tf or /tf_static names it as a child)")]
-    Unknown { frame: String },
+    Unknown {
+        /// The frame.
+        frame: String,
+    },
+    /// The frame's tree does not reach the base.
     #[error("TF frame {hand:?} is not below {base:?}: its tree ends at {root:?}")]
-    NoPath { base: String, hand: String, root: String },
+    NoPath {
+        /// The frame looked in.
+        base: String,
+        /// The frame looked up.
+        hand: String,
+        /// Where the hand's tree ends.
+        root: String,
+    },
+    /// A dynamic link of the chain is older than allowed.
     #[error("TF {parent:?} -> {child:?} is stale: last received {age_ms} ms ago (at most {max_ms} ms)")]
-    Stale { parent: String, child: String, age_ms: u64, max_ms: u64 },
+    Stale {
+        /// The link's parent frame.
+        parent: String,
+        /// The link's child frame.
+        child: String,
+        /// Since it was received, ms.
+        age_ms: u64,
+        /// The limit, ms.
+        max_ms: u64,
+    },
+    /// A loop in the tree, or a chain too long to be real.
     #[error("TF tree has a loop or is deeper than {MAX_DEPTH} frames above {hand:?}")]
-    TooDeep { hand: String },
+    TooDeep {
+        /// The frame looked up.
+        hand: String,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -38,6 +65,7 @@ struct Link {
 /// `base_from_hand` and how recent it is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lookup {
+    /// The hand's pose in the base, through the chain.
     pub base_from_hand: Isometry3<f64>,
     /// The oldest header stamp among the dynamic links of the chain (ns since the epoch).
     pub stamp_ns: u64,
@@ -46,6 +74,7 @@ pub struct Lookup {
     pub received_ns: u64,
 }
 
+/// The latest transform to every child frame.
 #[derive(Clone, Debug, Default)]
 pub struct TfBuffer {
     links: HashMap<String, Link>,
@@ -117,7 +146,7 @@ impl TfBuffer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{Header, Pose, TransformStamped};
+    use crate::wire::msg::{Header, Pose, TransformStamped};
     use nalgebra::Vector3;
 
     fn tf(parent: &str, child: &str, iso: Isometry3<f64>) -> TransformStamped {
@@ -150,7 +179,7 @@ mod tests {
         );
         let bad = TransformStamped {
             transform: Pose {
-                orientation: crate::msg::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 0.0 },
+                orientation: crate::wire::msg::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 0.0 },
                 ..Pose::default()
             },
             ..tf("a", "b", Isometry3::identity())

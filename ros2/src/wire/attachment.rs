@@ -7,7 +7,7 @@
 //! | 0 | 8 | sequence number, little endian, per publisher from 1 |
 //! | 8 | 8 | source timestamp, ns since the Unix epoch, little endian |
 //! | 16 | 1 | `0x10`: LEB128 length 16 of the GID |
-//! | 17 | 16 | the publisher's GID ([`crate::keys::gid`]) |
+//! | 17 | 16 | the publisher's GID ([`crate::wire::keys::gid`]) |
 //!
 //! An rmw_zenoh subscriber drops a sample without it.
 
@@ -18,10 +18,14 @@ pub const LEN: usize = 33;
 /// The LEB128 length byte of the 16-byte GID.
 const GID_LEN_BYTE: u8 = 16;
 
+/// One sample's attachment.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Attachment {
+    /// The publisher's count of samples, from 1.
     pub sequence_number: i64,
+    /// When the sample was published, ns since the Unix epoch.
     pub source_timestamp_ns: i64,
+    /// The publisher's GID.
     pub gid: [u8; 16],
 }
 
@@ -29,10 +33,12 @@ pub struct Attachment {
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("attachment of {len} bytes is not rmw_zenoh's 33-byte (seq, timestamp, gid)")]
 pub struct AttachmentError {
+    /// The attachment's length.
     pub len: usize,
 }
 
 impl Attachment {
+    /// The 33 bytes.
     pub fn encode(&self) -> [u8; LEN] {
         let mut out = [0u8; LEN];
         out[..8].copy_from_slice(&self.sequence_number.to_le_bytes());
@@ -42,6 +48,7 @@ impl Attachment {
         out
     }
 
+    /// The attachment of a sample (exactly 33 bytes, a 16-byte GID).
     pub fn decode(bytes: &[u8]) -> Result<Self, AttachmentError> {
         let err = AttachmentError { len: bytes.len() };
         let bytes: &[u8; LEN] = bytes.try_into().map_err(|_| err)?;

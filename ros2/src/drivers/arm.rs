@@ -15,9 +15,9 @@ use acr_platform::{DriverError, Executed, PlatformDriver};
 use acr_protocol::ExecutionError;
 use nalgebra::Isometry3;
 
-use crate::msg::{Header, Pose, PoseStamped, RosMessage, TFMessage};
-use crate::node::{Node, NodeError, Publisher, Received, Subscription};
-use crate::tf::{Lookup, TfBuffer, TfError};
+use crate::drivers::tf::{Lookup, TfBuffer, TfError};
+use crate::wire::msg::{Header, Pose, PoseStamped, RosMessage, TFMessage};
+use crate::wire::node::{Node, NodeError, Publisher, Received, Subscription};
 use crate::{Qos, TopicName};
 
 /// The goal is sent again this often while the arm moves (a pose controller that joined late,
@@ -27,31 +27,47 @@ pub const REPUBLISH: Duration = Duration::from_millis(100);
 /// goal is not a hand that has settled there.
 pub const SETTLED_UPDATES: u32 = 3;
 
+/// Where the arm's goals go and TF comes from, and when a motion is done.
 #[derive(Clone, Debug)]
 pub struct ArmSettings {
+    /// Where hand goals are published (`geometry_msgs/PoseStamped` in the base frame).
     pub goal_topic: TopicName,
+    /// The TF topic.
     pub tf_topic: TopicName,
+    /// The static TF topic.
     pub tf_static_topic: TopicName,
+    /// The arm's base frame: goals are in it.
     pub base_frame: String,
+    /// The hand (tool) frame the camera is fixed to.
     pub hand_frame: String,
     /// The hand is at the goal within this distance, metres ...
     pub tolerance_m: f64,
     /// ... and this angle, radians.
     pub tolerance_rad: f64,
+    /// A goal not reached within this is a failed motion.
     pub move_timeout: Duration,
     /// A TF link not received for this long is stale: no goal is published from it.
     pub tf_max_age: Duration,
 }
 
 impl ArmSettings {
+    /// The goal topic unless configured.
     pub const DEFAULT_GOAL: &'static str = "/acr/hand_goal";
+    /// The TF topic unless configured.
     pub const DEFAULT_TF: &'static str = "/tf";
+    /// The static TF topic unless configured.
     pub const DEFAULT_TF_STATIC: &'static str = "/tf_static";
+    /// The base frame unless configured (UR-style arms).
     pub const DEFAULT_BASE: &'static str = "base_link";
+    /// The hand frame unless configured (UR-style arms).
     pub const DEFAULT_HAND: &'static str = "tool0";
+    /// The distance tolerance unless configured, mm.
     pub const DEFAULT_TOLERANCE_MM: f64 = 1.0;
+    /// The angle tolerance unless configured, degrees.
     pub const DEFAULT_TOLERANCE_DEG: f64 = 0.1;
+    /// The move timeout unless configured.
     pub const DEFAULT_MOVE_TIMEOUT: Duration = Duration::from_secs(10);
+    /// The TF staleness limit unless configured.
     pub const DEFAULT_TF_MAX_AGE: Duration = Duration::from_millis(500);
 }
 
@@ -81,6 +97,7 @@ pub struct RosArm {
 }
 
 impl RosArm {
+    /// Subscribe `node` to TF and static TF and declare the goal publisher.
     pub async fn connect(node: &Node, settings: ArmSettings) -> Result<RosArm, NodeError> {
         let shared = Arc::new(Shared::default());
         let feed = |is_static: bool| {

@@ -15,9 +15,9 @@ use std::time::{Duration, Instant};
 use acr_camera::{Acknowledged, CameraDriver, Capture, DriverError};
 use thiserror::Error;
 
-use crate::image::{to_depth, to_intrinsics, to_rgb, ImageError};
-use crate::msg::{CameraInfo, Header, Image, RosMessage};
-use crate::node::{Node, NodeError, Received, Subscription};
+use crate::drivers::image::{to_depth, to_intrinsics, to_rgb, RosImageError};
+use crate::wire::msg::{CameraInfo, Header, Image, RosMessage};
+use crate::wire::node::{Node, NodeError, Received, Subscription};
 use crate::{Qos, TopicName};
 
 /// Messages kept per image topic: about a quarter of a second at 30 Hz, enough to pair colour
@@ -27,8 +27,11 @@ const KEPT: usize = 8;
 /// What the driver subscribes to and how strict it is.
 #[derive(Clone, Debug)]
 pub struct CameraSettings {
+    /// The colour image topic (`sensor_msgs/Image`).
     pub color_topic: TopicName,
+    /// The depth image topic, registered to colour.
     pub depth_topic: TopicName,
+    /// The colour camera_info topic.
     pub info_topic: TopicName,
     /// Colour and depth stamps this close are one frame.
     pub sync_tolerance: Duration,
@@ -42,34 +45,104 @@ impl CameraSettings {
     /// The topics RealSense (`realsense2_camera`) and Orbbec (`orbbec_camera`) drivers publish
     /// with `align_depth` on.
     pub const DEFAULT_COLOR: &'static str = "/camera/color/image_raw";
+    /// The depth topic unless configured (see [`Self::DEFAULT_COLOR`]).
     pub const DEFAULT_DEPTH: &'static str = "/camera/aligned_depth_to_color/image_raw";
+    /// The camera_info topic unless configured (see [`Self::DEFAULT_COLOR`]).
     pub const DEFAULT_INFO: &'static str = "/camera/color/camera_info";
+    /// The sync tolerance unless configured.
     pub const DEFAULT_SYNC_TOLERANCE: Duration = Duration::from_millis(10);
+    /// The settle time unless configured.
     pub const DEFAULT_SETTLE: Duration = Duration::from_millis(100);
+    /// The stall timeout unless configured.
     pub const DEFAULT_STALL_TIMEOUT: Duration = Duration::from_secs(2);
 }
 
 /// Why a capture has no frame.
 #[derive(Debug, Error)]
 pub enum RosCameraError {
+    /// A topic delivered nothing fresh within the stall timeout.
     #[error("topic {topic} stalled: nothing received for {silent_ms} ms (waited {waited_ms} ms for a fresh message)")]
-    Stalled { topic: String, silent_ms: u64, waited_ms: u64 },
+    Stalled {
+        /// The topic.
+        topic: String,
+        /// Since its last message, ms.
+        silent_ms: u64,
+        /// How long the capture waited, ms.
+        waited_ms: u64,
+    },
+    /// A topic that has delivered nothing at all.
     #[error(
         "topic {topic} has received nothing since acr subscribed (is it published, in this domain and namespace?)"
     )]
-    NeverReceived { topic: String },
+    NeverReceived {
+        /// The topic.
+        topic: String,
+    },
+    /// Messages arrive, but stamped before the motion settled.
     #[error("topic {topic}: the newest stamp {newest_ms} ms is before the {needed_ms} ms the motion's acknowledgement plus settle time needs (stamps in ms since the epoch; are the clocks synchronised?)")]
-    StaleStamps { topic: String, newest_ms: u64, needed_ms: u64 },
+    StaleStamps {
+        /// The topic.
+        topic: String,
+        /// Its newest stamp, ms since the epoch.
+        newest_ms: u64,
+        /// The stamp needed, ms since the epoch.
+        needed_ms: u64,
+    },
+    /// No colour and depth pair within the sync tolerance.
     #[error("{color} and {depth} are not synchronised: the nearest stamps are {gap_ms:.1} ms apart, the tolerance is {tolerance_ms:.1} ms")]
-    Unsynchronised { color: String, depth: String, gap_ms: f64, tolerance_ms: f64 },
+    Unsynchronised {
+        /// The colour topic.
+        color: String,
+        /// The depth topic.
+        depth: String,
+        /// The smallest stamp difference, ms.
+        gap_ms: f64,
+        /// The sync tolerance, ms.
+        tolerance_ms: f64,
+    },
+    /// A message that is not the CDR of its type.
     #[error("{topic}: {source}")]
-    Decode { topic: String, source: crate::cdr::CdrError },
+    Decode {
+        /// The topic.
+        topic: String,
+        /// Why.
+        source: crate::wire::cdr::CdrError,
+    },
+    /// An image or camera model acr cannot use.
     #[error(transparent)]
-    Image(#[from] ImageError),
+    Image(#[from] RosImageError),
+    /// Depth of another size than colour: not registered to it.
     #[error("depth {depth} is {dw}x{dh} but colour {color} is {cw}x{ch}: subscribe to the depth registered to colour (aligned_depth_to_color)")]
-    NotRegistered { color: String, depth: String, cw: u32, ch: u32, dw: u32, dh: u32 },
+    NotRegistered {
+        /// The colour topic.
+        color: String,
+        /// The depth topic.
+        depth: String,
+        /// Colour width.
+        cw: u32,
+        /// Colour height.
+        ch: u32,
+        /// Depth width.
+        dw: u32,
+        /// Depth height.
+        dh: u32,
+    },
+    /// A camera_info for another image size than colour.
     #[error("camera_info {info} is for {iw}x{ih} but {color} is {cw}x{ch}")]
-    InfoMismatch { info: String, color: String, iw: u32, ih: u32, cw: u32, ch: u32 },
+    InfoMismatch {
+        /// The camera_info topic.
+        info: String,
+        /// The colour topic.
+        color: String,
+        /// camera_info width.
+        iw: u32,
+        /// camera_info height.
+        ih: u32,
+        /// Colour width.
+        cw: u32,
+        /// Colour height.
+        ch: u32,
+    },
 }
 
 /// One message as it arrived: its header stamp, arrival time and payload.
@@ -226,7 +299,7 @@ impl RosCamera {
 
     fn assemble(&self, (color, depth, info): (Arrived, Option<Arrived>, Arrived)) -> Result<Capture, RosCameraError> {
         let st = &self.settings;
-        fn decode_err(topic: &TopicName) -> impl Fn(crate::cdr::CdrError) -> RosCameraError + '_ {
+        fn decode_err(topic: &TopicName) -> impl Fn(crate::wire::cdr::CdrError) -> RosCameraError + '_ {
             move |source| RosCameraError::Decode { topic: topic.to_string(), source }
         }
         let color_msg = Image::decode(&color.payload).map_err(decode_err(&st.color_topic))?;
