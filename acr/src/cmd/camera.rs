@@ -99,10 +99,10 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
             let session = args.zenoh.open().await?;
             let serve = async {
                 if args.no_platform {
-                    acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await
+                    anyhow::Ok(acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await?)
                 } else {
                     let acks = PlatformStateAcks::new(session.clone(), &args.rig);
-                    acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, acks).await
+                    anyhow::Ok(acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, acks).await?)
                 }
             };
             serve_until_signal(session.clone(), serve).await

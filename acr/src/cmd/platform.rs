@@ -86,11 +86,9 @@ pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
         PlatformDriverKind::Ros2 => {
             let ros2 = args.ros2.over(&file.ros2);
             let session = args.zenoh.open().await?;
-            serve_until_signal(
-                session.clone(),
-                acr_ros2::drivers::agent::serve_arm(&session, &args.rig, &ros2, &options),
-            )
-            .await
+            let serve =
+                async { anyhow::Ok(acr_ros2::drivers::agent::serve_arm(&session, &args.rig, &ros2, &options).await?) };
+            serve_until_signal(session.clone(), serve).await
         }
         PlatformDriverKind::Exec => {
             anyhow::ensure!(
