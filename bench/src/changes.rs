@@ -6,8 +6,8 @@
 //! plain difference and a fixed threshold). Scores are against the sim's truth mask at the
 //! reference view ([`acr_sim::truth`]). docs/bench.md has the suite and the figures.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use acr_changes::metrics::{self, PixelScores};
 use acr_changes::{baseline, ChangeConfig};
@@ -28,6 +28,8 @@ const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
 /// An edit this large (fraction of the image) must be found: half its pixels flagged.
 pub const LARGE_EDIT: f64 = 0.005;
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct ChangesArgs {
     /// `standard` (desk, shelf, wall x no edit and five edits x light changed or not) or a
@@ -60,6 +62,7 @@ pub struct ChangesArgs {
 pub struct ChangeCase {
     /// A built-in scene: `desk`, `shelf` or `wall` (edits name their objects).
     pub scene: String,
+    /// The sim's seed.
     pub seed: u64,
     /// A scene edit (`remove:box2`, ...; docs/changes.md); none: nothing changes.
     #[serde(default)]
@@ -67,10 +70,13 @@ pub struct ChangeCase {
     /// The sim's illumination change on every frame after the reference.
     #[serde(default)]
     pub illumination: bool,
+    /// The perturbation: rotation, degrees, about `axis`...
     #[serde(default = "default_rotate")]
     pub rotate_deg: f64,
+    /// ... this axis (hand frame) ...
     #[serde(default = "default_axis")]
     pub axis: [f64; 3],
+    /// ... and translation, millimetres.
     #[serde(default = "default_translate")]
     pub translate_mm: [f64; 3],
     /// Sub-samples per pixel and axis of the sim's renderer; default: `--supersampling`.
@@ -189,7 +195,20 @@ struct CaseResult {
 
 const METHODS: [&str; 3] = ["acr", "homography", "absdiff"];
 
-pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
+/// Every case's results, by method: printed as a table and summary lines.
+pub struct ChangesReport {
+    results: Vec<CaseResult>,
+}
+
+impl ChangesReport {
+    /// Write `{"cases": [...]}` to `path`.
+    pub fn write_json(&self, path: &Path) -> anyhow::Result<()> {
+        Ok(write_json(path, &serde_json::json!({ "cases": self.results }))?)
+    }
+}
+
+/// Run every case of the suite: relocalize, compare, score (and with `--out` keep the images).
+pub async fn run(args: &ChangesArgs) -> anyhow::Result<ChangesReport> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
         path => read_suite(Path::new(path))?,
@@ -214,7 +233,8 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
         let perturbation =
             Perturbation { rotate_deg: case.rotate_deg, axis: case.axis, translate_mm: case.translate_mm };
         let watch = Watch::default();
-        let plan = EpisodePlan { perturbation: &perturbation, job: &job, reference_out: None, watch: &watch };
+        let plan =
+            EpisodePlan { perturbation: &perturbation, job: &job, reference_out: None, watch: &watch, moved: None };
         let outcome = lab.episode(&RigId::new(format!("changes{i}"))?, rig_config, &plan).await?;
         let (reference, last, initial) = (&outcome.reference, outcome.last.as_ref(), outcome.initial.as_ref());
         let missing = || acr_changes::ChangeError::BadImage { which: "frame", detail: "the job kept no frame".into() };
@@ -261,11 +281,7 @@ pub async fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
     }
     bar.finish_and_clear();
     lab.close().await?;
-    print_table(&results);
-    if let Some(path) = &args.json {
-        write_json(path, &serde_json::json!({ "cases": results }))?;
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(ChangesReport { results })
 }
 
 /// The images a case compared and its truth mask (white where changed), as PNG.
@@ -279,12 +295,12 @@ fn write_images(
     let frames = [("reference.png", Some(reference)), ("frame.png", last), ("moved-away.png", initial)];
     for (name, image) in frames {
         if let Some(image) = image {
-            acr_sim::write_png_rgb(dir.join(name), image)?;
+            acr_protocol::png::write_rgb(dir.join(name), image)?;
         }
     }
     let grey: Vec<u8> = truth.set.iter().flat_map(|&t| [if t { 255 } else { 0 }; 3]).collect();
     let truth = acr_protocol::RgbImage { width: truth.width, height: truth.height, data: grey };
-    acr_sim::write_png_rgb(dir.join("truth.png"), &truth)?;
+    acr_protocol::png::write_rgb(dir.join("truth.png"), &truth)?;
     Ok(())
 }
 
@@ -292,8 +308,16 @@ fn three(v: Option<f64>) -> String {
     v.map(|v| format!("{:.3}", v)).unwrap_or_else(|| "-".into())
 }
 
-fn print_table(results: &[CaseResult]) {
-    println!(
+impl fmt::Display for ChangesReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_table(f, &self.results)
+    }
+}
+
+/// A line per case (the three methods side by side), then medians and the detection summary.
+fn write_table(out: &mut fmt::Formatter<'_>, results: &[CaseResult]) -> fmt::Result {
+    writeln!(
+        out,
         "{:<6} {:<22} {:<5} {:>5} {:>8} | {:>6} {:>6} {:>8} | {:>6} {:>8} | {:>6} {:>8}",
         "scene",
         "edit",
@@ -307,7 +331,7 @@ fn print_table(results: &[CaseResult]) {
         "false%",
         "absdif",
         "false%"
-    );
+    )?;
     for case in results.chunks(METHODS.len()) {
         let [acr, homography, absdiff] = case else { continue };
         let f = |r: &CaseResult| r.scores.as_ref().and_then(|s| s.f1);
@@ -317,7 +341,8 @@ fn print_table(results: &[CaseResult]) {
                 .map(|s| format!("{:.3}", 100.0 * s.false_change_fraction))
                 .unwrap_or_else(|| "refused".into())
         };
-        println!(
+        writeln!(
+            out,
             "{:<6} {:<22} {:<5} {:>5} {:>8.3} | {:>6} {:>6} {:>8} | {:>6} {:>8} | {:>6} {:>8}",
             acr.scene,
             acr.edit.as_deref().unwrap_or("-"),
@@ -331,9 +356,9 @@ fn print_table(results: &[CaseResult]) {
             false_pct(homography),
             three(f(absdiff)),
             false_pct(absdiff),
-        );
+        )?;
     }
-    println!();
+    writeln!(out)?;
     let of = |method: &str, scene: Option<&str>| -> Vec<f64> {
         results
             .iter()
@@ -345,26 +370,37 @@ fn print_table(results: &[CaseResult]) {
     for method in METHODS {
         let per_scene: Vec<String> =
             ["desk", "shelf", "wall"].iter().map(|s| format!("{s} {:.3}", median(of(method, Some(s))))).collect();
-        println!("{method:<10} median F1 over edited cases {:.3} ({})", median(of(method, None)), per_scene.join(", "));
+        writeln!(
+            out,
+            "{method:<10} median F1 over edited cases {:.3} ({})",
+            median(of(method, None)),
+            per_scene.join(", ")
+        )?;
     }
     let acr: Vec<&CaseResult> = results.iter().filter(|r| r.method == "acr").collect();
     let large: Vec<&&CaseResult> =
         acr.iter().filter(|r| r.scores.as_ref().is_some_and(|s| s.changed_fraction_truth >= LARGE_EDIT)).collect();
     let found = large.iter().filter(|r| r.scores.as_ref().and_then(|s| s.recall).is_some_and(|v| v >= 0.5)).count();
-    println!(
+    writeln!(
+        out,
         "acr: {found}/{} edits of at least {:.1}% of the image detected (half their pixels flagged)",
         large.len(),
         100.0 * LARGE_EDIT
-    );
+    )?;
     let unedited_lit: Vec<f64> = acr
         .iter()
         .filter(|r| r.edit.is_none() && r.illumination)
         .map(|r| r.scores.as_ref().map_or(f64::NAN, |s| s.false_change_fraction))
         .collect();
     let worst = unedited_lit.iter().copied().fold(0.0f64, f64::max);
-    println!("acr: false-change area on unedited scenes with new light, worst {:.4}% of the image", 100.0 * worst);
+    writeln!(
+        out,
+        "acr: false-change area on unedited scenes with new light, worst {:.4}% of the image",
+        100.0 * worst
+    )?;
     let refused = acr.iter().filter(|r| r.error.is_some()).count();
     if refused > 0 {
-        println!("acr: {refused} comparisons refused (see --json for why)");
+        writeln!(out, "acr: {refused} comparisons refused (see --json for why)")?;
     }
+    Ok(())
 }

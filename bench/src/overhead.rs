@@ -22,8 +22,8 @@ use clap::Args;
 use serde::Serialize;
 use zenoh::Session;
 
+use crate::lab::local_rig::LocalRig;
 use crate::lab::Perturbation;
-use crate::local_rig::LocalRig;
 use crate::procs::{find_zenohd, wait_alive, Children, Router};
 use crate::{cores, median};
 use acr_jobs::write_json;
@@ -35,6 +35,8 @@ const ESTIMATOR_ID: &str = "bench";
 /// Episodes per mode allowed on the command line.
 const MAX_EPISODES: u32 = 1000;
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct OverheadArgs {
     /// Episodes per mode, interleaved: local, distributed, local, distributed, ...

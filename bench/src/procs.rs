@@ -109,6 +109,7 @@ pub fn free_port() -> anyhow::Result<u16> {
 
 /// A `zenohd` listening on 127.0.0.1 with multicast scouting off.
 pub struct Router {
+    /// Where it listens (`tcp/127.0.0.1:PORT`).
     pub endpoint: String,
 }
 
@@ -221,12 +222,16 @@ pub struct CpuMeter {
 /// Cores used on average (1.0 = one core all the time).
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct CpuUse {
+    /// The whole machine's busy cores.
     pub machine_busy_cores: Option<f64>,
+    /// The child process measured.
     pub child_cores: Option<f64>,
+    /// This process.
     pub this_process_cores: Option<f64>,
 }
 
 impl CpuMeter {
+    /// Start measuring the machine, this process and `child` (a pid), from now.
     pub fn start(child: Option<u32>) -> CpuMeter {
         CpuMeter {
             start: Instant::now(),
@@ -236,6 +241,7 @@ impl CpuMeter {
         }
     }
 
+    /// The cores used on average since [`CpuMeter::start`].
     pub fn stop(&self) -> CpuUse {
         let wall = self.start.elapsed().as_secs_f64();
         let cores =

@@ -11,8 +11,11 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 /// What the relay does to the traffic.
 #[derive(Clone, Copy, Debug)]
 pub struct Impairment {
+    /// Added to every chunk of traffic, each way.
     pub delay: Duration,
+    /// Up to this much more, at random.
     pub jitter: Duration,
+    /// Bandwidth, each way.
     pub bytes_per_s: f64,
 }
 
@@ -29,6 +32,7 @@ pub struct Relay {
 }
 
 impl Relay {
+    /// Listen on `listen_port` and relay each connection to `target_port`, impaired by `imp`.
     pub async fn start(listen_port: u16, target_port: u16, imp: Impairment) -> std::io::Result<Relay> {
         let cut = Arc::new(AtomicBool::new(false));
         let listener = tokio::net::TcpListener::bind(("127.0.0.1", listen_port)).await?;

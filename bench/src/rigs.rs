@@ -29,7 +29,7 @@ use zenoh::bytes::ZBytes;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Session;
 
-use crate::local_rig::LocalRig;
+use crate::lab::local_rig::LocalRig;
 use crate::procs::{find_zenohd, wait_alive, Children, CpuMeter, CpuUse, Router};
 use crate::{cores, median};
 use acr_jobs::write_json;
@@ -51,6 +51,8 @@ const AXES: [[f64; 3]; 4] = [[1.0, 2.0, 0.0], [0.0, 1.0, 1.0], [-1.0, 1.0, 1.0],
 const PERTURBATION_DEG: f64 = 6.0;
 const PERTURBATION_MM: [f64; 3] = [40.0, -20.0, 30.0];
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct RigsArgs {
     /// Rig counts to run, one after the other.
@@ -142,6 +144,7 @@ enum Answer {
     NoReply,
 }
 
+/// Run the benchmark: it starts its own `zenohd` and agents.
 pub async fn run(args: &RigsArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.seconds > 0.0 && args.seconds.is_finite(), "--seconds must be positive");
     let most = *args.rigs.iter().max().ok_or_else(|| anyhow::anyhow!("--rigs is empty"))? as usize;

@@ -22,6 +22,8 @@ use clap::Args;
 use crate::median;
 use crate::procs::{find_zenohd, Children, Router};
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct Ros2LatencyArgs {
     /// Frames per path.
@@ -52,6 +54,7 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
+/// Run the benchmark: it starts its own `zenohd`.
 pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.frames >= 10, "--frames must be at least 10");
     let mut children = Children::default();

@@ -33,6 +33,8 @@ const SETUP_PAUSE: Duration = Duration::from_secs(1);
 /// How long a killed agent stays down.
 const DOWN: Duration = Duration::from_millis(800);
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct SoakArgs {
     /// Jobs in all, shared between the two rigs.
@@ -143,6 +145,7 @@ impl Agents {
     }
 }
 
+/// Run the soak: it starts its own `zenohd`, agents and relays, and fails them.
 pub async fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.fault_every_s.is_finite() && args.fault_every_s > 0.0, "--fault-every-s must be positive");
     let dir = std::env::temp_dir().join(format!("acr-soak-{}", std::process::id()));

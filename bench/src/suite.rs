@@ -1,12 +1,12 @@
 //! `acr bench` (no subcommand): relocalization episodes in the sim for each strategy, with a table
-//! per strategy (iterations, final AFD, true final error, camera path, compute per iteration and
+//! per strategy ([`SuiteReport`]) (iterations, final AFD, true final error, camera path, compute per iteration and
 //! its split by stage over every estimate) and `--json`. Suites are built in (`standard`) or TOML
 //! files (docs/bench.md); `--out` adds a plot. `--estimator-profile` and `--no-guided` choose the
 //! lab estimator's pipeline (`--estimator-profile default --no-guided`: the pipeline before guided
 //! matching).
 
+use std::fmt;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
@@ -29,6 +29,8 @@ const ESTIMATOR_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
 /// Progress over the suite's episodes (drawn on a terminal only).
 const PROGRESS_TEMPLATE: &str = "{bar:40} {pos}/{len} episodes [{elapsed}<{eta}] {msg}";
 
+// No doc comments on clap items without help text: clap would show them in --help.
+#[allow(missing_docs)]
 #[derive(Args, Debug)]
 pub struct SuiteArgs {
     /// `standard` (3 scenes x 3 perturbations) or a suite TOML file.
@@ -66,16 +68,24 @@ pub struct Scenario {
     /// The camera's pose at home, world_from_camera `[tx, ty, tz, qx, qy, qz, qw]` (metres).
     #[serde(default)]
     pub home_pose: Option<[f64; 7]>,
+    /// The sim's seed (noise, hidden hand-eye transform).
     pub seed: u64,
+    /// The hidden hand-eye transform's rotation, degrees (default: the sim's).
     #[serde(default)]
     pub hand_eye_deg: Option<f64>,
+    /// Its rotation axis.
     #[serde(default)]
     pub hand_eye_axis: Option<[f64; 3]>,
+    /// Its translation, millimetres.
     #[serde(default)]
     pub hand_eye_mm: Option<[f64; 3]>,
+    /// The perturbation: rotation, degrees, about `axis`...
     pub rotate_deg: f64,
+    /// ... this axis (hand frame) ...
     pub axis: [f64; 3],
+    /// ... and translation, millimetres.
     pub translate_mm: [f64; 3],
+    /// Sensor and motion noise on (default).
     #[serde(default = "yes")]
     pub noise: bool,
 }
@@ -232,7 +242,28 @@ pub fn read_suite(path: &Path) -> anyhow::Result<Vec<Scenario>> {
     Ok(scenarios)
 }
 
-pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
+/// The line that says which estimator the suite runs (printed before it runs).
+pub fn estimator_line(args: &SuiteArgs) -> String {
+    format!(
+        "estimator: profile {}, guided matching {}{}",
+        args.estimator_profile,
+        if args.no_guided { "off (every frame the full path)" } else { "on" },
+        if args.baseline { "; side by side with the baseline (profile default, guided matching off)" } else { "" }
+    )
+}
+
+/// A suite's episodes, and what to write of them: printed as a table per strategy (and arm), the
+/// plot files named, and with `--baseline` the compute of the two pipelines compared.
+pub struct SuiteReport {
+    episodes: Vec<Episode>,
+    strategies: Vec<String>,
+    baseline: bool,
+    out: Option<PathBuf>,
+    json: Option<PathBuf>,
+}
+
+/// Run every scenario of the suite with every strategy (and arm), one episode after the other.
+pub async fn run(args: &SuiteArgs) -> anyhow::Result<SuiteReport> {
     let suite = match args.suite.as_str() {
         "standard" => standard_suite(),
         path => read_suite(Path::new(path))?,
@@ -241,12 +272,6 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
         profile: args.estimator_profile,
         guided: GuidedConfig { enabled: !args.no_guided, ..GuidedConfig::default() },
     };
-    println!(
-        "estimator: profile {}, guided matching {}{}",
-        args.estimator_profile,
-        if args.no_guided { "off (every frame the full path)" } else { "on" },
-        if args.baseline { "; side by side with the baseline (profile default, guided matching off)" } else { "" }
-    );
     let mut arms = vec![Arm { name: ESTIMATOR, lab: Lab::with_pipeline(pipeline).await? }];
     if args.baseline {
         arms.push(Arm { name: BASELINE, lab: Lab::with_pipeline(Pipeline::full_default()).await? });
@@ -270,15 +295,41 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
     for arm in arms {
         arm.lab.close().await?;
     }
-    let arms: Vec<&str> = if args.baseline { vec![ESTIMATOR, BASELINE] } else { vec![ESTIMATOR] };
-    for strategy in &args.strategies {
-        for arm in &arms {
-            let of: Vec<&Episode> =
-                episodes.iter().filter(|e| &e.strategy == strategy && e.estimator == *arm).collect();
-            let title = if args.baseline { format!("{strategy} ({arm})") } else { strategy.clone() };
-            print_table(&title, &of);
-            if let (Some(dir), true) = (&args.out, *arm == ESTIMATOR) {
-                let points: Vec<EpisodePoint> = of
+    Ok(SuiteReport {
+        episodes,
+        strategies: args.strategies.clone(),
+        baseline: args.baseline,
+        out: args.out.clone(),
+        json: args.json.clone(),
+    })
+}
+
+impl SuiteReport {
+    /// The arms run: the pipeline asked for, and the baseline with `--baseline`.
+    fn arms(&self) -> Vec<&'static str> {
+        if self.baseline {
+            vec![ESTIMATOR, BASELINE]
+        } else {
+            vec![ESTIMATOR]
+        }
+    }
+
+    /// The episodes of one strategy and arm.
+    fn of(&self, strategy: &str, arm: &str) -> Vec<&Episode> {
+        self.episodes.iter().filter(|e| e.strategy == strategy && e.estimator == arm).collect()
+    }
+
+    /// The comparison plot of `strategy`, with `--out`.
+    fn plot_path(&self, strategy: &str) -> Option<PathBuf> {
+        self.out.as_ref().map(|dir| dir.join(format!("bench_{strategy}.png")))
+    }
+
+    /// Write the plots (`--out`) and the episodes (`--json`).
+    pub fn write_files(&self) -> anyhow::Result<()> {
+        for strategy in &self.strategies {
+            if let Some(path) = self.plot_path(strategy) {
+                let points: Vec<EpisodePoint> = self
+                    .of(strategy, ESTIMATOR)
                     .iter()
                     .map(|e| EpisodePoint {
                         iterations: e.iterations,
@@ -286,32 +337,45 @@ pub async fn run(args: &SuiteArgs) -> anyhow::Result<ExitCode> {
                         converged: e.converged,
                     })
                     .collect();
-                let path = dir.join(format!("bench_{strategy}.png"));
                 write_bench_plot(&path, strategy, &points)?;
-                println!("plot {}", path.display());
             }
         }
-        if args.baseline {
-            let compute = |arm: &str| {
-                median(
-                    episodes
-                        .iter()
-                        .filter(|e| &e.strategy == strategy && e.estimator == arm)
-                        .flat_map(|e| e.estimates.iter().map(|t| t.timings.total_ms))
-                        .collect(),
-                )
-            };
-            let (new, old) = (compute(ESTIMATOR), compute(BASELINE));
-            println!(
-                "\n{strategy}: estimator compute per estimate, median: {new:.1} ms against {old:.1} ms for the baseline = {:.2}x",
-                new / old
-            );
+        if let Some(path) = &self.json {
+            write_json(path, &serde_json::json!({ "episodes": self.episodes }))?;
         }
+        Ok(())
     }
-    if let Some(path) = &args.json {
-        write_json(path, &serde_json::json!({ "episodes": episodes }))?;
+}
+
+impl fmt::Display for SuiteReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for strategy in &self.strategies {
+            for arm in self.arms() {
+                let title = if self.baseline { format!("{strategy} ({arm})") } else { strategy.clone() };
+                write_table(f, &title, &self.of(strategy, arm))?;
+                if let (Some(path), true) = (self.plot_path(strategy), arm == ESTIMATOR) {
+                    writeln!(f, "plot {}", path.display())?;
+                }
+            }
+            if self.baseline {
+                let compute = |arm: &str| {
+                    median(
+                        self.of(strategy, arm)
+                            .iter()
+                            .flat_map(|e| e.estimates.iter().map(|t| t.timings.total_ms))
+                            .collect(),
+                    )
+                };
+                let (new, old) = (compute(ESTIMATOR), compute(BASELINE));
+                writeln!(
+                    f,
+                    "\n{strategy}: estimator compute per estimate, median: {new:.1} ms against {old:.1} ms for the baseline = {:.2}x",
+                    new / old
+                )?;
+            }
+        }
+        Ok(())
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// The arm names in the tables and the JSON: the pipeline asked for, and the baseline.
@@ -334,7 +398,7 @@ async fn episode(
     };
     let p = sc.perturbation();
     let watch = Watch::default();
-    let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch };
+    let plan = EpisodePlan { perturbation: &p, job: &job, reference_out: None, watch: &watch, moved: None };
     let o = lab.episode(id, sc.rig_config()?, &plan).await?;
     let r = &o.report;
     let compute: Vec<f64> = r.history.iter().map(|h| h.timings.total_ms).collect();
@@ -360,7 +424,8 @@ fn max(v: &[f64]) -> f64 {
     v.iter().copied().fold(f64::NAN, f64::max)
 }
 
-fn print_table(strategy: &str, eps: &[&Episode]) {
+/// One strategy's (and arm's) table: convergence, figures and compute by stage.
+fn write_table(f: &mut fmt::Formatter<'_>, strategy: &str, eps: &[&Episode]) -> fmt::Result {
     let col = |f: &dyn Fn(&Episode) -> Option<f64>| eps.iter().filter_map(|e| f(e)).collect::<Vec<f64>>();
     let iters = col(&|e| Some(e.iterations as f64));
     let afd = col(&|e| e.final_afd_px);
@@ -370,8 +435,8 @@ fn print_table(strategy: &str, eps: &[&Episode]) {
     let path_deg = col(&|e| e.path_length_deg);
     let compute = col(&|e| e.compute_ms_per_iteration);
     let converged = eps.iter().filter(|e| e.converged).count();
-    println!("\n{strategy}: {converged}/{} converged", eps.len());
-    println!("  {:<36} {:>10} {:>10}", "", "median", "max");
+    writeln!(f, "\n{strategy}: {converged}/{} converged", eps.len())?;
+    writeln!(f, "  {:<36} {:>10} {:>10}", "", "median", "max")?;
     for (name, v) in [
         ("iterations", &iters),
         ("final AFD (px)", &afd),
@@ -381,20 +446,22 @@ fn print_table(strategy: &str, eps: &[&Episode]) {
         ("camera path (deg)", &path_deg),
         ("compute per iteration, episode mean (ms)", &compute),
     ] {
-        println!("  {name:<36} {:>10.3} {:>10.3}", median(v.clone()), max(v));
+        writeln!(f, "  {name:<36} {:>10.3} {:>10.3}", median(v.clone()), max(v))?;
     }
     let all: Vec<&EstimateTiming> = eps.iter().flat_map(|e| e.estimates.iter()).collect();
     let guided = all.iter().filter(|t| t.path == Some(EstimatePath::Guided)).count();
     let predicted = all.iter().filter(|t| t.predicted).count();
-    println!(
+    writeln!(
+        f,
         "  every estimate ({}: {guided} guided, {} full; {predicted} with a prediction), per stage (ms):",
         all.len(),
         all.len() - guided
-    );
-    for (name, f) in STAGES {
-        let v: Vec<f64> = all.iter().map(|t| f(&t.timings)).collect();
-        println!("    {name:<34} {:>10.3} {:>10.3}", median(v.clone()), max(&v));
+    )?;
+    for (name, stage) in STAGES {
+        let v: Vec<f64> = all.iter().map(|t| stage(&t.timings)).collect();
+        writeln!(f, "    {name:<34} {:>10.3} {:>10.3}", median(v.clone()), max(&v))?;
     }
+    Ok(())
 }
 
 /// One stage's time out of [`StageTimings`].

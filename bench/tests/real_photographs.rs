@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use acr_bench::local_rig::LocalRig;
+use acr_bench::lab::local_rig::LocalRig;
 use acr_bench::suite::{read_suite, Scenario};
 use acr_controller::{run_job, strategy_by_name, JobConfig, JobReport, StrategyConfig};
 use acr_estimator::Pipeline;

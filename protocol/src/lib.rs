@@ -9,6 +9,8 @@ pub mod codec;
 pub mod files;
 pub mod keys;
 pub mod messages;
+#[cfg(feature = "png")]
+pub mod png;
 pub mod pose;
 mod validation;
 

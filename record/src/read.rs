@@ -6,37 +6,75 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use acr_protocol::keys::Key;
-use acr_protocol::{decode, Frame, RigId};
-use anyhow::Context;
+use acr_protocol::{decode, DecodeError, Frame, RigId};
 
 use crate::{Role, META_KEY, META_ROLE, PROTOCOL_ENCODING, SCHEMA_PREFIX};
+
+/// Why a recording could not be read back.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file could not be read.
+    #[error("reading {}", path.display())]
+    File {
+        /// The recording.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file does not start as MCAP.
+    #[error("not an MCAP file")]
+    NotMcap(#[source] mcap::McapError),
+    /// A recorded message does not decode as its type.
+    #[error("a recorded frame on {key}")]
+    Decode {
+        /// The key it was recorded on.
+        key: String,
+        /// Why.
+        #[source]
+        source: DecodeError,
+    },
+}
 
 /// One protocol message read back from a recording.
 pub struct Recorded {
     /// The message type (`Frame`), from the channel's schema `acr.v1.Frame`.
     pub message_type: String,
+    /// The Zenoh key it travelled on.
     pub key: String,
+    /// What it was on its key.
     pub role: Role,
+    /// When it was recorded, nanoseconds since the Unix epoch.
     pub log_time: u64,
+    /// Its CBOR bytes, exactly as they travelled.
     pub bytes: Vec<u8>,
 }
 
 /// Per channel: what it is and how many messages it holds.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ChannelInfo {
+    /// The channel's topic.
     pub topic: String,
+    /// Its schema's name (empty without one).
     pub schema: String,
+    /// Its schema's encoding (empty without one).
     pub schema_encoding: String,
+    /// How its messages are encoded (`cbor` for protocol messages, `json` for views).
     pub message_encoding: String,
+    /// How many messages it holds.
     pub messages: u64,
 }
 
 /// A recording read back: its protocol messages in file order, every channel, and whether it was
 /// closed cleanly (summary and footer) or ends early (a killed recorder).
 pub struct Contents {
+    /// The protocol messages, in file order.
     pub protocol: Vec<Recorded>,
+    /// Every channel, in the order first seen.
     pub channels: Vec<ChannelInfo>,
+    /// Messages of every channel.
     pub messages: u64,
+    /// Chunks, from the summary (none without one).
     pub chunks: Option<usize>,
     /// Why reading stopped before the end, for a file without a clean end.
     pub truncated: Option<String>,
@@ -44,7 +82,7 @@ pub struct Contents {
 
 /// The frames a rig's camera served in a recording, in recorded order: capture replies and
 /// `camera/frame` publications, each capture once (the two carry the same frame, same `seq`).
-pub fn camera_frames(contents: &Contents, rig: &RigId) -> anyhow::Result<Vec<Frame>> {
+pub fn camera_frames(contents: &Contents, rig: &RigId) -> Result<Vec<Frame>, ReadError> {
     let mut seen = std::collections::HashSet::new();
     let mut frames = Vec::new();
     for m in &contents.protocol {
@@ -56,7 +94,7 @@ pub fn camera_frames(contents: &Contents, rig: &RigId) -> anyhow::Result<Vec<Fra
         if !served {
             continue;
         }
-        let frame: Frame = decode(&m.bytes).with_context(|| format!("a recorded frame on {}", m.key))?;
+        let frame: Frame = decode(&m.bytes).map_err(|source| ReadError::Decode { key: m.key.clone(), source })?;
         if seen.insert(frame.seq) {
             frames.push(frame);
         }
@@ -65,15 +103,15 @@ pub fn camera_frames(contents: &Contents, rig: &RigId) -> anyhow::Result<Vec<Fra
 }
 
 /// Read a recording; a file cut short is read up to its last complete record.
-pub fn read(path: &Path) -> anyhow::Result<Contents> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+pub fn read(path: &Path) -> Result<Contents, ReadError> {
+    let bytes = std::fs::read(path).map_err(|source| ReadError::File { path: path.to_path_buf(), source })?;
     let chunks = match mcap::Summary::read(&bytes) {
         Ok(summary) => summary.map(|s| s.chunk_indexes.len()),
         Err(_) => None,
     };
     let mut contents = Contents { protocol: Vec::new(), channels: Vec::new(), messages: 0, chunks, truncated: None };
     let mut by_channel: BTreeMap<u16, usize> = BTreeMap::new();
-    let stream = mcap::MessageStream::new(&bytes).context("not an MCAP file")?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(ReadError::NotMcap)?;
     for message in stream {
         let message = match message {
             Ok(m) => m,

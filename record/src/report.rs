@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use acr_controller::JobReport;
+use acr_protocol::png::{self, PngError};
 use acr_protocol::{Pose, RgbImage};
-use anyhow::Context;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -31,41 +31,91 @@ const LOG_PAD: f64 = 1.5;
 /// At most this many iteration ticks (beyond, plotters thins them out, still whole numbers).
 const MAX_ITERATION_TICKS: usize = 31;
 
+/// Why a picture was not drawn or written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The folder could not be made.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A picture's file could not be written.
+    #[error("writing {}", path.display())]
+    Write {
+        /// The picture.
+        path: PathBuf,
+        /// What the image codec said.
+        #[source]
+        source: png::ImageError,
+    },
+    /// A picture's pixels do not make an image.
+    #[error("writing {}: {what}", path.display())]
+    Pixels {
+        /// The picture.
+        path: PathBuf,
+        /// What is wrong with them.
+        what: String,
+    },
+    /// The reference and the frame of an overlay differ in size.
+    #[error("reference is {}x{}, frame {}x{}: no overlay", reference.0, reference.1, frame.0, frame.1)]
+    Sizes {
+        /// The reference's width and height.
+        reference: (u32, u32),
+        /// The frame's.
+        frame: (u32, u32),
+    },
+    /// There is no font for the plots' text.
+    #[error("no font for the plots: {0}")]
+    NoFont(String),
+    /// Plotting failed.
+    #[error("{0}")]
+    Plot(String),
+}
+
+/// Write `img` to `path` as PNG.
+fn write_png(path: &Path, img: &RgbImage) -> Result<(), ReportError> {
+    png::write_rgb(path, img).map_err(|e| match e {
+        PngError::Image { source, .. } => ReportError::Write { path: path.to_path_buf(), source },
+        PngError::Content { what, .. } => ReportError::Pixels { path: path.to_path_buf(), what },
+    })
+}
+
 /// What the pictures of one job are drawn from.
 pub struct JobPictures<'a> {
+    /// The reference image.
     pub reference: &'a RgbImage,
-    /// The job's first frame (before any motion) and its latest.
+    /// The job's first frame (before any motion).
     pub initial: Option<&'a RgbImage>,
+    /// The job's latest frame.
     pub last: Option<&'a RgbImage>,
+    /// The job's report: AFD and true error per iteration.
     pub report: &'a JobReport,
     /// `ref_from_cur` of each estimate acted on: the camera centres seen from the reference.
     pub estimates: &'a [Pose],
 }
 
 /// Write the job's pictures into `dir`; returns the files written.
-pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<PathBuf>> {
+pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> Result<Vec<PathBuf>, ReportError> {
     std::fs::create_dir_all(dir)?;
     let mut written = Vec::new();
-    let mut save = |name: &str, img: image::RgbImage| -> anyhow::Result<()> {
+    let mut save = |name: &str, img: &RgbImage| -> Result<(), ReportError> {
         let path = dir.join(name);
-        img.save(&path).with_context(|| format!("writing {}", path.display()))?;
+        write_png(&path, img)?;
         written.push(path);
         Ok(())
     };
-    save("reference.png", to_image(p.reference)?)?;
+    save("reference.png", p.reference)?;
     if let Some(initial) = p.initial {
-        save("initial.png", to_image(initial)?)?;
-        save("overlay_initial.png", overlay(p.reference, initial)?)?;
+        save("initial.png", initial)?;
+        save("overlay_initial.png", &overlay(p.reference, initial)?)?;
     }
     if let Some(last) = p.last {
-        save("final.png", to_image(last)?)?;
-        save("overlay_final.png", overlay(p.reference, last)?)?;
+        save("final.png", last)?;
+        save("overlay_final.png", &overlay(p.reference, last)?)?;
     }
     let history = &p.report.history;
     let afd: Vec<(u32, f64)> = history.iter().map(|h| (h.iteration, h.afd_px)).collect();
     if !afd.is_empty() {
         let title = format!("{}: AFD per iteration", p.report.strategy);
-        save("afd.png", plot(PLOT_SIZE, |area| afd_chart(area, &title, &afd))?)?;
+        save("afd.png", &plot(PLOT_SIZE, |area| afd_chart(area, &title, &afd))?)?;
     }
     let true_mm: Vec<(f64, f64)> =
         history.iter().filter_map(|h| Some((h.iteration as f64, h.true_error_mm?))).collect();
@@ -74,7 +124,7 @@ pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<Pat
     if !true_mm.is_empty() {
         save(
             "error.png",
-            plot(PLOT_SIZE, |area| {
+            &plot(PLOT_SIZE, |area| {
                 let (top, bottom) = area.split_vertically(PLOT_SIZE.1 / 2);
                 line_chart(&top, "true pose error (sim)", "translation (mm)", &[("mm", &true_mm)])?;
                 line_chart(&bottom, "", "rotation (deg)", &[("deg", &true_deg)])
@@ -82,20 +132,23 @@ pub fn write_job_pictures(dir: &Path, p: &JobPictures) -> anyhow::Result<Vec<Pat
         )?;
     }
     if !p.estimates.is_empty() {
-        save("path.png", plot(PATH_SIZE, |area| camera_path(area, p.estimates))?)?;
+        save("path.png", &plot(PATH_SIZE, |area| camera_path(area, p.estimates))?)?;
     }
     Ok(written)
 }
 
 /// One benchmark episode, for the comparison plot.
 pub struct EpisodePoint {
+    /// Iterations the episode took.
     pub iterations: u32,
+    /// Its true final error (sim), millimetres.
     pub final_error_mm: Option<f64>,
+    /// Whether it converged.
     pub converged: bool,
 }
 
 /// Per strategy: iterations and true final error per episode, side by side.
-pub fn write_bench_plot(path: &Path, strategy: &str, episodes: &[EpisodePoint]) -> anyhow::Result<()> {
+pub fn write_bench_plot(path: &Path, strategy: &str, episodes: &[EpisodePoint]) -> Result<(), ReportError> {
     let iterations: Vec<(f64, f64)> =
         episodes.iter().enumerate().map(|(i, e)| ((i + 1) as f64, e.iterations as f64)).collect();
     let errors: Vec<(f64, f64)> =
@@ -110,24 +163,17 @@ pub fn write_bench_plot(path: &Path, strategy: &str, episodes: &[EpisodePoint]) 
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
-    img.save(path).with_context(|| format!("writing {}", path.display()))
-}
-
-fn to_image(rgb: &RgbImage) -> anyhow::Result<image::RgbImage> {
-    image::RgbImage::from_raw(rgb.width, rgb.height, rgb.data.clone()).context("RGB buffer does not match its size")
+    write_png(path, &img)
 }
 
 /// The reference's luminance in red, the frame's in green and blue: grey where the two agree, a
 /// red fringe where only the reference has an edge and a cyan one where only the frame has it.
-pub fn overlay(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<image::RgbImage> {
+pub fn overlay(reference: &RgbImage, frame: &RgbImage) -> Result<RgbImage, ReportError> {
     if (reference.width, reference.height) != (frame.width, frame.height) {
-        anyhow::bail!(
-            "reference is {}x{}, frame {}x{}: no overlay",
-            reference.width,
-            reference.height,
-            frame.width,
-            frame.height
-        );
+        return Err(ReportError::Sizes {
+            reference: (reference.width, reference.height),
+            frame: (frame.width, frame.height),
+        });
     }
     let data = reference
         .data
@@ -138,7 +184,7 @@ pub fn overlay(reference: &RgbImage, frame: &RgbImage) -> anyhow::Result<image::
             [a, b, b]
         })
         .collect();
-    image::RgbImage::from_raw(reference.width, reference.height, data).context("RGB buffer does not match its size")
+    Ok(RgbImage { width: reference.width, height: reference.height, data })
 }
 
 /// Rec. 601 luma of an RGB8 pixel.
@@ -148,7 +194,7 @@ fn luminance(p: &[u8]) -> u8 {
 }
 
 /// Register the plots' font once per process.
-fn font() -> anyhow::Result<()> {
+fn font() -> Result<(), ReportError> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let bytes =
@@ -159,23 +205,23 @@ fn font() -> anyhow::Result<()> {
             .map_err(|_| format!("{FONT_PATH}: not a font"))
     })
     .clone()
-    .map_err(|e| anyhow::anyhow!("no font for the plots: {e}"))
+    .map_err(ReportError::NoFont)
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Draw on a white canvas of `size` and return it as an image.
-fn plot(size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> anyhow::Result<image::RgbImage> {
+fn plot(size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> Result<RgbImage, ReportError> {
     font()?;
     let mut buffer = vec![u8::MAX; (size.0 * size.1 * 3) as usize];
     {
         let area = BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area();
-        area.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        draw(&area).map_err(|e| anyhow::anyhow!("drawing a plot: {e}"))?;
-        area.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        area.fill(&WHITE).map_err(|e| ReportError::Plot(e.to_string()))?;
+        draw(&area).map_err(|e| ReportError::Plot(format!("drawing a plot: {e}")))?;
+        area.present().map_err(|e| ReportError::Plot(e.to_string()))?;
     }
-    image::RgbImage::from_raw(size.0, size.1, buffer).context("plot buffer")
+    Ok(RgbImage { width: size.0, height: size.1, data: buffer })
 }
 
 /// A range around `values` with a little room, never empty.

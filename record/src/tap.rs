@@ -10,18 +10,22 @@ use acr_protocol::{
 
 use crate::{Recorder, Role};
 
+/// `inner`, watched: see the module's documentation.
 pub struct Tap<I> {
+    /// The rig I/O passed through to.
     pub inner: I,
     rig: RigId,
     recorder: Option<Recorder>,
-    /// The job's first and latest frames.
+    /// The job's first frame.
     pub first_frame: Option<RgbImage>,
+    /// The job's latest frame.
     pub last_frame: Option<RgbImage>,
     /// `ref_from_cur` of each estimate the strategy acted on, in order.
     pub estimates: Vec<Pose>,
 }
 
 impl<I: RigIo + Send> Tap<I> {
+    /// Watch `inner`, the I/O of `rig`, recording into `recorder` if given.
     pub fn new(inner: I, rig: &RigId, recorder: Option<Recorder>) -> Self {
         Tap { inner, rig: rig.clone(), recorder, first_frame: None, last_frame: None, estimates: Vec::new() }
     }

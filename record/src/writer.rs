@@ -13,7 +13,6 @@ use std::time::{Duration, Instant};
 
 use acr_protocol::keys::Key;
 use acr_protocol::{decode, encode, ControllerStatus, Frame, JobState, Message, MotionResult, PlatformState, Pose};
-use anyhow::Context;
 
 use crate::foxglove::{self, View};
 
@@ -21,8 +20,9 @@ use crate::foxglove::{self, View};
 pub const PROTOCOL_ENCODING: &str = "cbor";
 /// Schema names of protocol channels: this prefix and the message type (`acr.v1.Frame`).
 pub const SCHEMA_PREFIX: &str = "acr.v1.";
-/// Channel metadata: the Zenoh key a message travelled on, and its role there.
+/// Channel metadata: the Zenoh key a message travelled on.
 pub const META_KEY: &str = "key";
+/// Channel metadata: the message's [`Role`] on its key.
 pub const META_ROLE: &str = "role";
 /// A chunk is finished once this much time has passed since the last one, or after this many
 /// messages, whichever comes first; that bounds what a SIGKILL can lose.
@@ -47,7 +47,44 @@ pub enum Role {
     Error,
 }
 
+/// Why a recording could not be started, or stopped before its end (a full disk).
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A file or its folder could not be made or looked at, or the writer thread not started.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// The recording file could not be created.
+    #[error("creating {}", path.display())]
+    Create {
+        /// The recording.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// MCAP did not write: `step` says what (`writing the MCAP header`, `finishing an MCAP
+    /// chunk`, `writing the MCAP summary`).
+    #[error("{step}")]
+    Mcap {
+        /// What was being written.
+        step: &'static str,
+        /// Why.
+        #[source]
+        source: mcap::McapError,
+    },
+    /// A message or a channel did not write.
+    #[error(transparent)]
+    Write(#[from] mcap::McapError),
+    /// A Foxglove view did not encode.
+    #[error(transparent)]
+    View(#[from] serde_json::Error),
+    /// The writer thread panicked.
+    #[error("the MCAP writer thread panicked")]
+    Panicked,
+}
+
 impl Role {
+    /// The role's name in channel metadata (`publication`, `request`, `reply`, `error`).
     pub fn as_str(self) -> &'static str {
         match self {
             Role::Publication => "publication",
@@ -57,6 +94,7 @@ impl Role {
         }
     }
 
+    /// The role named `s` ([`Role::as_str`]).
     pub fn parse(s: &str) -> Option<Role> {
         [Role::Publication, Role::Request, Role::Reply, Role::Error].into_iter().find(|r| r.as_str() == s)
     }
@@ -104,18 +142,22 @@ pub struct Recorder {
 /// The writer thread of a recording; [`Recording::finish`] writes the summary and footer.
 pub struct Recording {
     recorder: Recorder,
-    thread: JoinHandle<anyhow::Result<Stats>>,
+    thread: JoinHandle<Result<Stats, RecordError>>,
     path: PathBuf,
 }
 
 /// What a finished recording holds.
 #[derive(Clone, Debug)]
 pub struct Stats {
+    /// Messages written, views included.
     pub messages: u64,
+    /// Channels declared.
     pub channels: usize,
+    /// Chunks written.
     pub chunks: usize,
     /// Sum of the message payloads, before compression.
     pub payload_bytes: u64,
+    /// Size of the file.
     pub file_bytes: u64,
 }
 
@@ -136,12 +178,14 @@ impl std::fmt::Display for Stats {
 }
 
 impl Recording {
-    /// Create `path` (and its folder) and start the writer thread.
-    pub fn create(path: &Path) -> anyhow::Result<Recording> {
+    /// Create `path` (and its folder) and start the writer thread. Should the writer fail (a full
+    /// disk), `on_stop` hears why at once, on the writer thread; the job goes on without the
+    /// recording and [`Recording::finish`] returns the error.
+    pub fn create(path: &Path, on_stop: impl FnOnce(&RecordError) + Send + 'static) -> Result<Recording, RecordError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let file = File::create(path).map_err(|source| RecordError::Create { path: path.to_path_buf(), source })?;
         // Buffered chunks (no seeking back) so that the file only ever ends between records.
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -149,29 +193,31 @@ impl Recording {
             .disable_seeking(true)
             .compression_threads(0)
             .library(concat!("acr ", env!("CARGO_PKG_VERSION")));
-        let writer = options.create(BufWriter::new(file)).context("writing the MCAP header")?;
+        let writer = options
+            .create(BufWriter::new(file))
+            .map_err(|source| RecordError::Mcap { step: "writing the MCAP header", source })?;
         let (tx, rx) = mpsc::sync_channel(QUEUE);
-        let shown = path.display().to_string();
         let thread = std::thread::Builder::new().name("mcap-writer".into()).spawn(move || {
             let result = Writer::new(writer).run(rx);
             if let Err(e) = &result {
                 // Said at once (the disk may be full), not only when the job ends.
-                eprintln!("acr: warning: recording {shown} stopped: {e:#}; the job goes on without it");
+                on_stop(e);
             }
             result
         })?;
         Ok(Recording { recorder: Recorder { tx }, thread, path: path.to_path_buf() })
     }
 
+    /// A handle that records into this recording.
     pub fn recorder(&self) -> Recorder {
         self.recorder.clone()
     }
 
     /// Write what is queued, the summary and the footer; the file is complete afterwards.
-    pub fn finish(self) -> anyhow::Result<Stats> {
+    pub fn finish(self) -> Result<Stats, RecordError> {
         // A writer that already failed has hung up; its error comes out of join below.
         let _ = self.recorder.tx.send(Command::Finish);
-        let mut stats = self.thread.join().map_err(|_| anyhow::anyhow!("the MCAP writer thread panicked"))??;
+        let mut stats = self.thread.join().map_err(|_| RecordError::Panicked)??;
         stats.file_bytes = std::fs::metadata(&self.path)?.len();
         Ok(stats)
     }
@@ -219,7 +265,7 @@ impl Writer {
         }
     }
 
-    fn run(mut self, rx: mpsc::Receiver<Command>) -> anyhow::Result<Stats> {
+    fn run(mut self, rx: mpsc::Receiver<Command>) -> Result<Stats, RecordError> {
         loop {
             let wait = FLUSH_INTERVAL.saturating_sub(self.last_flush.elapsed());
             match rx.recv_timeout(wait) {
@@ -228,14 +274,15 @@ impl Writer {
                 Err(mpsc::RecvTimeoutError::Timeout) => {}
             }
             if self.unflushed >= FLUSH_MESSAGES || (self.unflushed > 0 && self.last_flush.elapsed() >= FLUSH_INTERVAL) {
-                self.mcap.flush().context("finishing an MCAP chunk")?;
+                self.mcap.flush().map_err(|source| RecordError::Mcap { step: "finishing an MCAP chunk", source })?;
                 self.unflushed = 0;
                 self.last_flush = Instant::now();
             } else if self.unflushed == 0 {
                 self.last_flush = Instant::now();
             }
         }
-        let summary = self.mcap.finish().context("writing the MCAP summary")?;
+        let summary =
+            self.mcap.finish().map_err(|source| RecordError::Mcap { step: "writing the MCAP summary", source })?;
         Ok(Stats {
             messages: self.messages,
             channels: self.channels.len(),
@@ -245,7 +292,7 @@ impl Writer {
         })
     }
 
-    fn record(&mut self, e: Entry) -> anyhow::Result<()> {
+    fn record(&mut self, e: Entry) -> Result<(), RecordError> {
         let metadata = BTreeMap::from([
             (META_KEY.to_string(), e.key.clone()),
             (META_ROLE.to_string(), e.role.as_str().to_string()),
@@ -298,7 +345,7 @@ impl Writer {
     }
 
     /// Write one message, declaring its channel (and schema) the first time its topic is seen.
-    fn write(&mut self, spec: ChannelSpec, log_time: u64, data: &[u8]) -> anyhow::Result<()> {
+    fn write(&mut self, spec: ChannelSpec, log_time: u64, data: &[u8]) -> Result<(), RecordError> {
         let (channel_id, sequence) = match self.channels.entry(spec.topic) {
             std::collections::hash_map::Entry::Occupied(c) => c.into_mut(),
             std::collections::hash_map::Entry::Vacant(slot) => {

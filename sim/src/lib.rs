@@ -8,7 +8,6 @@ pub mod agent;
 #[cfg(feature = "agent")]
 pub mod args;
 pub mod camera;
-pub mod io;
 pub mod noise;
 pub mod render;
 pub mod rig;
@@ -19,7 +18,6 @@ mod texture;
 pub mod truth;
 
 pub use camera::{back_project, default_intrinsics, distort, project, scaled_intrinsics, undistort};
-pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
 pub use noise::{quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise, NoiseConfig};
 pub use render::{RenderedFrame, Renderer};
 pub use rig::{Rig, RigConfig};

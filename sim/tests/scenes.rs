@@ -1,8 +1,11 @@
 //! Built-in scenes: full depth coverage and range at the default viewpoint, determinism by seed,
 //! texture richness, argument checks and PNG round trips.
 
+use acr_protocol::png::{
+    read_rgb as read_png_rgb, write_depth16 as write_png_depth16, write_rgb as write_png_rgb, PngError,
+};
 use acr_protocol::DepthImage;
-use acr_sim::{default_intrinsics, read_png_rgb, write_png_depth16, write_png_rgb, Renderer, Scene, SimError};
+use acr_sim::{default_intrinsics, Renderer, Scene, SimError};
 
 fn render(scene: &Scene, width: u32, height: u32) -> acr_sim::RenderedFrame {
     let k = default_intrinsics(width, height);
@@ -98,6 +101,6 @@ fn png_round_trip() {
     write_png_depth16(&depth_path, &depth).expect("write depth");
     let back = image::open(&depth_path).expect("open depth").into_luma16().into_raw();
     assert_eq!(back, values);
-    assert!(matches!(read_png_rgb(dir.join("missing.png")), Err(SimError::Image { .. })));
+    assert!(matches!(read_png_rgb(dir.join("missing.png")), Err(PngError::Image { .. })));
     std::fs::remove_dir_all(&dir).expect("clean up");
 }

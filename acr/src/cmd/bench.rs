@@ -33,11 +33,25 @@ pub enum BenchCommand {
 
 pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
-        None => suite::run(&args.suite).await,
+        None => {
+            println!("{}", suite::estimator_line(&args.suite));
+            let report = suite::run(&args.suite).await?;
+            // The tables first: a file that cannot be written costs the file, not the figures.
+            print!("{report}");
+            report.write_files()?;
+            Ok(ExitCode::SUCCESS)
+        }
         Some(BenchCommand::Overhead(a)) => procs::interruptible(overhead::run(a)).await,
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
         Some(BenchCommand::Soak(a)) => procs::interruptible(soak::run(a)).await,
         Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
-        Some(BenchCommand::Changes(a)) => changes::run(a).await,
+        Some(BenchCommand::Changes(a)) => {
+            let report = changes::run(a).await?;
+            print!("{report}");
+            if let Some(path) = &a.json {
+                report.write_json(path)?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }

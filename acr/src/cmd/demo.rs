@@ -15,7 +15,7 @@ use anyhow::Context;
 use clap::Args;
 
 use super::changes::{self, DetectorArgs};
-use super::relocalize::{conclude, AfterJob, JobArgs};
+use super::relocalize::{conclude, progress, start_recording, AfterJob, JobArgs};
 
 const DEMO_RIG: &str = "demo";
 
@@ -55,16 +55,26 @@ pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         // A demo learns from nothing and leaves nothing behind unless told where profiles live.
         None => args.job.settings_with(HandEyeProfile::Ignore),
     };
-    let recording = args.record.as_deref().map(Recording::create).transpose()?;
-    let watch =
-        Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder), ros2: args.ros2.graph()? };
+    let recording = args.record.as_deref().map(start_recording).transpose()?;
+    let watch = Watch {
+        events: Some(progress()),
+        recorder: recording.as_ref().map(Recording::recorder),
+        ros2: args.ros2.graph()?,
+    };
     let lab = Lab::start_connected(args.connect.clone()).await?;
     let reference = args.out.join("reference.png");
+    let moved = |p: &Perturbation| {
+        println!(
+            "rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}",
+            p.rotate_deg, p.axis, p.translate_mm, settings.strategy
+        )
+    };
     let plan = EpisodePlan {
         perturbation: &args.perturbation,
         job: &settings,
         reference_out: Some(&reference),
         watch: &watch,
+        moved: Some(&moved),
     };
     let mut config = args.rig.config(0)?;
     if args.changes && config.edits.is_empty() {

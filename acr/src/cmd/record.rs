@@ -11,7 +11,7 @@ use acr_protocol::keys::{self, Key};
 use clap::Args;
 
 use acr_protocol::RigId;
-use acr_record::{publication_type, Recording, Role};
+use acr_record::{publication_type, Role};
 
 #[derive(Args, Debug)]
 pub struct RecordArgs {
@@ -27,7 +27,7 @@ pub struct RecordArgs {
 
 pub async fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
     let patterns: Vec<String> = args.rigs.iter().map(keys::rig_pattern).collect();
-    let recording = Recording::create(&args.out)?;
+    let recording = super::relocalize::start_recording(&args.out)?;
     let session = args.zenoh.open().await?;
     let mut subscribers = Vec::new();
     for pattern in &patterns {

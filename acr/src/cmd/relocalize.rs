@@ -8,11 +8,11 @@ use std::time::Duration;
 use acr_controller::{profile_path, JobReport, StrategyConfig};
 use acr_jobs::daemon::{hand_over, Handed};
 use acr_jobs::{
-    capture_frame, platform_state, read_reference, relocalize, write_json, HandEyeProfile, JobSettings, JobSpec,
-    Outcome, Timeouts, Watch,
+    capture_frame, platform_state, read_reference, relocalize, write_json, Events, HandEyeProfile, JobEvent,
+    JobSettings, JobSpec, Outcome, Timeouts, Watch,
 };
 use acr_net::ZenohArgs;
-use acr_protocol::{Intrinsics, RgbImage, RigId, PROTOCOL_VERSION};
+use acr_protocol::{ControllerStatus, Intrinsics, JobState, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
 use acr_ros2::config::MonitorArgs;
 use anyhow::Context;
@@ -155,9 +155,76 @@ async fn unknown_outcome(session: &Session, rig: &RigId, job: u64, why: &str) ->
             ),
             None => println!("the platform reports no motion executed for job {job}"),
         },
-        Err(e) => println!("the platform could not be asked what job {job} did: {e:#}"),
+        Err(e) => println!("the platform could not be asked what job {job} did: {:#}", anyhow::Error::from(e)),
     }
     Ok(ExitCode::from(EXIT_UNKNOWN))
+}
+
+/// Start recording to `path`; should the recording stop early (a full disk), say so at once.
+pub fn start_recording(path: &Path) -> anyhow::Result<Recording> {
+    let shown = path.display().to_string();
+    Ok(Recording::create(path, move |e| {
+        eprintln!("acr: warning: recording {shown} stopped: {}; the job goes on without it", causes(e));
+    })?)
+}
+
+/// An error and its causes, as `anyhow` shows them with `{:#}`: `error: cause: cause`.
+fn causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text += &format!(": {c}");
+        cause = c.source();
+    }
+    text
+}
+
+/// The events of a job watched by a person: its progress lines on stdout.
+pub fn progress() -> Events {
+    std::sync::Arc::new(|event: &JobEvent| match event {
+        JobEvent::WarmStart { path, hand_eye } => {
+            println!("hand-eye warm start from {} ({hand_eye})", path.display())
+        }
+        JobEvent::ReferenceRegistered { features } => println!("reference registered: {features} features"),
+        JobEvent::Status(status) => print_progress(status),
+        JobEvent::Waiting { message } => println!("{message}"),
+        JobEvent::Resumed { whom, after } => println!("resumed: {whom} answered after {:.1} s", after.as_secs_f64()),
+        JobEvent::ProfileSaved { path, hand_eye } => {
+            println!("hand-eye profile saved to {} ({hand_eye})", path.display())
+        }
+    })
+}
+
+/// One line per iteration for people: AFD, the estimate, the bounds and the motion sent.
+fn print_progress(s: &ControllerStatus) {
+    let pose = |p: &Option<acr_protocol::Pose>| match p {
+        Some(p) => format!("{:6.3} deg {:7.2} mm", p.angle().to_degrees(), p.distance() * 1e3),
+        None => "-".into(),
+    };
+    match s.state {
+        JobState::Moving => println!(
+            "iter {:2}  AFD {:8.3} px  estimate {}  bounds {:.3} deg {:.2} mm  motion {}",
+            s.iteration,
+            s.afd_px.unwrap_or(f64::NAN),
+            pose(&s.estimate),
+            s.rotation_bound_rad.unwrap_or(f64::NAN).to_degrees(),
+            s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
+            pose(&s.motion),
+        ),
+        // The end of the job is the caller's summary line, not a progress line.
+        JobState::WaitingForEstimator => println!("{}: {}", s.state, s.message),
+        _ => {}
+    }
+}
+
+/// Write summary.json and the report pictures into `dir` and say what was written; pictures
+/// that could not be drawn are a warning, a summary not written an error.
+fn write_report(outcome: &Outcome, dir: &Path) -> anyhow::Result<()> {
+    match outcome.write_report(dir)?.pictures {
+        Ok(files) => println!("report: summary.json and {} pictures in {}", files.len(), dir.display()),
+        Err(e) => eprintln!("acr: warning: report pictures incomplete: {}", causes(&e)),
+    }
+    Ok(())
 }
 
 /// Finish a recording and say what it holds.
@@ -219,11 +286,11 @@ pub fn conclude(
     print_summary(&outcome.report);
     let mut failed = Vec::new();
     if let Some(path) = json {
-        failed.extend(write_json(path, &outcome.report).err());
+        failed.extend(write_json(path, &outcome.report).err().map(anyhow::Error::from));
     }
     failed.extend(finish_recording(recording, record).err());
     if let Some(dir) = out {
-        failed.extend(outcome.write_report(dir).err());
+        failed.extend(write_report(&outcome, dir).err());
         if let Some(step) = after {
             failed.extend(step(&outcome, dir).err());
         }
@@ -246,9 +313,12 @@ pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
         session.close().await.map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
         return code;
     }
-    let recording = args.record.as_deref().map(Recording::create).transpose()?;
-    let watch =
-        Watch { progress: true, recorder: recording.as_ref().map(Recording::recorder), ros2: args.ros2.graph()? };
+    let recording = args.record.as_deref().map(start_recording).transpose()?;
+    let watch = Watch {
+        events: Some(progress()),
+        recorder: recording.as_ref().map(Recording::recorder),
+        ros2: args.ros2.graph()?,
+    };
     let spec = JobSpec {
         rig: args.rig.clone(),
         job: acr_protocol::random_id(),

@@ -123,8 +123,8 @@ fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
     let (rgb, depth) = rig.capture(true);
     let depth = depth.ok_or_else(|| anyhow::anyhow!("the sim rendered no depth"))?;
     std::fs::create_dir_all(&args.out)?;
-    acr_sim::write_png_rgb(args.out.join("rgb.png"), &rgb)?;
-    acr_sim::write_png_depth16(args.out.join("depth.png"), &depth)?;
+    acr_protocol::png::write_rgb(args.out.join("rgb.png"), &rgb)?;
+    acr_protocol::png::write_depth16(args.out.join("depth.png"), &depth)?;
     let k = rig.intrinsics();
     let pose = Pose::from_isometry(&rig.world_from_camera());
     let camera = serde_json::json!({

@@ -12,10 +12,11 @@ use acr_controller::{profile_path, StrategyConfig};
 use acr_net::{accept, reply, reply_err};
 use acr_protocol::keys::{self, AgentId, AgentRole};
 use acr_protocol::{AgentError, AgentErrorCode, JobRequest, JobResult, RigId, PROTOCOL_VERSION};
-use tracing::{info, warn};
+use tracing::{info, warn, Instrument};
 use zenoh::query::Query;
 use zenoh::Session;
 
+use crate::error::HandOverError;
 use crate::journal::Journal;
 use crate::runner::{relocalize, HandEyeProfile, JobSettings, JobSpec, Watch};
 
@@ -43,14 +44,18 @@ pub async fn serve(session: &Session, rigs: &[RigId], config: &DaemonConfig) -> 
         let key = keys::controller_job(rig);
         let jobs = session.declare_queryable(key.expr()).await.map_err(|e| anyhow::anyhow!("{}: {e}", key.expr()))?;
         let alive = acr_net::declare_alive(session, AgentRole::Controller, &AgentId::from(rig)).await?;
-        info!(rig = %rig, key = %key.expr(), "controller serving jobs");
+        let span = tracing::info_span!("controller", rig = %rig);
+        info!(parent: &span, key = %key.expr(), "controller serving jobs");
         let (session, rig, config, journal) = (session.clone(), rig.clone(), config.clone(), journal.clone());
-        tasks.spawn(async move {
-            let _alive = alive;
-            while let Ok(query) = jobs.recv_async().await {
-                serve_job(&session, &rig, &key, query, &config, &journal).await;
+        tasks.spawn(
+            async move {
+                let _alive = alive;
+                while let Ok(query) = jobs.recv_async().await {
+                    serve_job(&session, &rig, &key, query, &config, &journal).await;
+                }
             }
-        });
+            .instrument(span),
+        );
     }
     while let Some(done) = tasks.join_next().await {
         if let Err(e) = done {
@@ -71,7 +76,7 @@ async fn serve_job(
     let req = match accept::<JobRequest>(&query, key, MAX_JOB_REQUEST_BYTES) {
         Ok(r) => r,
         Err(e) => {
-            warn!(rig = %rig, code = e.code.as_str(), error = %e.message, "job request refused");
+            warn!(code = e.code.as_str(), error = %e.message, "job request refused");
             return answer(&query, Err(e)).await;
         }
     };
@@ -81,12 +86,12 @@ async fn serve_job(
         Ok(true) => {}
         Ok(false) => {
             let message = format!("job {job} was started before; a job runs at most once (send a new id)");
-            warn!(rig = %rig, job, "job id seen before: refused");
+            warn!(job, "job id seen before: refused");
             return answer(&query, Err(AgentError::new(AgentErrorCode::JobSeen, message))).await;
         }
         Err(e) => return answer(&query, Err(AgentError::new(AgentErrorCode::Internal, format!("{e:#}")))).await,
     }
-    info!(rig = %rig, job, strategy = %req.strategy, "job started");
+    info!(job, strategy = %req.strategy, "job started");
     let spec = match job_spec(req, config) {
         Ok(spec) => spec,
         Err(e) => return answer(&query, Err(AgentError::new(AgentErrorCode::JobFailed, format!("{e:#}")))).await,
@@ -97,7 +102,7 @@ async fn serve_job(
     let result = match run.await {
         Ok(Ok(o)) => {
             let r = &o.report;
-            info!(rig = %rig, job, converged = r.converged, iterations = r.iterations, "job ended");
+            info!(job, converged = r.converged, iterations = r.iterations, "job ended");
             serde_json::to_string(r)
                 .map(|report_json| JobResult {
                     v: PROTOCOL_VERSION,
@@ -147,11 +152,11 @@ pub enum Handed {
 /// Hand `req` to its rig's controller daemon once, never again whatever happens, and wait for its
 /// end for at most `limit`. The daemon's liveliness token is watched: if it goes away before the
 /// answer, the job's outcome is [`Handed::Unknown`]. `Err` means no daemon was alive to hand it to.
-pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> anyhow::Result<Handed> {
+pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> Result<Handed, HandOverError> {
     let rig = &req.rig;
     let daemon = keys::alive(AgentRole::Controller, &AgentId::from(rig)).expr();
     if !acr_net::token_alive(session, &daemon, DAEMON_LOOKUP).await {
-        anyhow::bail!("no controller daemon is alive for rig {rig}: start one with `acr controller --rig {rig}`");
+        return Err(HandOverError::NoDaemon { rig: rig.clone() });
     }
     // A token on the daemon's key went away: the daemon's, or only its job's own (which ends
     // before the answer is sent). Which it was is asked again below.
@@ -165,7 +170,7 @@ pub async fn hand_over(session: &Session, req: &JobRequest, limit: Duration) -> 
             }
         })
         .await
-        .map_err(|e| anyhow::anyhow!("watching the daemon's token {daemon}: {e}"))?;
+        .map_err(|e| HandOverError::Watch { token: daemon.clone(), detail: e.to_string() })?;
     let key = keys::controller_job(rig);
     let start = std::time::Instant::now();
     let answer = acr_net::query_once::<_, JobResult, AgentError>(session, &key, req, limit);

@@ -7,6 +7,19 @@ use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Why the journal could not be read or a job id not recorded: the daemon then refuses to run
+/// jobs rather than forget what it ran.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct JournalError(String);
+
+impl JournalError {
+    /// About the journal at `path`: `what` follows its name.
+    fn new(path: &Path, what: String) -> Self {
+        JournalError(format!("job journal {}{what}", path.display()))
+    }
+}
+
 /// The ids seen, and the file that keeps them.
 pub struct Journal {
     path: PathBuf,
@@ -15,11 +28,11 @@ pub struct Journal {
 
 impl Journal {
     /// Open (or create) the journal at `path`.
-    pub fn open(path: &Path) -> anyhow::Result<Journal> {
+    pub fn open(path: &Path) -> Result<Journal, JournalError> {
         let text = match std::fs::read_to_string(path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
-            Err(e) => anyhow::bail!("job journal {}: {e}", path.display()),
+            Err(e) => return Err(JournalError::new(path, format!(": {e}"))),
         };
         let mut seen = HashSet::new();
         for (n, line) in text.lines().enumerate() {
@@ -27,30 +40,25 @@ impl Journal {
             if line.is_empty() {
                 continue;
             }
-            let id = line.parse::<u64>().map_err(|e| {
-                anyhow::anyhow!("job journal {} line {}: {line:?} is not a job id: {e}", path.display(), n + 1)
-            })?;
+            let id = line
+                .parse::<u64>()
+                .map_err(|e| JournalError::new(path, format!(" line {}: {line:?} is not a job id: {e}", n + 1)))?;
             seen.insert(id);
         }
         Ok(Journal { path: path.to_path_buf(), seen })
     }
 
     /// Record `job` as started, durably, unless it was seen before: whether it is new.
-    pub fn start(&mut self, job: u64) -> anyhow::Result<bool> {
+    pub fn start(&mut self, job: u64) -> Result<bool, JournalError> {
         if self.seen.contains(&job) {
             return Ok(false);
         }
+        let failed = |e: std::io::Error, then: &str| JournalError::new(&self.path, format!(": {e}{then}"));
         if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)?;
+            std::fs::create_dir_all(dir).map_err(|e| JournalError(e.to_string()))?;
         }
-        let mut file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&self.path)
-            .map_err(|e| anyhow::anyhow!("job journal {}: {e}", self.path.display()))?;
-        writeln!(file, "{job}")
-            .and_then(|()| file.sync_all())
-            .map_err(|e| anyhow::anyhow!("job journal {}: {e}; the job is not started", self.path.display()))?;
+        let mut file = OpenOptions::new().create(true).append(true).open(&self.path).map_err(|e| failed(e, ""))?;
+        writeln!(file, "{job}").and_then(|()| file.sync_all()).map_err(|e| failed(e, "; the job is not started"))?;
         self.seen.insert(job);
         Ok(true)
     }

@@ -8,6 +8,7 @@ use std::time::Duration;
 use acr_controller::IoError;
 use acr_net::{query, QueryError};
 use acr_protocol::{keys, AgentError, Lease, LeaseOp, LeaseRequest, RigId, PROTOCOL_VERSION};
+use tracing::Instrument;
 use zenoh::Session;
 
 /// A job's lease lives this long without a renewal or a motion.
@@ -52,17 +53,21 @@ impl LeaseKeeper {
         };
         let lease = ask(session, &request).await?;
         let (s, renew) = (session.clone(), LeaseRequest { op: LeaseOp::Renew, ..request.clone() });
-        let renewals = tokio::spawn(async move {
-            loop {
-                tokio::time::sleep(ttl / 3).await;
-                if let Err(e) = ask(&s, &renew).await {
-                    tracing::warn!(rig = %renew.rig, job = renew.job, error = %e, "lease not renewed");
-                    if matches!(e, IoError::Refused { .. }) {
-                        return;
+        let span = tracing::info_span!("lease", rig = %rig, job);
+        let renewals = tokio::spawn(
+            async move {
+                loop {
+                    tokio::time::sleep(ttl / 3).await;
+                    if let Err(e) = ask(&s, &renew).await {
+                        tracing::warn!(error = %e, "lease not renewed");
+                        if matches!(e, IoError::Refused { .. }) {
+                            return;
+                        }
                     }
                 }
             }
-        });
+            .instrument(span),
+        );
         let keeper = LeaseKeeper { session: session.clone(), request, token: Some(token), renewals: Some(renewals) };
         Ok((lease, keeper))
     }

@@ -18,15 +18,21 @@ use acr_protocol::{
 };
 use zenoh::{Session, Wait};
 
+use crate::error::RigError;
+use crate::event::{emit, Events, JobEvent};
 use crate::lease::{holder_name, LeaseKeeper, JOB_LEASE_TTL};
 
 /// Deadlines of the rig's services. A capture includes rendering or exposure and transfer; an
 /// estimate includes feature extraction on the workstation; a motion includes settling.
 #[derive(Clone, Debug)]
 pub struct Timeouts {
+    /// `camera/capture`.
     pub capture: Duration,
+    /// `estimator/estimate` and reference registrations.
     pub estimate: Duration,
+    /// `platform/move` and `platform/state`.
     pub motion: Duration,
+    /// `sim/truth`.
     pub truth: Duration,
 }
 
@@ -48,6 +54,8 @@ pub const STALL_NOTICE: Duration = Duration::from_secs(2);
 /// one that never answers holds the job up this long, not the whole timeout.
 pub const REGISTRATION_GRACE: Duration = Duration::from_secs(3);
 
+/// A rig as its job sees it over Zenoh: a [`RigIo`] whose every query has a deadline and whose
+/// stalls are said (as [`JobEvent`]s and on `controller/status`).
 pub struct ZenohRig {
     session: Session,
     rig: RigId,
@@ -63,8 +71,8 @@ pub struct ZenohRig {
     last_status: Arc<Mutex<Option<ControllerStatus>>>,
     /// Answers `controller/status` queries with `last_status` while the job runs (`acr status`).
     _status_queryable: Option<zenoh::query::Queryable<()>>,
-    /// Print a progress line per iteration.
-    pub progress: bool,
+    /// Who hears the job's events (statuses, stalls).
+    pub events: Option<Events>,
     /// The lease the job holds, once taken.
     lease: Option<LeaseKeeper>,
     /// Show the job to ROS 2 tools (frames, estimates, statuses).
@@ -85,6 +93,8 @@ fn refused(operation: &'static str) -> impl Fn(AgentError) -> IoError {
 }
 
 impl ZenohRig {
+    /// The rig `rig` for a job registering `reference`; whether it is simulated is asked once,
+    /// here, and `controller/status` queries are answered from now on.
     pub async fn new(session: Session, rig: &RigId, reference: ReferenceRegistration, timeouts: Timeouts) -> Self {
         let simulated = acr_net::any_alive(&session, AgentRole::Sim, Duration::from_millis(500)).await.unwrap_or(false);
         let last_status = Arc::new(Mutex::new(None));
@@ -99,7 +109,7 @@ impl ZenohRig {
             truth_per_frame: true,
             last_status,
             _status_queryable: status_queryable,
-            progress: false,
+            events: None,
             lease: None,
             ros2: None,
         }
@@ -120,8 +130,8 @@ impl ZenohRig {
             tokio::select! {
                 out = &mut reply => {
                     // Only an answer resumes the job: a timeout or a transport error is no answer.
-                    if stalled && self.progress && out.is_ok() {
-                        println!("resumed: {whom} answered after {:.1} s", start.elapsed().as_secs_f64());
+                    if stalled && out.is_ok() {
+                        emit(&self.events, || JobEvent::Resumed { whom: whom.to_string(), after: start.elapsed() });
                     }
                     return out;
                 }
@@ -138,12 +148,11 @@ impl ZenohRig {
         }
     }
 
-    /// Print `message` and publish it as the job's status (the last state, with this message).
+    /// Say `message` (an event) and publish it as the job's status (the last state, with this
+    /// message).
     async fn say_waiting(&mut self, message: String) {
-        if self.progress {
-            println!("{message}");
-        }
-        tracing::info!(rig = %self.rig, %message, "job paused");
+        emit(&self.events, || JobEvent::Waiting { message: message.clone() });
+        tracing::info!(%message, "job paused");
         let last = lock(&self.last_status).clone();
         if let Some(mut status) = last {
             status.stamp_ns = acr_protocol::now_ns();
@@ -172,7 +181,7 @@ impl ZenohRig {
             match answer {
                 Ok(r) => registered = registered.or(Some(r)),
                 Err(e) => {
-                    tracing::warn!(rig = %self.rig, error = %e, "an estimator refused the reference");
+                    tracing::warn!(error = %e, "an estimator refused the reference");
                     refused.push(e);
                 }
             }
@@ -180,7 +189,6 @@ impl ZenohRig {
         match registered {
             Some(r) => {
                 tracing::info!(
-                    rig = %self.rig,
                     features = r.features,
                     refused = refused.len(),
                     "reference registered; estimators that did not answer within {REGISTRATION_GRACE:?} of the \
@@ -282,13 +290,12 @@ pub fn error_of(p: &acr_protocol::Pose) -> (f64, f64) {
 }
 
 /// The platform's latest state (its `platform/state` queryable), for the last motion id.
-pub async fn platform_state(session: &Session, rig: &RigId, timeout: Duration) -> anyhow::Result<PlatformState> {
+pub async fn platform_state(session: &Session, rig: &RigId, timeout: Duration) -> Result<PlatformState, RigError> {
     let key = keys::platform_state(rig);
     let req = acr_protocol::StateRequest { v: PROTOCOL_VERSION, rig: rig.clone() };
-    match query::<_, PlatformState, AgentError>(session, &key, &req, timeout).await? {
-        Ok(s) => Ok(s),
-        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
-    }
+    query::<_, PlatformState, AgentError>(session, &key, &req, timeout)
+        .await?
+        .map_err(|error| RigError::Platform { rig: rig.clone(), error })
 }
 
 impl RigIo for ZenohRig {
@@ -343,7 +350,7 @@ impl RigIo for ZenohRig {
                 }
                 // The estimator restarted or a standby took over: register again, once.
                 Err(e) if e.code == EstimateErrorCode::UnknownReference && !registered_again => {
-                    tracing::info!(rig = %self.rig, "estimator lost the reference; registering again");
+                    tracing::info!("estimator lost the reference; registering again");
                     registered_again = true;
                     self.register().await?;
                 }
@@ -387,14 +394,12 @@ impl RigIo for ZenohRig {
 
     async fn report(&mut self, status: &ControllerStatus) {
         *lock(&self.last_status) = Some(status.clone());
-        if self.progress {
-            print_progress(status);
-        }
+        emit(&self.events, || JobEvent::Status(status.clone()));
         if let Some(m) = &self.ros2 {
             m.status(status).await;
         }
         if let Err(e) = publish(&self.session, &keys::controller_status(&self.rig), status).await {
-            tracing::warn!(rig = %self.rig, error = %e, "status not published");
+            tracing::warn!(error = %e, "status not published");
         }
     }
 }
@@ -405,7 +410,7 @@ pub async fn capture_frame(
     rig: &RigId,
     with_depth: bool,
     timeouts: &Timeouts,
-) -> anyhow::Result<Frame> {
+) -> Result<Frame, RigError> {
     // A camera with no platform (a replay with --no-platform, a camera on a tripod) has no motion
     // to wait for: without a live platform agent the frame is taken after motion 0.
     // (A platform in this very session has no token this session sees: its state is still asked.)
@@ -422,10 +427,9 @@ pub async fn capture_frame(
     };
     let key = keys::camera_capture(rig);
     let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig.clone(), after_motion, with_depth };
-    match query::<_, Frame, AgentError>(session, &key, &req, timeouts.capture).await? {
-        Ok(f) => Ok(f),
-        Err(e) => anyhow::bail!("camera of rig {rig}: {e}"),
-    }
+    query::<_, Frame, AgentError>(session, &key, &req, timeouts.capture)
+        .await?
+        .map_err(|error| RigError::Camera { rig: rig.clone(), error })
 }
 
 /// How long `capture_frame` looks for the rig's platform agent, and then asks it for its state,
@@ -442,14 +446,14 @@ pub async fn send_motion(
     rig: &RigId,
     hand_motion: &nalgebra::Isometry3<f64>,
     timeouts: &Timeouts,
-) -> anyhow::Result<MotionResult> {
+) -> Result<MotionResult, RigError> {
     let job = acr_protocol::random_id();
     let holder = holder_name(session, &format!("acr move on rig {rig}"));
     let (lease, keeper) = LeaseKeeper::acquire(session, rig, job, holder, MOVE_LEASE_TTL)
         .await
-        .map_err(|e| anyhow::anyhow!("platform of rig {rig}: {e}"))?;
+        .map_err(|error| RigError::Lease { rig: rig.clone(), error })?;
     let Some(id) = lease.last_motion.checked_add(1).filter(|id| *id <= acr_protocol::MAX_ID) else {
-        anyhow::bail!("platform of rig {rig}: motion ids are exhausted after {}", lease.last_motion);
+        return Err(RigError::MotionIdsExhausted { rig: rig.clone(), last: lease.last_motion });
     };
     let cmd = MotionCommand {
         v: PROTOCOL_VERSION,
@@ -463,31 +467,5 @@ pub async fn send_motion(
     if let Err(e) = keeper.release().await {
         tracing::warn!(rig = %rig, error = %e, "the motion's lease was not released; it ends with its token");
     }
-    match answer? {
-        Ok(r) => Ok(r),
-        Err(e) => anyhow::bail!("platform of rig {rig}: {e}"),
-    }
-}
-
-/// One line per iteration for people: AFD, the estimate, the bounds and the motion sent.
-fn print_progress(s: &ControllerStatus) {
-    use acr_protocol::JobState;
-    let pose = |p: &Option<acr_protocol::Pose>| match p {
-        Some(p) => format!("{:6.3} deg {:7.2} mm", p.angle().to_degrees(), p.distance() * 1e3),
-        None => "-".into(),
-    };
-    match s.state {
-        JobState::Moving => println!(
-            "iter {:2}  AFD {:8.3} px  estimate {}  bounds {:.3} deg {:.2} mm  motion {}",
-            s.iteration,
-            s.afd_px.unwrap_or(f64::NAN),
-            pose(&s.estimate),
-            s.rotation_bound_rad.unwrap_or(f64::NAN).to_degrees(),
-            s.translation_bound_m.unwrap_or(f64::NAN) * 1e3,
-            pose(&s.motion),
-        ),
-        // The end of the job is the caller's summary line, not a progress line.
-        JobState::WaitingForEstimator => println!("{}: {}", s.state, s.message),
-        _ => {}
-    }
+    answer?.map_err(|error| RigError::Platform { rig: rig.clone(), error })
 }

@@ -1,6 +1,9 @@
 //! The lab: simulated relocalization episodes in one process (`acr demo`, the strategy suite) on a
 //! session of its own with an estimator agent in it; each episode gets a fresh sim rig, captures a
-//! reference, moves the rig away by a [`Perturbation`] and relocalizes.
+//! reference, moves the rig away by a [`Perturbation`] and relocalizes. [`local_rig::LocalRig`] is
+//! the same rig and estimator with no transport at all.
+
+pub mod local_rig;
 
 use std::path::Path;
 
@@ -21,6 +24,8 @@ pub struct Perturbation {
     /// Perturbation: rotation angle (degrees) about --axis ...
     #[arg(long, default_value_t = 12.0, allow_hyphen_values = true)]
     pub rotate_deg: f64,
+    // No doc comment: clap would show it in --help.
+    #[allow(missing_docs)]
     #[arg(long, value_parser = acr_net::parse_list::<3>, default_value = "1,2,0", allow_hyphen_values = true)]
     pub axis: [f64; 3],
     /// ... and translation "x,y,z" in millimetres, both in the hand frame.
@@ -30,13 +35,14 @@ pub struct Perturbation {
 
 impl Perturbation {
     /// The hand motion `before_from_after`.
-    pub fn hand_motion(&self) -> anyhow::Result<Isometry3<f64>> {
+    pub fn hand_motion(&self) -> Result<Isometry3<f64>, acr_jobs::HandMotionError> {
         acr_jobs::hand_motion(self.rotate_deg, self.axis, self.translate_mm)
     }
 }
 
 /// A session with an estimator agent running in it; agents stop when it is dropped.
 pub struct Lab {
+    /// The lab's session: its episodes' rigs, its estimator and their jobs are on it.
     pub session: Session,
     estimator: tokio::task::JoinHandle<anyhow::Result<()>>,
 }
@@ -81,6 +87,7 @@ impl Lab {
         outcome
     }
 
+    /// Stop the estimator and close the session.
     pub async fn close(self) -> anyhow::Result<()> {
         self.estimator.abort();
         self.session.close().await.map_err(|e| anyhow::anyhow!("{e}"))
@@ -89,15 +96,20 @@ impl Lab {
 
 /// What one episode does once its rig is up.
 pub struct EpisodePlan<'a> {
+    /// How the rig is moved away from the reference.
     pub perturbation: &'a Perturbation,
+    /// How the job runs.
     pub job: &'a JobSettings,
     /// Where to save the reference image (and its intrinsics beside it), if anywhere.
     pub reference_out: Option<&'a Path>,
+    /// How the job is watched.
     pub watch: &'a Watch,
+    /// Told once the rig has moved away, before the job starts (`acr demo` says so).
+    pub moved: Option<&'a (dyn Fn(&Perturbation) + Sync)>,
 }
 
 async fn run_episode(session: &Session, rig: &RigId, plan: &EpisodePlan<'_>) -> anyhow::Result<Outcome> {
-    let EpisodePlan { perturbation: p, job, reference_out, watch } = *plan;
+    let EpisodePlan { perturbation: p, job, reference_out, watch, moved: on_moved } = *plan;
     let timeouts = Timeouts::default();
     let reference = capture_frame(session, rig, false, &timeouts).await?;
     if let Some(path) = reference_out {
@@ -107,11 +119,8 @@ async fn run_episode(session: &Session, rig: &RigId, plan: &EpisodePlan<'_>) -> 
     if moved.outcome == MotionOutcome::Refused {
         anyhow::bail!("the perturbation was refused: {}", moved.reason);
     }
-    if watch.progress {
-        println!(
-            "rig moved away: {:.1} deg about {:?}, {:?} mm; relocalizing with {}",
-            p.rotate_deg, p.axis, p.translate_mm, job.strategy
-        );
+    if let Some(on_moved) = on_moved {
+        on_moved(p);
     }
     let spec = JobSpec {
         rig: rig.clone(),

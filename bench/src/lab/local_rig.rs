@@ -32,6 +32,7 @@ pub struct LocalRig {
 }
 
 impl LocalRig {
+    /// The rig `rig` of `config` under `limits`, estimated with `estimator`.
     pub fn new(rig: &RigId, config: RigConfig, limits: PlatformLimits, estimator: Pipeline) -> anyhow::Result<Self> {
         let sim = Arc::new(Mutex::new(SimRig::new(Rig::new(config).map_err(|e| anyhow::anyhow!("rig {rig}: {e}"))?)));
         let camera = Camera::new(rig, SimDriver(sim.clone()));
