@@ -10,21 +10,17 @@ pub mod agent;
 #[cfg(feature = "agent")]
 pub mod args;
 pub mod camera;
-#[allow(missing_docs)] // io.rs and ros2_rig.rs belong to other helpers of issue 30, who document them
-pub mod io;
 mod load;
 pub mod noise;
 pub mod render;
 pub mod rig;
 #[cfg(feature = "agent")]
-#[allow(missing_docs)]
 pub mod ros2_rig;
 pub mod scene;
 mod texture;
 pub mod truth;
 
 pub use camera::{back_project, default_intrinsics, distort, project, scaled_intrinsics, undistort};
-pub use io::{read_png_rgb, write_png_depth16, write_png_rgb};
 pub use noise::{quantise_depth, DepthDropout, DepthNoise, IlluminationChange, ImageNoise, MotionNoise, NoiseConfig};
 pub use render::{RenderedFrame, Renderer};
 pub use rig::{Rig, RigConfig};
