@@ -29,9 +29,13 @@ use crate::Rig;
 /// How the simulated ROS 2 rig behaves.
 #[derive(Clone, Debug)]
 pub struct Ros2RigOptions {
+    /// The ROS 2 side: domain, distro, topics and frames.
     pub ros2: Ros2Config,
+    /// Camera frames published per second.
     pub fps: f64,
+    /// TF messages (`base_link -> tool0`) published per second.
     pub tf_hz: f64,
+    /// How long the simulated arm takes to reach a goal.
     pub motion_time: Duration,
     /// Goals farther than this from home (metres) are ignored.
     pub reach_m: f64,

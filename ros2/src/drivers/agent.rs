@@ -65,7 +65,7 @@ pub async fn serve_camera(
         );
         let _alive = acr_net::declare_sole(session, &[AgentRole::Camera], &AgentId::from(rig))
             .await
-            .map_err(AgentError::Serve)?;
+            .map_err(|e| AgentError::Serve(e.into()))?;
         acr_camera::serve(session, Arc::new(Mutex::new(Camera::new(rig, driver))), acks)
             .await
             .map_err(AgentError::Serve)
@@ -110,7 +110,7 @@ pub async fn serve_arm(
         let platform = Arc::new(Mutex::new(options.platform(rig, arm)?));
         let _alive = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig))
             .await
-            .map_err(AgentError::Serve)?;
+            .map_err(|e| AgentError::Serve(e.into()))?;
         acr_platform::serve(session, platform, |_| {}).await.map_err(AgentError::Serve)
     }
     .instrument(span)
