@@ -1,7 +1,7 @@
 //! Fine-grained change detection, the step people relocalize for: what differs between a
 //! reference photograph and a frame taken again from the same pose.
 //!
-//! [`detect`] aligns the frame to the reference (pyramidal Lucas-Kanade from the reference's
+//! [`detect()`] aligns the frame to the reference (pyramidal Lucas-Kanade from the reference's
 //! corners, a RANSAC homography; a frame whose average feature displacement is over a bound is
 //! refused, never compared), removes the illumination change (a per-channel gain and offset that
 //! vary smoothly over the image, fitted robustly, [`photometric`]), scores every pixel by its

@@ -149,7 +149,7 @@ pub struct Tracks {
 pub struct Current<'a> {
     /// The frame (its camera and image size).
     pub frame: &'a Frame,
-    /// Its image in grey, row-major ([`crate::features::grayscale`]).
+    /// Its image in grey, row-major (as the estimator greys every image).
     pub gray: &'a [u8],
     /// Its depth.
     pub depth: &'a DepthImage,

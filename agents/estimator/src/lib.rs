@@ -2,7 +2,7 @@
 //! by ACR-D ([`Method::Epnp`](acr_protocol::Method)), ACR-B (five-point) or ACR-H (homography).
 //!
 //! Pipeline: the reference's keypoints are computed once ([`ReferenceFeatures::compute`], shared
-//! through [`ReferenceCache`]); each [`estimate`] detects on the current image with the same
+//! through [`ReferenceCache`]); each [`estimate()`] detects on the current image with the same
 //! detector, matches (ratio test + mutual check), then solves:
 //! - `epnp`: matched current keypoints are back-projected with the current depth (sub-pixel
 //!   bilinear lookup that refuses depth edges, undistorted with the current intrinsics) and posed

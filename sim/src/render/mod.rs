@@ -2,7 +2,7 @@
 //! box-filtered down; depth is the camera-frame z of the surface on each pixel centre's ray.
 //! Two passes over bands of image rows small enough to stay in cache: visibility (nearest
 //! triangle per sub-sample, z-buffered), then one shading per sub-sample (a perspective divide
-//! and a bilinear fetch), box filter and depth. The rasteriser of pass 1 is [`raster`].
+//! and a bilinear fetch), box filter and depth. The rasteriser of pass 1 is `raster`.
 
 use std::sync::Arc;
 

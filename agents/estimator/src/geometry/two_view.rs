@@ -158,7 +158,7 @@ pub struct HomographyCandidate {
     pub normal: Vector3<f64>,
 }
 
-/// Picks the physically valid decomposition: at least [`VISIBLE_FRACTION`] of the inliers in
+/// Picks the physically valid decomposition: at least `VISIBLE_FRACTION` of the inliers in
 /// front of both cameras, then the candidate whose plane best fits the measured 3D points (the
 /// smallest relative spread of `n . X`). Returns its index and the plane distance, the median of
 /// `n . X` (the median depth for a fronto-parallel plane).
