@@ -318,6 +318,26 @@ mod tests {
         ZenohArgs { listen: listen.iter().map(|s| s.to_string()).collect(), ..ZenohArgs::isolated() }
     }
 
+    /// The typed errors print what the `anyhow` messages they replace printed.
+    #[test]
+    fn session_errors_keep_their_words() {
+        let e = SessionError::NoRouter {
+            endpoints: vec!["tcp/a:1".into(), "tcp/b:2".into()],
+            wait_s: 3,
+            message: "m".into(),
+        };
+        assert_eq!(
+            e.to_string(),
+            "no router answered at tcp/a:1, tcp/b:2 within 3 s (m): is zenohd running there, and reachable? \
+             (--router-wait sets how long to wait)"
+        );
+        // The context first, Zenoh's words as its source (`acr: error: {e:#}` prints both).
+        let missing = ZenohArgs { config: Some("/nonexistent/acr.json5".into()), ..ZenohArgs::default() };
+        let e = missing.to_config().unwrap_err();
+        assert_eq!(e.to_string(), "reading Zenoh config /nonexistent/acr.json5");
+        assert!(std::error::Error::source(&e).is_some_and(|s| !s.to_string().is_empty()));
+    }
+
     #[test]
     fn loopback_endpoints_are_recognised() {
         for e in [

@@ -6,7 +6,7 @@ use acr_protocol::Frame;
 
 use crate::{Acknowledged, CameraDriver, CameraDriverError, Capture};
 
-/// A recording's frames, served in recorded order, each once. [`Camera`] gives them a fresh seq,
+/// A recording's frames, served in recorded order, each once. [`Camera`](crate::Camera) gives them a fresh seq,
 /// stamp and acknowledged motion.
 pub struct Replayed {
     frames: VecDeque<Frame>,

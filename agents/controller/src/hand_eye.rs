@@ -131,7 +131,7 @@ pub enum HandEyeError {
     },
 }
 
-/// Least-squares `X` from `pairs` and a `prior` (weighted as [`PRIOR_WEIGHT`] pairs).
+/// Least-squares `X` from `pairs` and a `prior` (weighted as `PRIOR_WEIGHT` pairs).
 ///
 /// Rotation (Park–Martin): `log(R_M) = R_X log(R_C)`, solved for `R_X` by Kabsch's SVD over the
 /// rotation vectors. Translation: `(R_M - I) t_X = R_X t_C - t_M`, stacked and solved by normal

@@ -63,7 +63,7 @@ pub struct SimHand {
     /// Id of the last executed motion (0 = none yet).
     pub last_motion: u64,
     /// True `home_from_hand`: the hand's pose in the platform's home frame, every executed
-    /// motion with its execution error (the odometry in [`PlatformState`] has no error).
+    /// motion with its execution error (the odometry in [`PlatformState`](crate::PlatformState) has no error).
     pub home_from_hand: Pose,
     /// What the platform's sim rig was built from (scene, home, seed, hand-eye, size, noise), as
     /// text: a split sim camera built otherwise refuses to serve. Absent: not said (a platform

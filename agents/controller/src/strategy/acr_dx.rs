@@ -55,7 +55,7 @@ impl fmt::Display for HandEyeStatus {
 /// rotation `c` is sent as `c/2 + q`, `q` perpendicular to `c` with `|q| = |c|/2`: with an identity
 /// hand-eye it leaves a rotation error of `|c|/sqrt 2` about an axis perpendicular to the one just
 /// turned, so the next (plain ACR-D) motion excites a second axis. A later uncalibrated motion
-/// within the first [`PROBE_MOTIONS`] whose axis would not spread the sampled ones enough is
+/// within the first `PROBE_MOTIONS` whose axis would not spread the sampled ones enough is
 /// tilted likewise, perpendicular to the last sampled axis. Calibrated, the camera correction is
 /// clipped to the bounds, then conjugated into the hand frame.
 #[derive(Clone, Debug)]
