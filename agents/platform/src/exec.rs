@@ -8,15 +8,25 @@
 //!   `{"id": 7, "ok": true}` once the hand has settled, or `{"id": 7, "ok": false, "moved":
 //!   false, "error": "..."}`. The motion is `before_from_after` in the hand frame: translate
 //!   by `translation` (metres) then rotate by the rotation vector `rotation` (axis times angle,
-//!   radians) about the hand's origin.
+//!   radians) about the hand's origin. Each child's move ids count from 1.
 //!
-//! A child that dies, stays silent past the timeout, or answers with anything else during a move
-//! leaves the move's outcome unknown ([`DriverError::Unknown`]): the child is killed, the motion
-//! reported `unknown` (the job ends; the id is never sent again), and a new child is started only
-//! when the next motion comes, which is the next job's. `ok: false` with `moved: false` is a
-//! refusal before anything moved; `ok: false` otherwise is a failure that may have moved the hand.
+//! A child that dies, stays silent past the timeout, prints a line longer than
+//! [`MAX_LINE_BYTES`], or answers with anything else during a move leaves the move's outcome
+//! unknown ([`DriverError::Unknown`]): the child is killed, the motion reported `unknown` (the
+//! job ends; the id is never sent again), and a new child is started only when the next motion
+//! comes, which is the next job's. `ok: false` with `moved: false` is a refusal before anything
+//! moved; `ok: false` otherwise is a failure that may have moved the hand.
+//!
+//! The child runs in a process group of its own, and is killed with the whole group (whatever
+//! it forked, a `sh` wrapper's real driver included), when it fails and when the driver is
+//! dropped; no new child starts while a killed group is still there ([`ExecError::Lingering`]).
+//! What the child says is passed on clipped to [`MAX_REASON_BYTES`].
 
-use std::io::{BufRead, BufReader, Write};
+mod group;
+mod lines;
+
+use std::io::Write;
+use std::os::unix::process::CommandExt;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::Duration;
@@ -26,6 +36,10 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use crate::{DriverError, Executed, PlatformDriver};
+use group::Group;
+pub use group::GROUP_EXIT_WAIT;
+use lines::{clip, Received};
+pub use lines::{MAX_LINE_BYTES, MAX_REASON_BYTES};
 
 /// How long a child may take to answer.
 #[derive(Clone, Debug)]
@@ -59,6 +73,16 @@ pub enum ExecError {
     Refused { program: String, op: &'static str, error: String },
     #[error("writing to driver {program:?}: {source}")]
     Write { program: String, source: std::io::Error },
+    /// The child printed a line longer than [`MAX_LINE_BYTES`] (read no further): a protocol
+    /// error, the child is killed.
+    #[error("driver {program:?} answered {op} with a line longer than {limit} bytes")]
+    LineTooLong { program: String, op: &'static str, limit: usize },
+    /// A killed child's process group was still there [`GROUP_EXIT_WAIT`] later: no new child
+    /// is started while it may still move the platform.
+    #[error(
+        "driver {program:?}: process group {group} is still running after it was killed; no new driver is started"
+    )]
+    Lingering { program: String, group: i32 },
 }
 
 /// One answer line. Unknown fields are ignored, so a child may say more.
@@ -74,15 +98,29 @@ struct Answer {
 }
 
 struct Running {
-    child: Child,
+    /// Kept for its handles; it is reaped through its group.
+    _child: Child,
+    group: Group,
     stdin: ChildStdin,
-    lines: Receiver<std::io::Result<String>>,
+    lines: Receiver<Received>,
+    /// The group was killed and waited for.
+    ended: bool,
+}
+
+impl Running {
+    /// Kill the child's whole group and wait up to [`GROUP_EXIT_WAIT`]; whether it is gone.
+    fn end(&mut self) -> bool {
+        self.ended = true;
+        self.group.kill();
+        self.group.wait_gone(GROUP_EXIT_WAIT)
+    }
 }
 
 impl Drop for Running {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if !self.ended && !self.end() {
+            tracing::warn!(group = self.group.id(), "exec driver's process group still running after it was killed");
+        }
     }
 }
 
@@ -91,6 +129,9 @@ pub struct ExecDriver {
     command: Vec<String>,
     timeouts: ExecTimeouts,
     running: Option<Running>,
+    /// A killed child's group that was not gone in time: no child starts before it is.
+    lingering: Option<Group>,
+    /// The running child's next move id (each child's count from 1).
     next_id: u64,
 }
 
@@ -100,7 +141,7 @@ impl ExecDriver {
         if command.is_empty() {
             return Err(ExecError::NoCommand);
         }
-        let mut driver = ExecDriver { command, timeouts, running: None, next_id: 1 };
+        let mut driver = ExecDriver { command, timeouts, running: None, lingering: None, next_id: 1 };
         driver.spawn()?;
         if home {
             driver.simple("home")?;
@@ -112,30 +153,47 @@ impl ExecDriver {
         self.command[0].clone()
     }
 
+    /// Start a child in a process group of its own, once no killed group is left, and ask it `state`.
     fn spawn(&mut self) -> Result<(), ExecError> {
+        if let Some(group) = self.lingering {
+            if !group.wait_gone(GROUP_EXIT_WAIT) {
+                return Err(ExecError::Lingering { program: self.program(), group: group.id() });
+            }
+            self.lingering = None;
+        }
         let mut child = Command::new(&self.command[0])
             .args(&self.command[1..])
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
+            .process_group(0)
             .spawn()
             .map_err(|source| ExecError::Spawn { program: self.program(), source })?;
-        let (stdin, stdout) = match (child.stdin.take(), child.stdout.take()) {
-            (Some(i), Some(o)) => (i, o),
-            _ => return Err(ExecError::Exited { program: self.program() }),
+        let (stdin, stdout, group) = match (child.stdin.take(), child.stdout.take(), Group::of(&child)) {
+            (Some(i), Some(o), Some(g)) => (i, o, g),
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(ExecError::Exited { program: self.program() });
+            }
         };
         let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let failed = line.is_err();
-                if tx.send(line).is_err() || failed {
-                    break;
-                }
-            }
-        });
-        self.running = Some(Running { child, stdin, lines });
-        tracing::info!(program = %self.program(), "exec driver started");
+        std::thread::spawn(move || lines::forward(stdout, &tx));
+        self.running = Some(Running { _child: child, group, stdin, lines, ended: false });
+        self.next_id = 1;
+        tracing::info!(program = %self.program(), group = group.id(), "exec driver started");
         self.simple("state")
+    }
+
+    /// Kill the running child's group, if any; one that does not go in time is kept in
+    /// `lingering`, and no child starts before it is gone.
+    fn stop(&mut self) {
+        if let Some(mut running) = self.running.take() {
+            if !running.end() {
+                tracing::warn!(program = %self.program(), group = running.group.id(), "exec driver's process group still running after it was killed");
+                self.lingering = Some(running.group);
+            }
+        }
     }
 
     /// Send one request line and wait up to `timeout` for the answer line.
@@ -151,20 +209,29 @@ impl ExecDriver {
             _ => ExecError::Write { program: program.clone(), source },
         })?;
         let line = match running.lines.recv_timeout(timeout) {
-            Ok(Ok(line)) => line,
+            Ok(Received::Line(line)) => line,
+            Ok(Received::TooLong) => return Err(ExecError::LineTooLong { program, op, limit: MAX_LINE_BYTES }),
             Err(RecvTimeoutError::Timeout) => return Err(ExecError::Silent { program, op, timeout }),
-            Ok(Err(_)) | Err(RecvTimeoutError::Disconnected) => return Err(ExecError::Exited { program }),
+            Ok(Received::Unreadable) | Err(RecvTimeoutError::Disconnected) => {
+                return Err(ExecError::Exited { program })
+            }
         };
-        serde_json::from_str(&line).map_err(|e| ExecError::Garbage { program, op, line, why: e.to_string() })
+        serde_json::from_str(&line).map_err(|e| ExecError::Garbage {
+            program,
+            op,
+            line: clip(&line),
+            why: e.to_string(),
+        })
     }
 
-    /// `state` or `home`: an answer with `ok: true`, within the start timeout.
+    /// `state` or `home`: an answer with `ok: true`, within the start timeout. A child that
+    /// does not give it is killed.
     fn simple(&mut self, op: &'static str) -> Result<(), ExecError> {
-        let answer = self.ask(&serde_json::json!({ "op": op }), op, self.timeouts.start).inspect_err(|_| {
-            self.running = None;
-        })?;
+        let answer =
+            self.ask(&serde_json::json!({ "op": op }), op, self.timeouts.start).inspect_err(|_| self.stop())?;
         if !answer.ok {
-            let error = answer.error.unwrap_or_default();
+            self.stop();
+            let error = clip(&answer.error.unwrap_or_default());
             return Err(ExecError::Refused { program: self.program(), op, error });
         }
         Ok(())
@@ -184,8 +251,8 @@ impl PlatformDriver for ExecDriver {
         let request =
             serde_json::json!({"op": "move", "id": id, "rotation": [r.x, r.y, r.z], "translation": [t.x, t.y, t.z]});
         let unknown = |driver: &mut ExecDriver, why: String| {
-            // Killed: a child that lost track of a move must not finish it later.
-            driver.running = None;
+            // Killed with its whole group: a child that lost track of a move must not finish it later.
+            driver.stop();
             DriverError::Unknown(why)
         };
         let answer = match self.ask(&request, "move", self.timeouts.motion) {
@@ -193,13 +260,15 @@ impl PlatformDriver for ExecDriver {
             Err(e) => return Err(unknown(self, e.to_string())),
         };
         if answer.id != Some(id) {
-            let why = format!("driver {:?} answered move {id} for move {:?}", self.program(), answer.id);
+            let answered = answer.id.map_or_else(|| "without an id".to_string(), |other| format!("move {other}"));
+            let why = format!("driver {:?} answered {answered} for move {id}", self.program());
             return Err(unknown(self, why));
         }
+        let error = |default: &str| answer.error.as_deref().map_or_else(|| default.to_string(), clip);
         match (answer.ok, answer.moved) {
             (true, _) => Ok(Executed::default()),
-            (false, Some(false)) => Err(DriverError::NotSent(answer.error.unwrap_or_else(|| "refused".into()))),
-            (false, _) => Err(DriverError::Failed(answer.error.unwrap_or_else(|| "move failed".into()))),
+            (false, Some(false)) => Err(DriverError::NotSent(error("refused"))),
+            (false, _) => Err(DriverError::Failed(error("move failed"))),
         }
     }
 }
@@ -249,6 +318,116 @@ mod tests {
         let mut d = sh(&refuses, Duration::from_secs(5)).unwrap();
         assert_eq!(d.execute(&step()), Err(DriverError::NotSent("estop".into())));
         assert_eq!(d.execute(&step()), Err(DriverError::Failed("jammed".into())));
+    }
+
+    /// A file in the temp dir for `test`, absent.
+    fn scratch(test: &str) -> std::path::PathBuf {
+        let path = std::env::temp_dir().join(format!("acr-exec-{}-{test}", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        path
+    }
+
+    /// A shell loop, run in the background, that appends to `file` every 50 ms for ever.
+    fn grandchild(file: &std::path::Path) -> String {
+        format!("(while true; do echo x >> '{}'; sleep 0.05; done) & ", file.display())
+    }
+
+    /// `file` was written to, and is written to no more: whoever wrote it is dead.
+    fn written_no_more(file: &std::path::Path) {
+        let size = || std::fs::metadata(file).map_or(0, |m| m.len());
+        let before = size();
+        assert!(before > 0, "the grandchild ran");
+        std::thread::sleep(Duration::from_millis(300));
+        assert_eq!(size(), before, "the grandchild still writes");
+        let _ = std::fs::remove_file(file);
+    }
+
+    #[test]
+    fn a_forked_grandchild_dies_with_a_child_whose_move_is_unknown() {
+        let file = scratch("grandchild-unknown");
+        let script = format!("{STATE_OK} read l; {} sleep 30", grandchild(&file));
+        let mut d = sh(&script, Duration::from_millis(500)).unwrap();
+        assert!(matches!(d.execute(&step()), Err(DriverError::Unknown(_))));
+        written_no_more(&file);
+    }
+
+    #[test]
+    fn a_forked_grandchild_dies_when_the_driver_is_dropped() {
+        let file = scratch("grandchild-drop");
+        let d = sh(&format!("{} {STATE_OK} sleep 30", grandchild(&file)), Duration::from_secs(5)).unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+        drop(d);
+        written_no_more(&file);
+    }
+
+    #[test]
+    fn no_child_starts_while_a_killed_group_is_still_there() {
+        let script = format!("{STATE_OK} while read l; do echo '{{\"id\": 1, \"ok\": true}}'; done");
+        let mut d = sh(&script, Duration::from_secs(5)).unwrap();
+        d.stop();
+        // A group that does not go: one this test started, and kills only later.
+        let mut other = Command::new("sleep").arg("30").process_group(0).spawn().unwrap();
+        d.lingering = Group::of(&other);
+        match d.execute(&step()) {
+            Err(DriverError::NotSent(why)) => assert!(why.contains("still running after it was killed"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(d.running.is_none(), "no child was started");
+        d.lingering.unwrap().kill();
+        assert_eq!(d.execute(&step()), Ok(Executed::default()), "once it is gone, a new child serves");
+        let _ = other.wait();
+    }
+
+    #[test]
+    fn a_line_past_the_limit_is_a_protocol_error_and_the_child_text_is_clipped() {
+        let huge = format!("{STATE_OK} read l; head -c 8000000 /dev/zero | tr '\\0' x; echo; sleep 30");
+        let mut d = sh(&huge, Duration::from_secs(5)).unwrap();
+        match d.execute(&step()) {
+            Err(DriverError::Unknown(why)) => {
+                assert!(why.contains(&format!("a line longer than {MAX_LINE_BYTES} bytes")), "{}", clip(&why));
+                assert!(why.len() < 200, "{}", clip(&why));
+            }
+            other => panic!("{:?}", other.map_err(|e| clip(&e.to_string()))),
+        }
+        let long_error = format!(
+            "{STATE_OK} read l; printf '{{\"id\": 1, \"ok\": false, \"moved\": false, \"error\": \"%s\"}}\\n' $(head -c 20000 /dev/zero | tr '\\0' e); sleep 30"
+        );
+        let mut d = sh(&long_error, Duration::from_secs(5)).unwrap();
+        match d.execute(&step()) {
+            Err(DriverError::NotSent(why)) => {
+                assert!(
+                    why.starts_with(&"e".repeat(MAX_REASON_BYTES)) && why.ends_with("(19488 more bytes cut)"),
+                    "{why}"
+                );
+            }
+            other => panic!("{:?}", other.map_err(|e| clip(&e.to_string()))),
+        }
+    }
+
+    #[test]
+    fn a_wrong_id_is_told_the_right_way_round() {
+        for (answer, words) in [
+            ("{\"id\": 101, \"ok\": true}", "answered move 101 for move 1"),
+            ("{\"ok\": true}", "answered without an id for move 1"),
+        ] {
+            let mut d = sh(&format!("{STATE_OK} read l; echo '{answer}'; sleep 30"), Duration::from_secs(5)).unwrap();
+            match d.execute(&step()) {
+                Err(DriverError::Unknown(why)) => assert_eq!(why, format!("driver \"sh\" {words}")),
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn each_new_child_counts_its_move_ids_from_1() {
+        // Always answers id 1: right for each child's first move only.
+        let script = format!("{STATE_OK} while read l; do echo '{{\"id\": 1, \"ok\": true}}'; done");
+        let mut d = sh(&script, Duration::from_secs(5)).unwrap();
+        assert_eq!(d.execute(&step()), Ok(Executed::default()));
+        assert!(
+            matches!(d.execute(&step()), Err(DriverError::Unknown(why)) if why.contains("answered move 1 for move 2"))
+        );
+        assert_eq!(d.execute(&step()), Ok(Executed::default()), "the new child's first move is its move 1");
     }
 
     #[test]
