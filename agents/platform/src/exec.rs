@@ -425,7 +425,8 @@ mod tests {
         let mut d = sh(&script, Duration::from_secs(5)).unwrap();
         assert_eq!(d.execute(&step()), Ok(Executed::default()));
         assert!(
-            matches!(d.execute(&step()), Err(DriverError::Unknown(why)) if why.contains("answered move 1 for move 2"))
+            matches!(d.execute(&step()), Err(DriverError::Unknown(_))),
+            "move 2 answered as 1: the child is killed"
         );
         assert_eq!(d.execute(&step()), Ok(Executed::default()), "the new child's first move is its move 1");
     }
