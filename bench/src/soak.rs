@@ -6,6 +6,7 @@
 //! had ended, panics. The last three must be 0 (docs/safety.md); the exit code says whether
 //! they were.
 
+use acr_protocol::sync::lock;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -209,7 +210,7 @@ async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     // Every agent stops here, so that its logs are complete.
     drop(Arc::try_unwrap(agents).map_err(|_| anyhow::anyhow!("the fault task still holds the agents"))?);
-    let faults = faults.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    let faults = lock(&faults).clone();
     let counts = count(&records, dir)?;
     report(args, &records, &faults, &counts);
     if let Some(path) = &args.json {
@@ -248,11 +249,7 @@ async fn chaos(
             Fault::RestartRouter => "zenohd".to_string(),
             Fault::CutLink => "link".to_string(),
         };
-        faults.lock().unwrap_or_else(|p| p.into_inner()).push(FaultRecord {
-            at_ns: acr_protocol::now_ns(),
-            fault,
-            target: target.clone(),
-        });
+        lock(&faults).push(FaultRecord { at_ns: acr_protocol::now_ns(), fault, target: target.clone() });
         tracing::info!(?fault, target, "fault");
         match fault {
             Fault::CutLink => {
@@ -262,13 +259,12 @@ async fn chaos(
             }
             Fault::RestartRouter => {
                 let a = agents.clone();
-                tokio::task::spawn_blocking(move || a.lock().unwrap_or_else(|p| p.into_inner()).restart_router())
-                    .await??;
+                tokio::task::spawn_blocking(move || lock(&a).restart_router()).await??;
             }
             _ => {
-                agents.lock().unwrap_or_else(|p| p.into_inner()).children.stop(&target);
+                lock(&agents).children.stop(&target);
                 tokio::time::sleep(DOWN).await;
-                agents.lock().unwrap_or_else(|p| p.into_inner()).start(&target)?;
+                lock(&agents).start(&target)?;
             }
         }
     }

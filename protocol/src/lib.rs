@@ -12,6 +12,7 @@ pub mod messages;
 #[cfg(feature = "png")]
 pub mod png;
 pub mod pose;
+pub mod sync;
 mod validation;
 
 pub use camera::{DepthImage, Intrinsics, RgbImage};

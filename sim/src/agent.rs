@@ -4,6 +4,7 @@
 //! [`serve_platform`] and [`serve_camera`] split them, the platform telling the camera the true
 //! hand pose on `sim/hand` (the stand-in for the camera being bolted to the hand).
 
+use acr_protocol::sync::lock;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -282,8 +283,4 @@ async fn answer_with<M: acr_protocol::Message>(query: &zenoh::query::Query, answ
     if let Err(e) = sent {
         tracing::warn!(key = %query.key_expr(), error = %e, "reply not sent");
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -8,6 +8,7 @@
 //! `sim/truth` for reports. Lines on stdin inject faults for tests and demos: `stall TOPIC`
 //! stops publishing a topic (`color`, `depth`, `info` or `tf`), `resume TOPIC` starts it again.
 
+use acr_protocol::sync::lock;
 use std::io::BufRead;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -272,8 +273,4 @@ async fn publish_camera(
             camera.info.put(&info).await?;
         }
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -9,6 +9,7 @@
 
 pub mod replay;
 
+use acr_protocol::sync::lock;
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -315,10 +316,6 @@ async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<Acknowledg
         }
         tokio::time::sleep(FRESHNESS_POLL).await;
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 #[cfg(test)]

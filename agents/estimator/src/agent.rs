@@ -4,6 +4,7 @@
 //! to the cores behind a bounded queue. A full queue answers `Busy` at once; an unknown reference
 //! answers `UnknownReference` (after a restart) so the controller registers again.
 
+use acr_protocol::sync::lock;
 use std::sync::atomic::{AtomicU32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -205,7 +206,7 @@ fn submit(tx: &SyncSender<Queued>, queued: Queued, load: &Load, max_bytes: usize
 
 fn worker(rx: &Mutex<Receiver<Queued>>, cache: &ReferenceCache, pipeline: &Pipeline, load: &Load) {
     loop {
-        let Queued { job, bytes } = match rx.lock().unwrap_or_else(|p| p.into_inner()).recv() {
+        let Queued { job, bytes } = match lock(&rx).recv() {
             Ok(queued) => queued,
             Err(_) => return,
         };

@@ -2,6 +2,7 @@
 //! guided-matching pyramid) keyed by the reference hash, evicting the least recently used entry
 //! when full. Estimator workers share it behind one `Arc`.
 
+use acr_protocol::sync::lock;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -40,7 +41,7 @@ impl ReferenceCache {
     // A panic while holding the lock cannot leave the map inconsistent (every update is a single
     // insert or remove), so a poisoned lock is still safe to use.
     fn lock(&self) -> MutexGuard<'_, Inner> {
-        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        lock(&self.inner)
     }
 
     /// The reference `hash`, marking it most recently used.

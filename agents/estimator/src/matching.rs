@@ -3,6 +3,7 @@
 //! go through FLANN's randomized k-d trees by default, fewer and binary (ORB) ones through brute
 //! force. The reference's k-d trees are built once per reference ([`ReferenceIndex`]).
 
+use acr_protocol::sync::lock;
 use std::sync::{Mutex, OnceLock};
 
 use opencv::core::{no_array, DMatch, Ptr, Vector, NORM_HAMMING, NORM_L2};
@@ -135,7 +136,7 @@ pub fn match_with_index(
     }
     let mut knn = Vector::<Vector<DMatch>>::new();
     {
-        let mut matcher = index.matcher(reference, trees, checks)?.lock().unwrap_or_else(|p| p.into_inner());
+        let mut matcher = lock(index.matcher(reference, trees, checks)?);
         current.with_mat(|cur| matcher.knn_match(cur, &mut knn, 2, &no_array(), false))?;
     }
     let mut matches = ratio_test(&knn, ratio);

@@ -4,6 +4,7 @@
 //! once: it is written to the [`Journal`] before the job's first motion. A job that fails, or
 //! panics, is answered with the reason; the daemon and its other rigs go on.
 
+use acr_protocol::sync::lock;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -81,7 +82,7 @@ async fn serve_job(
         }
     };
     let job = req.job;
-    let started = journal.lock().unwrap_or_else(|p| p.into_inner()).start(job);
+    let started = lock(&journal).start(job);
     match started {
         Ok(true) => {}
         Ok(false) => {

@@ -3,6 +3,7 @@
 //! simulated (recorded per frame for reports; never used to steer). A query that goes unanswered
 //! for a while is said out loud ("waiting: no reply from ...") and on `controller/status`.
 
+use acr_protocol::sync::lock;
 use std::collections::HashMap;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
@@ -278,10 +279,6 @@ async fn serve_status(
             None
         }
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Translation (mm) and rotation (deg) of a pose that should be the identity.

@@ -3,6 +3,7 @@
 //! holder of a lease is watched through its liveliness token, and the lease ends when the token
 //! goes away.
 
+use acr_protocol::sync::lock;
 use std::collections::HashMap;
 
 use std::sync::{Arc, Mutex};
@@ -191,9 +192,4 @@ async fn answer_err(query: &Query, e: &AgentError) {
     if let Err(e) = reply_err(query, e).await {
         warn!(key = %query.key_expr(), error = %e, "error reply not sent");
     }
-}
-
-/// A poisoned lock means a driver panicked mid-motion; the state is still the last consistent one.
-pub(crate) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -2,6 +2,7 @@
 //! sim agent serves) and the estimator library, all called in-process: no Zenoh, no codec. The
 //! baseline against which `acr bench overhead` measures what the transport adds.
 
+use acr_protocol::sync::lock;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -89,7 +90,7 @@ impl LocalRig {
     /// Ground truth relative to the registered reference, as `sim/truth` would answer it.
     pub fn truth(&self) -> Option<Truth> {
         let hash = &self.reference.as_ref()?.hash;
-        self.sim.lock().unwrap_or_else(|p| p.into_inner()).truth(&self.rig, hash).ok()
+        lock(&self.sim).truth(&self.rig, hash).ok()
     }
 
     /// Wall time of every capture so far, milliseconds.

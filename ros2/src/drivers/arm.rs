@@ -8,6 +8,7 @@
 //! remaining difference is the execution error reported. Nothing is published while TF is stale
 //! (a refusal: nothing moved); a goal not reached in time is a failure (the hand may have moved).
 
+use acr_protocol::sync::{lock, wait_timeout};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -84,7 +85,7 @@ struct Shared {
 
 impl Shared {
     fn lock(&self) -> std::sync::MutexGuard<'_, TfState> {
-        self.tf.lock().unwrap_or_else(|p| p.into_inner())
+        lock(&self.tf)
     }
 }
 
@@ -138,7 +139,7 @@ impl RosArm {
             if found.is_ok() || left.is_zero() {
                 return found;
             }
-            tf = self.shared.changed.wait_timeout(tf, left.min(REPUBLISH)).unwrap_or_else(|p| p.into_inner()).0;
+            tf = wait_timeout(&self.shared.changed, tf, left.min(REPUBLISH));
         }
     }
 
@@ -213,7 +214,7 @@ impl RosArm {
                 continue;
             }
             let wait = deadline.min(next_publish).saturating_duration_since(now);
-            tf = self.shared.changed.wait_timeout(tf, wait).unwrap_or_else(|p| p.into_inner()).0;
+            tf = wait_timeout(&self.shared.changed, tf, wait);
         }
     }
 }

@@ -8,6 +8,7 @@
 //! Stamps are the ROS side's clock, acknowledgements the platform's: on different machines both
 //! must be synchronised (chrony, PTP), or the settle time must cover their offset.
 
+use acr_protocol::sync::{lock, wait_timeout};
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -172,7 +173,7 @@ struct Shared {
 
 impl Shared {
     fn lock(&self) -> std::sync::MutexGuard<'_, Streams> {
-        self.streams.lock().unwrap_or_else(|p| p.into_inner())
+        lock(&self.streams)
     }
 }
 
@@ -266,7 +267,7 @@ impl RosCamera {
             if left.is_zero() {
                 return Err(self.diagnose(&streams, asked_ns, stamp_min, with_depth, start.elapsed()));
             }
-            streams = self.shared.changed.wait_timeout(streams, left).unwrap_or_else(|p| p.into_inner()).0;
+            streams = wait_timeout(&self.shared.changed, streams, left);
         }
     }
 

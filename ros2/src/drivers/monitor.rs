@@ -13,6 +13,7 @@
 //! frame, so a viewer that joins mid-job gets it too. Best effort: a failed publication is
 //! logged, never a reason to stop a job.
 
+use acr_protocol::sync::lock;
 use acr_protocol::{ControllerStatus, Estimate, Frame, JobState, RgbImage, RigId};
 use thiserror::Error;
 
@@ -75,12 +76,12 @@ impl Monitor {
 
     /// The job's reference: published now and with every frame.
     pub async fn reference(&self, image: &RgbImage) {
-        *self.reference_image.lock().unwrap_or_else(|p| p.into_inner()) = Some(image.clone());
+        *lock(&self.reference_image) = Some(image.clone());
         self.publish_reference().await;
     }
 
     async fn publish_reference(&self) {
-        let image = self.reference_image.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let image = lock(&self.reference_image).clone();
         if let (Some(image), true) = (image, self.reference.matched().await) {
             let msg = from_rgb(&image, Header::new(acr_protocol::now_ns(), REFERENCE_FRAME));
             warn_on("reference", self.reference.put(&msg).await);
