@@ -1,6 +1,6 @@
 //! Recordings and reports of acr jobs. A recording is MCAP: every protocol message kept as its
 //! exact CBOR bytes (one channel per key and message type, so it replays byte for byte), beside
-//! Foxglove views derived from it ([`writer`], [`read`]); [`tap::Tap`] records a job as it runs;
+//! Foxglove views derived from it ([`writer`], [`mod@read`]); [`tap::Tap`] records a job as it runs;
 //! [`report`] draws the pictures of a job and of a benchmark. docs/recording.md has the layout.
 #![warn(missing_docs)]
 

@@ -31,6 +31,7 @@ pub enum BenchCommand {
     Changes(changes::ChangesArgs),
 }
 
+/// Run `acr bench`: the exit code says how it ended.
 pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         None => {

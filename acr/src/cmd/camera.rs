@@ -56,6 +56,7 @@ pub struct CameraArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr camera`: the exit code says how it ended.
 pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
     match args.driver {
         CameraDriverKind::Sim => {

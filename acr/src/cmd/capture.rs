@@ -20,6 +20,7 @@ pub struct CaptureArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr capture`: the exit code says how it ended.
 pub async fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     let session = args.zenoh.open().await?;
     let frame = capture_frame(&session, &args.rig, false, &Timeouts::default()).await;

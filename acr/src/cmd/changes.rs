@@ -41,6 +41,7 @@ impl DetectorArgs {
     }
 }
 
+/// Run `acr changes`: the exit code says how it ended.
 pub fn run(args: &ChangesArgs) -> anyhow::Result<ExitCode> {
     let load = |p: &Path| acr_estimator::io::load_rgb(p).with_context(|| format!("reading {}", p.display()));
     let (reference, image) = (load(&args.reference)?, load(&args.image)?);

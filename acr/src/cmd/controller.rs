@@ -32,6 +32,7 @@ pub struct ControllerArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr controller`: the exit code says how it ended.
 pub async fn run(args: &ControllerArgs) -> anyhow::Result<ExitCode> {
     let journal = match &args.journal {
         Some(path) => path.clone(),

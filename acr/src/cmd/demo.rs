@@ -48,6 +48,7 @@ pub struct DemoArgs {
     pub connect: Vec<String>,
 }
 
+/// Run `acr demo`: the exit code says how it ended.
 pub async fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     let rig = RigId::from_static(DEMO_RIG);
     let settings = match &args.job.profile_dir {

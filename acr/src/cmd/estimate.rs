@@ -54,6 +54,7 @@ fn path_str(p: &Path) -> String {
     p.display().to_string()
 }
 
+/// Run `acr estimate`: the exit code says how it ended.
 pub fn run(args: &EstimateArgs) -> anyhow::Result<ExitCode> {
     if args.method != Method::FivePoint && args.depth.len() != args.rgb.len() {
         bail!(

@@ -46,6 +46,7 @@ pub struct EstimatorArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr estimator`: the exit code says how it ended.
 pub async fn run(args: &EstimatorArgs) -> anyhow::Result<ExitCode> {
     let config = AgentConfig {
         id: args.id.clone(),

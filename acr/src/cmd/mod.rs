@@ -112,6 +112,7 @@ impl Command {
     }
 }
 
+/// Run the subcommand `cli` asks for on a multi-threaded tokio runtime.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     runtime.block_on(async move {

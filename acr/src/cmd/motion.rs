@@ -24,6 +24,7 @@ pub struct MoveArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr move`: the exit code says how it ended.
 pub async fn run(args: &MoveArgs) -> anyhow::Result<ExitCode> {
     let motion = acr_jobs::hand_motion(args.rotate_deg, args.axis, args.translate_mm)?;
     let session = args.zenoh.open().await?;

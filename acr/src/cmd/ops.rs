@@ -51,6 +51,7 @@ pub struct SecureArgs {
     pub days: u32,
 }
 
+/// Run `acr ops`: the exit code says how it ended.
 pub fn run(args: &OpsArgs) -> anyhow::Result<ExitCode> {
     let s = match &args.command {
         OpsCommand::Secure(s) => s,

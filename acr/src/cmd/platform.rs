@@ -65,6 +65,7 @@ pub struct PlatformArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr platform`: the exit code says how it ended.
 pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
     let file = acr_ops::rig_config::load(args.rig_config.as_deref())?;
     let limits = acr_ops::rig_config::limits(args.rig_config.as_deref())?;

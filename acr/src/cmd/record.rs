@@ -25,6 +25,7 @@ pub struct RecordArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr record`: the exit code says how it ended.
 pub async fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
     let patterns: Vec<String> = args.rigs.iter().map(keys::rig_pattern).collect();
     let recording = super::relocalize::start_recording(&args.out)?;

@@ -301,6 +301,7 @@ pub fn conclude(
     Ok(if outcome.report.converged && failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
+/// Run `acr relocalize`: the exit code says how it ended.
 pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
     let (reference, intrinsics) = read_reference(&args.reference)?;
     let session = args.zenoh.open().await?;

@@ -37,6 +37,7 @@ pub struct ReplayArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr replay`: the exit code says how it ended.
 pub async fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let contents = record::read(&args.file)?;
     if let Some(reason) = &contents.truncated {

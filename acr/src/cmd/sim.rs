@@ -73,6 +73,7 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
+/// Run `acr sim`: the exit code says how it ended.
 pub async fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     if let Some(SimCommand::Render(r)) = &args.render {
         return render(r);

@@ -18,6 +18,7 @@ pub struct StatusArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// Run `acr status`: the exit code says how it ended.
 pub async fn run(args: &StatusArgs) -> anyhow::Result<ExitCode> {
     let wait = Duration::try_from_secs_f64(args.wait).map_err(|e| anyhow::anyhow!("--wait {}: {e}", args.wait))?;
     let session = args.zenoh.open().await?;

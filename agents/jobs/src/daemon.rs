@@ -1,7 +1,7 @@
 //! The controller daemon (`acr controller`): serves `rig/{rig}/controller/job` for each of its
 //! rigs. A [`JobRequest`] starts a relocalization job (one at a time per rig; progress on
 //! `controller/status`), answered with a [`JobResult`] when the job ends. Each job id runs at most
-//! once: it is written to the [`Journal`] before the job's first motion. A job that fails, or
+//! once: it is written to its journal before the job's first motion. A job that fails, or
 //! panics, is answered with the reason; the daemon and its other rigs go on.
 
 use std::path::PathBuf;
