@@ -100,7 +100,7 @@ impl ChangeCase {
             supersampling: self.supersampling.unwrap_or(supersampling),
             ..RigArgs::default()
         };
-        rig.config(0)
+        Ok(rig.config(0)?)
     }
 }
 

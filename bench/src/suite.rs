@@ -97,7 +97,7 @@ impl Scenario {
             hand_eye_mm: self.hand_eye_mm,
             ..RigArgs::default()
         };
-        rig.config(0)
+        Ok(rig.config(0)?)
     }
 
     /// Every number finite, every axis non-zero where it is used, the home pose a pose: the
