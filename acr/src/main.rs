@@ -1,6 +1,5 @@
 //! `acr`: one command line for every agent and tool. Parsing and logging here; each subcommand
 //! lives in `cmd/` as `Args` + `run`, over the libraries that do the work.
-#![warn(missing_docs)]
 
 mod cmd;
 

@@ -8,7 +8,6 @@
 //! [`procs`] owns the child processes of the distributed ones, [`relay`] impairs their links.
 //! Benchmarks return their reports (tables are `Display`); the command line prints them.
 //! What each measures and the figures measured: docs/bench.md.
-#![warn(missing_docs)]
 
 // The lab.
 pub mod lab;

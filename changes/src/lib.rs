@@ -13,8 +13,6 @@
 //! Images are [`acr_protocol::RgbImage`]s; pixel `(x, y)` is column `x`, row `y`, origin top
 //! left. Homographies map reference pixels to image pixels, row-major.
 
-#![warn(missing_docs)]
-
 pub mod align;
 pub mod baseline;
 pub mod detect;

@@ -6,8 +6,6 @@
 //! unless `-l` says otherwise; multicast scouting stays on the loopback interface; a query with no
 //! queryable yet (declarations still propagating after start) is retried until its deadline.
 
-#![warn(missing_docs)]
-
 mod alive;
 mod args;
 mod feed;

@@ -2,7 +2,5 @@
 //! hardware) and secure deployments ([`secure`], `acr ops secure`: a CA, an identity per agent and
 //! default-deny access control for `zenohd`).
 
-#![warn(missing_docs)]
-
 pub mod rig_config;
 pub mod secure;

@@ -1,5 +1,6 @@
 //! Encode and decode of a 640x480 RGB8 + u16 depth Frame against a plain copy of the same bytes.
 //! Run: `cargo bench -p acr-protocol --bench codec`.
+#![allow(missing_docs)] // criterion_group! generates an undocumented public function
 #![allow(clippy::unwrap_used)] // test code: an unwrap that fails is a test that fails, with its message
 
 use acr_protocol::*;

@@ -2,7 +2,6 @@
 //! and the ids that go into them ([`keys`]), the one codec ([`codec`], CBOR), the pose convention
 //! ([`pose`]) and validation ([`ValidationError`]). Types only: the Zenoh plumbing is `acr-net`.
 //! docs/protocol.md is the same contract for clients in other languages.
-#![deny(missing_docs)]
 
 pub mod camera;
 pub mod codec;

@@ -2,7 +2,6 @@
 //! exact CBOR bytes (one channel per key and message type, so it replays byte for byte), beside
 //! Foxglove views derived from it ([`writer`], [`mod@read`]); [`tap::Tap`] records a job as it runs;
 //! [`report`] draws the pictures of a job and of a benchmark. docs/recording.md has the layout.
-#![warn(missing_docs)]
 
 mod foxglove;
 pub mod read;

@@ -21,8 +21,6 @@
 //! Pose conventions: ROS TF transforms are `parent_from_child` (a transform from `base_link` to
 //! `tool0` maps tool coordinates into the base), the same `b_from_a` reading as acr's poses.
 
-#![warn(missing_docs)]
-
 pub mod drivers;
 pub mod wire;
 

@@ -6,6 +6,7 @@
 //! `RENDER_FRAMES=n` renders n frames of `RENDER_SCENE` (a scene name, or `gltf-room`; default
 //! desk) at its home and exits without Criterion, for CPU time and instruction counts:
 //! `RENDER_FRAMES=1 valgrind --tool=callgrind --toggle-collect='*Renderer*render*' <bench binary>`.
+#![allow(missing_docs)] // criterion_group! generates an undocumented public function
 
 use std::path::Path;
 

@@ -3,8 +3,6 @@
 //! noise, and the hidden hand-eye transform.
 //! No networking here: the sim agent serves this crate's frames and motions over Zenoh.
 
-#![warn(missing_docs)]
-
 #[cfg(feature = "agent")]
 pub mod agent;
 #[cfg(feature = "agent")]

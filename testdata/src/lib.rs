@@ -6,8 +6,6 @@
 //! [`root`] is the rule every user keeps: a missing data folder skips the test, except under
 //! `CI=true`, where the test fails.
 
-#![warn(missing_docs)]
-
 use std::path::{Path, PathBuf};
 
 use acr_protocol::Intrinsics;

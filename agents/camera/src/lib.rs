@@ -5,8 +5,6 @@
 //! Where acknowledgements come from is a [`MotionAcks`]: the platform in the same process, the
 //! platform's `platform/state` over the network, or none at all.
 
-#![warn(missing_docs)]
-
 pub mod replay;
 
 use acr_protocol::sync::lock;

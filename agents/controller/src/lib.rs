@@ -3,8 +3,6 @@
 //! [`profile`]), the job loop that drives one over a rig's I/O with the safety rules ([`job`]), and
 //! a geometry model of camera, hand-eye transform and estimator to test and benchmark both ([`model`]).
 
-#![warn(missing_docs)]
-
 pub mod hand_eye;
 pub mod job;
 pub mod model;

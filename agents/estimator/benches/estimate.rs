@@ -4,6 +4,7 @@
 //! FLANN matching of N x N SIFT-like descriptors, side by side; and on a simulator frame near its
 //! reference (as in a job's later iterations), the full path against guided matching, with the
 //! reference's k-d trees built per call (the pipeline before) and cached.
+#![allow(missing_docs)] // criterion_group! generates an undocumented public function
 
 use acr_estimator::config::Matcher;
 use acr_estimator::features::detect;

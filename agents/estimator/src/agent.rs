@@ -206,7 +206,7 @@ fn submit(tx: &SyncSender<Queued>, queued: Queued, load: &Load, max_bytes: usize
 
 fn worker(rx: &Mutex<Receiver<Queued>>, cache: &ReferenceCache, pipeline: &Pipeline, load: &Load) {
     loop {
-        let Queued { job, bytes } = match lock(&rx).recv() {
+        let Queued { job, bytes } = match lock(rx).recv() {
             Ok(queued) => queued,
             Err(_) => return,
         };

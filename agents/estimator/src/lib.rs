@@ -25,8 +25,6 @@
 //! at about a tenth of the time (release, cached reference: ~20 ms against ~180 ms).
 //! [`EstimatorConfig::low_texture`] serves strongly compressed, weakly textured images.
 
-#![warn(missing_docs)]
-
 pub mod agent;
 pub mod cache;
 pub mod config;

@@ -82,7 +82,7 @@ async fn serve_job(
         }
     };
     let job = req.job;
-    let started = lock(&journal).start(job);
+    let started = lock(journal).start(job);
     match started {
         Ok(true) => {}
         Ok(false) => {

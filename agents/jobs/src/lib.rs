@@ -3,7 +3,6 @@
 //! benchmarks call with a [`JobSpec`], and the controller daemon that runs the same for jobs
 //! requested on `controller/job` ([`daemon`]). A job prints nothing: it emits [`JobEvent`]s to
 //! its [`Watch`], and the command line says what a person sees.
-#![warn(missing_docs)]
 
 pub mod daemon;
 mod error;

@@ -6,8 +6,6 @@
 //! [`RefusalCode`]. Drivers of real hardware keep their state across restarts ([`persist`]).
 //! The hardware (or the simulator) sits behind [`PlatformDriver`]. docs/safety.md.
 
-#![warn(missing_docs)]
-
 pub mod agent;
 pub mod exec;
 pub mod lease;
