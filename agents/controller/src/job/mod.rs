@@ -61,8 +61,13 @@ impl JobConfig {
 
 /// Runs one relocalization job to its end; never panics on rig input and never sends a motion
 /// except in answer to an estimate of a frame taken after the previous motion's acknowledgement.
-/// Everything it logs (the rig I/O's included) is in a `job` span naming the rig and the job.
+/// Everything it logs (the rig I/O's included) is in a `job` span naming the rig and the job:
+/// its own, unless the caller already runs it in one (acr-jobs' `relocalize` opens it before the
+/// job's registration), so that no line names the job twice.
 pub async fn run_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strategy, cfg: &JobConfig) -> JobReport {
+    if tracing::Span::current().metadata().is_some_and(|m| m.name() == "job") {
+        return drive_job(io, rig, strategy, cfg).await;
+    }
     let span = tracing::info_span!("job", rig = %rig, job = cfg.job);
     drive_job(io, rig, strategy, cfg).instrument(span).await
 }
