@@ -265,9 +265,15 @@ impl<'a, I: RigIo> Job<'a, I> {
         let mut rate_waits = 0;
         // Moves on a failure only: a wait for the rate limit sends the same attempt again.
         let mut attempt = 1;
+        // Said once per attempt: a resend after a rate-limit wait is the same attempt (one
+        // progress line per iteration, not one per resend).
+        let mut reported = 0;
         while attempt <= attempts {
-            let message = format!("motion {id}, attempt {attempt}/{attempts}");
-            self.status(JobState::Moving, message).await;
+            if reported != attempt {
+                let message = format!("motion {id}, attempt {attempt}/{attempts}");
+                self.status(JobState::Moving, message).await;
+                reported = attempt;
+            }
             match self.io.execute(command.clone()).await {
                 Ok(result) if result.id != id || result.job != command.job => {
                     last_error = format!(
