@@ -107,7 +107,9 @@ pub async fn serve_arm(
             hand = %settings.hand_frame,
             "ROS 2 arm connected"
         );
-        let platform = Arc::new(Mutex::new(options.platform(rig, arm)?));
+        let platform = options.platform(rig, arm)?;
+        platform.driver().set_limits(platform.limits().clone(), platform.state().hand_pose.to_isometry());
+        let platform = Arc::new(Mutex::new(platform));
         let _alive = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig))
             .await
             .map_err(|e| AgentError::Serve(e.into()))?;
