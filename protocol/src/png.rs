@@ -1,14 +1,24 @@
 //! Frames as PNG files, for every crate that keeps images (references, renders, report
 //! pictures): RGB8 in and out, depth as 16-bit grey (raw units: the depth scale is not stored).
 //! Behind the `png` feature, so that the wire protocol alone needs no image codec.
+//!
+//! Every image file read from a user goes through [`check_image_file`] first: a regular file of
+//! at most [`MAX_IMAGE_FILE_BYTES`] whose header (PNG or JPEG) gives a size within
+//! [`MAX_IMAGE_SIDE`], before a pixel is decoded.
 
 use std::path::{Path, PathBuf};
 
 /// The image codec's error, for callers that keep it ([`PngError::Image`]).
 pub use image::ImageError;
-use image::{ImageBuffer, Luma, Rgb};
+use image::{DynamicImage, ImageBuffer, ImageReader, Limits, Luma, Rgb};
 
+use crate::camera::{validate_size, MAX_IMAGE_SIDE};
 use crate::{DepthImage, RgbImage};
+
+/// Largest image file read, bytes: an 8192 x 8192 RGB8 PNG stored without compression is 192 MiB.
+pub const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
+/// What the header check adds to a refusal's message: the pixels were never decoded.
+pub const REFUSED_BEFORE_DECODING: &str = "refused from its header, before decoding";
 
 /// Why an image file was not read or written.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +50,49 @@ fn content_error(path: &Path, what: &str) -> PngError {
     PngError::Content { path: path.to_owned(), what: what.to_owned() }
 }
 
+/// Width and height of the image file at `path` from its header alone (PNG or JPEG), without
+/// decoding it. Refused ([`PngError::Content`], its message ending in
+/// [`REFUSED_BEFORE_DECODING`]) when `path` is not a regular file, is over
+/// [`MAX_IMAGE_FILE_BYTES`], or its header's size is zero or over [`MAX_IMAGE_SIDE`] a side; a
+/// missing file or an unknown format is an [`PngError::Image`].
+pub fn check_image_file(path: impl AsRef<Path>) -> Result<(u32, u32), PngError> {
+    let path = path.as_ref();
+    let refused = |what: String| content_error(path, &format!("{what}: {REFUSED_BEFORE_DECODING}"));
+    let meta = std::fs::metadata(path).map_err(|e| image_error(path, ImageError::IoError(e)))?;
+    if !meta.is_file() {
+        return Err(refused("not a regular file".into()));
+    }
+    if meta.len() > MAX_IMAGE_FILE_BYTES {
+        return Err(refused(format!("{} bytes, over the {MAX_IMAGE_FILE_BYTES} accepted", meta.len())));
+    }
+    let (width, height) = reader(path)?.into_dimensions().map_err(|e| image_error(path, e))?;
+    validate_size(width, height).map_err(|e| refused(e.to_string()))?;
+    Ok((width, height))
+}
+
+/// The image file at `path` decoded, after [`check_image_file`]; the decoder is also held to
+/// [`MAX_IMAGE_SIDE`] (the file may have changed since).
+pub fn open_image(path: impl AsRef<Path>) -> Result<DynamicImage, PngError> {
+    let path = path.as_ref();
+    check_image_file(path)?;
+    let mut reader = reader(path)?;
+    reader.limits(limits());
+    reader.decode().map_err(|e| image_error(path, e))
+}
+
+/// The decoder limits of every image read: [`MAX_IMAGE_SIDE`] a side.
+pub fn limits() -> Limits {
+    let mut limits = Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits
+}
+
+fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, PngError> {
+    let io = |e| image_error(path, ImageError::IoError(e));
+    ImageReader::open(path).map_err(io)?.with_guessed_format().map_err(io)
+}
+
 /// Write an RGB8 image as PNG.
 pub fn write_rgb(path: impl AsRef<Path>, img: &RgbImage) -> Result<(), PngError> {
     let path = path.as_ref();
@@ -60,7 +113,7 @@ pub fn write_depth16(path: impl AsRef<Path>, depth: &DepthImage) -> Result<(), P
 /// Read an image file as RGB8 (grey and alpha are converted), checked like a frame's image.
 pub fn read_rgb(path: impl AsRef<Path>) -> Result<RgbImage, PngError> {
     let path = path.as_ref();
-    let img = image::open(path).map_err(|e| image_error(path, e))?.into_rgb8();
+    let img = open_image(path)?.into_rgb8();
     let (width, height) = img.dimensions();
     let out = RgbImage { width, height, data: img.into_raw() };
     out.validate().map_err(|e| content_error(path, &e.to_string()))?;
@@ -87,5 +140,51 @@ mod tests {
         assert!(matches!(write_rgb(dir.join("short.png"), &short), Err(PngError::Content { .. })));
         assert!(matches!(read_rgb(dir.join("missing.png")), Err(PngError::Image { .. })));
         std::fs::remove_dir_all(&dir).expect("clean up");
+    }
+
+    /// A PNG whose header claims 30000 x 30000 (a tiny file: the header and a truncated IDAT)
+    /// is refused from its header, before a pixel is decoded; so is a path that is no file.
+    #[test]
+    fn oversized_header_is_refused_before_decoding() {
+        let dir = std::env::temp_dir().join(format!("acr-protocol-png-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("big.png");
+        std::fs::write(&path, huge_png_header(30_000, 30_000)).expect("write");
+        let message = match read_rgb(&path) {
+            Err(e @ PngError::Content { .. }) => e.to_string(),
+            other => panic!("expected a refusal, got {other:?}"),
+        };
+        assert!(message.contains("30000x30000"), "{message}");
+        assert!(message.contains(REFUSED_BEFORE_DECODING), "{message}");
+        assert!(matches!(check_image_file(&path), Err(PngError::Content { .. })));
+        let message = check_image_file(&dir).expect_err("a folder").to_string();
+        assert!(message.contains("not a regular file"), "{message}");
+        std::fs::remove_dir_all(&dir).expect("clean up");
+    }
+
+    /// The signature, an IHDR of `width` x `height` RGB8, and the start of an IDAT.
+    pub(crate) fn huge_png_header(width: u32, height: u32) -> Vec<u8> {
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut ihdr = b"IHDR".to_vec();
+        ihdr.extend_from_slice(&width.to_be_bytes());
+        ihdr.extend_from_slice(&height.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+        out.extend_from_slice(&13u32.to_be_bytes());
+        out.extend_from_slice(&ihdr);
+        out.extend_from_slice(&crc32(&ihdr).to_be_bytes());
+        out.extend_from_slice(&1000u32.to_be_bytes());
+        out.extend_from_slice(b"IDAT\x78\x9c");
+        out
+    }
+
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            }
+        }
+        !crc
     }
 }

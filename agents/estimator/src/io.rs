@@ -1,5 +1,7 @@
 //! Image files to wire images through OpenCV's imgcodecs (PNG, JPEG, ...): colour as RGB8
 //! (OpenCV's BGR swapped), depth as 16-bit values unchanged; plus resizing for tests and benches.
+//! A file is decoded only once its header passed [`acr_protocol::png::check_image_file`]: a
+//! regular PNG or JPEG file of bounded size, at most `MAX_IMAGE_SIDE` pixels a side.
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +24,10 @@ pub enum ImageError {
         /// OpenCV's error.
         source: opencv::Error,
     },
+    /// The file was refused before decoding: missing, not a regular file, too large, not PNG or
+    /// JPEG, or its header's size is out of bounds.
+    #[error("{0}")]
+    Header(#[from] acr_protocol::png::PngError),
     /// The file is missing, unreadable, or not an image OpenCV decodes.
     #[error("{path}: cannot be read or decoded")]
     Unreadable {
@@ -46,6 +52,7 @@ fn cv(path: &Path) -> impl Fn(opencv::Error) -> ImageError + '_ {
 }
 
 fn read(path: &Path, flags: i32) -> Result<Mat, ImageError> {
+    acr_protocol::png::check_image_file(path)?;
     let mat = imread(path, flags).map_err(cv(path))?;
     if mat.empty() {
         return Err(ImageError::Unreadable { path: path.to_path_buf() });
@@ -53,7 +60,7 @@ fn read(path: &Path, flags: i32) -> Result<Mat, ImageError> {
     Ok(mat)
 }
 
-/// Loads a colour image (any format imgcodecs reads; grey images are expanded) as RGB8.
+/// Loads a colour image (PNG or JPEG; grey images are expanded) as RGB8.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageError> {
     let bgr = read(path, IMREAD_COLOR)?;
     mat_to_rgb(&bgr, true)
@@ -111,4 +118,33 @@ pub fn resize_depth(depth: &DepthImage, width: u32, height: u32) -> Result<Depth
     let mut dst = Mat::default();
     resize(&src, &mut dst, Size::new(width as i32, height as i32), 0.0, 0.0, INTER_NEAREST)?;
     Ok(DepthImage::from_values(width, height, depth.scale, dst.data_typed::<u16>()?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A PNG whose header claims 30000 x 30000 is refused from the header, before OpenCV
+    /// decodes (and allocates) anything; a folder is not an image file.
+    #[test]
+    fn oversized_header_is_refused_before_decoding() {
+        let dir = std::env::temp_dir().join(format!("acr-estimator-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("big.png");
+        let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
+        png.extend_from_slice(&30_000u32.to_be_bytes());
+        png.extend_from_slice(&30_000u32.to_be_bytes());
+        // RGB8, then the IHDR's CRC and an IDAT of 1000 bytes that stops after two.
+        png.extend_from_slice(&[8, 2, 0, 0, 0, 0xe9, 0x45, 0x6f, 0xed, 0, 0, 0x03, 0xe8]);
+        png.extend_from_slice(b"IDAT\x78\x9c");
+        std::fs::write(&path, &png).expect("write");
+        for result in [load_rgb(&path).map(|_| ()), load_depth(&path, 5000.0).map(|_| ())] {
+            let err = result.expect_err("refused");
+            assert!(matches!(err, ImageError::Header(_)), "{err:?}");
+            let message = err.to_string();
+            assert!(message.contains("30000x30000") && message.contains("before decoding"), "{message}");
+        }
+        assert!(matches!(load_rgb(&dir), Err(ImageError::Header(_))));
+        std::fs::remove_dir_all(&dir).expect("clean up");
+    }
 }

@@ -18,6 +18,7 @@ use acr_protocol::{Intrinsics, ValidationError};
 use image::DynamicImage;
 use nalgebra::{Isometry3, Point3};
 
+use super::files::{open_image, read_text};
 use super::toml_file::{self, field_error, CaptureToml, SCENE_TOML};
 use super::{pose_from_written, Scene, SceneSpec, Triangle};
 use crate::camera::undistort;
@@ -36,6 +37,9 @@ pub const MAX_GRID_STEP: u32 = 32;
 pub const DEPTH_JUMP: f64 = 0.05;
 /// Most frames one scene fuses (each keeps its photograph, 8 bytes a pixel, as a texture).
 pub const MAX_FRAMES: usize = 32;
+/// Most data rows read from associations.txt or frames_gt.txt (each file is also at most
+/// [`MAX_TEXT_FILE_BYTES`](super::files::MAX_TEXT_FILE_BYTES)).
+pub const MAX_ROWS: usize = 1 << 20;
 /// Largest gap between an rgb stamp and the stamp of the pose given for it, seconds.
 const POSE_GAP_S: f64 = 1e-3;
 const ASSOCIATIONS: &str = "associations.txt";
@@ -156,24 +160,46 @@ fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
     text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
 }
 
-fn read_text(path: &Path) -> Result<String, SimError> {
-    std::fs::read_to_string(path).map_err(|source| SimError::SceneFile { path: path.to_owned(), source })
+/// [`data_lines`] of `path`, refused past the [`MAX_ROWS`]-th.
+fn rows_of(path: &Path, text: &str) -> Result<Vec<(usize, String)>, SimError> {
+    let mut out = Vec::new();
+    for (line, l) in data_lines(text) {
+        if out.len() == MAX_ROWS {
+            return Err(SimError::SceneData { path: path.to_owned(), line, what: format!("over {MAX_ROWS} rows") });
+        }
+        out.push((line, l.to_owned()));
+    }
+    Ok(out)
+}
+
+/// The pose of `poses` (sorted by stamp) nearest `stamp`, if within [`POSE_GAP_S`]: a binary
+/// search, so matching n rows to n poses is O(n log n).
+fn nearest_pose(poses: &[(f64, Isometry3<f64>)], stamp: f64) -> Option<Isometry3<f64>> {
+    let after = poses.partition_point(|p| p.0 < stamp);
+    let candidates = [after.checked_sub(1), Some(after)];
+    let nearest = candidates
+        .into_iter()
+        .flatten()
+        .filter_map(|i| poses.get(i))
+        .min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()))?;
+    ((nearest.0 - stamp).abs() <= POSE_GAP_S).then_some(nearest.1)
 }
 
 /// associations.txt, each row with the pose of frames_gt.txt nearest its rgb stamp.
 fn read_rows(dir: &Path) -> Result<Vec<Row>, SimError> {
     let (assoc_path, poses_path) = (dir.join(ASSOCIATIONS), dir.join(POSES));
-    let poses = read_poses(&poses_path)?;
+    let mut poses = read_poses(&poses_path)?;
+    poses.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut rows = Vec::new();
-    for (line, text) in data_lines(&read_text(&assoc_path)?) {
+    for (line, text) in rows_of(&assoc_path, &read_text(&assoc_path)?)? {
         let bad = |what: String| SimError::SceneData { path: assoc_path.clone(), line, what };
         let f: Vec<&str> = text.split_whitespace().collect();
         let [stamp, rgb, _, depth, ..] = f[..] else {
             return Err(bad("expected: rgb_stamp rgb_file depth_stamp depth_file".into()));
         };
-        let stamp: f64 = stamp.parse().map_err(|_| bad(format!("rgb stamp {stamp:?} is not a number")))?;
-        let nearest = poses.iter().min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()));
-        let Some(&(_, world_from_camera)) = nearest.filter(|p| (p.0 - stamp).abs() <= POSE_GAP_S) else {
+        let stamp = stamp.parse().ok().filter(|s: &f64| s.is_finite());
+        let stamp = stamp.ok_or_else(|| bad(format!("rgb stamp {stamp:?} is not a finite number")))?;
+        let Some(world_from_camera) = nearest_pose(&poses, stamp) else {
             return Err(bad(format!("{POSES} has no pose within {POSE_GAP_S} s of rgb stamp {stamp}")));
         };
         rows.push(Row { rgb: dir.join(rgb), depth: dir.join(depth), world_from_camera });
@@ -187,7 +213,7 @@ fn read_rows(dir: &Path) -> Result<Vec<Row>, SimError> {
 /// frames_gt.txt: `stamp tx ty tz qx qy qz qw` per line, world_from_camera.
 fn read_poses(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>, SimError> {
     let mut poses = Vec::new();
-    for (line, text) in data_lines(&read_text(path)?) {
+    for (line, text) in rows_of(path, &read_text(path)?)? {
         let bad = |what: &str| SimError::SceneData { path: path.to_owned(), line, what: what.to_owned() };
         let v: Vec<f64> = text
             .split_whitespace()
@@ -197,6 +223,9 @@ fn read_poses(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>, SimError> {
         let [stamp, tx, ty, tz, qx, qy, qz, qw] = v[..] else {
             return Err(bad("expected eight numbers: stamp tx ty tz qx qy qz qw"));
         };
+        if !stamp.is_finite() {
+            return Err(bad("the stamp is not finite"));
+        }
         let pose = pose_from_written([tx, ty, tz, qx, qy, qz, qw])
             .ok_or_else(|| bad("the pose is not finite or its quaternion is not of unit length"))?;
         poses.push((stamp, pose));
@@ -205,7 +234,7 @@ fn read_poses(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>, SimError> {
 }
 
 fn load_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), SimError> {
-    let img = image::open(path).map_err(|source| SimError::Image { path: path.to_owned(), source })?.into_rgb8();
+    let img = open_image(path)?.into_rgb8();
     let (w, h) = img.dimensions();
     acr_protocol::camera::validate_size(w, h)
         .map_err(|e| SimError::ImageContent { path: path.to_owned(), what: e.to_string() })?;
@@ -215,7 +244,7 @@ fn load_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), SimError> {
 /// A 16-bit grey depth image of the given size (raw units, 0 = no reading).
 fn load_depth(path: &Path, width: u32, height: u32) -> Result<Vec<u16>, SimError> {
     let content = |what: String| SimError::ImageContent { path: path.to_owned(), what };
-    match image::open(path).map_err(|source| SimError::Image { path: path.to_owned(), source })? {
+    match open_image(path)? {
         DynamicImage::ImageLuma16(img) if img.dimensions() == (width, height) => Ok(img.into_raw()),
         DynamicImage::ImageLuma16(img) => {
             Err(content(format!("depth is {:?}, the colour image {width}x{height}", img.dimensions())))
@@ -324,5 +353,46 @@ impl<'a> Grid<'a> {
         let world = [p, q, r].map(|v| world_from_camera * v);
         let towards = eye - world[0];
         Triangle::mapped(world, corners.map(texel), &towards, texture, UNLIT)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::fmt::Write;
+
+    use super::*;
+
+    /// 10^5 rows, each matched to its pose among 10^5 (written in reverse order): a search per
+    /// row, where the former scan of every pose per row made 10^10 comparisons.
+    #[test]
+    fn many_rows_match_their_poses() {
+        let dir = std::env::temp_dir().join(format!("acr-sim-capture-rows-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        const N: usize = 100_000;
+        let (mut assoc, mut poses) = (String::new(), String::new());
+        for i in 0..N {
+            let stamp = i as f64 * 0.01;
+            writeln!(assoc, "{:.4} rgb/{i}.png {stamp:.4} depth/{i}.png", stamp + 0.0004).expect("format");
+            let j = N - 1 - i;
+            writeln!(poses, "{:.4} {j} 0 0 0 0 0 1", j as f64 * 0.01).expect("format");
+        }
+        std::fs::write(dir.join(ASSOCIATIONS), assoc).expect("write");
+        std::fs::write(dir.join(POSES), poses).expect("write");
+        let rows = read_rows(&dir).expect("rows");
+        assert_eq!(rows.len(), N);
+        for (i, row) in rows.iter().enumerate() {
+            assert_eq!(row.world_from_camera.translation.x, i as f64);
+        }
+        std::fs::write(dir.join(ASSOCIATIONS), "2000.5 rgb/0.png 2000.5 depth/0.png\n").expect("write");
+        let message = read_rows(&dir).err().expect("no pose near 2000.5").to_string();
+        assert!(message.contains("no pose within"), "{message}");
+        std::fs::remove_dir_all(&dir).expect("clean up");
+    }
+
+    /// associations.txt as a FIFO or `/dev/zero` would never end: only regular files are read.
+    #[test]
+    fn only_regular_files_are_read() {
+        let err = read_text(Path::new("/dev/zero")).err().expect("refused");
+        assert!(err.to_string().contains("not a regular file"), "{err}");
     }
 }

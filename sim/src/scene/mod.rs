@@ -7,6 +7,7 @@
 mod builtin;
 pub mod capture;
 pub mod edit;
+pub mod files;
 pub(crate) mod mesh;
 mod toml_file;
 

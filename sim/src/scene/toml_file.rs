@@ -44,7 +44,7 @@ pub(super) struct MeshToml {
 /// unknown or missing field or a value of the wrong type [`SimError::SceneToml`] (the message
 /// names the field and its line).
 pub(super) fn read<T: DeserializeOwned>(path: &Path) -> Result<T, SimError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SimError::SceneFile { path: path.to_owned(), source })?;
+    let text = super::files::read_text(path)?;
     toml::from_str(&text).map_err(|e| SimError::SceneToml { path: path.to_owned(), message: e.to_string() })
 }
 

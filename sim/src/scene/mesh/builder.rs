@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Point3, Vector3};
 
+use crate::scene::files::MAX_TRIANGLES;
 use crate::scene::Triangle;
 use crate::texture::Texture;
 use crate::SimError;
@@ -40,6 +41,14 @@ impl MeshBuilder {
     /// A [`SimError::Mesh`] about the file being read.
     pub fn error(&self, what: impl Into<String>) -> SimError {
         SimError::Mesh { path: self.path.clone(), what: what.into() }
+    }
+
+    /// Refused when `more` triangles would take the mesh over [`MAX_TRIANGLES`].
+    pub fn room_for(&self, more: usize) -> Result<(), SimError> {
+        if more > MAX_TRIANGLES.saturating_sub(self.triangles.len()) {
+            return Err(self.error(format!("over {MAX_TRIANGLES} triangles")));
+        }
+        Ok(())
     }
 
     /// The texture of `look`, made on first use from the decoded image `rgb(image)` (width,

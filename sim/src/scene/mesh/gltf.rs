@@ -1,16 +1,21 @@
 //! glTF 2.0 (.glb or .gltf) through the `gltf` crate: the default scene's node tree with its
 //! transforms, triangle primitives (lists, strips and fans), base-colour textures and factors,
 //! one- or two-sided materials. Buffers and images come from the GLB chunk, `data:` URIs
-//! (base64) or files beside the glTF; images are PNG or JPEG.
+//! (base64) or files beside the glTF; images are PNG or JPEG. Every accessor is checked against
+//! its buffer view ([`check_accessor`]) before the `gltf` crate's readers touch it; files are
+//! read within the bounds of [`files`](crate::scene::files).
 
 use std::path::Path;
 
 use base64::Engine;
+use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 use gltf::texture::WrappingMode;
+use gltf::Semantic;
 use nalgebra::{Matrix4, Point3};
 
 use super::builder::{Look, MeshBuilder};
+use crate::scene::files::{self, MAX_INDICES, MAX_MESH_FILE_BYTES, MAX_VERTICES};
 use crate::SimError;
 
 /// Deepest node nesting followed (the format forbids cycles; this bounds a file that has one).
@@ -20,10 +25,11 @@ const MAX_NODE_VISITS: usize = 1 << 20;
 
 pub(super) fn read(path: &Path) -> Result<MeshBuilder, SimError> {
     let mut out = MeshBuilder::new(path);
-    let bytes = std::fs::read(path).map_err(|source| SimError::SceneFile { path: path.to_owned(), source })?;
+    let bytes = files::read_bounded(path, MAX_MESH_FILE_BYTES)
+        .map_err(|source| SimError::SceneFile { path: path.to_owned(), source })?;
     let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| out.error(e.to_string()))?;
     let dir = path.parent().unwrap_or(Path::new(""));
-    let mut buffers = Vec::new();
+    let (mut buffers, mut total) = (Vec::new(), 0);
     for buffer in gltf.buffers() {
         let data = match buffer.source() {
             gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| out.error("no binary chunk for buffer 0"))?,
@@ -36,6 +42,10 @@ pub(super) fn read(path: &Path) -> Result<MeshBuilder, SimError> {
                 data.len(),
                 buffer.length()
             )));
+        }
+        total += data.len() as u64;
+        if total > MAX_MESH_FILE_BYTES {
+            return Err(out.error(format!("its buffers are over {MAX_MESH_FILE_BYTES} bytes together")));
         }
         buffers.push(data);
     }
@@ -72,6 +82,20 @@ fn add_primitive(
     if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
         return Ok(()); // points and lines have no surface to draw
     }
+    let check = |a: Option<gltf::Accessor>, what: &str, kinds: &[(Dimensions, DataType)], max: usize| match a {
+        Some(a) => check_accessor(&a, buffers, what, kinds, max).map_err(|e| out.error(e)),
+        None => Ok(()),
+    };
+    let position = primitive.get(&Semantic::Positions).ok_or_else(|| out.error("a primitive without positions"))?;
+    check(Some(position), "POSITION", &[(Dimensions::Vec3, DataType::F32)], MAX_VERTICES)?;
+    let info = primitive.material().pbr_metallic_roughness().base_color_texture();
+    if let Some(i) = &info {
+        let uv = [DataType::F32, DataType::U8, DataType::U16].map(|t| (Dimensions::Vec2, t));
+        let set = i.tex_coord();
+        check(primitive.get(&Semantic::TexCoords(set)), &format!("TEXCOORD_{set}"), &uv, MAX_VERTICES)?;
+    }
+    let index_kinds = [DataType::U8, DataType::U16, DataType::U32].map(|t| (Dimensions::Scalar, t));
+    check(primitive.indices(), "indices", &index_kinds, MAX_INDICES)?;
     let reader = primitive.reader(|b| buffers.get(b.index()).map(Vec::as_slice));
     let positions: Vec<Point3<f64>> = reader
         .read_positions()
@@ -81,7 +105,6 @@ fn add_primitive(
     let material = primitive.material();
     let pbr = material.pbr_metallic_roughness();
     let [r, g, b, _] = pbr.base_color_factor();
-    let info = pbr.base_color_texture();
     let look = Look {
         image: info.as_ref().map(|i| i.texture().source().index()),
         factor: [r, g, b],
@@ -109,10 +132,12 @@ fn add_primitive(
     if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
         return Err(out.error(format!("index {bad} past the {} vertices of a primitive", positions.len())));
     }
+    let triangles = triangles(mode, &indices);
+    out.room_for(if material.double_sided() { 2 } else { 1 } * triangles.len())?;
     let texture = out.texture(&look, |i| decode_image(document, buffers, path, i))?;
     // A mirroring transform turns counter-clockwise faces clockwise.
     let mirrored = world_from_mesh.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
-    for [a, b, c] in triangles(mode, &indices) {
+    for [a, b, c] in triangles {
         let [a, b, c] = if mirrored { [a, c, b] } else { [a, b, c] }.map(|i| i as usize);
         out.add(
             [positions[a], positions[b], positions[c]],
@@ -121,6 +146,50 @@ fn add_primitive(
             look.repeat,
             material.double_sided(),
         );
+    }
+    Ok(())
+}
+
+/// Refuses accessor `a` (the `what` of a primitive) unless the `gltf` crate can read it without
+/// panicking or reading past its data: not sparse, of one of `kinds`, 1 to `max` elements, a
+/// stride of at least the element's size, every element inside its view and the view inside its
+/// buffer.
+fn check_accessor(
+    a: &gltf::Accessor,
+    buffers: &[Vec<u8>],
+    what: &str,
+    kinds: &[(Dimensions, DataType)],
+    max: usize,
+) -> Result<(), String> {
+    let at = |s: String| format!("accessor {} ({what}): {s}", a.index());
+    if a.sparse().is_some() {
+        return Err(at("sparse accessors are not read".into()));
+    }
+    if !kinds.contains(&(a.dimensions(), a.data_type())) {
+        return Err(at(format!("{:?} of {:?} is not a kind read here", a.dimensions(), a.data_type())));
+    }
+    let (count, elem, offset) = (a.count(), a.size(), a.offset());
+    if count == 0 {
+        return Err(at("count 0: an accessor has at least one element".into()));
+    }
+    let view = a.view().ok_or_else(|| at("no buffer view".into()))?;
+    let stride = view.stride().unwrap_or(elem);
+    if stride < elem {
+        return Err(at(format!("byteStride {stride} is under its {elem}-byte elements")));
+    }
+    let end = (count - 1).checked_mul(stride).and_then(|n| n.checked_add(elem)).and_then(|n| n.checked_add(offset));
+    if end.is_none_or(|end| end > view.length()) {
+        return Err(at(format!(
+            "{count} elements of {elem} bytes every {stride} from byte {offset} do not fit its buffer view of {} bytes",
+            view.length()
+        )));
+    }
+    if count > max {
+        return Err(at(format!("{count} elements, over the {max} accepted")));
+    }
+    let buffer = buffers.get(view.buffer().index()).map_or(0, Vec::len);
+    if view.offset().checked_add(view.length()).is_none_or(|end| end > buffer) {
+        return Err(at(format!("its buffer view does not fit its buffer of {buffer} bytes")));
     }
     Ok(())
 }
@@ -149,14 +218,12 @@ fn decode_image(
     let bytes = match image.source() {
         gltf::image::Source::View { view, .. } => {
             let buffer = buffers.get(view.buffer().index()).ok_or_else(|| error("no such buffer".into()))?;
-            buffer
-                .get(view.offset()..view.offset() + view.length())
-                .ok_or_else(|| error("past its buffer".into()))?
-                .to_vec()
+            let end = view.offset().checked_add(view.length()).ok_or_else(|| error("past its buffer".into()))?;
+            buffer.get(view.offset()..end).ok_or_else(|| error("past its buffer".into()))?.to_vec()
         }
         gltf::image::Source::Uri { uri, .. } => load_uri(dir, uri).map_err(error)?,
     };
-    let rgb = image::load_from_memory(&bytes).map_err(|e| error(e.to_string()))?.into_rgb8();
+    let rgb = files::decode_image(&bytes).map_err(error)?.into_rgb8();
     let (w, h) = rgb.dimensions();
     Ok((w as usize, h as usize, rgb.into_raw()))
 }
@@ -168,7 +235,7 @@ fn load_uri(dir: &Path, uri: &str) -> Result<Vec<u8>, String> {
         return base64::engine::general_purpose::STANDARD.decode(payload).map_err(|e| format!("data URI: {e}"));
     }
     let file = dir.join(percent_decode(uri)?);
-    std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))
+    files::read_bounded(&file, MAX_MESH_FILE_BYTES).map_err(|e| format!("{}: {e}", file.display()))
 }
 
 /// `%XX` escapes of a relative URI (as in `my%20scan.bin`) to the bytes they stand for.
