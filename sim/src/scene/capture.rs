@@ -392,7 +392,7 @@ mod tests {
     /// associations.txt as a FIFO or `/dev/zero` would never end: only regular files are read.
     #[test]
     fn only_regular_files_are_read() {
-        let err = read_text(Path::new("/dev/zero")).err().expect("refused");
+        let err = read_text(Path::new("/dev/zero")).expect_err("refused");
         assert!(err.to_string().contains("not a regular file"), "{err}");
     }
 }
