@@ -64,6 +64,17 @@ fn gltf_accessors_are_checked_against_their_views() {
     let sparse = r#","sparse":{"count":1,"indices":{"bufferView":0,"componentType":5125},"values":{"bufferView":0}}"#;
     let sparse = mesh_error(&write_gltf(&dir, "sparse.gltf", "tri.bin", 1_000_000_000, sparse, ""));
     assert!(sparse.contains("sparse accessors are not read"), "{sparse}");
+    // A texture whose header claims 30000 x 30000: TEXCOORD_0 reads the first 24 bytes.
+    std::fs::write(dir.join("big.png"), huge_png()).expect("write");
+    let texture = r#","bufferView":0},{"bufferView":0,"componentType":5126,"type":"VEC2","count":3}],
+"materials":[{"pbrMetallicRoughness":{"baseColorTexture":{"index":0}}}],
+"textures":[{"source":0}],"images":[{"uri":"big.png"}],"x":[{"x":0"#;
+    let path = write_gltf(&dir, "texture.gltf", "tri.bin", 3, texture, "");
+    let json = std::fs::read_to_string(&path).expect("read");
+    std::fs::write(&path, json.replace(r#"{"POSITION":0}"#, r#"{"POSITION":0,"TEXCOORD_0":1},"material":0"#))
+        .expect("write");
+    let big = mesh_error(&path);
+    assert!(big.contains("image 0") && big.contains("30000x30000") && big.contains("before decoding"), "{big}");
     let zero = mesh_error(&write_gltf(&dir, "zero.gltf", "/dev/zero", 3, view, ""));
     assert!(zero.contains("/dev/zero") && zero.contains("not a regular file"), "{zero}");
     std::fs::remove_dir_all(&dir).expect("clean up");
