@@ -104,7 +104,7 @@ impl PlatformDriver for SimDriver {
 
 /// Serve one rig's camera, platform and truth keys until the session closes; the camera learns
 /// acknowledged motions from the platform in this process.
-#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
+#[instrument(name = "sim", level = "error", skip_all, fields(rig = %rig_id))]
 pub async fn serve_rig(
     session: &zenoh::Session,
     rig_id: &RigId,
@@ -134,7 +134,7 @@ pub async fn serve_rig(
 /// Serve the platform of a sim rig alone: `platform/move`, `platform/state`, and `sim/hand` for
 /// its camera. It owns the true hand pose (execution errors drawn from the rig's seed as in
 /// [`serve_rig`]); the rig's scene and camera are not used here.
-#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
+#[instrument(name = "sim", level = "error", skip_all, fields(rig = %rig_id))]
 pub async fn serve_platform(
     session: &zenoh::Session,
     rig_id: &RigId,
@@ -180,7 +180,7 @@ pub async fn serve_platform(
 
 /// Serve the camera of a sim rig alone, and its `sim/truth`: frames are rendered at the true hand
 /// pose the rig's sim platform gives on `sim/hand`, which also says which motions it has executed.
-#[instrument(name = "sim", skip_all, fields(rig = %rig_id))]
+#[instrument(name = "sim", level = "error", skip_all, fields(rig = %rig_id))]
 pub async fn serve_camera(session: &zenoh::Session, rig_id: &RigId, rig: Rig) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(SimRig::new(rig)));
     let camera = Arc::new(Mutex::new(Camera::new(rig_id, SimDriver(shared.clone()))));

@@ -117,7 +117,7 @@ impl Arm {
 /// Serve `rig` as a ROS 2 camera and arm (and its `sim/truth` under `rig_id`) until the session
 /// closes.
 pub async fn serve(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros2RigOptions) -> anyhow::Result<()> {
-    serve_rig(session, rig_id, rig, opts).instrument(tracing::info_span!("sim_ros2", rig = %rig_id)).await
+    serve_rig(session, rig_id, rig, opts).instrument(tracing::error_span!("sim_ros2", rig = %rig_id)).await
 }
 
 async fn serve_rig(session: &zenoh::Session, rig_id: &RigId, rig: Rig, opts: Ros2RigOptions) -> anyhow::Result<()> {

@@ -205,7 +205,7 @@ pub async fn serve<D: CameraDriver + 'static, A: MotionAcks>(
     acks: A,
 ) -> anyhow::Result<()> {
     let rig = lock(&camera).rig.clone();
-    let span = tracing::info_span!("camera", rig = %rig);
+    let span = tracing::error_span!("camera", rig = %rig);
     serve_rig(session, camera, acks, &rig).instrument(span).await
 }
 

@@ -45,7 +45,7 @@ pub async fn serve(session: &Session, rigs: &[RigId], config: &DaemonConfig) -> 
         let key = keys::controller_job(rig);
         let jobs = session.declare_queryable(key.expr()).await.map_err(|e| anyhow::anyhow!("{}: {e}", key.expr()))?;
         let alive = acr_net::declare_alive(session, AgentRole::Controller, &AgentId::from(rig)).await?;
-        let span = tracing::info_span!("controller", rig = %rig);
+        let span = tracing::error_span!("controller", rig = %rig);
         info!(parent: &span, key = %key.expr(), "controller serving jobs");
         let (session, rig, config, journal) = (session.clone(), rig.clone(), config.clone(), journal.clone());
         tasks.spawn(

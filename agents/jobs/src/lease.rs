@@ -53,7 +53,7 @@ impl LeaseKeeper {
         };
         let lease = ask(session, &request).await?;
         let (s, renew) = (session.clone(), LeaseRequest { op: LeaseOp::Renew, ..request.clone() });
-        let span = tracing::info_span!("lease", rig = %rig, job);
+        let span = tracing::error_span!("lease", rig = %rig, job);
         let renewals = tokio::spawn(
             async move {
                 loop {

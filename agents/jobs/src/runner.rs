@@ -145,7 +145,7 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Writ
 
 /// Run one job to its end, in a tracing span of its own (`job{rig, job}`).
 pub async fn relocalize(session: &Session, spec: JobSpec, watch: &Watch) -> anyhow::Result<Outcome> {
-    let span = tracing::info_span!("job", rig = %spec.rig, job = spec.job);
+    let span = tracing::error_span!("job", rig = %spec.rig, job = spec.job);
     run(session, spec, watch).instrument(span).await
 }
 

@@ -29,7 +29,7 @@ pub async fn serve<D: PlatformDriver + 'static>(
     on_executed: impl Fn(u64) + Send + 'static,
 ) -> anyhow::Result<()> {
     let rig = lock(&platform).rig.clone();
-    let span = tracing::info_span!("platform", rig = %rig);
+    let span = tracing::error_span!("platform", rig = %rig);
     serve_rig(session, platform, on_executed, &rig).instrument(span).await
 }
 

@@ -70,7 +70,7 @@ pub async fn serve_camera(
             .await
             .map_err(AgentError::Serve)
     }
-    .instrument(tracing::info_span!("ros2_camera", rig = %rig))
+    .instrument(tracing::error_span!("ros2_camera", rig = %rig))
     .await
 }
 
@@ -82,7 +82,7 @@ pub async fn serve_arm(
     config: &Ros2Config,
     options: &PlatformOptions,
 ) -> Result<(), AgentError> {
-    let span = tracing::info_span!("ros2_platform", rig = %rig);
+    let span = tracing::error_span!("ros2_platform", rig = %rig);
     async {
         let settings = config.arm()?;
         let node = Node::declare(session, &config.graph()?, NodeName::for_agent("acr_platform", rig.as_str())?).await?;

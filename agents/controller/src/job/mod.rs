@@ -68,7 +68,7 @@ pub async fn run_job<I: RigIo>(io: &mut I, rig: &RigId, strategy: &mut dyn Strat
     if tracing::Span::current().metadata().is_some_and(|m| m.name() == "job") {
         return drive_job(io, rig, strategy, cfg).await;
     }
-    let span = tracing::info_span!("job", rig = %rig, job = cfg.job);
+    let span = tracing::error_span!("job", rig = %rig, job = cfg.job);
     drive_job(io, rig, strategy, cfg).instrument(span).await
 }
 
