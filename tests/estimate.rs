@@ -79,6 +79,36 @@ fn acr_estimate_on_fr1_desk_meets_the_accuracy_targets() {
     assert!(worst(&deg) <= 1.5 && worst(&mm) <= 25.0, "worst {:.2} deg {:.1} mm", worst(&deg), worst(&mm));
 }
 
+/// Intrinsics that are there but unusable (NaN, a negative focal length) are `bad_intrinsics`;
+/// an all-zero camera matrix (an uncalibrated camera) is `missing_intrinsics`, with the fix.
+#[test]
+fn bad_and_missing_intrinsics_are_told_apart() {
+    let Some(root) = data_root() else { return };
+    let captures = acr_testdata::fr1_desk(&root);
+    let (reference, frame) = (&captures[0], &captures[1]);
+    let cases = [
+        ("nan,516.5,318.6,255.3", "bad_intrinsics"),
+        ("-517.3,516.5,318.6,255.3", "bad_intrinsics"),
+        ("0,0,318.6,255.3", "missing_intrinsics"),
+    ];
+    for (intrinsics, code) in cases {
+        let k = format!("--intrinsics={intrinsics}");
+        let a = args(&[
+            "estimate",
+            "--reference",
+            &reference.rgb.display().to_string(),
+            "--rgb",
+            &frame.rgb.display().to_string(),
+            "--depth",
+            &frame.depth.display().to_string(),
+            &k,
+        ]);
+        let out = run(&a, LIMIT);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(code), "{intrinsics}: expected {code}: {}", describe(&out));
+    }
+}
+
 #[test]
 fn acr_estimate_on_fr3_cabinet_estimates_twenty_of_twenty_one_pairs_without_flags() {
     const PAIRS: usize = 21;

@@ -26,7 +26,7 @@ pub use messages::estimator::{
 };
 pub use messages::platform::{
     ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
-    PlatformState, RefusalCode, StateRequest, MAX_ID, MAX_LEASE_MS, MAX_RETRY_AFTER_MS,
+    PlatformState, RefusalCode, StateRequest, MAX_HOLDER_BYTES, MAX_ID, MAX_LEASE_MS, MAX_RETRY_AFTER_MS,
 };
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};
 pub use messages::{AgentError, AgentErrorCode, Message};

@@ -96,6 +96,26 @@ pub enum ValidationError {
         /// Its value.
         value: f64,
     },
+    /// A whole number outside the range its field allows.
+    #[error("{field} = {value} is out of range (1..={max})")]
+    CountOutOfRange {
+        /// Which field.
+        field: &'static str,
+        /// Its value.
+        value: u64,
+        /// The largest value allowed.
+        max: u64,
+    },
+    /// A text longer than its field allows.
+    #[error("{field} is {len} bytes long, over the {max} allowed")]
+    TooLong {
+        /// Which field.
+        field: &'static str,
+        /// Its length in bytes.
+        len: usize,
+        /// The most allowed.
+        max: usize,
+    },
     /// A refused motion result without a refusal code, or a code on another outcome.
     #[error("a motion result carries a refusal code if and only if its outcome is refused")]
     RefusalMismatch,

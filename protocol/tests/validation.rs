@@ -404,3 +404,22 @@ mod older_peers {
         assert_eq!(invalid(&request), ValidationError::NonUnitQuaternion { norm: 2.0 });
     }
 }
+
+/// A lease request's `ttl_ms` out of range is said as the whole number it is (2^64 − 1, not a
+/// float rounded to 18446744073709552000), and a `holder` longer than 256 bytes is refused: every
+/// PlatformState echoes it.
+#[test]
+fn lease_requests_bound_their_ttl_and_holder() {
+    let rig: RigId = "r1".parse().unwrap();
+    let ok = LeaseRequest { v: PROTOCOL_VERSION, rig, op: LeaseOp::Acquire, job: 1, holder: "h".into(), ttl_ms: 1000 };
+    assert_eq!(ok.validate(), Ok(()));
+    let huge = LeaseRequest { ttl_ms: u64::MAX, ..ok.clone() };
+    let e = huge.validate().unwrap_err();
+    assert_eq!(e, ValidationError::CountOutOfRange { field: "ttl_ms", value: u64::MAX, max: MAX_LEASE_MS });
+    assert!(e.to_string().contains("18446744073709551615"), "{e}");
+    let at_limit = LeaseRequest { holder: "x".repeat(MAX_HOLDER_BYTES), ..ok.clone() };
+    assert_eq!(at_limit.validate(), Ok(()));
+    let long = LeaseRequest { holder: "x".repeat(60_000), ..ok };
+    assert_eq!(long.validate(), Err(ValidationError::TooLong { field: "holder", len: 60_000, max: MAX_HOLDER_BYTES }));
+    assert!(matches!(decode::<LeaseRequest>(&encode(&long)), Err(DecodeError::Invalid { .. })));
+}

@@ -236,10 +236,17 @@ fn malformed_frames_are_rejected_without_panicking() {
     cases.push((f, EstimateErrorCode::InvalidFrame));
     let mut f = good.clone();
     f.intrinsics.fx = f64::NAN;
+    cases.push((f, EstimateErrorCode::BadIntrinsics));
+    let mut f = good.clone();
+    f.intrinsics.fx = -500.0;
+    cases.push((f, EstimateErrorCode::BadIntrinsics));
+    let mut f = good.clone();
+    // No intrinsics at all (an uncalibrated camera's all-zero matrix): missing, not bad.
+    (f.intrinsics.fx, f.intrinsics.fy) = (0.0, 0.0);
     cases.push((f, EstimateErrorCode::MissingIntrinsics));
     let mut f = good.clone();
     f.intrinsics.distortion = vec![0.1, 0.2, 0.3];
-    cases.push((f, EstimateErrorCode::MissingIntrinsics));
+    cases.push((f, EstimateErrorCode::BadIntrinsics));
     let mut f = good.clone();
     // Intrinsics of another image size (the principal point still inside it): not this frame's.
     f.intrinsics.width = 600;
@@ -247,7 +254,7 @@ fn malformed_frames_are_rejected_without_panicking() {
     let mut f = good.clone();
     // A principal point outside the middle half of the image: not intrinsics of this camera.
     f.intrinsics.cx = 5.0;
-    cases.push((f, EstimateErrorCode::MissingIntrinsics));
+    cases.push((f, EstimateErrorCode::BadIntrinsics));
     let mut f = good.clone();
     f.depth = Some(DepthImage::from_values(2, 2, DEPTH_SCALE, &[1000; 4]));
     cases.push((f, EstimateErrorCode::InvalidFrame));
@@ -268,7 +275,7 @@ fn malformed_frames_are_rejected_without_panicking() {
     bad_ref.fy = -1.0;
     assert_eq!(
         ReferenceFeatures::compute(&config, &bad_ref, &texture(1)).map(|_| ()).map_err(|e| e.code),
-        Err(EstimateErrorCode::MissingIntrinsics)
+        Err(EstimateErrorCode::BadIntrinsics)
     );
     let bad_config = EstimatorConfig { ratio: f64::NAN, ..config.clone() };
     assert_eq!(code(estimate(&bad_config, &reference, &good, Method::Epnp)), EstimateErrorCode::Internal);

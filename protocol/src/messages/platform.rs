@@ -271,10 +271,16 @@ pub struct LeaseRequest {
 /// Longest lease without a renewal: one minute.
 pub const MAX_LEASE_MS: u64 = 60_000;
 
+/// Longest `holder` a lease request may name: it is echoed in every [`PlatformState`].
+pub const MAX_HOLDER_BYTES: usize = 256;
+
 message!(LeaseRequest, "LeaseRequest", rig, |self| {
     check_id("job", self.job)?;
     if self.ttl_ms == 0 || self.ttl_ms > MAX_LEASE_MS {
-        return Err(ValidationError::OutOfRange { field: "ttl_ms", value: self.ttl_ms as f64 });
+        return Err(ValidationError::CountOutOfRange { field: "ttl_ms", value: self.ttl_ms, max: MAX_LEASE_MS });
+    }
+    if self.holder.len() > MAX_HOLDER_BYTES {
+        return Err(ValidationError::TooLong { field: "holder", len: self.holder.len(), max: MAX_HOLDER_BYTES });
     }
     Ok(())
 });
