@@ -52,37 +52,41 @@ fn scratch(test: &str) -> std::path::PathBuf {
     path
 }
 
-/// A shell loop, run in the background, that appends to `file` every 50 ms for ever.
+/// Shell that forks a grandchild (which writes its pid to `file`, then sleeps for 30 s in the
+/// child's process group) and goes on only once the pid is written: whatever the child answers
+/// next, the grandchild exists.
 fn grandchild(file: &std::path::Path) -> String {
-    format!("(while true; do echo x >> '{}'; sleep 0.05; done) & ", file.display())
+    let f = file.display();
+    format!("sh -c 'echo $$ > {f}; exec sleep 30' & while [ ! -s {f} ]; do :; done; ")
 }
 
-/// `file` was written to, and is written to no more: whoever wrote it is dead.
-fn written_no_more(file: &std::path::Path) {
-    let size = || std::fs::metadata(file).map_or(0, |m| m.len());
-    let before = size();
-    assert!(before > 0, "the grandchild ran");
-    std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(size(), before, "the grandchild still writes");
+/// Whether the process whose pid `file` holds can still run (it is listed and not a zombie:
+/// this machine's init does not reap orphans).
+fn still_runs(file: &std::path::Path) -> bool {
+    let pid = std::fs::read_to_string(file).expect("the grandchild wrote its pid");
+    let stat = std::fs::read_to_string(format!("/proc/{}/stat", pid.trim())).unwrap_or_default();
+    let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
     let _ = std::fs::remove_file(file);
+    state.is_some_and(|s| !matches!(s, "Z" | "X"))
 }
 
 #[test]
 fn a_forked_grandchild_dies_with_a_child_whose_move_is_unknown() {
     let file = scratch("grandchild-unknown");
-    let script = format!("{STATE_OK} read l; {} sleep 30", grandchild(&file));
-    let mut d = sh(&script, Duration::from_millis(500)).unwrap();
+    // The move is answered with garbage once the grandchild is there: the outcome is unknown.
+    let script = format!("{STATE_OK} read l; {} echo garbage; sleep 30", grandchild(&file));
+    let mut d = sh(&script, Duration::from_secs(5)).unwrap();
     assert!(matches!(d.execute(&step()), Err(MotionDriverError::Unknown(_))));
-    written_no_more(&file);
+    // The driver waited for the group to go before it answered.
+    assert!(!still_runs(&file), "the grandchild outlived its child's unknown move");
 }
 
 #[test]
 fn a_forked_grandchild_dies_when_the_driver_is_dropped() {
     let file = scratch("grandchild-drop");
     let d = sh(&format!("{} {STATE_OK} sleep 30", grandchild(&file)), Duration::from_secs(5)).unwrap();
-    std::thread::sleep(Duration::from_millis(200));
     drop(d);
-    written_no_more(&file);
+    assert!(!still_runs(&file), "the grandchild outlived the driver");
 }
 
 #[test]
