@@ -149,7 +149,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("acr-protocol-png-big-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let path = dir.join("big.png");
-        std::fs::write(&path, huge_png_header(30_000, 30_000)).expect("write");
+        std::fs::write(&path, acr_testdata::png_claiming(30_000, 30_000)).expect("write");
         let message = match read_rgb(&path) {
             Err(e @ PngError::Content { .. }) => e.to_string(),
             other => panic!("expected a refusal, got {other:?}"),
@@ -160,31 +160,5 @@ mod tests {
         let message = check_image_file(&dir).expect_err("a folder").to_string();
         assert!(message.contains("not a regular file"), "{message}");
         std::fs::remove_dir_all(&dir).expect("clean up");
-    }
-
-    /// The signature, an IHDR of `width` x `height` RGB8, and the start of an IDAT.
-    pub(crate) fn huge_png_header(width: u32, height: u32) -> Vec<u8> {
-        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
-        let mut ihdr = b"IHDR".to_vec();
-        ihdr.extend_from_slice(&width.to_be_bytes());
-        ihdr.extend_from_slice(&height.to_be_bytes());
-        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
-        out.extend_from_slice(&13u32.to_be_bytes());
-        out.extend_from_slice(&ihdr);
-        out.extend_from_slice(&crc32(&ihdr).to_be_bytes());
-        out.extend_from_slice(&1000u32.to_be_bytes());
-        out.extend_from_slice(b"IDAT\x78\x9c");
-        out
-    }
-
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut crc = !0u32;
-        for &b in bytes {
-            crc ^= u32::from(b);
-            for _ in 0..8 {
-                crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
-            }
-        }
-        !crc
     }
 }

@@ -65,7 +65,7 @@ fn gltf_accessors_are_checked_against_their_views() {
     let sparse = mesh_error(&write_gltf(&dir, "sparse.gltf", "tri.bin", 1_000_000_000, sparse, ""));
     assert!(sparse.contains("sparse accessors are not read"), "{sparse}");
     // A texture whose header claims 30000 x 30000: TEXCOORD_0 reads the first 24 bytes.
-    std::fs::write(dir.join("big.png"), huge_png()).expect("write");
+    std::fs::write(dir.join("big.png"), acr_testdata::png_claiming(30_000, 30_000)).expect("write");
     let texture = r#","bufferView":0},{"bufferView":0,"componentType":5126,"type":"VEC2","count":3}],
 "materials":[{"pbrMetallicRoughness":{"baseColorTexture":{"index":0}}}],
 "textures":[{"source":0}],"images":[{"uri":"big.png"}],"x":[{"x":0"#;
@@ -80,16 +80,6 @@ fn gltf_accessors_are_checked_against_their_views() {
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 
-/// The signature, an IHDR of 30000 x 30000 RGB8 (with its CRC) and the start of an IDAT.
-fn huge_png() -> Vec<u8> {
-    let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
-    png.extend_from_slice(&30_000u32.to_be_bytes());
-    png.extend_from_slice(&30_000u32.to_be_bytes());
-    png.extend_from_slice(&[8, 2, 0, 0, 0, 0xe9, 0x45, 0x6f, 0xed, 0, 0, 0x03, 0xe8]);
-    png.extend_from_slice(b"IDAT\x78\x9c");
-    png
-}
-
 #[test]
 fn obj_material_libraries_and_textures_are_bounded() {
     let dir = temp_dir("obj");
@@ -97,7 +87,7 @@ fn obj_material_libraries_and_textures_are_bounded() {
     std::fs::write(&obj, "mtllib /dev/zero\nv 0 0 1\nv 1 0 1\nv 0 1 1\nf 1 2 3\n").expect("write");
     let zero = mesh_error(&obj);
     assert!(zero.contains("material library /dev/zero") && zero.contains("not a regular file"), "{zero}");
-    std::fs::write(dir.join("big.png"), huge_png()).expect("write");
+    std::fs::write(dir.join("big.png"), acr_testdata::png_claiming(30_000, 30_000)).expect("write");
     std::fs::write(dir.join("big.mtl"), "newmtl big\nKd 1 1 1\nmap_Kd big.png\n").expect("write");
     let obj = dir.join("big.obj");
     let faces = "v 0 0 1\nv 1 0 1\nv 0 1 1\nvt 0 0\nvt 1 0\nvt 0 1\nusemtl big\nf 1/1 2/2 3/3\n";

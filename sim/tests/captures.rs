@@ -195,7 +195,7 @@ fn bad_folders_and_fields_are_typed_errors_naming_file_and_field() {
     std::fs::write(dir.join("associations.txt"), &assoc).expect("write");
     // A photograph whose header claims 30000 x 30000 is refused from the header, not decoded.
     let rgb = std::fs::read(dir.join("rgb/0.png")).expect("read");
-    std::fs::write(dir.join("rgb/0.png"), huge_png()).expect("write");
+    std::fs::write(dir.join("rgb/0.png"), acr_testdata::png_claiming(30_000, 30_000)).expect("write");
     let e = load(&dir).expect_err("huge photograph");
     let text = e.to_string();
     assert!(matches!(&e, SimError::ImageContent { .. }) && text.contains("30000x30000"), "{text}");
@@ -221,14 +221,4 @@ fn a_scene_file_elsewhere_names_its_folder() {
     assert_eq!(a.triangle_count(), b.triangle_count());
     assert_eq!(render(&a, &tum::pose(0), 1), render(&b, &tum::pose(0), 1));
     std::fs::remove_dir_all(&root).expect("clean up");
-}
-
-/// The signature, an IHDR of 30000 x 30000 RGB8 (with its CRC) and the start of an IDAT.
-fn huge_png() -> Vec<u8> {
-    let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
-    png.extend_from_slice(&30_000u32.to_be_bytes());
-    png.extend_from_slice(&30_000u32.to_be_bytes());
-    png.extend_from_slice(&[8, 2, 0, 0, 0, 0xe9, 0x45, 0x6f, 0xed, 0, 0, 0x03, 0xe8]);
-    png.extend_from_slice(b"IDAT\x78\x9c");
-    png
 }

@@ -3,6 +3,8 @@
 //! Systems", IROS 2012; TUM, Creative Commons Attribution): where they are, their cameras, depth
 //! scale and ground truth. Images are returned as paths: each user decodes them as its crate does.
 //!
+//! Also the one malformed image file the input-bound tests write ([`png_claiming`]).
+//!
 //! [`root`] is the rule every user keeps: a missing data folder skips the test, except under
 //! `CI=true`, where the test fails.
 
@@ -128,4 +130,21 @@ pub fn truth(world_from_ref: &Isometry3<f64>, world_from_cur: &Isometry3<f64>) -
 pub fn pose_error(estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     let d = truth.inverse() * estimate;
     (d.rotation.angle().to_degrees(), (estimate.translation.vector - truth.translation.vector).norm() * 1e3)
+}
+
+/// A tiny PNG whose header claims `width` x `height` RGB8 pixels: the signature, an IHDR with its
+/// CRC, and the start of an IDAT that stops after two bytes. A reader that trusts the header
+/// before checking it allocates `width * height * 3` bytes.
+pub fn png_claiming(width: u32, height: u32) -> Vec<u8> {
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&width.to_be_bytes());
+    ihdr.extend_from_slice(&height.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&ihdr);
+    out.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
+    out.extend_from_slice(&1000u32.to_be_bytes());
+    out.extend_from_slice(b"IDAT\x78\x9c");
+    out
 }

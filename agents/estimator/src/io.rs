@@ -131,13 +131,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("acr-estimator-io-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let path = dir.join("big.png");
-        let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
-        png.extend_from_slice(&30_000u32.to_be_bytes());
-        png.extend_from_slice(&30_000u32.to_be_bytes());
-        // RGB8, then the IHDR's CRC and an IDAT of 1000 bytes that stops after two.
-        png.extend_from_slice(&[8, 2, 0, 0, 0, 0xe9, 0x45, 0x6f, 0xed, 0, 0, 0x03, 0xe8]);
-        png.extend_from_slice(b"IDAT\x78\x9c");
-        std::fs::write(&path, &png).expect("write");
+        std::fs::write(&path, acr_testdata::png_claiming(30_000, 30_000)).expect("write");
         for result in [load_rgb(&path).map(|_| ()), load_depth(&path, 5000.0).map(|_| ())] {
             let err = result.expect_err("refused");
             assert!(matches!(err, ImageError::Header(_)), "{err:?}");
