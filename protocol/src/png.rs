@@ -6,6 +6,7 @@
 //! at most [`MAX_IMAGE_FILE_BYTES`] whose header (PNG or JPEG) gives a size within
 //! [`MAX_IMAGE_SIDE`], before a pixel is decoded.
 
+use std::io::{BufRead, Seek};
 use std::path::{Path, PathBuf};
 
 /// The image codec's error, for callers that keep it ([`PngError::Image`]).
@@ -13,7 +14,7 @@ pub use image::ImageError;
 use image::{DynamicImage, ImageBuffer, ImageReader, Limits, Luma, Rgb};
 
 use crate::camera::{validate_size, MAX_IMAGE_SIDE};
-use crate::{DepthImage, RgbImage};
+use crate::{DepthImage, RgbImage, ValidationError};
 
 /// Largest image file read, bytes: an 8192 x 8192 RGB8 PNG stored without compression is 192 MiB.
 pub const MAX_IMAGE_FILE_BYTES: u64 = 256 << 20;
@@ -57,40 +58,72 @@ fn content_error(path: &Path, what: &str) -> PngError {
 /// missing file or an unknown format is an [`PngError::Image`].
 pub fn check_image_file(path: impl AsRef<Path>) -> Result<(u32, u32), PngError> {
     let path = path.as_ref();
-    let refused = |what: String| content_error(path, &format!("{what}: {REFUSED_BEFORE_DECODING}"));
-    let meta = std::fs::metadata(path).map_err(|e| image_error(path, ImageError::IoError(e)))?;
-    if !meta.is_file() {
-        return Err(refused("not a regular file".into()));
-    }
-    if meta.len() > MAX_IMAGE_FILE_BYTES {
-        return Err(refused(format!("{} bytes, over the {MAX_IMAGE_FILE_BYTES} accepted", meta.len())));
-    }
-    let (width, height) = reader(path)?.into_dimensions().map_err(|e| image_error(path, e))?;
-    validate_size(width, height).map_err(|e| refused(e.to_string()))?;
+    check_file(path)?;
+    let (width, height) = reader(path).and_then(|r| r.into_dimensions()).map_err(|e| image_error(path, e))?;
+    validate_size(width, height).map_err(|e| refused(path, &e))?;
     Ok((width, height))
 }
 
-/// The image file at `path` decoded, after [`check_image_file`]; the decoder is also held to
-/// [`MAX_IMAGE_SIDE`] (the file may have changed since).
+/// The image file at `path` decoded, after the checks of [`check_image_file`].
 pub fn open_image(path: impl AsRef<Path>) -> Result<DynamicImage, PngError> {
     let path = path.as_ref();
-    check_image_file(path)?;
-    let mut reader = reader(path)?;
+    check_file(path)?;
+    decode_checked(|| reader(path)).map_err(|e| match e {
+        DecodeRefusal::Codec(e) => image_error(path, e),
+        DecodeRefusal::Size(e) => refused(path, &e),
+    })
+}
+
+/// Why an image was not decoded: its codec said no, or its header's size is out of bounds.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeRefusal {
+    /// What the image codec said (an unknown format, a broken header, a decoding error).
+    #[error("{0}")]
+    Codec(#[from] ImageError),
+    /// The header's size is zero or over [`MAX_IMAGE_SIDE`] a side: nothing was decoded.
+    #[error("{0}: {REFUSED_BEFORE_DECODING}")]
+    Size(ValidationError),
+}
+
+/// The image that `open` reads (a file, or bytes in memory such as a glTF's), decoded only once
+/// its header's size passed, and with the decoder held to [`MAX_IMAGE_SIDE`] a side too (what it reads may have
+/// changed since the header was read). `open` is called twice: for the header, then to decode.
+pub fn decode_checked<R: BufRead + Seek>(
+    open: impl Fn() -> Result<ImageReader<R>, ImageError>,
+) -> Result<DynamicImage, DecodeRefusal> {
+    let (width, height) = open()?.into_dimensions()?;
+    validate_size(width, height).map_err(DecodeRefusal::Size)?;
+    let mut reader = open()?;
     reader.limits(limits());
-    reader.decode().map_err(|e| image_error(path, e))
+    Ok(reader.decode()?)
+}
+
+/// `path` is a regular file of at most [`MAX_IMAGE_FILE_BYTES`].
+fn check_file(path: &Path) -> Result<(), PngError> {
+    let meta = std::fs::metadata(path).map_err(|e| image_error(path, ImageError::IoError(e)))?;
+    if !meta.is_file() {
+        return Err(refused(path, &"not a regular file"));
+    }
+    if meta.len() > MAX_IMAGE_FILE_BYTES {
+        return Err(refused(path, &format!("{} bytes, over the {MAX_IMAGE_FILE_BYTES} accepted", meta.len())));
+    }
+    Ok(())
+}
+
+fn refused(path: &Path, what: &dyn std::fmt::Display) -> PngError {
+    content_error(path, &format!("{what}: {REFUSED_BEFORE_DECODING}"))
 }
 
 /// The decoder limits of every image read: [`MAX_IMAGE_SIDE`] a side.
-pub fn limits() -> Limits {
+fn limits() -> Limits {
     let mut limits = Limits::default();
     limits.max_image_width = Some(MAX_IMAGE_SIDE);
     limits.max_image_height = Some(MAX_IMAGE_SIDE);
     limits
 }
 
-fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, PngError> {
-    let io = |e| image_error(path, ImageError::IoError(e));
-    ImageReader::open(path).map_err(io)?.with_guessed_format().map_err(io)
+fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, ImageError> {
+    Ok(ImageReader::open(path)?.with_guessed_format()?)
 }
 
 /// Write an RGB8 image as PNG.

@@ -6,7 +6,7 @@
 use std::io::{Cursor, Read};
 use std::path::Path;
 
-use acr_protocol::png::{self, PngError, REFUSED_BEFORE_DECODING};
+use acr_protocol::png::{self, PngError};
 use image::{DynamicImage, ImageReader};
 
 use crate::SimError;
@@ -61,10 +61,5 @@ pub(crate) fn open_image(path: &Path) -> Result<DynamicImage, SimError> {
 
 /// An image in memory (a glTF's), decoded once its header's size passed.
 pub(crate) fn decode_image(bytes: &[u8]) -> Result<DynamicImage, String> {
-    let reader = || ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| e.to_string());
-    let (width, height) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
-    acr_protocol::camera::validate_size(width, height).map_err(|e| format!("{e}: {REFUSED_BEFORE_DECODING}"))?;
-    let mut reader = reader()?;
-    reader.limits(png::limits());
-    reader.decode().map_err(|e| e.to_string())
+    png::decode_checked(|| Ok(ImageReader::new(Cursor::new(bytes)).with_guessed_format()?)).map_err(|e| e.to_string())
 }
