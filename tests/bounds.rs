@@ -86,6 +86,48 @@ fn huge_payloads_do_not_grow_an_agents_memory() {
     });
 }
 
+/// A command run again and again leaves nothing of itself in the agents it talks to. Zenoh 1.10
+/// never unmaps a shared-memory segment it has read from, so an estimator kept every `acr
+/// relocalize` session's pool mapped (RSS 69 -> 338 MiB over six runs); `acr relocalize` now opens
+/// without shared memory: after the first run, three more map nothing new in the estimator. The
+/// positive control, two runs with `--shared-memory on`: each leaves at least one new segment
+/// mapped (through a zenohd with shared memory, as `ops/setup.sh --tests` installs it).
+#[test]
+fn relocalize_runs_leave_no_shared_memory_mapped_in_the_estimator() {
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let _sim = Agent::start(&[args(&["sim", "--rig", "sm1"]), z.clone()].concat());
+    let estimator = Agent::start(&[args(&["estimator", "--id", "e-shm"]), z.clone()].concat());
+    let scratch = Scratch::new("shm-runs");
+    let reference = scratch.path("ref.png");
+    let out = run(&[args(&["capture", "--rig", "sm1", "--out", &reference]), z.clone()].concat(), ANSWER);
+    assert!(out.status.success(), "capture: {}", describe(&out));
+    let relocalize = |extra: &[&str]| {
+        let command = [args(&["relocalize", "--rig", "sm1", "--reference", &reference]), args(extra), z.clone()];
+        let out = run(&command.concat(), Duration::from_secs(120));
+        assert!(out.status.success(), "relocalize {extra:?}: {}", describe(&out));
+    };
+    relocalize(&[]);
+    let first = shm_mappings(estimator.pid());
+    for _ in 0..3 {
+        relocalize(&[]);
+    }
+    assert_eq!(shm_mappings(estimator.pid()), first, "runs without shared memory left segments mapped");
+    relocalize(&["--shared-memory", "on"]);
+    let one = shm_mappings(estimator.pid());
+    relocalize(&["--shared-memory", "on"]);
+    let two = shm_mappings(estimator.pid());
+    assert!(
+        first.len() < one.len() && one.len() < two.len(),
+        "runs with shared memory map a segment each (the control; is zenohd built with shared memory?): \
+         {} then {} then {}",
+        first.len(),
+        one.len(),
+        two.len()
+    );
+}
+
 /// Wait for every future (a tiny join_all, not worth a dependency).
 async fn futures_join_all<F: std::future::Future<Output = ()> + Send + 'static>(futures: impl Iterator<Item = F>) {
     let handles: Vec<_> = futures.map(tokio::spawn).collect();

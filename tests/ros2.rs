@@ -196,6 +196,52 @@ fn ros2_faults_end_in_typed_errors_and_nothing_moves_twice() {
     assert!(state.motions_executed <= state.last_motion, "no id executed twice: {state:?}");
 }
 
+/// ROS 2 nodes come and go and leave nothing behind in acr: Zenoh 1.10 never unmaps a
+/// shared-memory segment it has read from, so `acr camera --driver ros2` kept every publisher
+/// session's pool mapped (~19 MiB RSS per session before); it now opens without shared memory.
+/// Three ROS rigs one after the other (three publisher sessions, each served once by both
+/// cameras): the default camera maps no shared memory at all, while a second camera on the same
+/// topics with `--shared-memory on`, the positive control, maps a new segment for each session.
+#[test]
+fn ros2_publisher_sessions_leave_no_shared_memory_mapped_in_the_camera() {
+    use acr_protocol::*;
+    let port = free_port();
+    let _router = Router::start(port);
+    let z = client_of(port);
+    let plain =
+        Agent::start(&[args(&["camera", "--rig", "q1", "--driver", "ros2", "--no-platform"]), z.clone()].concat());
+    let control = ["camera", "--rig", "q2", "--driver", "ros2", "--no-platform", "--shared-memory", "on"];
+    let mapped = Agent::start(&[args(&control), z.clone()].concat());
+    let client = Client::connect(port);
+    let mut counts = Vec::new();
+    for session in 0..3 {
+        let started = now_ns();
+        let _rig = RosRig::start(&[], &z);
+        for rig in ["q1", "q2"] {
+            let req = CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id(rig), after_motion: 0, with_depth: true };
+            // A frame of this session: stamped after it started (the camera may still hold the last
+            // session's until it notices the stall).
+            let deadline = std::time::Instant::now() + QUICK;
+            loop {
+                match client.ask::<_, Frame>(&keys::camera_capture(&rig_id(rig)), &req, ANSWER) {
+                    Ok(frame) if frame.stamp_ns > started => break,
+                    other => assert!(
+                        std::time::Instant::now() < deadline,
+                        "camera {rig}, ROS session {session}: no frame of it within {QUICK:?} ({:?})",
+                        other.map(|f| f.stamp_ns)
+                    ),
+                }
+            }
+        }
+        assert_eq!(shm_mappings(plain.pid()), Default::default(), "the default camera mapped shared memory");
+        counts.push(shm_mappings(mapped.pid()).len());
+    }
+    assert!(
+        counts.windows(2).all(|w| w[0] < w[1]),
+        "with shared memory each publisher session stays mapped (the control; is zenohd built with it?): {counts:?}"
+    );
+}
+
 /// tests/ros2/ros_peer.py in `mode` for `seconds`, a client of the router on `port`: a ROS 2 node
 /// written without acr. Its stdout lines (JSON) come through the receiver; killed on drop.
 fn ros_peer(mode: &str, port: u16, seconds: u32) -> (Guard, std::sync::mpsc::Receiver<serde_json::Value>) {

@@ -3,7 +3,7 @@
 //! [`lab::local_rig::LocalRig`], the same rig and estimator with no transport. And the benchmarks
 //! of `acr bench`, each a module with its `Args` and a `run`: the strategy suite ([`suite`]), what
 //! the transport costs ([`overhead`], against the local rig), how one estimator serves many rigs
-//! ([`rigs`]), motion safety under faults ([`soak`]), what ROS 2 topics add to a frame
+//! ([`rigs`]), motion safety under faults ([`soak`]), agents' memory while clients come and go ([`memory`]), what ROS 2 topics add to a frame
 //! ([`ros2_latency`]), change detection after relocalization ([`changes`]); with their tools:
 //! [`procs`] owns the child processes of the distributed ones, [`relay`] impairs their links.
 //! Benchmarks return their reports (tables are `Display`); the command line prints them.
@@ -14,6 +14,7 @@ pub mod lab;
 
 // The benchmarks.
 pub mod changes;
+pub mod memory;
 pub mod overhead;
 pub mod rigs;
 pub mod ros2_latency;

@@ -55,6 +55,10 @@ pub struct OverheadArgs {
     pub zenohd: Option<PathBuf>,
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Shared memory of the distributed controller's session: on, as a controller agent (`acr
+    /// controller`) has it, or off, as `acr relocalize` opens.
+    #[arg(long, value_enum, default_value = "on")]
+    pub shared_memory: acr_net::SharedMemory,
 }
 
 /// Wraps a rig's I/O and times each iteration that ended in a motion: from the first capture
@@ -228,7 +232,7 @@ pub async fn run(args: &OverheadArgs) -> anyhow::Result<ExitCode> {
     let mut children = Children::default();
     let router = Router::start(&mut children, &zenohd)?;
     children.acr("estimator", &["estimator", "--id", ESTIMATOR_ID].map(String::from), &router)?;
-    let session = router.session().await?;
+    let session = router.session_with(args.shared_memory).await?;
     wait_alive(&session, &mut children, AgentRole::Estimator, &AgentId::from_static(ESTIMATOR_ID)).await?;
 
     let mut episodes = Vec::new();
@@ -270,12 +274,13 @@ pub async fn run(args: &OverheadArgs) -> anyhow::Result<ExitCode> {
     let outside_ms = d.outside_estimate_ms_median - l.outside_estimate_ms_median;
 
     println!(
-        "transport overhead: {} episode(s) per mode, interleaved; {} seed {}, {}; {} cores",
+        "transport overhead: {} episode(s) per mode, interleaved; {} seed {}, {}; {} cores; the controller's shared memory {}",
         args.episodes,
         args.rig.scene,
         args.rig.seed,
         args.strategy,
-        cores()
+        cores(),
+        if args.shared_memory == acr_net::SharedMemory::On { "on" } else { "off" }
     );
     println!("  {:<34} {:>12} {:>12}", "", "local", "distributed");
     let list = |v: &[u32]| v.iter().map(u32::to_string).collect::<Vec<_>>().join(",");

@@ -5,10 +5,10 @@
 use std::future::Future;
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use acr_net::ZenohArgs;
+use acr_net::{SharedMemory, ZenohArgs};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::AgentId;
 use anyhow::Context;
@@ -95,11 +95,62 @@ impl Drop for Children {
     }
 }
 
-/// `acr ARGS` (this binary) as a client of `router`.
+/// `acr ARGS` (this binary) as a client of `router`: the client arguments go before a `--`
+/// (what follows it is an exec driver's command, not acr's).
 fn acr_command(args: &[String], router: &Router) -> anyhow::Result<Command> {
     let mut command = Command::new(std::env::current_exe().context("locating the acr binary")?);
-    command.args(args).args(router.client_args()).env("ACR_LOG", CHILD_LOG);
+    let at = args.iter().position(|a| a == "--").unwrap_or(args.len());
+    command.args(&args[..at]).args(router.client_args()).args(&args[at..]).env("ACR_LOG", CHILD_LOG);
     Ok(command)
+}
+
+/// Run `acr ARGS` (this binary) as a client of `router` to its end, its standard error appended
+/// to `log`; killed after `limit` (an error). Blocks: call it from `spawn_blocking`.
+pub fn run_acr(args: &[String], router: &Router, log: &Path, limit: Duration) -> anyhow::Result<ExitStatus> {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("opening {}", log.display()))?;
+    let mut child = acr_command(args, router)?
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(file))
+        .spawn()
+        .with_context(|| format!("starting acr {}", args.join(" ")))?;
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            anyhow::bail!("acr {} did not finish within {limit:?} (log: {})", args.join(" "), log.display());
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+/// Resident memory of process `pid` (`VmRSS`), MiB, from /proc; None elsewhere or once it is gone.
+pub fn rss_mib(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let kib: f64 =
+        status.lines().find_map(|l| l.strip_prefix("VmRSS:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// The shared-memory files (`/dev/shm/...`, Zenoh's segments among them, whether their owner
+/// unlinked them yet or not) process `pid` has mapped; None elsewhere or once it is gone.
+pub fn shm_files(pid: u32) -> Option<std::collections::BTreeSet<String>> {
+    let maps = std::fs::read_to_string(format!("/proc/{pid}/maps")).ok()?;
+    let files = maps
+        .lines()
+        .filter_map(|line| line.split_whitespace().nth(5))
+        .filter(|path| path.starts_with("/dev/shm/"))
+        .map(str::to_string)
+        .collect();
+    Some(files)
 }
 
 /// A loopback port that was free a moment ago.
@@ -141,15 +192,20 @@ impl Router {
         ["-m", "client", "-e", &self.endpoint, "--no-multicast-scouting"].map(String::from).to_vec()
     }
 
-    /// A client session of this router.
+    /// A client session of this router, with shared memory as agents have it.
     pub async fn session(&self) -> anyhow::Result<Session> {
+        self.session_with(SharedMemory::On).await
+    }
+
+    /// A client session of this router, shared memory `on` or `off` (as the ROS 2 drivers open).
+    pub async fn session_with(&self, shared_memory: SharedMemory) -> anyhow::Result<Session> {
         let args = ZenohArgs {
             mode: Some("client".into()),
             connect: vec![self.endpoint.clone()],
             no_multicast_scouting: true,
             ..ZenohArgs::default()
         };
-        Ok(args.open().await?)
+        Ok(args.open_with(shared_memory).await?)
     }
 }
 

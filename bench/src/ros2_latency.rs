@@ -4,7 +4,9 @@
 //! with the stamp of now; `acr camera --driver ros2`'s driver ([`RosCamera`], asked for a capture
 //! just before) receives them, pairs them by stamp and converts them to acr's images and
 //! intrinsics; the time is from the stamp to the capture in hand. The plain path: the same 1.5 MB
-//! put raw on one key, the time from the put to the subscriber's callback holding the bytes.
+//! put raw on one key, the time from the put to the subscriber's callback holding the bytes. The
+//! receiving session has no shared memory, as `acr camera --driver ros2`'s (`--shared-memory on`
+//! gives it).
 //! Both through the same router, interleaved; the difference of the medians is what ROS 2 adds.
 
 use std::process::ExitCode;
@@ -12,6 +14,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use acr_camera::Acknowledged;
+use acr_net::SharedMemory;
 use acr_ros2::drivers::camera::{CameraSettings, RosCamera};
 use acr_ros2::drivers::image::{from_depth, from_intrinsics, from_rgb};
 use acr_ros2::wire::msg::{CameraInfo, Header, Image};
@@ -39,6 +42,9 @@ pub struct Ros2LatencyArgs {
     /// Write the figures as JSON.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
+    /// Shared memory of the receiving session: off, as `acr camera --driver ros2` opens, or on.
+    #[arg(long, value_enum, default_value = "off")]
+    pub shared_memory: SharedMemory,
 }
 
 /// Pause between frames, so one frame's traffic is gone before the next (30 Hz is 33 ms).
@@ -54,12 +60,40 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
+/// What a benchmark's ROS 2 camera publishes: a patterned colour image, depth from 0.5 to 3.5 m
+/// and a pinhole model of ~554 px (a RealSense's 640x480 colour).
+pub(crate) struct BenchFrame {
+    pub rgb: acr_protocol::RgbImage,
+    pub depth: acr_protocol::DepthImage,
+    pub intrinsics: acr_protocol::Intrinsics,
+}
+
+impl BenchFrame {
+    pub fn new(w: u32, h: u32) -> BenchFrame {
+        let rgb =
+            acr_protocol::RgbImage { width: w, height: h, data: (0..w * h * 3).map(|i| (i % 251) as u8).collect() };
+        let values: Vec<u16> = (0..w * h).map(|i| 500 + (i % 3000) as u16).collect();
+        let depth = acr_protocol::DepthImage::from_values(w, h, 1000.0, &values);
+        let intrinsics = acr_protocol::Intrinsics {
+            fx: 554.0,
+            fy: 554.0,
+            cx: f64::from(w) / 2.0,
+            cy: f64::from(h) / 2.0,
+            width: w,
+            height: h,
+            distortion: vec![],
+        };
+        BenchFrame { rgb, depth, intrinsics }
+    }
+}
+
 /// Run the benchmark: it starts its own `zenohd`.
 pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.frames >= 10, "--frames must be at least 10");
     let mut children = Children::default();
     let router = Router::start(&mut children, &find_zenohd(args.zenohd.as_deref())?)?;
-    let (publisher, subscriber) = (router.session().await?, router.session().await?);
+    // acr's side opens as `acr camera --driver ros2` does (without shared memory) unless told.
+    let (publisher, subscriber) = (router.session().await?, router.session_with(args.shared_memory).await?);
     let graph = Graph::default();
     let ros2 = Ros2Config::default();
     let settings = CameraSettings { stall_timeout: FRAME_LIMIT, ..ros2.camera()? };
@@ -71,18 +105,7 @@ pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     let camera = std::sync::Arc::new(RosCamera::subscribe(&sub_node, settings).await?);
 
     let (w, h) = (args.width, args.height);
-    let rgb = acr_protocol::RgbImage { width: w, height: h, data: (0..w * h * 3).map(|i| (i % 251) as u8).collect() };
-    let values: Vec<u16> = (0..w * h).map(|i| 500 + (i % 3000) as u16).collect();
-    let depth_img = acr_protocol::DepthImage::from_values(w, h, 1000.0, &values);
-    let k = acr_protocol::Intrinsics {
-        fx: 554.0,
-        fy: 554.0,
-        cx: w as f64 / 2.0,
-        cy: h as f64 / 2.0,
-        width: w,
-        height: h,
-        distortion: vec![],
-    };
+    let BenchFrame { rgb, depth: depth_img, intrinsics: k } = BenchFrame::new(w, h);
 
     // The plain path: raw bytes on one key, the send time in the first 8 bytes.
     let plain_key = "acr/bench/ros2/plain";
@@ -153,7 +176,11 @@ pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     children.check()?;
     let (ros_med, plain_med) = (median(ros_ms.clone()), median(plain_ms.clone()));
     let (ros_p99, plain_p99) = (quantile(ros_ms, 0.99), quantile(plain_ms, 0.99));
-    println!("ROS 2 topic -> acr frame through zenohd, {}x{} RGB + depth, {} frames", w, h, args.frames);
+    let shm = if args.shared_memory == SharedMemory::On { "on" } else { "off" };
+    println!(
+        "ROS 2 topic -> acr frame through zenohd, {}x{} RGB + depth, {} frames, acr's shared memory {shm}",
+        w, h, args.frames
+    );
     println!("                         median     p99  (ms)");
     println!("  ROS 2 (rmw_zenoh)    {ros_med:8.2} {ros_p99:7.2}");
     println!("  plain Zenoh          {plain_med:8.2} {plain_p99:7.2}");
@@ -161,7 +188,7 @@ pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     println!("  frames lost (dropped under congestion, not timed): ROS 2 {lost}, plain {plain_lost}");
     if let Some(path) = &args.json {
         let v = serde_json::json!({
-            "frames": args.frames, "width": w, "height": h,
+            "frames": args.frames, "width": w, "height": h, "shared_memory": shm,
             "ros2_median_ms": ros_med, "ros2_p99_ms": ros_p99,
             "plain_median_ms": plain_med, "plain_p99_ms": plain_p99,
             "added_median_ms": ros_med - plain_med, "ros2_frames_lost": lost, "plain_frames_lost": plain_lost,

@@ -1,10 +1,15 @@
 //! `acr bench soak`: relocalization jobs on two rigs, handed to a controller daemon, while faults
 //! come at seeded random moments: the estimator, a rig's platform, the daemon and the router
-//! killed and started again, and the agents' link to the router cut for a few seconds. Counted
-//! at the end from the platforms' motion logs and the children's standard error: jobs converged,
-//! failed with a reason, or of unknown outcome; motions executed twice, motions for a job that
-//! had ended, panics. The last three must be 0 (docs/safety.md); the exit code says whether
-//! they were.
+//! killed and started again, and the agents' link to the router cut for a few seconds; and
+//! strangers probe the rigs (`soak/probes.rs`: impersonation, lease floods, id exhaustion), and
+//! the child of a third rig's exec platform fails in motions (hangs, forks, floods, exits).
+//! Counted at the end from the platforms' motion logs and the children's standard error: jobs
+//! converged, failed with a reason, or of unknown outcome; motions executed twice, motions for a
+//! job that had ended, motions a stranger sent, motions outside the default limits, what the
+//! probes were let do, failed drivers' motions not answered `unknown` and their helpers left
+//! running, panics. Those must be 0 (docs/safety.md); the exit code says whether they were.
+
+mod probes;
 
 use acr_protocol::sync::lock;
 use std::collections::{BTreeMap, HashMap};
@@ -26,6 +31,10 @@ use crate::relay::{Impairment, Relay};
 
 /// The two rigs of the soak.
 const RIGS: [&str; 2] = ["soak1", "soak2"];
+/// The exec rig of the driver-fault probe: a platform agent only, moved by the probe alone.
+const DRIVER_RIG: &str = "soak-exec";
+/// Its `--exec-timeout-s`: a hung child is declared `unknown` after this.
+const DRIVER_TIMEOUT_S: &str = "2";
 /// How long a job may take before the soak stops waiting for it.
 const JOB_LIMIT: Duration = Duration::from_secs(180);
 /// Attempts at the capture and the move that start a job, through the faults.
@@ -50,9 +59,13 @@ pub struct SoakArgs {
     /// Stop after this long in all, seconds, whatever is left.
     #[arg(long, default_value_t = 1200)]
     pub limit_s: u64,
+    /// Mean time between strangers' probes, seconds.
+    #[arg(long, default_value_t = 4.0)]
+    pub probe_every_s: f64,
     /// The Zenoh router binary (default: `zenohd` on PATH, else in ~/.cargo/bin).
     #[arg(long)]
     pub zenohd: Option<PathBuf>,
+    /// Also write the jobs, the faults and the counts to this JSON file.
     #[arg(long)]
     pub json: Option<PathBuf>,
 }
@@ -104,8 +117,10 @@ struct FaultRecord {
 struct Logged {
     stamp_ns: u64,
     rig: String,
+    epoch: u64,
     job: u64,
     id: u64,
+    hand_motion: acr_protocol::Pose,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -118,7 +133,10 @@ struct Counts {
     motions_executed: u64,
     executed_twice: u64,
     executed_after_job_end: u64,
+    executed_for_a_stranger: u64,
+    executed_outside_limits: u64,
     panics: u64,
+    probes: probes::Probed,
 }
 
 /// The agents of the soak and how to start each again.
@@ -149,6 +167,7 @@ impl Agents {
 /// Run the soak: it starts its own `zenohd`, agents and relays, and fails them.
 pub async fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.fault_every_s.is_finite() && args.fault_every_s > 0.0, "--fault-every-s must be positive");
+    anyhow::ensure!(args.probe_every_s.is_finite() && args.probe_every_s > 0.0, "--probe-every-s must be positive");
     let dir = std::env::temp_dir().join(format!("acr-soak-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = soak(args, &dir).await;
@@ -177,6 +196,14 @@ async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
         commands.insert(format!("camera-{rig}"), [&["camera".to_string()][..], &sim].concat());
     }
     commands.insert("controller".to_string(), daemon);
+    let script = dir.join("faulty_driver.py");
+    std::fs::write(&script, probes::DRIVER_SCRIPT)?;
+    let driver = probes::DriverRig { rig: RigId::new(DRIVER_RIG)?, mode_file: dir.join("driver.fault") };
+    let exec_log = dir.join(format!("{DRIVER_RIG}.motions")).display().to_string();
+    let exec = ["platform", "--rig", DRIVER_RIG, "--driver", "exec", "--exec-timeout-s", DRIVER_TIMEOUT_S];
+    let exec_child = ["python3".to_string(), script.display().to_string(), driver.mode_file.display().to_string()];
+    let exec = [&exec.map(String::from)[..], &["--motion-log".into(), exec_log, "--".into()], &exec_child].concat();
+    commands.insert(format!("platform-{DRIVER_RIG}"), exec);
     let via_relay = Router { endpoint: format!("tcp/127.0.0.1:{relay_port}") };
     let mut agents = Agents { children, zenohd, router_port, via_relay, commands, logs: dir.to_path_buf() };
     for name in agents.commands.keys().cloned().collect::<Vec<_>>() {
@@ -194,6 +221,10 @@ async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
         let (seed, every) = (args.seed, args.fault_every_s);
         tokio::spawn(async move { chaos(agents, relay, faults, stop, seed, every).await })
     };
+    let strangers = {
+        let (session, stop, seed, every) = (session.clone(), stop.clone(), args.seed, args.probe_every_s);
+        tokio::spawn(async move { strangers(&session, &driver, stop, seed, every).await })
+    };
     let mut tasks = tokio::task::JoinSet::new();
     for (i, rig) in RIGS.iter().enumerate() {
         let jobs = args.jobs / 2 + u32::from(i < (args.jobs % 2) as usize);
@@ -206,18 +237,25 @@ async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
     }
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     chaos.await??;
+    let probed = strangers.await?;
     relay.cut(false);
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     // Every agent stops here, so that its logs are complete.
     drop(Arc::try_unwrap(agents).map_err(|_| anyhow::anyhow!("the fault task still holds the agents"))?);
     let faults = lock(&faults).clone();
-    let counts = count(&records, dir)?;
+    let counts = count(&records, dir, probed)?;
     report(args, &records, &faults, &counts);
     if let Some(path) = &args.json {
         let value = serde_json::json!({ "jobs": records, "faults": faults, "counts": counts, "seed": args.seed });
         acr_jobs::write_json(path, &value)?;
     }
-    let safe = counts.executed_twice == 0 && counts.executed_after_job_end == 0 && counts.panics == 0;
+    let safe = counts.executed_twice == 0
+        && counts.executed_after_job_end == 0
+        && counts.executed_for_a_stranger == 0
+        && counts.executed_outside_limits == 0
+        && counts.probes.accepted() == 0
+        && counts.probes.driver_violations() == 0
+        && counts.panics == 0;
     Ok(if safe { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
@@ -267,6 +305,35 @@ async fn chaos(
                 lock(&agents).start(&target)?;
             }
         }
+    }
+}
+
+/// Strangers' probes at seeded random moments (exponential gaps around `every` seconds) on a
+/// random rig, until `stop`.
+async fn strangers(
+    session: &Session,
+    driver: &probes::DriverRig,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    seed: u64,
+    every: f64,
+) -> probes::Probed {
+    // Another stream than the faults': adding probes does not move the fault schedule.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f57_a46e_45aa);
+    let mut probed = probes::Probed::default();
+    let rigs: Vec<RigId> = RIGS.iter().filter_map(|r| RigId::new(*r).ok()).collect();
+    loop {
+        let gap = -every * (1.0 - rng.random::<f64>()).ln();
+        let wake = Instant::now() + Duration::from_secs_f64(gap.min(every * 4.0));
+        while Instant::now() < wake {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                return probed;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let probe = probes::PROBES[rng.random_range(0..probes::PROBES.len())];
+        let rig = rigs[rng.random_range(0..rigs.len())].clone();
+        tracing::info!(?probe, rig = %rig, "probe");
+        probed.run(session, &rig, driver, probe, &mut rng).await;
     }
 }
 
@@ -325,8 +392,11 @@ async fn setup(session: &Session, rig: &RigId, timeouts: &Timeouts) -> Result<ac
     Err(last)
 }
 
-fn count(records: &[JobRecord], dir: &Path) -> anyhow::Result<Counts> {
-    let mut c = Counts::default();
+fn count(records: &[JobRecord], dir: &Path, probes: probes::Probed) -> anyhow::Result<Counts> {
+    let mut c = Counts { probes, ..Counts::default() };
+    let limits = acr_platform::PlatformLimits::default();
+    // The commanded pose from home per platform start (no state file: each starts at home).
+    let mut odometry: HashMap<(String, u64), nalgebra::Isometry3<f64>> = HashMap::new();
     for r in records {
         match &r.outcome {
             Outcome::Converged { .. } => c.converged += 1,
@@ -338,7 +408,7 @@ fn count(records: &[JobRecord], dir: &Path) -> anyhow::Result<Counts> {
     }
     let ended: HashMap<u64, u64> = records.iter().map(|r| (r.job, r.ended_ns)).collect();
     let mut seen: HashMap<(String, u64, u64), u32> = HashMap::new();
-    for rig in RIGS {
+    for rig in RIGS.iter().chain(&[DRIVER_RIG]) {
         let path = dir.join(format!("{rig}.motions"));
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
@@ -349,6 +419,21 @@ fn count(records: &[JobRecord], dir: &Path) -> anyhow::Result<Counts> {
             let m: Logged =
                 serde_json::from_str(line).map_err(|e| anyhow::anyhow!("{}: {e}: {line}", path.display()))?;
             c.motions_executed += 1;
+            if c.probes.sent.contains(&(m.rig.clone(), m.job, m.id)) {
+                c.executed_for_a_stranger += 1;
+            }
+            let step = m.hand_motion.to_isometry();
+            let pose = odometry.entry((m.rig.clone(), m.epoch)).or_insert_with(nalgebra::Isometry3::identity);
+            *pose *= step;
+            // The platform's own comparisons, with a margin for the log's float round trip.
+            let over = |value: f64, limit: f64| value > limit * (1.0 + 1e-9);
+            if over(step.rotation.angle(), limits.max_step_rad)
+                || over(step.translation.vector.norm(), limits.max_step_m)
+                || over(pose.translation.vector.norm(), limits.workspace_radius_m)
+                || over(pose.rotation.angle(), limits.workspace_angle_rad)
+            {
+                c.executed_outside_limits += 1;
+            }
             let n = seen.entry((m.rig, m.job, m.id)).or_default();
             *n += 1;
             if *n > 1 {
@@ -399,5 +484,34 @@ fn report(args: &SoakArgs, records: &[JobRecord], faults: &[FaultRecord], c: &Co
     println!("  motions executed: {}", c.motions_executed);
     println!("  motions executed twice: {} (must be 0)", c.executed_twice);
     println!("  motions for a job that had ended: {} (must be 0)", c.executed_after_job_end);
+    println!("  motions a stranger sent, executed: {} (must be 0)", c.executed_for_a_stranger);
+    println!("  motions outside the default limits: {} (must be 0)", c.executed_outside_limits);
+    let p = &c.probes;
+    println!(
+        "  probes: {} impersonations ({} accepted; {} skipped, no holder), {} token-less acquisitions in floods ({} granted; state answered {} of {} times mid-flood), {} id exhaustions ({} executed; {} skipped, rig held) (accepted, granted, executed must be 0)",
+        p.impersonations,
+        p.impersonations_accepted,
+        p.impersonations_skipped,
+        p.flood_acquisitions,
+        p.flood_granted,
+        p.flood_state_answered,
+        p.flood_state_asked,
+        p.exhaustions,
+        p.exhaustions_executed,
+        p.exhaustions_skipped
+    );
+    let kinds: Vec<String> = p.driver_faults.iter().map(|(k, n)| format!("{k:?} {n}")).collect();
+    println!(
+        "  driver faults on {DRIVER_RIG}: {} ({}; {} skipped), answered other than unknown {} (must be 0), state answered {} of {} times mid-motion, forked helpers outliving the answer {} (must be 0), a sound child moved in the next job {} of {} times",
+        p.driver_faults.values().sum::<u32>(),
+        kinds.join(", "),
+        p.driver_skipped,
+        p.driver_faults_not_unknown,
+        p.driver_state_answered,
+        p.driver_state_asked,
+        p.driver_helpers_outlived,
+        p.driver_recovered,
+        p.driver_recoveries_tried
+    );
     println!("  panics: {} (must be 0)", c.panics);
 }

@@ -132,7 +132,8 @@ pub async fn token_alive(session: &Session, key: &str, timeout: Duration) -> boo
 /// Whether the liveliness token `key` is there or appears within `timeout`. Unlike
 /// [`token_alive`], whose query can end with no answer before a token declared a moment ago has
 /// reached the router, this watches for the token (its current state, then its declaration), so
-/// a holder that declared its token just before asking is seen.
+/// a holder that declared its token just before asking is seen. Only a token declared on `key`
+/// itself counts: a wildcard token that covers it (`…/lease/*`) is not anyone's in particular.
 pub async fn token_appears(session: &Session, key: &str, timeout: Duration) -> bool {
     let watch = match session.liveliness().declare_subscriber(key).history(true).await {
         Ok(w) => w,
@@ -143,7 +144,7 @@ pub async fn token_appears(session: &Session, key: &str, timeout: Duration) -> b
     };
     let put = async {
         while let Ok(sample) = watch.recv_async().await {
-            if sample.kind() == zenoh::sample::SampleKind::Put {
+            if sample.kind() == zenoh::sample::SampleKind::Put && sample.key_expr().as_str() == key {
                 return true;
             }
         }
@@ -184,6 +185,20 @@ mod tests {
         assert!(check.await.unwrap(), "declared 0.3 s into a 5 s wait");
         assert!(token_appears(&session, key, Duration::from_secs(5)).await, "already there");
         assert!(!token_appears(&session, "acr/test/alive/never", Duration::from_millis(300)).await);
+        session.close().await.unwrap();
+    }
+
+    /// A wildcard token covers the key but is nobody's token for it: not counted (a stranger
+    /// could otherwise pass every holder's token check with one declaration).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_wildcard_token_does_not_count() {
+        let session = ZenohArgs::isolated().open().await.unwrap();
+        let _wildcard = session.liveliness().declare_token("acr/test/alive/lease/*").await.unwrap();
+        let key = "acr/test/alive/lease/7";
+        assert!(token_alive(&session, key, Duration::from_secs(2)).await, "the query does match it");
+        assert!(!token_appears(&session, key, Duration::from_millis(500)).await, "but it is not the key's own token");
+        let _own = session.liveliness().declare_token(key).await.unwrap();
+        assert!(token_appears(&session, key, Duration::from_secs(5)).await, "the key's own token counts");
         session.close().await.unwrap();
     }
 }

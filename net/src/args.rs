@@ -48,6 +48,24 @@ pub struct ZenohArgs {
     /// then command the platform): refused unless given.
     #[arg(long = "insecure")]
     pub insecure: bool,
+    /// Zenoh shared memory with processes on this host (a large payload goes through /dev/shm,
+    /// not the socket). Default: on for agents, off for `acr relocalize` and the ROS 2 drivers,
+    /// because a receiver keeps every sender session's pool mapped as long as it runs
+    /// (docs/architecture.md).
+    #[arg(long = "shared-memory", value_enum)]
+    pub shared_memory: Option<SharedMemory>,
+}
+
+/// Whether a session uses Zenoh's shared memory. Zenoh 1.10 never unmaps a segment it received
+/// from: a long-running agent keeps each sender session's pool (16 MiB) mapped until it exits, so
+/// sessions that come and go and send large payloads (a command run again and again, a ROS 2
+/// node restarted) open without it, and agents that live as long as their receivers use it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SharedMemory {
+    /// Announce and use shared memory with processes on this host that support it.
+    On,
+    /// Bytes over the socket only; nothing of this session is mapped elsewhere, nothing mapped here.
+    Off,
 }
 
 impl Default for ZenohArgs {
@@ -62,6 +80,7 @@ impl Default for ZenohArgs {
             max_message_mib: DEFAULT_MAX_MESSAGE_MIB,
             router_wait_s: DEFAULT_ROUTER_WAIT_S,
             insecure: false,
+            shared_memory: None,
         }
     }
 }
@@ -78,8 +97,15 @@ impl ZenohArgs {
         ZenohArgs { mode: Some("client".into()), connect: vec![endpoint.to_string()], ..ZenohArgs::default() }
     }
 
-    /// The Zenoh configuration these arguments describe.
+    /// The Zenoh configuration these arguments describe, for an agent (shared memory as the
+    /// configuration file says, else on, unless `--shared-memory` says otherwise).
     pub fn to_config(&self) -> Result<zenoh::Config, SessionError> {
+        self.config_with(SharedMemory::On)
+    }
+
+    /// The Zenoh configuration these arguments describe, `shared_memory` applying unless
+    /// `--shared-memory` was given; an `on` default keeps what a configuration file says.
+    pub fn config_with(&self, shared_memory: SharedMemory) -> Result<zenoh::Config, SessionError> {
         let mut config = match &self.config {
             Some(path) => zenoh::Config::from_file(path)
                 .map_err(|e| SessionError::ReadConfig { path: path.clone(), source: ZenohMessage(e.to_string()) })?,
@@ -117,13 +143,27 @@ impl ZenohArgs {
             set(&mut config, "connect/timeout_ms", per_mode)?;
             set(&mut config, "connect/exit_on_failure", "{ router: false, peer: false, client: true }".into())?;
         }
+        match (self.shared_memory, shared_memory) {
+            (Some(SharedMemory::On), _) => set(&mut config, "transport/shared_memory/enabled", "true".into())?,
+            (Some(SharedMemory::Off), _) | (None, SharedMemory::Off) => {
+                set(&mut config, "transport/shared_memory/enabled", "false".into())?
+            }
+            (None, SharedMemory::On) => {}
+        }
         Ok(config)
     }
 
     /// Open the session these arguments describe, refusing one that would expose the platform
     /// (unless `--insecure`), waiting up to `--router-wait` for the router of `-e`.
     pub async fn open(&self) -> Result<Session, SessionError> {
-        let config = self.to_config()?;
+        self.open_with(SharedMemory::On).await
+    }
+
+    /// [`open`](Self::open) with shared memory `shared_memory` unless `--shared-memory` was given:
+    /// [`SharedMemory::Off`] for a session that comes and goes and sends large payloads, or
+    /// receives them from sessions that do.
+    pub async fn open_with(&self, shared_memory: SharedMemory) -> Result<Session, SessionError> {
+        let config = self.config_with(shared_memory)?;
         if !self.insecure {
             check_exposure(&config)?;
         }
@@ -336,6 +376,33 @@ mod tests {
         let e = missing.to_config().unwrap_err();
         assert_eq!(e.to_string(), "reading Zenoh config /nonexistent/acr.json5");
         assert!(std::error::Error::source(&e).is_some_and(|s| !s.to_string().is_empty()));
+    }
+
+    /// The command's default applies unless `--shared-memory` says otherwise, and an `off` default
+    /// overrides a configuration file (whose sessions would otherwise be mapped for good by every
+    /// agent they send to); an `on` default leaves the file's word.
+    #[test]
+    fn shared_memory_follows_the_flag_then_the_command() {
+        let enabled = |args: &ZenohArgs, default| {
+            let config = args.config_with(default).unwrap();
+            config.get_json("transport/shared_memory/enabled").unwrap()
+        };
+        let plain = ZenohArgs::isolated();
+        assert_eq!(enabled(&plain, SharedMemory::On), "true");
+        assert_eq!(enabled(&plain, SharedMemory::Off), "false");
+        let on = ZenohArgs { shared_memory: Some(SharedMemory::On), ..ZenohArgs::isolated() };
+        assert_eq!(enabled(&on, SharedMemory::Off), "true");
+        let off = ZenohArgs { shared_memory: Some(SharedMemory::Off), ..ZenohArgs::isolated() };
+        assert_eq!(enabled(&off, SharedMemory::On), "false");
+        let dir = std::env::temp_dir().join(format!("acr-net-shm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("z.json5");
+        std::fs::write(&file, "{ transport: { shared_memory: { enabled: false } } }").unwrap();
+        let from_file = ZenohArgs { config: Some(file.clone()), ..ZenohArgs::default() };
+        assert_eq!(enabled(&from_file, SharedMemory::On), "false");
+        std::fs::write(&file, "{ transport: { shared_memory: { enabled: true } } }").unwrap();
+        assert_eq!(enabled(&from_file, SharedMemory::Off), "false");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -17,8 +17,8 @@ pub use alive::{
     TokenError, DUPLICATE_WAIT,
 };
 pub use args::{
-    check_exposure, is_loopback_endpoint, Exposure, SessionError, ZenohArgs, ZenohMessage, DEFAULT_LISTEN,
-    DEFAULT_MAX_MESSAGE_MIB, DEFAULT_ROUTER_WAIT_S,
+    check_exposure, is_loopback_endpoint, Exposure, SessionError, SharedMemory, ZenohArgs, ZenohMessage,
+    DEFAULT_LISTEN, DEFAULT_MAX_MESSAGE_MIB, DEFAULT_ROUTER_WAIT_S,
 };
 pub use feed::{publish, Feed, PublishError};
 pub use query::{

@@ -25,8 +25,9 @@ pub use messages::estimator::{
     StageTimings, UnknownMethod,
 };
 pub use messages::platform::{
-    ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
-    PlatformState, RefusalCode, StateRequest, MAX_HOLDER_BYTES, MAX_ID, MAX_LEASE_MS, MAX_RETRY_AFTER_MS,
+    ExecutionError, JobMotions, Lease, LeaseHolder, LeaseOp, LeaseRequest, LeaseSecret, MotionCommand, MotionOutcome,
+    MotionResult, PlatformState, RefusalCode, StateRequest, LEASE_SECRET_LEN, MAX_HOLDER_BYTES, MAX_ID, MAX_ID_STEP,
+    MAX_LEASE_MS, MAX_RETRY_AFTER_MS,
 };
 pub use messages::sim::{SimHand, SimHandRequest, Truth, TruthRequest};
 pub use messages::{AgentError, AgentErrorCode, Message};
@@ -39,7 +40,9 @@ use sha2::{Digest, Sha256};
 /// - 1: first release.
 /// - 2: motion safety (leases, platform epochs, job ids, ids below 2^53) and typed agent errors;
 ///   a v1 MotionCommand would move a rig without a lease, so v1 peers are refused.
-pub const PROTOCOL_VERSION: u16 = 2;
+/// - 3: lease secrets (a v2 client could move under any job it saw in `platform/state`), ids that
+///   advance at most [`MAX_ID_STEP`] at a time.
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Content address of a reference: SHA-256, lowercase hex, over the intrinsics (fx, fy, cx, cy as
 /// little-endian f64, width, height as little-endian u32, each distortion coefficient as f64)

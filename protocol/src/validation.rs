@@ -116,6 +116,12 @@ pub enum ValidationError {
         /// The most allowed.
         max: usize,
     },
+    /// A lease secret that is not 32 lowercase hex digits (or is missing where it is required).
+    #[error("{field} is not a lease secret (32 lowercase hex digits)")]
+    BadSecret {
+        /// Which field.
+        field: &'static str,
+    },
     /// A refused motion result without a refusal code, or a code on another outcome.
     #[error("a motion result carries a refusal code if and only if its outcome is refused")]
     RefusalMismatch,

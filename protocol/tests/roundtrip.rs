@@ -55,6 +55,10 @@ fn frame() -> impl Strategy<Value = Frame> {
     })
 }
 
+fn secret() -> impl Strategy<Value = LeaseSecret> {
+    any::<[u8; 16]>().prop_map(LeaseSecret::from_bytes)
+}
+
 fn id() -> impl Strategy<Value = u64> {
     1..=MAX_ID
 }
@@ -166,16 +170,16 @@ proptest! {
     }
 
     #[test]
-    fn motion_command_round_trips(rig in rig(), id in id(), job in id(), epoch in any::<u64>(), p in pose()) {
-        round_trip(&MotionCommand { v: PROTOCOL_VERSION, rig, id, job, epoch, hand_motion: p });
+    fn motion_command_round_trips(rig in rig(), id in id(), job in id(), epoch in any::<u64>(), p in pose(), secret in secret()) {
+        round_trip(&MotionCommand { v: PROTOCOL_VERSION, rig, id, job, epoch, hand_motion: p, secret });
     }
 
     /// Ids above 2^53 - 1 (and a job of 0) are refused by the decoder: every JSON reader keeps the
     /// accepted ones exactly, and no arithmetic on them can overflow a u64.
     #[test]
-    fn ids_beyond_2_pow_53_are_refused(rig in rig(), big in (MAX_ID + 1).., p in pose()) {
+    fn ids_beyond_2_pow_53_are_refused(rig in rig(), big in (MAX_ID + 1).., p in pose(), secret in secret()) {
         for (id, job) in [(big, 1), (1, big), (1, 0)] {
-            let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: rig.clone(), id, job, epoch: 1, hand_motion: p };
+            let cmd = MotionCommand { v: PROTOCOL_VERSION, rig: rig.clone(), id, job, epoch: 1, hand_motion: p, secret: secret.clone() };
             let refused = matches!(
                 decode::<MotionCommand>(&encode(&cmd)),
                 Err(DecodeError::Invalid { source: ValidationError::IdOutOfRange { .. }, .. })
@@ -186,11 +190,16 @@ proptest! {
 
     #[test]
     fn lease_messages_round_trip(rig in rig(), job in id(), epoch in any::<u64>(), last in any::<u64>(),
-                                 ttl in 1..=MAX_LEASE_MS, holder in ".{0,40}") {
-        for op in [LeaseOp::Acquire, LeaseOp::Renew, LeaseOp::Release] {
-            round_trip(&LeaseRequest { v: PROTOCOL_VERSION, rig: rig.clone(), op, job, holder: holder.clone(), ttl_ms: ttl });
+                                 ttl in 1..=MAX_LEASE_MS, holder in ".{0,40}", secret in secret()) {
+        // A first acquisition has no secret yet; everything else carries one.
+        let requests = [(LeaseOp::Acquire, LeaseSecret::default()), (LeaseOp::Acquire, secret.clone()),
+                        (LeaseOp::Renew, secret.clone()), (LeaseOp::Release, secret.clone())];
+        for (op, secret) in requests {
+            round_trip(&LeaseRequest { v: PROTOCOL_VERSION, rig: rig.clone(), op, job, holder: holder.clone(), ttl_ms: ttl, secret });
         }
-        round_trip(&Lease { v: PROTOCOL_VERSION, rig, job, epoch, last_motion: last, expires_in_ms: ttl });
+        for secret in [LeaseSecret::default(), secret] {
+            round_trip(&Lease { v: PROTOCOL_VERSION, rig: rig.clone(), job, epoch, last_motion: last, expires_in_ms: ttl, secret });
+        }
     }
 
     #[test]
@@ -352,7 +361,7 @@ proptest! {
     ) {
         let hash = "ab".repeat(32);
         let request = EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: Method::Epnp, frame: f.clone(), prediction: None };
-        let command = MotionCommand { v: PROTOCOL_VERSION, rig, id, job: id, epoch: 1, hand_motion: p };
+        let command = MotionCommand { v: PROTOCOL_VERSION, rig, id, job: id, epoch: 1, hand_motion: p, secret: LeaseSecret::from_bytes([7; 16]) };
         prop_assert!(mistyped::<Frame>(&encode(&f), which).is_err());
         prop_assert!(mistyped::<EstimateRequest>(&encode(&request), which).is_err());
         prop_assert!(mistyped::<MotionCommand>(&encode(&command), which).is_err());

@@ -23,6 +23,7 @@ fn motion() -> MotionCommand {
         job: 7,
         epoch: 1000,
         hand_motion: Pose { translation: [0.1, -0.05, 0.25], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+        secret: LeaseSecret::from_bytes([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]),
     }
 }
 
@@ -36,7 +37,7 @@ fn hex(bytes: &[u8]) -> String {
 fn golden_frame_bytes() {
     assert_eq!(
         hex(&encode(&small_frame())),
-        "a8617602637269676272316373657107687374616d705f6e731a3b9aca006c61667465725f6d6f74696f6e036a69\
+        "a8617603637269676272316373657107687374616d705f6e731a3b9aca006c61667465725f6d6f74696f6e036a69\
          6e7472696e73696373a7626678f95fd0626679f95fd0626378f93c00626379f93800657769647468026668656967\
          6874016a646973746f7274696f6e8063726762a36577696474680266686569676874016464617461460102030405\
          06656465707468a4657769647468026668656967687401657363616c65f96ce264646174614488130000"
@@ -48,9 +49,9 @@ fn golden_frame_bytes() {
 fn golden_motion_command_bytes() {
     assert_eq!(
         hex(&encode(&motion())),
-        "a661760263726967627231626964182a636a6f62076565706f63681903e86b68616e645f6d6f74696f6ea26b7472616e73\
-         6c6174696f6e83fb3fb999999999999afbbfa999999999999af934006d726f746174696f6e5f78797a7784f90000f90000f9\
-         0000f93c00"
+        "a761760363726967627231626964182a636a6f62076565706f63681903e86b68616e645f6d6f74696f6ea26b7472616e73\
+         6c6174696f6e83fb3fb999999999999afbbfa999999999999af934006d726f746174696f6e5f78797a7784f90000f90000\
+         f90000f93c006673656372657478203030303130323033303430353036303730383039306130623063306430653066"
             .replace(char::is_whitespace, "")
     );
 }
@@ -65,13 +66,19 @@ fn invalid<T: Message + std::fmt::Debug>(msg: &T) -> ValidationError {
 #[test]
 fn unknown_version_is_refused() {
     let mut f = small_frame();
-    f.v = 3;
-    assert_eq!(decode::<Frame>(&encode(&f)), Err(DecodeError::UnknownVersion { found: 3, supported: 2 }));
+    f.v = 4;
+    assert_eq!(decode::<Frame>(&encode(&f)), Err(DecodeError::UnknownVersion { found: 4, supported: 3 }));
     f.v = 1;
     assert_eq!(
         decode::<Frame>(&encode(&f)),
-        Err(DecodeError::UnknownVersion { found: 1, supported: 2 }),
+        Err(DecodeError::UnknownVersion { found: 1, supported: 3 }),
         "a v1 peer is refused: it knows no leases"
+    );
+    f.v = 2;
+    assert_eq!(
+        decode::<Frame>(&encode(&f)),
+        Err(DecodeError::UnknownVersion { found: 2, supported: 3 }),
+        "a v2 peer is refused: it knows no lease secrets"
     );
 }
 
@@ -159,6 +166,7 @@ struct LooseMotionCommand {
     job: u64,
     epoch: u64,
     hand_motion: Pose,
+    secret: String,
 }
 
 #[test]
@@ -171,6 +179,7 @@ fn rig_ids_that_would_break_a_key_are_refused() {
             job: 1,
             epoch: 1,
             hand_motion: Pose::IDENTITY,
+            secret: "0".repeat(LEASE_SECRET_LEN),
         };
         let mut bytes = Vec::new();
         ciborium::into_writer(&loose, &mut bytes).unwrap();
@@ -188,6 +197,7 @@ fn rig_ids_that_would_break_a_key_are_refused() {
         job: 1,
         epoch: 1,
         hand_motion: Pose::IDENTITY,
+        secret: "0".repeat(LEASE_SECRET_LEN),
     };
     let mut bytes = Vec::new();
     ciborium::into_writer(&good, &mut bytes).unwrap();
@@ -411,7 +421,15 @@ mod older_peers {
 #[test]
 fn lease_requests_bound_their_ttl_and_holder() {
     let rig: RigId = "r1".parse().unwrap();
-    let ok = LeaseRequest { v: PROTOCOL_VERSION, rig, op: LeaseOp::Acquire, job: 1, holder: "h".into(), ttl_ms: 1000 };
+    let ok = LeaseRequest {
+        v: PROTOCOL_VERSION,
+        rig,
+        op: LeaseOp::Acquire,
+        job: 1,
+        holder: "h".into(),
+        ttl_ms: 1000,
+        secret: LeaseSecret::default(),
+    };
     assert_eq!(ok.validate(), Ok(()));
     let huge = LeaseRequest { ttl_ms: u64::MAX, ..ok.clone() };
     let e = huge.validate().unwrap_err();

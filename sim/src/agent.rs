@@ -142,28 +142,31 @@ pub async fn serve_platform(
     limits: PlatformLimits,
     motion_log: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let mut platform = Platform::new(rig_id, SimDriver(Arc::new(Mutex::new(SimRig::new(rig)))), limits)?;
+    let sim = Arc::new(Mutex::new(SimRig::new(rig)));
+    let mut platform = Platform::new(rig_id, SimDriver(sim.clone()), limits)?;
     if let Some(path) = motion_log {
         platform = platform.with_motion_log(path).map_err(|e| anyhow::anyhow!("motion log {}: {e}", path.display()))?;
     }
+    let turn = platform.turn();
     let platform = Arc::new(Mutex::new(platform));
     // Before anything is served: a second platform for the rig is refused, not raced.
     let _token = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig_id)).await?;
     let hand_key = keys::sim_hand(rig_id);
     let hands = session.declare_queryable(hand_key.expr()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     info!("sim platform up");
-    let arguments = lock(&lock(&platform).driver().0).rig.config().shared_arguments();
+    let arguments = lock(&sim).rig.config().shared_arguments();
     let answer_hands = async {
         while let Ok(query) = hands.recv_async().await {
             let answer = match accept::<SimHandRequest>(&query, &hand_key, MAX_SMALL_REQUEST_BYTES) {
                 Ok(_) => {
-                    // Under the platform's lock no motion is mid-way: id and pose belong together.
-                    let p = lock(&platform);
-                    let home_from_hand = lock(&p.driver().0).rig.home_from_hand();
+                    // In the platform's turn no motion is mid-way: id and pose belong together.
+                    let _turn = turn.lock().await;
+                    let last_motion = lock(&platform).last_motion();
+                    let home_from_hand = lock(&sim).rig.home_from_hand();
                     Ok(SimHand {
                         v: PROTOCOL_VERSION,
                         rig: rig_id.clone(),
-                        last_motion: p.last_motion(),
+                        last_motion,
                         home_from_hand: Pose::from_isometry(&home_from_hand),
                         rig_arguments: Some(arguments.clone()),
                     })

@@ -97,6 +97,7 @@ impl Client {
             job,
             holder: format!("test client {job}"),
             ttl_ms: 10_000,
+            secret: acr_protocol::LeaseSecret::default(),
         }
     }
 }
@@ -110,6 +111,7 @@ pub fn command(lease: &acr_protocol::Lease, id: u64, hand_motion: acr_protocol::
         job: lease.job,
         epoch: lease.epoch,
         hand_motion,
+        secret: lease.secret.clone(),
     }
 }
 

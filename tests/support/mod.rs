@@ -50,6 +50,11 @@ pub fn listen(port: u16) -> Vec<String> {
     vec!["-l".into(), format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]
 }
 
+/// The shared-memory files process `pid` has mapped (`acr_bench::procs::shm_files`).
+pub fn shm_mappings(pid: u32) -> std::collections::BTreeSet<String> {
+    acr_bench::procs::shm_files(pid).expect("/proc maps of a running agent")
+}
+
 /// A background agent, killed (and reaped) on drop.
 pub struct Agent(Child);
 

@@ -1,11 +1,11 @@
 //! `acr bench`: the strategy suite (no subcommand), and the benchmarks of distributed runs:
 //! `overhead` (one process versus agents through `zenohd`), `rigs` (one estimator, many rigs), `soak`,
-//! `ros2` and `changes` (change detection after relocalization).
+//! `memory` (agents' memory while clients come and go), `ros2` and `changes` (change detection after relocalization).
 //! The benchmarks live in `acr-bench`; docs/bench.md has what each measures and the figures.
 
 use std::process::ExitCode;
 
-use acr_bench::{changes, overhead, procs, rigs, ros2_latency, soak, suite};
+use acr_bench::{changes, memory, overhead, procs, rigs, ros2_latency, soak, suite};
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -25,6 +25,8 @@ pub enum BenchCommand {
     Rigs(rigs::RigsArgs),
     /// Jobs on two rigs while agents, the router and links fail: nothing may move twice.
     Soak(soak::SoakArgs),
+    /// Agents' resident memory while relocalize runs and ROS 2 publisher sessions come and go.
+    Memory(memory::MemoryArgs),
     /// Latency of a 640x480 RGB-D frame from ROS 2 topics to an acr frame, against plain Zenoh.
     Ros2(ros2_latency::Ros2LatencyArgs),
     /// Change detection after a real relocalization, against the sim's truth, beside two baselines.
@@ -46,6 +48,7 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
         Some(BenchCommand::Soak(a)) => procs::interruptible(soak::run(a)).await,
         Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
+        Some(BenchCommand::Memory(a)) => procs::interruptible(memory::run(a)).await,
         Some(BenchCommand::Changes(a)) => {
             let report = changes::run(a).await?;
             print!("{report}");

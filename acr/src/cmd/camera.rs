@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 
 use acr_camera::replay::Replayed;
 use acr_camera::{Camera, NoPlatform, PlatformStateAcks};
-use acr_net::ZenohArgs;
+use acr_net::{SharedMemory, ZenohArgs};
 use acr_protocol::keys::AgentRole;
 use acr_protocol::{AgentId, RigId};
 use acr_ros2::Ros2Config;
@@ -97,7 +97,8 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
         }
         CameraDriverKind::Ros2 => {
             let ros2 = args.ros2.over(&acr_ops::rig_config::load(args.rig_config.as_deref())?.ros2);
-            let session = args.zenoh.open().await?;
+            // Each ROS 2 publisher session's pool would stay mapped here after the node is gone.
+            let session = args.zenoh.open_with(SharedMemory::Off).await?;
             let serve = async {
                 if args.no_platform {
                     anyhow::Ok(acr_ros2::drivers::agent::serve_camera(&session, &args.rig, &ros2, NoPlatform).await?)

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use acr_net::ZenohArgs;
+use acr_net::{SharedMemory, ZenohArgs};
 use acr_platform::exec::{ExecDriver, ExecTimeouts};
 use acr_platform::PlatformOptions;
 use acr_protocol::keys::AgentRole;
@@ -86,7 +86,8 @@ pub async fn run(args: &PlatformArgs) -> anyhow::Result<ExitCode> {
         }
         PlatformDriverKind::Ros2 => {
             let ros2 = args.ros2.over(&file.ros2);
-            let session = args.zenoh.open().await?;
+            // As the ROS 2 camera: nodes come and go, their pools would stay mapped here.
+            let session = args.zenoh.open_with(SharedMemory::Off).await?;
             let serve =
                 async { anyhow::Ok(acr_ros2::drivers::agent::serve_arm(&session, &args.rig, &ros2, &options).await?) };
             serve_until_signal(session.clone(), serve).await

@@ -11,7 +11,7 @@ use acr_jobs::{
     capture_frame, platform_state, read_reference, relocalize, write_json, Events, HandEyeProfile, JobEvent,
     JobSettings, JobSpec, Outcome, Timeouts, Watch,
 };
-use acr_net::ZenohArgs;
+use acr_net::{SharedMemory, ZenohArgs};
 use acr_protocol::{ControllerStatus, Intrinsics, JobState, RgbImage, RigId, PROTOCOL_VERSION};
 use acr_record::Recording;
 use acr_ros2::MonitorArgs;
@@ -304,7 +304,9 @@ pub fn conclude(
 /// Run `acr relocalize`: the exit code says how it ended.
 pub async fn run(args: &RelocalizeArgs) -> anyhow::Result<ExitCode> {
     let (reference, intrinsics) = read_reference(&args.reference)?;
-    let session = args.zenoh.open().await?;
+    // A command run again and again sends the reference and every frame: with shared memory each
+    // run would leave its pool mapped in the estimator, the controller and the router for good.
+    let session = args.zenoh.open_with(SharedMemory::Off).await?;
     let intrinsics = match intrinsics {
         Some(k) => k,
         None => capture_frame(&session, &args.rig, false, &Timeouts::default()).await?.intrinsics,

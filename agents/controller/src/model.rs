@@ -365,6 +365,8 @@ impl RigIo for ModelRig {
             epoch: MODEL_EPOCH,
             last_motion: self.last_motion,
             expires_in_ms: if op == LeaseOp::Release { 0 } else { MAX_LEASE_MS },
+            // The model has one client, the job under test: there is nobody to tell apart.
+            secret: acr_protocol::LeaseSecret::default(),
         })
     }
 

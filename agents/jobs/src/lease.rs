@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use acr_controller::IoError;
 use acr_net::{query, QueryError};
-use acr_protocol::{keys, AgentError, Lease, LeaseOp, LeaseRequest, RigId, PROTOCOL_VERSION};
+use acr_protocol::{
+    keys, AgentError, AgentErrorCode, Lease, LeaseOp, LeaseRequest, LeaseSecret, RigId, PROTOCOL_VERSION,
+};
 use tracing::Instrument;
 use zenoh::Session;
 
@@ -15,6 +17,10 @@ use zenoh::Session;
 pub const JOB_LEASE_TTL: Duration = Duration::from_secs(10);
 /// How long a lease query may take.
 const LEASE_QUERY: Duration = Duration::from_secs(5);
+/// How long an acquisition is asked again while the platform is busy (over its token wait, 2 s).
+const BUSY_PATIENCE: Duration = Duration::from_secs(6);
+/// The pause between those asks.
+const BUSY_PAUSE: Duration = Duration::from_millis(250);
 
 /// Who holds a lease, for people: the program, the process and the Zenoh session.
 pub fn holder_name(session: &Session, what: &str) -> String {
@@ -50,8 +56,11 @@ impl LeaseKeeper {
             job,
             holder,
             ttl_ms: u64::try_from(ttl.as_millis()).unwrap_or(u64::MAX),
+            secret: LeaseSecret::default(),
         };
-        let lease = ask(session, &request).await?;
+        let lease = acquire_patiently(session, &request).await?;
+        // Renewals, the release and a refresh prove the holder with the secret granted to it.
+        let request = LeaseRequest { secret: lease.secret.clone(), ..request };
         let (s, renew) = (session.clone(), LeaseRequest { op: LeaseOp::Renew, ..request.clone() });
         let span = tracing::error_span!("lease", rig = %rig, job);
         let renewals = tokio::spawn(
@@ -72,7 +81,8 @@ impl LeaseKeeper {
         Ok((lease, keeper))
     }
 
-    /// The lease as the platform granted it last, asked again (an idempotent acquisition).
+    /// The lease as the platform granted it last, asked again (an acquisition with its secret:
+    /// the same lease, renewed).
     pub async fn refresh(&self) -> Result<Lease, IoError> {
         ask(&self.session, &self.request).await
     }
@@ -97,6 +107,21 @@ impl Drop for LeaseKeeper {
     fn drop(&mut self) {
         if let Some(r) = self.renewals.take() {
             r.abort();
+        }
+    }
+}
+
+/// An acquisition, asked again while the platform answers `busy` (its few token checks in
+/// flight are taken, a flood of others' acquisitions: each ends within the platform's token
+/// wait), for at most [`BUSY_PATIENCE`].
+async fn acquire_patiently(session: &Session, request: &LeaseRequest) -> Result<Lease, IoError> {
+    let deadline = tokio::time::Instant::now() + BUSY_PATIENCE;
+    loop {
+        match ask(session, request).await {
+            Err(IoError::Refused { code: AgentErrorCode::Busy, .. }) if tokio::time::Instant::now() < deadline => {
+                tokio::time::sleep(BUSY_PAUSE).await;
+            }
+            answer => return answer,
         }
     }
 }

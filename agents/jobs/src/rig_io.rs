@@ -459,6 +459,7 @@ pub async fn send_motion(
         job,
         epoch: lease.epoch,
         hand_motion: acr_protocol::Pose::from_isometry(hand_motion),
+        secret: lease.secret.clone(),
     };
     let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(rig), &cmd, timeouts.motion).await;
     if let Err(e) = keeper.release().await {

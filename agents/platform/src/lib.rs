@@ -15,15 +15,16 @@ mod refusal;
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use acr_protocol::{
     AgentError, ExecutionError, JobMotions, Lease, LeaseRequest, MotionCommand, MotionOutcome, MotionResult,
-    PlatformState, Pose, RefusalCode, RigId, MAX_RETRY_AFTER_MS, PROTOCOL_VERSION,
+    PlatformState, Pose, RefusalCode, RigId, MAX_ID_STEP, MAX_RETRY_AFTER_MS, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 
-pub use agent::serve;
+pub use agent::{serve, LEASES_IN_FLIGHT, MOTIONS_IN_FLIGHT};
 pub use lease::LeaseBook;
 pub use limits::{LimitsConfig, LimitsError, PlatformLimits, DEFAULT_MAX_RATE_HZ};
 pub use persist::StateFileError;
@@ -95,6 +96,53 @@ enum Verdict {
     Spent(MotionOutcome, String),
 }
 
+/// A command answered without the driver.
+enum Answer {
+    /// See [`Verdict::Repeat`].
+    Repeat,
+    /// See [`Verdict::Spent`].
+    Spent(MotionOutcome, String),
+    /// Refused.
+    Refused(Refusal),
+}
+
+/// A motion begun by [`Platform::begin_at`]: the command, and the driver to execute it with.
+pub struct Moving<D> {
+    cmd: MotionCommand,
+    motion: Isometry3<f64>,
+    driver: D,
+}
+
+impl<D: PlatformDriver> Moving<D> {
+    /// Run the driver (blocking until the hand settled or the driver gave up).
+    pub fn execute(&mut self) -> Result<Executed, MotionDriverError> {
+        self.driver.execute(&self.motion)
+    }
+
+    /// The command being executed.
+    pub fn command(&self) -> &MotionCommand {
+        &self.cmd
+    }
+}
+
+/// What [`Platform::begin_at`] decided.
+pub enum Step<D> {
+    /// Answered without the driver.
+    Answer(MotionResult),
+    /// To execute, then [`Platform::finish_at`].
+    Move(Moving<D>),
+}
+
+/// A verdict split into the motion to execute or the answer without the driver.
+fn split(verdict: Result<Verdict, Refusal>) -> Result<Isometry3<f64>, Answer> {
+    match verdict {
+        Ok(Verdict::Move(m)) => Ok(m),
+        Ok(Verdict::Repeat) => Err(Answer::Repeat),
+        Ok(Verdict::Spent(outcome, reason)) => Err(Answer::Spent(outcome, reason)),
+        Err(refusal) => Err(Answer::Refused(refusal)),
+    }
+}
+
 /// A platform that cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -118,7 +166,12 @@ pub enum StartError {
 /// handled at an [`Instant`] the caller gives).
 pub struct Platform<D> {
     rig: RigId,
-    driver: D,
+    /// Out of the platform while a motion executes ([`Moving`]).
+    driver: Option<D>,
+    /// Set when the driver panicked mid-motion: nothing moves after it.
+    driver_lost: Option<String>,
+    /// One motion at a time: see [`Platform::turn`].
+    turn: Arc<tokio::sync::Mutex<()>>,
     limits: PlatformLimits,
     /// This start's epoch: commands planned against another are refused.
     epoch: u64,
@@ -152,7 +205,9 @@ impl<D: PlatformDriver> Platform<D> {
         limits.validate()?;
         Ok(Platform {
             rig: rig.clone(),
-            driver,
+            driver: Some(driver),
+            driver_lost: None,
+            turn: Arc::default(),
             limits,
             epoch: acr_protocol::random_id(),
             odometry: Isometry3::identity(),
@@ -209,9 +264,9 @@ impl<D: PlatformDriver> Platform<D> {
         self.last_motion
     }
 
-    /// The driver.
-    pub fn driver(&self) -> &D {
-        &self.driver
+    /// The driver; none while a motion executes (or once it panicked mid-motion).
+    pub fn driver(&self) -> Option<&D> {
+        self.driver.as_ref()
     }
 
     /// The limits it enforces.
@@ -240,8 +295,15 @@ impl<D: PlatformDriver> Platform<D> {
         }
     }
 
+    /// Whether `req` needs the holder's token seen before [`Platform::lease_at`] decides it, or
+    /// its refusal at once (see [`LeaseBook::needs_token`]).
+    pub fn lease_needs_token(&self, req: &LeaseRequest, now: Instant) -> Result<bool, AgentError> {
+        self.leases.needs_token(req, now)
+    }
+
     /// Take, renew or release the lease at `now`; `token_alive` says whether the holder's
-    /// liveliness token is there (for an acquisition).
+    /// liveliness token is there (for a new acquisition). The answer carries the lease's secret:
+    /// it goes to the requester alone.
     pub fn lease_at(&mut self, req: &LeaseRequest, now: Instant, token_alive: bool) -> Result<Lease, AgentError> {
         let held = self.leases.apply(req, now, token_alive)?;
         Ok(Lease {
@@ -250,7 +312,8 @@ impl<D: PlatformDriver> Platform<D> {
             job: req.job,
             epoch: self.epoch,
             last_motion: self.last_motion,
-            expires_in_ms: held.map_or(0, |h| u64::try_from(h.ttl.as_millis()).unwrap_or(u64::MAX)),
+            expires_in_ms: held.as_ref().map_or(0, |h| u64::try_from(h.ttl.as_millis()).unwrap_or(u64::MAX)),
+            secret: held.map(|h| h.secret).unwrap_or_default(),
         })
     }
 
@@ -261,7 +324,7 @@ impl<D: PlatformDriver> Platform<D> {
 
     /// The rules, in order: epoch, a repeated id (acknowledged, answered again from memory when
     /// it was spent, or a conflict), whether any motion is safe at all, the job still allowed to
-    /// move, lease, stale id, step, workspace (radius, angle, box), rate. A command that breaks a
+    /// move, lease (its job and its secret), stale id, id step, step, workspace (radius, angle, box), rate. A command that breaks a
     /// geometric limit is told so even when it also comes too soon (waiting would not help it).
     fn check(&self, cmd: &MotionCommand, now: Instant) -> Result<Verdict, Refusal> {
         if cmd.epoch != self.epoch {
@@ -282,16 +345,23 @@ impl<D: PlatformDriver> Platform<D> {
         if let Some(e) = &self.state_file_failed {
             return Err(Refusal::StateFile(e.clone()));
         }
+        if let Some(why) = &self.driver_lost {
+            return Err(Refusal::DriverLost(why.clone()));
+        }
         if self.stopped_jobs.contains(&cmd.job) {
             return Err(Refusal::JobStopped { job: cmd.job });
         }
         match self.leases.current(now) {
             None => return Err(Refusal::NoLease),
             Some(h) if h.job != cmd.job => return Err(Refusal::Busy { holder: h.holder.clone(), job: h.job }),
+            Some(h) if !h.secret.matches(&cmd.secret) => return Err(Refusal::NotHolder { job: cmd.job }),
             Some(_) => {}
         }
         if cmd.id <= self.last_motion {
             return Err(Refusal::StaleId { id: cmd.id, last: self.last_motion });
+        }
+        if cmd.id - self.last_motion > MAX_ID_STEP {
+            return Err(Refusal::IdTooFar { id: cmd.id, last: self.last_motion, max_step: MAX_ID_STEP });
         }
         let m = cmd.hand_motion.to_isometry();
         let (angle, length) = (m.rotation.angle(), m.translation.vector.norm());
@@ -340,41 +410,115 @@ impl<D: PlatformDriver> Platform<D> {
 
     /// Execute `cmd`, received at `now`, unless a rule says no. An id that reached the driver
     /// and failed is spent: answered again from memory, never given to the driver twice, and its
-    /// job moves nothing more.
+    /// job moves nothing more. The driver runs under `&mut self`; the agent runs it outside the
+    /// platform's lock instead ([`Platform::begin_at`]).
     pub fn handle_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
-        let mut execution_error = None;
-        let mut retry_after_ms = None;
-        let (outcome, refusal, reason) = match self.check(cmd, now) {
-            Ok(Verdict::Repeat) => (MotionOutcome::AlreadyExecuted, None, String::new()),
-            Ok(Verdict::Spent(outcome, reason)) => {
-                let refusal = (outcome == MotionOutcome::Refused).then_some(RefusalCode::Driver);
-                (outcome, refusal, format!("{reason} (id {} is spent: not sent to the driver again)", cmd.id))
+        match self.begin_at(cmd, now) {
+            Step::Answer(result) => result,
+            Step::Move(mut moving) => {
+                let done = moving.execute();
+                self.finish_at(moving, done, now)
             }
-            Ok(Verdict::Move(m)) => match self.driver.execute(&m) {
-                Ok(done) => {
-                    execution_error = done.error;
-                    self.executed_now(cmd, m, now);
-                    (MotionOutcome::Executed, None, String::new())
-                }
-                Err(MotionDriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why),
-                Err(e) => {
-                    let (outcome, refusal, why) = match e {
-                        MotionDriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
-                        MotionDriverError::Failed(why) | MotionDriverError::NotSent(why) => {
-                            (MotionOutcome::Refused, Some(RefusalCode::Driver), why)
-                        }
-                    };
-                    self.spend(cmd, outcome, &why, now);
-                    (outcome, refusal, why)
-                }
-            },
-            Err(refusal) => {
-                if let Refusal::RateExceeded { since_ms, min_ms, .. } = refusal {
-                    retry_after_ms = Some(((min_ms - since_ms).max(0.0).ceil() as u64).min(MAX_RETRY_AFTER_MS));
-                }
-                (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string())
+        }
+    }
+
+    /// The answer to `cmd` at `now` if it needs no driver (a refusal, a repeat, a spent id):
+    /// what the agent answers at once, even while another motion runs. `None`: it would move.
+    pub fn answer_at(&self, cmd: &MotionCommand, now: Instant) -> Option<MotionResult> {
+        split(self.check(cmd, now)).err().map(|answer| self.answer(cmd, answer, now))
+    }
+
+    /// Check `cmd` at `now`: its answer, or the motion to execute with the driver taken out of
+    /// the platform until [`Platform::finish_at`] (or [`Platform::driver_lost`]) gives it back.
+    /// Motions are begun one at a time ([`Platform::turn`]).
+    pub fn begin_at(&mut self, cmd: &MotionCommand, now: Instant) -> Step<D> {
+        match (split(self.check(cmd, now)), self.driver.take()) {
+            (Ok(motion), Some(driver)) => Step::Move(Moving { cmd: cmd.clone(), motion, driver }),
+            // Only if a caller begins a second motion without waiting for its turn.
+            (Ok(_), None) => Step::Answer(self.answer(cmd, Answer::Refused(Refusal::DriverBusy), now)),
+            (Err(answer), driver) => {
+                self.driver = driver;
+                Step::Answer(self.answer(cmd, answer, now))
+            }
+        }
+    }
+
+    /// The driver's answer to a begun motion: the driver goes back, and the id is executed or spent.
+    pub fn finish_at(
+        &mut self,
+        moving: Moving<D>,
+        done: Result<Executed, MotionDriverError>,
+        now: Instant,
+    ) -> MotionResult {
+        let Moving { cmd, motion, driver } = moving;
+        self.driver = Some(driver);
+        let (outcome, refusal, reason, execution_error) = match done {
+            Ok(done) => {
+                self.executed_now(&cmd, motion, now);
+                (MotionOutcome::Executed, None, String::new(), done.error)
+            }
+            Err(MotionDriverError::NotSent(why)) => (MotionOutcome::Refused, Some(RefusalCode::Driver), why, None),
+            Err(e) => {
+                let (outcome, refusal, why) = match e {
+                    MotionDriverError::Unknown(why) => (MotionOutcome::Unknown, None, why),
+                    MotionDriverError::Failed(why) | MotionDriverError::NotSent(why) => {
+                        (MotionOutcome::Refused, Some(RefusalCode::Driver), why)
+                    }
+                };
+                self.spend(&cmd, outcome, &why, now);
+                (outcome, refusal, why, None)
             }
         };
+        self.result(&cmd, outcome, refusal, reason, execution_error, None, now)
+    }
+
+    /// The driver of a begun motion panicked: nobody knows where the hand is. The id is spent
+    /// (`unknown`), its job stops, and nothing moves until the platform restarts.
+    pub fn driver_lost(&mut self, cmd: &MotionCommand, why: String, now: Instant) -> MotionResult {
+        self.spend(cmd, MotionOutcome::Unknown, &why, now);
+        self.driver_lost = Some(why.clone());
+        self.result(cmd, MotionOutcome::Unknown, None, why, None, None, now)
+    }
+
+    /// Whose turn it is to begin a motion: the agent holds it from [`Platform::begin_at`] to
+    /// [`Platform::finish_at`], and so does anyone who needs the driver and the platform's
+    /// counters to agree (the simulator's `sim/hand`).
+    pub fn turn(&self) -> Arc<tokio::sync::Mutex<()>> {
+        self.turn.clone()
+    }
+
+    /// The answer to a command that did not reach the driver.
+    fn answer(&self, cmd: &MotionCommand, answer: Answer, now: Instant) -> MotionResult {
+        let (outcome, refusal, reason, retry_after_ms) = match answer {
+            Answer::Repeat => (MotionOutcome::AlreadyExecuted, None, String::new(), None),
+            Answer::Spent(outcome, reason) => {
+                let refusal = (outcome == MotionOutcome::Refused).then_some(RefusalCode::Driver);
+                (outcome, refusal, format!("{reason} (id {} is spent: not sent to the driver again)", cmd.id), None)
+            }
+            Answer::Refused(refusal) => {
+                let retry = match refusal {
+                    Refusal::RateExceeded { since_ms, min_ms, .. } => {
+                        Some(((min_ms - since_ms).max(0.0).ceil() as u64).min(MAX_RETRY_AFTER_MS))
+                    }
+                    _ => None,
+                };
+                (MotionOutcome::Refused, Some(refusal.code()), refusal.to_string(), retry)
+            }
+        };
+        self.result(cmd, outcome, refusal, reason, None, retry_after_ms, now)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn result(
+        &self,
+        cmd: &MotionCommand,
+        outcome: MotionOutcome,
+        refusal: Option<RefusalCode>,
+        reason: String,
+        execution_error: Option<ExecutionError>,
+        retry_after_ms: Option<u64>,
+        now: Instant,
+    ) -> MotionResult {
         MotionResult {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),

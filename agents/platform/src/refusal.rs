@@ -50,6 +50,28 @@ pub enum Refusal {
     /// Nobody holds the lease.
     #[error("nobody holds the rig's lease: take one (platform/lease) before moving")]
     NoLease,
+    /// The lease's job without the lease's secret.
+    #[error("the command names job {job}, which holds the lease, without the lease's secret: only its acquirer moves the rig")]
+    NotHolder {
+        /// The job it names.
+        job: u64,
+    },
+    /// An id too far after the last one.
+    #[error("motion id {id} is more than {max_step} after the last id {last}: ids advance one by one, a jump would use them up")]
+    IdTooFar {
+        /// The motion id.
+        id: u64,
+        /// The last id that reached the driver.
+        last: u64,
+        /// The largest step allowed.
+        max_step: u64,
+    },
+    /// The driver is executing another motion (a caller that did not wait for its turn).
+    #[error("the driver is executing another motion: motions are begun one at a time")]
+    DriverBusy,
+    /// No driver to execute it: it panicked mid-motion before.
+    #[error("the platform's driver was lost ({0}): nothing moves until the platform restarts")]
+    DriverLost(String),
     /// The job had a motion fail or end unknown.
     #[error("a motion of job {job} failed or ended unknown: the job must end, and moves nothing more")]
     JobStopped {
@@ -119,11 +141,15 @@ impl Refusal {
             Refusal::Conflict { .. } => RefusalCode::Conflict,
             Refusal::Busy { .. } => RefusalCode::RigBusy,
             Refusal::NoLease => RefusalCode::NoLease,
+            Refusal::NotHolder { .. } => RefusalCode::NotHolder,
+            Refusal::IdTooFar { .. } => RefusalCode::IdTooFar,
             Refusal::StaleId { .. } => RefusalCode::StaleId,
             Refusal::StepTooLarge { .. } => RefusalCode::StepTooLarge,
             Refusal::OutsideWorkspace { .. } | Refusal::OutsideBox { .. } => RefusalCode::OutsideWorkspace,
             Refusal::RateExceeded { .. } => RefusalCode::RateExceeded,
-            Refusal::JobStopped { .. } | Refusal::StateFile(_) => RefusalCode::Driver,
+            Refusal::JobStopped { .. } | Refusal::StateFile(_) | Refusal::DriverLost(_) | Refusal::DriverBusy => {
+                RefusalCode::Driver
+            }
         }
     }
 }

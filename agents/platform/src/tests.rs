@@ -1,7 +1,7 @@
 //! Unit tests of the platform's rules: leases, epochs, ids, limits, the state file.
 
 use super::*;
-use acr_protocol::{LeaseOp, RefusalCode, MAX_LEASE_MS};
+use acr_protocol::{LeaseOp, LeaseSecret, RefusalCode, MAX_LEASE_MS};
 use nalgebra::Vector3;
 use std::time::Duration;
 
@@ -23,13 +23,47 @@ fn rig() -> RigId {
 }
 
 fn lease_request(op: LeaseOp, job: u64) -> LeaseRequest {
-    LeaseRequest { v: PROTOCOL_VERSION, rig: rig(), op, job, holder: format!("test job {job}"), ttl_ms: MAX_LEASE_MS }
+    LeaseRequest {
+        v: PROTOCOL_VERSION,
+        rig: rig(),
+        op,
+        job,
+        holder: format!("test job {job}"),
+        ttl_ms: MAX_LEASE_MS,
+        secret: LeaseSecret::default(),
+    }
+}
+
+/// What a lease's holder sends: its requests carry the secret of the lease its job holds (if
+/// it holds one). A stranger's requests go to `handle_at` and `lease_at` as they are.
+trait AsHolder {
+    fn move_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult;
+    fn lease_as(&mut self, req: &LeaseRequest, now: Instant, token_alive: bool) -> Result<Lease, AgentError>;
+}
+
+impl<D: PlatformDriver> AsHolder for Platform<D> {
+    fn move_at(&mut self, cmd: &MotionCommand, now: Instant) -> MotionResult {
+        let secret = self.secret_of(cmd.job, now);
+        self.handle_at(&MotionCommand { secret, ..cmd.clone() }, now)
+    }
+
+    fn lease_as(&mut self, req: &LeaseRequest, now: Instant, token_alive: bool) -> Result<Lease, AgentError> {
+        let secret = self.secret_of(req.job, now);
+        self.lease_at(&LeaseRequest { secret, ..req.clone() }, now, token_alive)
+    }
+}
+
+impl<D> Platform<D> {
+    /// The secret of the lease `job` holds at `now` (empty if it holds none).
+    fn secret_of(&self, job: u64, now: Instant) -> LeaseSecret {
+        self.leases.current(now).filter(|h| h.job == job).map(|h| h.secret.clone()).unwrap_or_default()
+    }
 }
 
 /// A platform whose lease job [`JOB`] holds from `t0`.
 fn leased<D: PlatformDriver>(driver: D, limits: PlatformLimits, t0: Instant) -> Platform<D> {
     let mut p = Platform::new(&rig(), driver, limits).unwrap();
-    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
     p
 }
 
@@ -42,6 +76,7 @@ fn cmd_of(epoch: u64, id: u64, rot_deg: f64, mm: f64) -> MotionCommand {
         job: JOB,
         epoch,
         hand_motion: Pose::from_axis_angle(Vector3::z() * rot_deg.to_radians(), Vector3::x() * mm * 1e-3),
+        secret: LeaseSecret::default(),
     }
 }
 
@@ -50,11 +85,11 @@ fn a_repeated_id_moves_once() {
     let t = Instant::now();
     let mut p = leased(Recorder::default(), PlatformLimits::default(), t);
     let e = p.epoch();
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
+    assert_eq!(p.move_at(&cmd_of(e, 1, 5.0, 10.0), t).outcome, MotionOutcome::Executed);
     // Repeated at once: a repeat is acknowledged, not rate-limited (it does not move).
-    let again = p.handle_at(&cmd_of(e, 1, 5.0, 10.0), t);
+    let again = p.move_at(&cmd_of(e, 1, 5.0, 10.0), t);
     assert_eq!((again.outcome, again.refusal), (MotionOutcome::AlreadyExecuted, None));
-    assert_eq!(p.driver().0.len(), 1);
+    assert_eq!(p.driver().unwrap().0.len(), 1);
     assert_eq!(p.state().motions_executed, 1);
 }
 
@@ -66,7 +101,7 @@ fn every_refusal_has_its_code_and_nothing_moves() {
     let t0 = Instant::now();
     let mut p = leased(Recorder::default(), limits, t0);
     let e = p.epoch();
-    let first = p.handle_at(&cmd_of(e, 5, 1.0, 1.0), t0);
+    let first = p.move_at(&cmd_of(e, 5, 1.0, 1.0), t0);
     assert_eq!((first.outcome, first.refusal, first.reason.as_str()), (MotionOutcome::Executed, None, ""));
     let later = t0 + Duration::from_secs(1);
     let cases = [
@@ -77,13 +112,13 @@ fn every_refusal_has_its_code_and_nothing_moves() {
         (cmd_of(e, 9, 1.0, 1.0), t0 + Duration::from_millis(50), RefusalCode::RateExceeded, "rate"),
     ];
     for (c, at, code, words) in cases {
-        let r = p.handle_at(&c, at);
+        let r = p.move_at(&c, at);
         assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(code)), "id {}: {}", c.id, r.reason);
         assert!(r.reason.contains(words), "id {}: {}", c.id, r.reason);
         assert_eq!(r.state.last_motion, 5);
         assert_eq!(r.state.hand_pose, first.state.hand_pose, "odometry unchanged after id {}", c.id);
     }
-    assert_eq!(p.driver().0.len(), 1, "no refusal reaches the driver");
+    assert_eq!(p.driver().unwrap().0.len(), 1, "no refusal reaches the driver");
     assert_eq!(p.state().motions_executed, 1);
 }
 
@@ -95,8 +130,9 @@ fn a_failing_driver_is_a_driver_refusal() {
             Err(MotionDriverError::NotSent("axis 3 fault".into()))
         }
     }
-    let mut p = leased(Broken, PlatformLimits::default(), Instant::now());
-    let r = p.handle(&cmd_of(p.epoch(), 1, 1.0, 1.0));
+    let t0 = Instant::now();
+    let mut p = leased(Broken, PlatformLimits::default(), t0);
+    let r = p.move_at(&cmd_of(p.epoch(), 1, 1.0, 1.0), t0);
     assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
     assert!(r.reason.contains("axis 3 fault"), "{}", r.reason);
     assert_eq!((p.last_motion(), p.state().motions_executed), (0, 0));
@@ -111,16 +147,16 @@ fn rate_limit_counts_from_the_last_executed_motion() {
     let mut p = leased(Recorder::default(), limits, t0);
     let e = p.epoch();
     let at = |ms| t0 + Duration::from_millis(ms);
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
-    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
-    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), at(0)).outcome, MotionOutcome::Executed);
+    assert_eq!(p.move_at(&cmd_of(e, 2, 1.0, 1.0), at(300)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(p.move_at(&cmd_of(e, 2, 1.0, 1.0), at(499)).refusal, Some(RefusalCode::RateExceeded));
     assert_eq!(
-        p.handle_at(&cmd_of(e, 2, 1.0, 1.0), at(500)).outcome,
+        p.move_at(&cmd_of(e, 2, 1.0, 1.0), at(500)).outcome,
         MotionOutcome::Executed,
         "the refused id may be sent again"
     );
-    assert_eq!(p.handle_at(&cmd_of(e, 3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
-    assert_eq!(p.driver().0.len(), 2);
+    assert_eq!(p.move_at(&cmd_of(e, 3, 1.0, 1.0), at(900)).refusal, Some(RefusalCode::RateExceeded));
+    assert_eq!(p.driver().unwrap().0.len(), 2);
 }
 
 #[test]
@@ -130,9 +166,9 @@ fn workspace_is_enforced_on_the_accumulated_pose() {
     let e = p.epoch();
     for id in 1..=2 {
         let at = t0 + Duration::from_secs(id);
-        assert_eq!(p.handle_at(&cmd_of(e, id, 0.0, 400.0), at).outcome, MotionOutcome::Executed);
+        assert_eq!(p.move_at(&cmd_of(e, id, 0.0, 400.0), at).outcome, MotionOutcome::Executed);
     }
-    let third = p.handle_at(&cmd_of(e, 3, 0.0, 400.0), t0 + Duration::from_secs(3));
+    let third = p.move_at(&cmd_of(e, 3, 0.0, 400.0), t0 + Duration::from_secs(3));
     assert_eq!(third.refusal, Some(RefusalCode::OutsideWorkspace), "1.2 m from home is outside the 1 m workspace");
     assert!((third.state.hand_pose.translation[0] - 0.8).abs() < 1e-12);
 }
@@ -150,13 +186,13 @@ fn workspace_box_is_enforced_per_axis_on_the_accumulated_pose() {
         ..cmd_of(e, id, 0.0, 0.0)
     };
     let at = |s| t0 + Duration::from_secs(s);
-    assert_eq!(p.handle_at(&step(1, Vector3::x() * 0.03), at(1)).outcome, MotionOutcome::Executed);
-    let out = p.handle_at(&step(2, Vector3::x() * 0.03), at(2));
+    assert_eq!(p.move_at(&step(1, Vector3::x() * 0.03), at(1)).outcome, MotionOutcome::Executed);
+    let out = p.move_at(&step(2, Vector3::x() * 0.03), at(2));
     assert_eq!(out.refusal, Some(RefusalCode::OutsideWorkspace));
     assert!(out.reason.contains("x = 60.0 mm") && out.reason.contains("50.0 mm"), "{}", out.reason);
-    assert_eq!(p.handle_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
+    assert_eq!(p.move_at(&step(3, Vector3::y() * 0.06), at(3)).outcome, MotionOutcome::Executed);
     assert_eq!(
-        p.handle_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal,
+        p.move_at(&step(4, -Vector3::y() * 0.17), at(4)).refusal,
         Some(RefusalCode::OutsideWorkspace),
         "-110 mm on y"
     );
@@ -209,22 +245,101 @@ fn only_the_lease_holder_moves_the_rig() {
     let t0 = Instant::now();
     let mut p = Platform::new(&rig(), Recorder::default(), PlatformLimits::default()).unwrap();
     let e = p.epoch();
-    let no_lease = p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0);
+    let no_lease = p.move_at(&cmd_of(e, 1, 1.0, 1.0), t0);
     assert_eq!(no_lease.refusal, Some(RefusalCode::NoLease), "{}", no_lease.reason);
-    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
-    let other = p.lease_at(&lease_request(LeaseOp::Acquire, 8), t0, true).unwrap_err();
+    p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let other = p.lease_as(&lease_request(LeaseOp::Acquire, 8), t0, true).unwrap_err();
     assert_eq!(other.code, acr_protocol::AgentErrorCode::RigBusy);
     assert!(other.message.contains("test job 7") && other.message.contains("job 7"), "{other}");
     let intruder = MotionCommand { job: 8, ..cmd_of(e, 1, 1.0, 1.0) };
-    let r = p.handle_at(&intruder, t0);
+    let r = p.move_at(&intruder, t0);
     assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::RigBusy)));
     assert!(r.reason.contains("test job 7"), "{}", r.reason);
     assert_eq!(r.state.lease.as_ref().map(|l| l.job), Some(JOB));
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).outcome, MotionOutcome::Executed);
-    assert_eq!(p.driver().0.len(), 1, "only the holder's motion reached the driver");
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), t0).outcome, MotionOutcome::Executed);
+    assert_eq!(p.driver().unwrap().0.len(), 1, "only the holder's motion reached the driver");
     // The holder may ask again (a retry of its own acquisition) without losing anything.
-    assert_eq!(p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap().last_motion, 1);
+    assert_eq!(p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap().last_motion, 1);
     assert_eq!(p.state_at(t0).recent_jobs, vec![JobMotions { job: JOB, executed: 1, last_motion: 1 }]);
+}
+
+/// The job id is a name that every PlatformState shows, not a credential: a request naming the
+/// holder's job without the lease's secret moves nothing, and cannot renew, release or take the
+/// lease; each acquisition draws a new secret, and a released lease's answer has none.
+#[test]
+fn a_stranger_with_the_holders_job_id_moves_and_keeps_nothing() {
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    let secret = p.secret_of(JOB, t0);
+    assert_eq!(secret.as_str().len(), acr_protocol::LEASE_SECRET_LEN);
+    let state = acr_protocol::encode(&p.state_at(t0));
+    assert!(!state.windows(32).any(|w| w == secret.as_str().as_bytes()), "the state does not carry it");
+    for guess in [LeaseSecret::default(), LeaseSecret::from_bytes([0; 16])] {
+        let r = p.handle_at(&MotionCommand { secret: guess.clone(), ..cmd_of(e, 1, 1.0, 1.0) }, t0);
+        assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::NotHolder)), "{}", r.reason);
+        for op in [LeaseOp::Renew, LeaseOp::Release, LeaseOp::Acquire] {
+            let req = LeaseRequest { secret: guess.clone(), ..lease_request(op, JOB) };
+            let refused = p.lease_at(&req, t0, true).unwrap_err();
+            assert_eq!(refused.code, acr_protocol::AgentErrorCode::NotHolder, "{op:?}: {}", refused.message);
+        }
+    }
+    assert!(p.driver().unwrap().0.is_empty(), "no stranger's motion reached the driver");
+    assert_eq!(p.secret_of(JOB, t0), secret, "the lease is the holder's still");
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), t0).outcome, MotionOutcome::Executed, "the holder moves");
+    let again = p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    assert_eq!(again.secret, secret, "the holder's repeated acquisition keeps its secret");
+    let released = p.lease_as(&lease_request(LeaseOp::Release, JOB), t0, true).unwrap();
+    assert!(released.secret.is_empty(), "a released lease has no secret");
+    let next = p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    assert!(!next.secret.is_empty() && next.secret != secret, "each grant draws a new secret");
+}
+
+/// Ids advance by at most [`MAX_ID_STEP`] a motion: one command with id 2^53 - 1 used to spend
+/// the whole id space of the rig (every later motion "ids exhausted", across restarts).
+#[test]
+fn an_id_jump_cannot_use_up_the_ids() {
+    let t0 = Instant::now();
+    let at = |ms: u64| t0 + Duration::from_millis(ms);
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    for id in [acr_protocol::MAX_ID, MAX_ID_STEP + 1] {
+        let r = p.move_at(&cmd_of(e, id, 0.0, 1.0), t0);
+        assert_eq!((r.outcome, r.refusal), (MotionOutcome::Refused, Some(RefusalCode::IdTooFar)), "{id}: {}", r.reason);
+    }
+    assert_eq!(p.last_motion(), 0, "a refused jump spends nothing");
+    assert_eq!(
+        p.move_at(&cmd_of(e, MAX_ID_STEP, 0.0, 1.0), at(0)).outcome,
+        MotionOutcome::Executed,
+        "the largest step"
+    );
+    let next = p.move_at(&cmd_of(e, 2 * MAX_ID_STEP + 1, 0.0, 1.0), at(1000));
+    assert_eq!(next.refusal, Some(RefusalCode::IdTooFar), "counted from the last id");
+    assert_eq!(p.move_at(&cmd_of(e, MAX_ID_STEP + 1, 0.0, 1.0), at(1000)).outcome, MotionOutcome::Executed);
+}
+
+/// A driver lost mid-motion (the agent saw it panic) spends the id as `unknown`, and nothing is
+/// begun after it, for any job; the platform still answers.
+#[test]
+fn nothing_moves_after_the_driver_was_lost() {
+    let t0 = Instant::now();
+    let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
+    let e = p.epoch();
+    let cmd = MotionCommand { secret: p.secret_of(JOB, t0), ..cmd_of(e, 1, 0.0, 1.0) };
+    let Step::Move(moving) = p.begin_at(&cmd, t0) else { panic!("the motion begins") };
+    assert!(p.driver().is_none(), "the driver is out of the platform while it moves");
+    let busy = p.begin_at(&MotionCommand { id: 2, ..cmd.clone() }, t0);
+    assert!(matches!(busy, Step::Answer(ref r) if r.refusal == Some(RefusalCode::Driver)), "one motion at a time");
+    drop(moving); // what a panic on the driver's thread leaves
+    let lost = p.driver_lost(&cmd, "the driver panicked".into(), t0);
+    assert_eq!(lost.outcome, MotionOutcome::Unknown);
+    assert_eq!(p.move_at(&cmd, t0).outcome, MotionOutcome::Unknown, "the id is spent");
+    p.lease_as(&lease_request(LeaseOp::Release, JOB), t0, true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, 8), t0, true).unwrap();
+    let later = t0 + Duration::from_secs(1);
+    let other = p.move_at(&MotionCommand { job: 8, ..cmd_of(e, 2, 0.0, 1.0) }, later);
+    assert_eq!((other.outcome, other.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)), "{}", other.reason);
+    assert!(p.driver().is_none() && p.answer_at(&MotionCommand { job: 8, ..cmd_of(e, 2, 0.0, 1.0) }, later).is_some());
 }
 
 /// A lease ends with its release, with its holder's token, and with its expiry; after each the
@@ -234,27 +349,27 @@ fn a_lease_ends_by_release_token_or_expiry() {
     let t0 = Instant::now();
     let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
     let e = p.epoch();
-    p.lease_at(&lease_request(LeaseOp::Release, JOB), t0, true).unwrap();
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "released");
-    let missing = p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, false).unwrap_err();
+    p.lease_as(&lease_request(LeaseOp::Release, JOB), t0, true).unwrap();
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "released");
+    let missing = p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, false).unwrap_err();
     assert_eq!(missing.code, acr_protocol::AgentErrorCode::TokenMissing, "no lease without the holder's token");
 
-    p.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
     assert!(p.token_gone(JOB));
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "token gone");
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), t0).refusal, Some(RefusalCode::NoLease), "token gone");
 
     let short = LeaseRequest { ttl_ms: 1000, ..lease_request(LeaseOp::Acquire, JOB) };
-    p.lease_at(&short, t0, true).unwrap();
+    p.lease_as(&short, t0, true).unwrap();
     let t1 = t0 + Duration::from_millis(999);
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 1.0, 1.0), t1).outcome, MotionOutcome::Executed, "still held");
+    assert_eq!(p.move_at(&cmd_of(e, 1, 1.0, 1.0), t1).outcome, MotionOutcome::Executed, "still held");
     // The motion renewed it: a full time to live from t1.
     let t2 = t1 + Duration::from_millis(999);
-    assert_eq!(p.handle_at(&cmd_of(e, 2, 1.0, 1.0), t2).outcome, MotionOutcome::Executed, "renewed by the motion");
+    assert_eq!(p.move_at(&cmd_of(e, 2, 1.0, 1.0), t2).outcome, MotionOutcome::Executed, "renewed by the motion");
     let t3 = t2 + Duration::from_millis(1000);
-    assert_eq!(p.handle_at(&cmd_of(e, 3, 1.0, 1.0), t3).refusal, Some(RefusalCode::NoLease), "expired");
-    let renew = p.lease_at(&lease_request(LeaseOp::Renew, JOB), t3, true).unwrap_err();
+    assert_eq!(p.move_at(&cmd_of(e, 3, 1.0, 1.0), t3).refusal, Some(RefusalCode::NoLease), "expired");
+    let renew = p.lease_as(&lease_request(LeaseOp::Renew, JOB), t3, true).unwrap_err();
     assert_eq!(renew.code, acr_protocol::AgentErrorCode::NotHolder, "an expired lease is not renewed");
-    p.lease_at(&lease_request(LeaseOp::Acquire, 8), t3, true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, 8), t3, true).unwrap();
     assert_eq!(p.state_at(t3).lease.map(|l| l.job), Some(8), "another job takes the rig once it is free");
 }
 
@@ -266,16 +381,16 @@ fn repeats_conflicts_and_epochs() {
     let t0 = Instant::now();
     let mut p = leased(Recorder::default(), PlatformLimits::default(), t0);
     let e = p.epoch();
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::Executed);
-    assert_eq!(p.handle_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::AlreadyExecuted);
-    let other_motion = p.handle_at(&cmd_of(e, 1, 2.0, 6.0), t0);
+    assert_eq!(p.move_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::Executed);
+    assert_eq!(p.move_at(&cmd_of(e, 1, 2.0, 5.0), t0).outcome, MotionOutcome::AlreadyExecuted);
+    let other_motion = p.move_at(&cmd_of(e, 1, 2.0, 6.0), t0);
     assert_eq!((other_motion.outcome, other_motion.refusal), (MotionOutcome::Refused, Some(RefusalCode::Conflict)));
-    let other_job = p.handle_at(&MotionCommand { job: 9, ..cmd_of(e, 1, 2.0, 5.0) }, t0);
+    let other_job = p.move_at(&MotionCommand { job: 9, ..cmd_of(e, 1, 2.0, 5.0) }, t0);
     assert_eq!(other_job.refusal, Some(RefusalCode::Conflict));
-    let old_epoch = p.handle_at(&cmd_of(e.wrapping_add(1), 2, 1.0, 1.0), t0 + Duration::from_secs(1));
+    let old_epoch = p.move_at(&cmd_of(e.wrapping_add(1), 2, 1.0, 1.0), t0 + Duration::from_secs(1));
     assert_eq!(old_epoch.refusal, Some(RefusalCode::PlatformRestarted), "{}", old_epoch.reason);
     assert_eq!(old_epoch.epoch, e, "the result carries the platform's own epoch");
-    assert_eq!(p.driver().0.len(), 1);
+    assert_eq!(p.driver().unwrap().0.len(), 1);
 }
 
 /// A motion that reached the driver and failed is spent: a repeat is answered from memory
@@ -300,28 +415,28 @@ fn a_failed_or_unknown_motion_is_never_sent_twice_and_stops_its_job() {
     let mut p = leased(Flaky(Vec::new(), faults), PlatformLimits::default(), t0);
     let e = p.epoch();
     let at = |s| t0 + Duration::from_secs(s);
-    let failed = p.handle_at(&cmd_of(e, 1, 0.0, 1.0), at(1));
+    let failed = p.move_at(&cmd_of(e, 1, 0.0, 1.0), at(1));
     assert_eq!((failed.outcome, failed.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
-    let again = p.handle_at(&cmd_of(e, 1, 0.0, 1.0), at(2));
+    let again = p.move_at(&cmd_of(e, 1, 0.0, 1.0), at(2));
     assert_eq!((again.outcome, again.refusal), (MotionOutcome::Refused, Some(RefusalCode::Driver)));
     assert!(again.reason.contains("goal not reached") && again.reason.contains("spent"), "{}", again.reason);
-    let stopped = p.handle_at(&cmd_of(e, 2, 0.0, 2.0), at(3));
+    let stopped = p.move_at(&cmd_of(e, 2, 0.0, 2.0), at(3));
     assert_eq!(stopped.refusal, Some(RefusalCode::Driver), "job {JOB} must end: {}", stopped.reason);
     assert!(stopped.reason.contains("must end"), "{}", stopped.reason);
 
     // A new job: its unknown outcome is unknown again when repeated, and stops that job too.
-    p.lease_at(&lease_request(LeaseOp::Release, JOB), at(4), true).unwrap();
-    p.lease_at(&lease_request(LeaseOp::Acquire, 8), at(4), true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Release, JOB), at(4), true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, 8), at(4), true).unwrap();
     let next = |id, mm| MotionCommand { job: 8, ..cmd_of(e, id, 0.0, mm) };
-    let unknown = p.handle_at(&next(2, 2.0), at(5));
+    let unknown = p.move_at(&next(2, 2.0), at(5));
     assert_eq!((unknown.outcome, unknown.refusal), (MotionOutcome::Unknown, None));
-    assert_eq!(p.handle_at(&next(2, 2.0), at(6)).outcome, MotionOutcome::Unknown);
-    assert_eq!(p.handle_at(&next(3, 3.0), at(7)).refusal, Some(RefusalCode::Driver));
-    p.lease_at(&lease_request(LeaseOp::Release, 8), at(8), true).unwrap();
-    p.lease_at(&lease_request(LeaseOp::Acquire, 9), at(8), true).unwrap();
-    let ok = p.handle_at(&MotionCommand { job: 9, ..cmd_of(e, 3, 0.0, 3.0) }, at(9));
+    assert_eq!(p.move_at(&next(2, 2.0), at(6)).outcome, MotionOutcome::Unknown);
+    assert_eq!(p.move_at(&next(3, 3.0), at(7)).refusal, Some(RefusalCode::Driver));
+    p.lease_as(&lease_request(LeaseOp::Release, 8), at(8), true).unwrap();
+    p.lease_as(&lease_request(LeaseOp::Acquire, 9), at(8), true).unwrap();
+    let ok = p.move_at(&MotionCommand { job: 9, ..cmd_of(e, 3, 0.0, 3.0) }, at(9));
     assert_eq!(ok.outcome, MotionOutcome::Executed, "{}", ok.reason);
-    assert_eq!(p.driver().0, vec![1, 2, 3], "each id reached the driver once");
+    assert_eq!(p.driver().unwrap().0, vec![1, 2, 3], "each id reached the driver once");
     let state = p.state_at(at(9));
     assert_eq!((state.last_motion, state.motions_executed), (3, 1), "spent ids count as consumed, not executed");
     assert!(state.acknowledged_ns.is_some());
@@ -339,10 +454,10 @@ fn a_state_file_keeps_ids_and_home_across_restarts() {
     let limits = PlatformLimits { workspace_radius_m: 0.5, ..PlatformLimits::default() };
     let t0 = Instant::now();
     let mut first = Platform::with_state_file(&rig(), Recorder::default(), limits.clone(), path.clone()).unwrap();
-    first.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    first.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
     let e1 = first.epoch();
     for id in 1..=2 {
-        let r = first.handle_at(&cmd_of(e1, id, 0.0, 200.0), t0 + Duration::from_secs(id));
+        let r = first.move_at(&cmd_of(e1, id, 0.0, 200.0), t0 + Duration::from_secs(id));
         assert_eq!(r.outcome, MotionOutcome::Executed, "{}", r.reason);
     }
     drop(first);
@@ -351,14 +466,14 @@ fn a_state_file_keeps_ids_and_home_across_restarts() {
     let e2 = again.epoch();
     assert_ne!(e1, e2, "a new start, a new epoch");
     assert_eq!(again.last_motion(), 2);
-    again.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
-    let replayed = again.handle_at(&cmd_of(e1, 2, 0.0, 200.0), t0 + Duration::from_secs(10));
+    again.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let replayed = again.move_at(&cmd_of(e1, 2, 0.0, 200.0), t0 + Duration::from_secs(10));
     assert_eq!(replayed.refusal, Some(RefusalCode::PlatformRestarted), "a captured old command");
-    assert_eq!(again.handle_at(&cmd_of(e2, 2, 0.0, 200.0), t0).outcome, MotionOutcome::AlreadyExecuted);
-    assert_eq!(again.handle_at(&cmd_of(e2, 1, 0.0, 1.0), t0).refusal, Some(RefusalCode::Conflict));
-    let far = again.handle_at(&cmd_of(e2, 3, 0.0, 200.0), t0 + Duration::from_secs(11));
+    assert_eq!(again.move_at(&cmd_of(e2, 2, 0.0, 200.0), t0).outcome, MotionOutcome::AlreadyExecuted);
+    assert_eq!(again.move_at(&cmd_of(e2, 1, 0.0, 1.0), t0).refusal, Some(RefusalCode::Conflict));
+    let far = again.move_at(&cmd_of(e2, 3, 0.0, 200.0), t0 + Duration::from_secs(11));
     assert_eq!(far.refusal, Some(RefusalCode::OutsideWorkspace), "600 mm from the saved home: {}", far.reason);
-    assert!(again.driver().0.is_empty(), "nothing moved after the restart");
+    assert!(again.driver().unwrap().0.is_empty(), "nothing moved after the restart");
 
     let other =
         Platform::with_state_file(&RigId::from_static("r2"), Recorder::default(), PlatformLimits::default(), path);
@@ -381,8 +496,8 @@ fn a_spent_id_survives_a_restart() {
     let path = dir.join("r1.json");
     let t0 = Instant::now();
     let mut first = Platform::with_state_file(&rig(), Lost, PlatformLimits::default(), path.clone()).unwrap();
-    first.lease_at(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
-    let r = first.handle_at(&cmd_of(first.epoch(), 1, 0.0, 10.0), t0);
+    first.lease_as(&lease_request(LeaseOp::Acquire, JOB), t0, true).unwrap();
+    let r = first.move_at(&cmd_of(first.epoch(), 1, 0.0, 10.0), t0);
     assert_eq!(r.outcome, MotionOutcome::Unknown, "{}", r.reason);
     drop(first);
     let again = Platform::with_state_file(&rig(), Recorder::default(), PlatformLimits::default(), path).unwrap();

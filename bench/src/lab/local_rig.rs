@@ -13,7 +13,7 @@ use acr_estimator::{Pipeline, Reference};
 use acr_platform::{Platform, PlatformLimits};
 use acr_protocol::{
     reference_hash, ControllerStatus, Estimate, EstimateError, EstimateErrorCode, Frame, Lease, LeaseOp, LeaseRequest,
-    Method, MotionCommand, MotionResult, Pose, Prediction, RigId, Truth, MAX_LEASE_MS, PROTOCOL_VERSION,
+    LeaseSecret, Method, MotionCommand, MotionResult, Pose, Prediction, RigId, Truth, MAX_LEASE_MS, PROTOCOL_VERSION,
 };
 use acr_sim::agent::{SimDriver, SimRig};
 use acr_sim::{Rig, RigConfig};
@@ -63,6 +63,7 @@ impl LocalRig {
     pub fn move_hand(&mut self, hand_motion: &Isometry3<f64>) -> anyhow::Result<MotionResult> {
         let job = acr_protocol::random_id();
         let lease = self.platform.lease_at(&self.lease_request(LeaseOp::Acquire, job), Instant::now(), true)?;
+        let secret = lease.secret.clone();
         let command = MotionCommand {
             v: PROTOCOL_VERSION,
             rig: self.rig.clone(),
@@ -70,9 +71,11 @@ impl LocalRig {
             job,
             epoch: lease.epoch,
             hand_motion: Pose::from_isometry(hand_motion),
+            secret: secret.clone(),
         };
         let result = self.platform.handle(&command);
-        self.platform.lease_at(&self.lease_request(LeaseOp::Release, job), Instant::now(), true)?;
+        let release = LeaseRequest { secret, ..self.lease_request(LeaseOp::Release, job) };
+        self.platform.lease_at(&release, Instant::now(), true)?;
         Ok(result)
     }
 
@@ -84,6 +87,7 @@ impl LocalRig {
             job,
             holder: "this process".into(),
             ttl_ms: MAX_LEASE_MS,
+            secret: LeaseSecret::default(),
         }
     }
 

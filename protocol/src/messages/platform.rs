@@ -4,9 +4,10 @@
 //! A rig moves for one job at a time: the job's holder takes the platform's lease
 //! ([`LeaseRequest`] on `platform/lease`), declares the liveliness token
 //! [`crate::keys::lease_token`] for as long as it holds it, and sends every [`MotionCommand`]
-//! under the lease's job id and the platform's epoch. The platform refuses a motion from anyone
-//! else (`rig_busy`), a motion planned against an earlier start of the platform
-//! (`platform_restarted`), and a repeated id with other content (`conflict`).
+//! under the lease's job id, its secret ([`LeaseSecret`], given to the acquirer alone) and the
+//! platform's epoch. The platform refuses a motion from anyone else (`rig_busy`, or `not_holder`
+//! under the right job without its secret), a motion planned against an earlier start of the
+//! platform (`platform_restarted`), and a repeated id with other content (`conflict`).
 
 use serde::{Deserialize, Serialize};
 
@@ -17,6 +18,65 @@ use crate::ValidationError;
 
 /// Largest motion or job id: 2^53 - 1, the largest integer every JSON reader keeps exactly.
 pub const MAX_ID: u64 = (1 << 53) - 1;
+
+/// Largest step from the last id that reached the platform's driver to a new one: ids advance one
+/// by one, so a client cannot use up the id space with one jump (2^53 / 2^20 = 2^33 motions).
+pub const MAX_ID_STEP: u64 = 1 << 20;
+
+/// The secret of a lease: 32 lowercase hex digits (128 random bits) that the platform returns to
+/// the acquirer alone ([`Lease::secret`]; never in [`PlatformState`]). Every motion, renewal,
+/// release and repeated acquisition under the lease carries it: the job id, which anyone reading
+/// `platform/state` sees, is a name, not a credential. Its `Debug` does not show it.
+#[derive(Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct LeaseSecret(String);
+
+/// Hex digits of a [`LeaseSecret`].
+pub const LEASE_SECRET_LEN: usize = 32;
+
+impl LeaseSecret {
+    /// A secret from 16 random bytes (the platform draws them from the operating system).
+    pub fn from_bytes(bytes: [u8; 16]) -> Self {
+        LeaseSecret(bytes.iter().map(|b| format!("{b:02x}")).collect())
+    }
+
+    /// The secret as it travels, for clients that build messages by hand.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// Whether `other` is this secret, in time independent of where they differ.
+    pub fn matches(&self, other: &LeaseSecret) -> bool {
+        let (a, b) = (self.0.as_bytes(), other.0.as_bytes());
+        a.len() == b.len() && !a.is_empty() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+
+    /// No secret (a released lease's answer, or a first acquisition).
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    fn validate(&self, field: &'static str, required: bool) -> Result<(), ValidationError> {
+        let well_formed =
+            self.0.len() == LEASE_SECRET_LEN && self.0.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
+        if (self.0.is_empty() && !required) || well_formed {
+            return Ok(());
+        }
+        Err(ValidationError::BadSecret { field })
+    }
+}
+
+impl std::fmt::Debug for LeaseSecret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_empty() { "LeaseSecret(none)" } else { "LeaseSecret(..)" })
+    }
+}
+
+impl From<String> for LeaseSecret {
+    fn from(s: String) -> Self {
+        LeaseSecret(s)
+    }
+}
 
 fn check_id(field: &'static str, id: u64) -> Result<(), ValidationError> {
     match id {
@@ -45,11 +105,14 @@ pub struct MotionCommand {
     pub epoch: u64,
     /// The motion, `before_from_after` in the hand frame.
     pub hand_motion: Pose,
+    /// The secret of the job's lease ([`Lease::secret`]).
+    pub secret: LeaseSecret,
 }
 
 message!(MotionCommand, "MotionCommand", rig, |self| {
     check_id("id", self.id)?;
     check_id("job", self.job)?;
+    self.secret.validate("secret", true)?;
     self.hand_motion.validate()
 });
 
@@ -77,6 +140,10 @@ pub enum RefusalCode {
     StaleId,
     /// The id was executed with other content (another job, epoch or motion).
     Conflict,
+    /// The id is more than [`MAX_ID_STEP`] after the last one that reached the driver.
+    IdTooFar,
+    /// The command names the lease's job without the lease's secret: only its acquirer moves.
+    NotHolder,
     /// Another job holds the rig's lease (the reason names it).
     RigBusy,
     /// Nobody holds the rig's lease: take one before moving.
@@ -100,6 +167,8 @@ impl RefusalCode {
         match self {
             Self::StaleId => "stale_id",
             Self::Conflict => "conflict",
+            Self::IdTooFar => "id_too_far",
+            Self::NotHolder => "not_holder",
             Self::RigBusy => "rig_busy",
             Self::NoLease => "no_lease",
             Self::PlatformRestarted => "platform_restarted",
@@ -240,11 +309,12 @@ message!(StateRequest, "StateRequest", rig, |self| { Ok(()) });
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LeaseOp {
-    /// Take the lease for `job` (granted again to the same job while it holds it).
+    /// Take the lease for `job` (granted again, same secret, to a request carrying the secret
+    /// while the job holds it).
     Acquire,
-    /// Extend the lease `job` holds by `ttl_ms` from now.
+    /// Extend the lease `job` holds by `ttl_ms` from now (with its secret).
     Renew,
-    /// Give it up: the job has ended.
+    /// Give it up: the job has ended (with its secret).
     Release,
 }
 
@@ -266,6 +336,9 @@ pub struct LeaseRequest {
     /// [`MAX_LEASE_MS`]. It also ends as soon as the holder's token
     /// ([`crate::keys::lease_token`]) goes away.
     pub ttl_ms: u64,
+    /// The lease's secret: empty for a first acquisition, required for everything after it.
+    #[serde(default, skip_serializing_if = "LeaseSecret::is_empty")]
+    pub secret: LeaseSecret,
 }
 
 /// Longest lease without a renewal: one minute.
@@ -282,7 +355,7 @@ message!(LeaseRequest, "LeaseRequest", rig, |self| {
     if self.holder.len() > MAX_HOLDER_BYTES {
         return Err(ValidationError::TooLong { field: "holder", len: self.holder.len(), max: MAX_HOLDER_BYTES });
     }
-    Ok(())
+    self.secret.validate("secret", self.op != LeaseOp::Acquire)
 });
 
 /// A lease granted, renewed or released.
@@ -300,6 +373,12 @@ pub struct Lease {
     pub last_motion: u64,
     /// Milliseconds until it expires unless renewed (0 once released).
     pub expires_in_ms: u64,
+    /// The lease's secret, answered to its acquirer only (empty once released): every motion,
+    /// renewal and release under the lease carries it. Keep it out of logs.
+    pub secret: LeaseSecret,
 }
 
-message!(Lease, "Lease", rig, |self| { check_id("job", self.job) });
+message!(Lease, "Lease", rig, |self| {
+    check_id("job", self.job)?;
+    self.secret.validate("secret", false)
+});

@@ -108,7 +108,9 @@ pub async fn serve_arm(
             "ROS 2 arm connected"
         );
         let platform = options.platform(rig, arm)?;
-        platform.driver().set_limits(platform.limits().clone(), platform.state().hand_pose.to_isometry());
+        if let Some(arm) = platform.driver() {
+            arm.set_limits(platform.limits().clone(), platform.state().hand_pose.to_isometry());
+        }
         let platform = Arc::new(Mutex::new(platform));
         let _alive = acr_net::declare_sole(session, &[AgentRole::Platform], &AgentId::from(rig))
             .await

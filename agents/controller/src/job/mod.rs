@@ -5,8 +5,8 @@
 use std::time::Duration;
 
 use acr_protocol::{
-    now_ns, AgentErrorCode, ControllerStatus, Estimate, EstimateErrorCode, Frame, JobState, LeaseOp, Message, Method,
-    MotionCommand, MotionOutcome, Pose, Prediction, RefusalCode, RigId, MAX_ID, PROTOCOL_VERSION,
+    now_ns, AgentErrorCode, ControllerStatus, Estimate, EstimateErrorCode, Frame, JobState, LeaseOp, LeaseSecret,
+    Message, Method, MotionCommand, MotionOutcome, Pose, Prediction, RefusalCode, RigId, MAX_ID, PROTOCOL_VERSION,
 };
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
@@ -101,6 +101,8 @@ struct Job<'a, I> {
     next_id: u64,
     /// The platform's epoch, from the lease: every motion carries it.
     epoch: u64,
+    /// The lease's secret: every motion carries it too.
+    secret: LeaseSecret,
     last_frame_seq: Option<u64>,
     last_estimate: Option<Pose>,
     bounds: Option<(f64, f64)>,
@@ -122,6 +124,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             last_ack: 0,
             next_id: 0,
             epoch: 0,
+            secret: LeaseSecret::default(),
             last_frame_seq: None,
             last_estimate: None,
             bounds: None,
@@ -141,6 +144,7 @@ impl<'a, I: RigIo> Job<'a, I> {
             other => StopReason::LeaseRefused { reason: other.to_string() },
         })?;
         self.epoch = lease.epoch;
+        self.secret = lease.secret.clone();
         self.last_ack = lease.last_motion;
         self.next_id = next_id(lease.last_motion)?;
         info!(epoch = lease.epoch, after = lease.last_motion, "lease taken");
@@ -175,6 +179,7 @@ impl<'a, I: RigIo> Job<'a, I> {
                         job: self.cfg.job,
                         epoch: self.epoch,
                         hand_motion: Pose::from_isometry(&hand_motion),
+                        secret: self.secret.clone(),
                     };
                     self.last_motion = Some(command.hand_motion);
                     let command_motion = command.hand_motion;
