@@ -253,16 +253,21 @@ pub async fn run(args: &MemoryArgs) -> anyhow::Result<ExitCode> {
         println!("  {} grew {:.1} MiB, over the limit of {} MiB", s.name, s.growth(), args.limit_mib);
     }
     let flat = grown.is_empty();
+    // Every client's and agent's standard error is in the log: a panic anywhere, even in a
+    // Zenoh thread at exit with the exit code still 0, is counted.
+    let panics = std::fs::read_to_string(&log).map_or(0, |text| text.matches("panicked at").count());
+    println!("panics in the agents' and clients' logs: {panics} (must be 0)");
     println!("acr's agents flat within {} MiB: {}", args.limit_mib, if flat { "yes" } else { "no" });
     if let Some(path) = &args.json {
         let v = serde_json::json!({
             "runs": args.runs, "ros_sessions": args.ros_sessions, "shared_memory": shm_word,
             "limit_mib": args.limit_mib, "converged": converged, "moved": moved, "served": served,
             "after_relocalize_runs": relocalize_series, "after_ros2_sessions": ros_series, "flat": flat,
+            "panics": panics,
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
     }
-    let all_ok = converged == args.runs && moved == args.runs && served == args.ros_sessions;
+    let all_ok = converged == args.runs && moved == args.runs && served == args.ros_sessions && panics == 0;
     if flat && all_ok {
         let _ = std::fs::remove_dir_all(&dir);
         Ok(ExitCode::SUCCESS)
