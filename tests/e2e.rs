@@ -128,7 +128,8 @@ fn a_motion_past_the_limits_is_refused_and_nothing_moves() {
     let far = args(&["move", "--rig", "t2", "--translate-mm", "900,0,0"]);
     let out = run(&[far, connect(port)].concat(), QUICK);
     assert!(!out.status.success(), "a 900 mm step is over the 500 mm limit: {}", describe(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("refused"), "{}", describe(&out));
+    // Refused for the step, not for anything else (a lease, a rate, a stale epoch).
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refused (step_too_large)"), "{}", describe(&out));
     let after = state(&client);
     assert_eq!(after.motions_executed, before.motions_executed, "nothing was executed");
     assert_eq!(after.hand_pose, before.hand_pose, "the hand did not move");

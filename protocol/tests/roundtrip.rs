@@ -135,20 +135,57 @@ fn finite() -> impl Strategy<Value = f64> {
 /// `bytes` (a message) with the value of one entry other than `v` of its top-level map (chosen by
 /// `which`; `None` entries are left, an absent option being valid) replaced by a value of another
 /// CBOR type, then decoded.
+/// `bytes` (a message) with one value, at any depth below the top-level map (a field, a nested
+/// field, the first element of a list; never the version, never a null), given a value of
+/// another type, decoded again. A list stands for its elements by its first, so that an image's
+/// thousands of pixels do not crowd out the fields.
 fn mistyped<T: Message>(bytes: &[u8], which: prop::sample::Index) -> Result<T, DecodeError> {
     use ciborium::Value;
-    let mut value: Value = ciborium::from_reader(bytes).unwrap();
-    let Value::Map(entries) = &mut value else { panic!("a message is a map") };
-    let fields: Vec<usize> =
-        (0..entries.len()).filter(|&i| entries[i].0 != Value::Text("v".into()) && !entries[i].1.is_null()).collect();
-    let slot = &mut entries[fields[which.index(fields.len())]].1;
-    *slot = match slot {
-        Value::Text(_) => Value::Integer(7.into()),
-        Value::Map(_) => Value::Bool(true),
-        _ => Value::Text("not this".into()),
-    };
+    /// The non-null values below `v`, itself not counted.
+    fn count(v: &Value) -> usize {
+        children(v).iter().map(|c| 1 + count(c)).sum()
+    }
+    fn children(v: &Value) -> Vec<&Value> {
+        match v {
+            Value::Map(entries) => entries.iter().map(|(_, x)| x).filter(|x| !x.is_null()).collect(),
+            Value::Array(items) => items.iter().filter(|x| !x.is_null()).take(1).collect(),
+            _ => Vec::new(),
+        }
+    }
+    /// Give the `n`th value below `v` (pre-order, as [`count`] counts) another type.
+    fn mistype(v: &mut Value, n: &mut usize) -> bool {
+        let slots: Vec<&mut Value> = match v {
+            Value::Map(entries) => entries.iter_mut().map(|(_, x)| x).filter(|x| !x.is_null()).collect(),
+            Value::Array(items) => items.iter_mut().filter(|x| !x.is_null()).take(1).collect(),
+            _ => return false,
+        };
+        for slot in slots {
+            if *n == 0 {
+                *slot = match slot {
+                    Value::Text(_) => Value::Integer(7.into()),
+                    Value::Map(_) | Value::Array(_) => Value::Bool(true),
+                    _ => Value::Text("not this".into()),
+                };
+                return true;
+            }
+            *n -= 1;
+            if mistype(slot, n) {
+                return true;
+            }
+        }
+        false
+    }
+    let value: Value = ciborium::from_reader(bytes).unwrap();
+    let Value::Map(entries) = value else { panic!("a message is a map") };
+    let (version, mut rest): (Vec<_>, Vec<_>) = entries.into_iter().partition(|(k, _)| *k == Value::Text("v".into()));
+    let mut body = Value::Map(std::mem::take(&mut rest));
+    let mut n = which.index(count(&body));
+    assert!(mistype(&mut body, &mut n), "the value picked exists");
+    let Value::Map(entries) = body else { unreachable!("still a map") };
+    // The version first, where the decoder looks for it.
+    let entries = version.into_iter().chain(entries).collect();
     let mut out = Vec::new();
-    ciborium::into_writer(&value, &mut out).unwrap();
+    ciborium::into_writer(&Value::Map(entries), &mut out).unwrap();
     decode::<T>(&out)
 }
 
@@ -352,9 +389,11 @@ proptest! {
         let _ = decode::<EstimateRequest>(&bytes);
     }
 
-    /// Well-formed CBOR with wrong content: a valid message with one field (at any depth of its
-    /// top-level map) given a value of another type is refused with a typed error. Random bytes
-    /// (above) rarely get past the version check; these reach serde and validation.
+    /// Well-formed CBOR with wrong content: a valid message with one value at any depth (a field,
+    /// a nested field such as a pose's rotation or the frame's image size, an element of a list)
+    /// given a value of another type is refused as `Malformed`, the decoder's word for a
+    /// structure that is not the message's. Random bytes (above) rarely get past the version
+    /// check; these reach serde.
     #[test]
     fn a_field_of_the_wrong_type_is_refused(
         f in frame(), rig in rig(), id in id(), p in pose(), s in state(), which in any::<prop::sample::Index>(),
@@ -362,10 +401,15 @@ proptest! {
         let hash = "ab".repeat(32);
         let request = EstimateRequest { v: PROTOCOL_VERSION, reference: hash, method: Method::Epnp, frame: f.clone(), prediction: None };
         let command = MotionCommand { v: PROTOCOL_VERSION, rig, id, job: id, epoch: 1, hand_motion: p, secret: LeaseSecret::from_bytes([7; 16]) };
-        prop_assert!(mistyped::<Frame>(&encode(&f), which).is_err());
-        prop_assert!(mistyped::<EstimateRequest>(&encode(&request), which).is_err());
-        prop_assert!(mistyped::<MotionCommand>(&encode(&command), which).is_err());
-        prop_assert!(mistyped::<PlatformState>(&encode(&s), which).is_err());
+        let malformed = |r: &Result<(), DecodeError>| matches!(r, Err(DecodeError::Malformed { .. }));
+        let frame = mistyped::<Frame>(&encode(&f), which).map(drop);
+        prop_assert!(malformed(&frame), "{frame:?}");
+        let request = mistyped::<EstimateRequest>(&encode(&request), which).map(drop);
+        prop_assert!(malformed(&request), "{request:?}");
+        let command = mistyped::<MotionCommand>(&encode(&command), which).map(drop);
+        prop_assert!(malformed(&command), "{command:?}");
+        let state = mistyped::<PlatformState>(&encode(&s), which).map(drop);
+        prop_assert!(malformed(&state), "{state:?}");
     }
 
     /// Every strict prefix of a valid message is refused (truncation is never silently accepted).

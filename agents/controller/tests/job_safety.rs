@@ -3,6 +3,7 @@
 //! job (a rate-limit refusal is retried), and a lost acknowledgement is resent under the same id.
 
 use std::collections::VecDeque;
+use std::time::Duration;
 
 use acr_controller::model::{hand_eye, random_start, GeometryModel, ModelConfig, ModelRig};
 use acr_controller::{
@@ -32,6 +33,8 @@ struct Faults {
     refuse: Option<String>,
     /// The next motions are refused by the platform's rate limit (nothing moves).
     rate_limited: u32,
+    /// The `retry_after_ms` of those refusals (5 ms unless set).
+    retry_after_ms: Option<u64>,
     /// The next motions execute but their acknowledgement is lost.
     lost_acks: u32,
     /// The lease is refused with this.
@@ -55,6 +58,8 @@ struct FaultyRig {
     violations: u32,
     /// Commands received, injected answers included.
     sent: u32,
+    /// When each command arrived, by id.
+    sent_at: Vec<(u64, std::time::Instant)>,
 }
 
 impl FaultyRig {
@@ -68,6 +73,7 @@ impl FaultyRig {
             last_command: None,
             violations: 0,
             sent: 0,
+            sent_at: Vec::new(),
         }
     }
 }
@@ -118,6 +124,8 @@ impl RigIo for FaultyRig {
         self.fresh_estimate_pending = false;
         self.last_command = Some(command.id);
         self.sent += 1;
+        self.sent_at.push((command.id, std::time::Instant::now()));
+        let retry_after_ms = self.faults.retry_after_ms.unwrap_or(5);
         let answer = |outcome, code, reason: &str| {
             let state = self.inner.platform_state();
             Ok(MotionResult {
@@ -131,7 +139,7 @@ impl RigIo for FaultyRig {
                 reason: reason.to_string(),
                 state,
                 execution_error: None,
-                retry_after_ms: (code == RefusalCode::RateExceeded).then_some(5),
+                retry_after_ms: (code == RefusalCode::RateExceeded).then_some(retry_after_ms),
             })
         };
         if let Some(reason) = &self.faults.refuse {
@@ -288,9 +296,18 @@ fn a_rate_limited_motion_is_resent_under_the_same_id() {
     assert_eq!(rig.violations, 0);
 }
 
+/// How often motion `id` was sent, and whether any of its sends was a new attempt (the job's
+/// status says "attempt 2/..." only for an attempt counted as failed, never for a rate wait).
+fn sends_and_second_attempt(rig: &FaultyRig, id: u64) -> (usize, bool) {
+    let sends = rig.sent_at.iter().filter(|(i, _)| *i == id).count();
+    let again = rig.inner.statuses.iter().any(|s| s.message.starts_with(&format!("motion {id}, attempt 2/")));
+    (sends, again)
+}
+
 /// The platform says how long its rate limit wants (5 ms here): waiting that long is not a
 /// failure, so more refusals than the job has attempts (5) still end in a converged job, with
-/// every motion id executed once and no attempt counted as failed.
+/// every motion id executed once, no attempt counted as failed, and each resend at least the
+/// asked 5 ms after the refusal before it (a resend at once would be no wait at all).
 #[test]
 fn rate_limit_waits_do_not_use_up_the_attempts() {
     let mut rig = FaultyRig::new(Faults { rate_limited: 12, ..Faults::default() });
@@ -299,6 +316,58 @@ fn rate_limit_waits_do_not_use_up_the_attempts() {
     assert_eq!(rig.inner.platform_state().motions_executed, u64::from(report.iterations));
     assert_eq!(report.failed_attempts, 0);
     assert_eq!(rig.violations, 0);
+    assert_eq!(sends_and_second_attempt(&rig, 1), (13, false), "12 waits, then the motion; no attempt failed");
+    let first: Vec<std::time::Instant> = rig.sent_at.iter().filter(|(id, _)| *id == 1).map(|(_, t)| *t).collect();
+    for pair in first.windows(2) {
+        let gap = pair[1] - pair[0];
+        assert!(gap >= Duration::from_millis(5), "a resend {gap:?} after its refusal, under the 5 ms asked");
+    }
+}
+
+/// A platform that keeps saying "later" still ends the job: 20 waits at most (`MAX_RATE_WAITS`)
+/// per motion, then the refusal counts as a failed attempt. 21 refusals: the 21st is one failed
+/// attempt and the next attempt moves; refusals without end: the job stops unacknowledged after
+/// the 20 waits and its 5 attempts.
+#[test]
+fn rate_limit_waits_are_bounded_in_number() {
+    assert_eq!(acr_controller::job::MAX_RATE_WAITS, 20, "the bound this test counts against");
+    let mut rig = FaultyRig::new(Faults { rate_limited: 21, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    assert_eq!(sends_and_second_attempt(&rig, 1), (22, true), "20 waits, one failed attempt, then the motion");
+    assert_eq!(rig.violations, 0);
+
+    let mut rig = FaultyRig::new(Faults { rate_limited: u32::MAX, ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    match &report.stop_reason {
+        StopReason::MotionUnacknowledged { id: 1, attempts: 5, last_error } => {
+            assert!(last_error.contains("rate_exceeded"), "{last_error}")
+        }
+        other => panic!("a rate limit without end stops the job unacknowledged, not {other:?}"),
+    }
+    assert_eq!(sends_and_second_attempt(&rig, 1).0, 20 + 5, "20 waits, then the 5 attempts");
+    assert_eq!(rig.inner.platform_state().motions_executed, 0);
+}
+
+/// A `retry_after_ms` over `MAX_RATE_WAIT_MS` (2 s; 3 s here) is not waited for: the refusal
+/// counts as a failed attempt and the next one goes after the job's retry delay (0 here), so a
+/// platform asking for long waits uses up attempts instead of stalling the job.
+#[test]
+fn a_rate_limit_wait_over_two_seconds_is_a_failed_attempt() {
+    assert_eq!(acr_controller::job::MAX_RATE_WAIT_MS, 2_000, "the bound this test goes past");
+    let mut rig = FaultyRig::new(Faults { rate_limited: 1, retry_after_ms: Some(3_000), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(report.converged, "{:?}", report.stop_reason);
+    assert_eq!(sends_and_second_attempt(&rig, 1), (2, true), "one failed attempt, then the motion");
+
+    let mut rig = FaultyRig::new(Faults { rate_limited: u32::MAX, retry_after_ms: Some(3_000), ..Faults::default() });
+    let report = run(&mut rig, &job_config());
+    assert!(
+        matches!(report.stop_reason, StopReason::MotionUnacknowledged { id: 1, attempts: 5, .. }),
+        "{:?}",
+        report.stop_reason
+    );
+    assert_eq!(sends_and_second_attempt(&rig, 1).0, 5, "5 attempts, no wait among them");
 }
 
 #[test]
