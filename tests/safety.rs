@@ -214,8 +214,24 @@ fn a_daemon_killed_mid_job_leaves_an_unknown_outcome_and_no_second_run() {
     assert!(text.contains(&format!("for job {id}")), "{text}");
     let moved = state(&client, "d1");
 
+    // The same job sent again to the restarted daemon (the query waits for its queryable): its
+    // journal refuses the id, so the answer also says the daemon is up and has read it.
     let _daemon = Agent::start(&daemon_args);
-    std::thread::sleep(Duration::from_secs(3));
+    let (rgb, intrinsics) = acr_jobs::read_reference(std::path::Path::new(&reference)).unwrap();
+    let again = acr_protocol::JobRequest {
+        v: acr_protocol::PROTOCOL_VERSION,
+        rig: rig_id("d1"),
+        job: id,
+        reference_intrinsics: intrinsics.expect("the capture's intrinsics sidecar"),
+        reference: rgb,
+        strategy: "acr-d".into(),
+        afd_threshold_px: 0.5,
+        max_iterations: 8,
+    };
+    let refused = client
+        .ask::<_, acr_protocol::JobResult>(&acr_protocol::keys::controller_job(&rig_id("d1")), &again, JOB_LIMIT)
+        .expect_err("a job id the journal holds is refused");
+    assert_eq!(refused.code, acr_protocol::AgentErrorCode::JobSeen, "{refused}");
     let later = state(&client, "d1");
     assert_eq!(later.motions_executed, moved.motions_executed, "nothing moved after the daemon came back");
     assert_eq!(later.lease, None, "the killed daemon's lease ended with its token");
