@@ -150,7 +150,8 @@ fn a_slow_link_and_a_five_second_cut_do_not_break_a_job() {
     let mut job = Watched::start(
         &[args(&["relocalize", "--rig", "w1", "--reference", &reference, "--json", &summary]), z.clone()].concat(),
     );
-    std::thread::sleep(Duration::from_secs(2));
+    // Cut mid-job: once the first iteration is done (its motion executed), more are to come.
+    job.wait_for("iter  1", JOB_LIMIT);
     relay.cut(true);
     let cut = Instant::now();
     // Within an iteration the job needs the rig (a capture or a motion); unanswered for 2 s

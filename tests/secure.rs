@@ -81,6 +81,28 @@ async fn state(session: &zenoh::Session, rig: &str, wait: Duration) -> Result<Pl
 /// One motion of `mm` along x with motion id `id`, under a lease of its own: what the router
 /// lets through of it. A lease that nobody grants (the router drops it) is a `NoReply`, as the
 /// motion would be.
+/// Everything `sub` hears until a platform state whose last motion is `motion` (within
+/// `ALLOWED_WAIT`), that state included.
+async fn heard_until_state_of(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    motion: u64,
+) -> Vec<Vec<u8>> {
+    let deadline = tokio::time::Instant::now() + ALLOWED_WAIT;
+    let mut got = Vec::new();
+    loop {
+        let sample = tokio::time::timeout_at(deadline, sub.recv_async())
+            .await
+            .unwrap_or_else(|_| panic!("no state of motion {motion} heard within {ALLOWED_WAIT:?}"))
+            .unwrap();
+        let bytes = sample.payload().to_bytes().to_vec();
+        let done = acr_protocol::decode::<PlatformState>(&bytes).is_ok_and(|s| s.last_motion == motion);
+        got.push(bytes);
+        if done {
+            return got;
+        }
+    }
+}
+
 async fn jog(
     session: &zenoh::Session,
     rig: &str,
@@ -106,7 +128,18 @@ async fn jog(
     };
     let cmd =
         command(&lease, id, Pose::from_axis_angle(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * mm * 1e-3));
-    let answer = query::<_, MotionResult, AgentError>(session, &keys::platform_move(&rig_id(rig)), &cmd, wait).await;
+    let key = keys::platform_move(&rig_id(rig));
+    // Too soon after the last motion (the 10 Hz limit): the same command again when the platform
+    // says, as a job does (a bounded number of times).
+    let mut answer = query::<_, MotionResult, AgentError>(session, &key, &cmd, wait).await;
+    for _ in 0..20 {
+        let Ok(Ok(r)) = &answer else { break };
+        let Some(ms) = r.retry_after_ms.filter(|_| r.refusal == Some(acr_protocol::RefusalCode::RateExceeded)) else {
+            break;
+        };
+        tokio::time::sleep(Duration::from_millis(ms + 2)).await;
+        answer = query::<_, MotionResult, AgentError>(session, &key, &cmd, wait).await;
+    }
     keeper.release().await.expect("the lease is released");
     Ok(answer?.expect("a motion result, not an error"))
 }
@@ -240,35 +273,27 @@ fn identities_stay_on_their_own_keys() {
         denied("a monitor moving r1", jog(&monitor, "r1", 1, 10.0, DENIED_WAIT).await);
 
         // The monitor hears r1's platform state when r1's controller moves it, but what it
-        // publishes itself on r1's keys reaches nobody.
+        // publishes itself on r1's keys reaches nobody. Both subscriptions are known to be in
+        // place once each has heard a state of an allowed motion; the monitor's puts go after
+        // that, and another allowed motion's state closes the window in which they could arrive.
         let heard = monitor.declare_subscriber(keys::rig_pattern(&rig_id("r1"))).await.unwrap();
         let listener = r1c.declare_subscriber(keys::rig_pattern(&rig_id("r1"))).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(500)).await; // subscriptions reach the router
+        let moved = jog(&r1c, "r1", 1, 10.0, ALLOWED_WAIT).await.expect("r1's controller moves r1");
+        assert_eq!(moved.outcome, acr_protocol::MotionOutcome::Executed);
+        heard_until_state_of(&heard, 1).await;
+        heard_until_state_of(&listener, 1).await;
         let garbage = keys::platform_state(&rig_id("r1")).expr();
         for _ in 0..5 {
             monitor.put(&garbage, vec![0xffu8; 16]).await.unwrap();
         }
-        let moved = jog(&r1c, "r1", 1, 10.0, ALLOWED_WAIT).await.expect("r1's controller moves r1");
+        let moved = jog(&r1c, "r1", 2, -10.0, ALLOWED_WAIT).await.expect("r1's controller moves r1 back");
         assert_eq!(moved.outcome, acr_protocol::MotionOutcome::Executed);
-        // (Its own puts come back to it locally, before any router: skip them.)
-        let deadline = tokio::time::Instant::now() + ALLOWED_WAIT;
-        loop {
-            let sample =
-                tokio::time::timeout_at(deadline, heard.recv_async()).await.expect("the monitor hears r1").unwrap();
-            if acr_protocol::decode::<PlatformState>(&sample.payload().to_bytes()).is_ok() {
-                break;
-            }
-        }
-        let mut got = Vec::new();
-        while let Ok(Ok(s)) = tokio::time::timeout(Duration::from_secs(1), listener.recv_async()).await {
-            got.push(s.payload().to_bytes().to_vec());
-        }
-        assert!(!got.is_empty(), "r1's controller hears r1's platform");
+        let got = heard_until_state_of(&listener, 2).await;
         assert!(got.iter().all(|p| p != &vec![0xffu8; 16]), "the monitor's puts were dropped by the router");
 
-        // Nothing moved on r2; r1 moved exactly once.
+        // Nothing moved on r2; r1 moved exactly twice.
         assert_eq!(state(&r2c, "r2", ALLOWED_WAIT).await.unwrap().motions_executed, 0, "r2 never moved");
-        assert_eq!(state(&r1c, "r1", ALLOWED_WAIT).await.unwrap().motions_executed, 1);
+        assert_eq!(state(&r1c, "r1", ALLOWED_WAIT).await.unwrap().motions_executed, 2);
         for s in [r1c, r2c, estimator, monitor] {
             s.close().await.unwrap();
         }
@@ -330,7 +355,6 @@ fn an_authenticated_controller_past_the_limits_gets_typed_refusals() {
         ];
         let mut id = 0;
         for (mm, outcome, refusal) in plan {
-            tokio::time::sleep(Duration::from_millis(150)).await; // above the 10 Hz rate limit
             id += 1;
             let r = jog(&c, "r1", id, mm, wait).await.expect("the platform answers its controller");
             assert_eq!((r.outcome, r.refusal), (outcome, refusal), "{mm} mm: {}", r.reason);
