@@ -192,8 +192,11 @@ fn ros2_faults_end_in_typed_errors_and_nothing_moves_twice() {
     assert_eq!(s["converged"], false);
     let reason = s["stop_reason"].to_string();
     assert!(reason.contains("stalled") || reason.contains("stale"), "{reason}");
+    // Executed: motion 1 before the job, then each motion the job saw acknowledged (an iteration
+    // each), none twice and none the job did not count.
     let state = platform_state(&client, "q1");
-    assert!(state.motions_executed <= state.last_motion, "no id executed twice: {state:?}");
+    let iterations = s["iterations"].as_u64().expect("the job's iterations");
+    assert_eq!(state.motions_executed, 1 + iterations, "{state:?}");
 }
 
 /// ROS 2 nodes come and go and leave nothing behind in acr: Zenoh 1.10 never unmaps a
