@@ -124,13 +124,26 @@ fn the_files_say_what_the_mask_says() {
     let dir = std::env::temp_dir().join(format!("acr-changes-files-{}", std::process::id()));
     let files = acr_changes::output::write(&dir, &reference, &changes).expect("written");
     assert_eq!(files.len(), 3);
+    // mask.png is the mask, pixel by pixel: 255 where changed, 0 elsewhere.
     let mask = image::open(dir.join("mask.png")).expect("mask.png").to_luma8();
-    let flagged = mask.pixels().filter(|p| p.0[0] == 255).count();
-    assert_eq!(flagged, changes.mask.iter().filter(|&&m| m).count());
+    assert_eq!((mask.width(), mask.height()), (changes.width, changes.height));
+    for (i, (p, &changed)) in mask.pixels().zip(&changes.mask).enumerate() {
+        let (x, y) = (i as u32 % changes.width, i as u32 / changes.width);
+        assert_eq!(p.0[0], if changed { 255 } else { 0 }, "mask.png at ({x}, {y})");
+    }
+    // changes.json lists the regions as detected, in their order (largest first).
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("changes.json")).expect("json")).expect("parses");
-    assert_eq!(json["regions"].as_array().map(Vec::len), Some(changes.regions.len()));
+    let regions = json["regions"].as_array().expect("a list of regions");
     assert!(!changes.regions.is_empty(), "the mug's place is a region");
+    assert_eq!(regions.len(), changes.regions.len());
+    for (written, region) in regions.iter().zip(&changes.regions) {
+        assert_eq!(written["area_px"].as_u64(), Some(region.area_px as u64), "{written}");
+        let bbox: Vec<u64> = written["bbox"].as_array().expect("bbox").iter().filter_map(|v| v.as_u64()).collect();
+        assert_eq!(bbox, region.bbox.map(u64::from).to_vec(), "{written}");
+    }
+    let areas: Vec<usize> = changes.regions.iter().map(|r| r.area_px).collect();
+    assert!(areas.windows(2).all(|w| w[0] >= w[1]), "largest first: {areas:?}");
     let picture = image::open(dir.join("changes.png")).expect("changes.png").to_rgb8();
     assert_eq!((picture.width(), picture.height()), (640, 480));
     std::fs::remove_dir_all(&dir).expect("clean up");
