@@ -4,7 +4,7 @@
 
 mod support;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use acr_protocol::*;
 use support::*;
@@ -138,9 +138,9 @@ async fn futures_join_all<F: std::future::Future<Output = ()> + Send + 'static>(
 
 /// A standby "estimator" that accepts reference registrations and never answers: the healthy
 /// estimator's answer is taken, and the registration returns within the grace after it
-/// (REGISTRATION_GRACE, 3 s) plus the healthy estimator's own time, far inside the 20 s estimate
-/// timeout that it used to wait out. Bound: 12 s (a debug estimator computes a reference's
-/// features in under 2 s here; loaded, several times that).
+/// (REGISTRATION_GRACE, 3 s) plus the healthy estimator's own time, not when its timeout ends:
+/// with an estimate timeout of an hour, a registration that waited for the hung one would
+/// never return within the test's 2 minutes.
 #[test]
 fn a_hung_standby_estimator_does_not_hold_up_registration() {
     let port = free_port();
@@ -162,24 +162,25 @@ fn a_hung_standby_estimator_does_not_hold_up_registration() {
         acr_net::any_alive(&session, keys::AgentRole::Estimator, ANSWER).await.expect("liveliness");
         let hash = reference_hash(&intrinsics, &image);
         let reg = ReferenceRegistration { v: PROTOCOL_VERSION, hash, intrinsics, image };
-        let zrig = acr_jobs::ZenohRig::new(session.clone(), &rig_id("h1"), reg, acr_jobs::Timeouts::default()).await;
-        let start = Instant::now();
-        let features = zrig.register().await.expect("registered by the healthy estimator");
-        let took = start.elapsed();
+        let timeouts = acr_jobs::Timeouts { estimate: Duration::from_secs(3600), ..acr_jobs::Timeouts::default() };
+        let zrig = acr_jobs::ZenohRig::new(session.clone(), &rig_id("h1"), reg, timeouts).await;
+        let features = tokio::time::timeout(Duration::from_secs(120), zrig.register())
+            .await
+            .expect("the registration returned without waiting out the hung estimator")
+            .expect("registered by the healthy estimator");
         assert!(features > 100, "{features} features");
-        assert!(took < Duration::from_secs(12), "registration took {took:?}");
         held.abort();
         let _ = session.close().await;
     });
 }
 
 /// A capture after a motion that never comes waits for it (and is refused after its wait), but a
-/// capture after motion 0 sent meanwhile is answered at once: captures are served side by side.
-/// Bound: the second answer within 4 s, while the first is still waiting (it waits 5 s).
+/// capture after motion 0 sent while it waits (the camera's log says it does) is answered first:
+/// captures are served side by side.
 #[test]
 fn a_capture_waiting_for_a_motion_does_not_block_other_captures() {
     let port = free_port();
-    let _sim = Agent::start(&[args(&["sim", "--rig", "c1"]), listen(port)].concat());
+    let sim = Watched::start_filtered(&[args(&["sim", "--rig", "c1"]), listen(port)].concat(), "warn,acr_camera=debug");
     let rt = runtime();
     rt.block_on(async {
         let session = client(port, 16).await;
@@ -191,15 +192,24 @@ fn a_capture_waiting_for_a_motion_does_not_block_other_captures() {
             let (session, key, req) = (session.clone(), key.clone(), request(99));
             tokio::spawn(async move { acr_net::query_once::<_, Frame, AgentError>(&session, &key, &req, ANSWER).await })
         };
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let start = Instant::now();
+        let line = tokio::task::block_in_place(|| sim.wait_for("capture waits for its motion", ANSWER));
+        // The log's colours (ANSI escapes, ESC ... m) aside: the fields as `wanted=99`.
+        let mut plain = String::new();
+        let mut in_escape = false;
+        for c in line.chars() {
+            match (in_escape, c) {
+                (false, '\u{1b}') => in_escape = true,
+                (true, 'm') => in_escape = false,
+                (false, c) => plain.push(c),
+                (true, _) => {}
+            }
+        }
+        assert!(plain.contains("wanted=99"), "{plain}");
         let frame = acr_net::query::<_, Frame, AgentError>(&session, &key, &request(0), ANSWER)
             .await
             .expect("an answer")
             .expect("a frame after motion 0");
-        let took = start.elapsed();
         assert_eq!(frame.after_motion, 0);
-        assert!(took < Duration::from_secs(4), "the second capture took {took:?}");
         assert!(!waiting.is_finished(), "the first capture is still waiting for motion 99");
         let first = waiting.await.expect("task").expect("an answer");
         let err = first.expect_err("no frame after a motion that never came");

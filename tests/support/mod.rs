@@ -239,8 +239,14 @@ impl Watched {
 
     /// Its stderr (an agent's log, at level info) is watched; stdout is dropped.
     pub fn start_log(args: &[String]) -> Watched {
+        Watched::start_filtered(args, "info")
+    }
+
+    /// As [`Watched::start_log`], logging as `filter` says (an `ACR_LOG` filter, e.g.
+    /// `warn,acr_camera=debug`).
+    pub fn start_filtered(args: &[String], filter: &str) -> Watched {
         let mut child = acr()
-            .env("ACR_LOG", "info")
+            .env("ACR_LOG", filter)
             .args(args)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

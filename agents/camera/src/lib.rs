@@ -288,6 +288,7 @@ async fn answer_err(query: &zenoh::query::Query, e: &AgentError) {
 /// from it is never too short).
 async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<Acknowledged, Refusal> {
     let deadline = Instant::now() + FRESHNESS_WAIT;
+    let mut said = false;
     loop {
         // A query is always given at least one poll interval, so the last one can still answer.
         let left = deadline.saturating_duration_since(Instant::now()).max(FRESHNESS_POLL);
@@ -311,6 +312,10 @@ async fn acknowledged<A: MotionAcks>(acks: &A, wanted: u64) -> Result<Acknowledg
                 AgentErrorCode::NotAcknowledged,
                 format!("motion {wanted} not acknowledged by the platform (last is {acked})"),
             ));
+        }
+        if !said {
+            tracing::debug!(wanted, acked, "capture waits for its motion");
+            said = true;
         }
         tokio::time::sleep(FRESHNESS_POLL).await;
     }
