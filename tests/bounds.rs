@@ -51,14 +51,12 @@ async fn platform_state(session: &zenoh::Session, rig: &str) -> PlatformState {
         .expect("a platform state")
 }
 
-/// Four 200 MiB payloads sent at once to a sim rig's platform/move: the agent's transport refuses
-/// messages over its maximum size (16 MiB by default) instead of assembling them, so its peak
-/// resident memory grows by less than 100 MiB over idle (the bound; before the limit it
-/// peaked at 1.1 GiB and kept 716 MB), and it still answers afterwards.
-#[test]
-fn huge_payloads_do_not_grow_an_agents_memory() {
+/// Four 200 MiB payloads sent at once to the platform/move key of a sim rig started with
+/// `extra`: its (idle, now, peak) resident memory, MiB, and the error codes it answered them
+/// with; it must answer state afterwards.
+fn flooded(extra: &[&str]) -> (f64, f64, f64, Vec<AgentErrorCode>) {
     let port = free_port();
-    let sim = Agent::start(&[args(&["sim", "--rig", "m1"]), listen(port)].concat());
+    let sim = Agent::start(&[args(&["sim", "--rig", "m1"]), args(extra), listen(port)].concat());
     let rt = runtime();
     rt.block_on(async {
         let session = client(port, 1024).await;
@@ -73,17 +71,45 @@ fn huge_payloads_do_not_grow_an_agents_memory() {
                 let junk = vec![i; 200 << 20];
                 // Nobody answers a message that never arrives whole: each query ends at its timeout.
                 let replies = session.get(&expr).payload(junk).timeout(Duration::from_secs(10)).await.expect("query");
-                while replies.recv_async().await.is_ok() {}
+                let mut codes = Vec::new();
+                while let Ok(reply) = replies.recv_async().await {
+                    if let Err(e) = reply.result() {
+                        let bytes = e.payload().to_bytes();
+                        match acr_protocol::decode::<AgentError>(&bytes) {
+                            Ok(error) => codes.push(error.code),
+                            // Zenoh's own word that the query's time ran out.
+                            Err(_) if &bytes[..] == b"Timeout" => {}
+                            Err(d) => panic!("{d}: {:?}", String::from_utf8_lossy(&bytes)),
+                        }
+                    }
+                }
+                codes
             }
         });
-        futures_join_all(sends).await;
+        let codes: Vec<AgentErrorCode> = futures_join_all(sends).await.into_iter().flatten().collect();
         tokio::time::sleep(Duration::from_secs(1)).await;
         let (rss, peak) = memory_mib(sim.pid());
-        assert!(peak - idle < 100.0, "peak {peak:.0} MiB against {idle:.0} MiB idle");
-        assert!(rss - idle < 100.0, "now {rss:.0} MiB against {idle:.0} MiB idle");
         platform_state(&session, "m1").await;
         let _ = session.close().await;
-    });
+        (idle, rss, peak, codes)
+    })
+}
+
+/// The agent's transport refuses messages over its maximum size (16 MiB by default) instead of
+/// assembling them: four 200 MiB payloads at once grow its peak resident memory by less than
+/// 100 MiB over idle (the bound; before the limit it peaked at 1.1 GiB and kept 716 MB),
+/// and it still answers afterwards. The positive control: the same payloads to a sim started
+/// with `--max-message-mib 1024` are assembled, and its peak grows by at least one of them.
+#[test]
+fn huge_payloads_do_not_grow_an_agents_memory() {
+    let (idle, rss, peak, codes) = flooded(&[]);
+    assert!(peak - idle < 100.0, "peak {peak:.0} MiB against {idle:.0} MiB idle");
+    assert!(rss - idle < 100.0, "now {rss:.0} MiB against {idle:.0} MiB idle");
+    assert!(codes.is_empty(), "dropped by the transport, never read: {codes:?}");
+    // Assembled, they reach the platform, which refuses each before decoding it (over 64 KiB).
+    let (idle, _, peak, codes) = flooded(&["--max-message-mib", "1024"]);
+    assert!(peak - idle >= 200.0, "with a 1 GiB limit the payloads are assembled: peak {peak:.0} MiB, idle {idle:.0}");
+    assert_eq!(codes, vec![AgentErrorCode::TooLarge; 4]);
 }
 
 /// A command run again and again leaves nothing of itself in the agents it talks to. Zenoh 1.10
@@ -128,12 +154,16 @@ fn relocalize_runs_leave_no_shared_memory_mapped_in_the_estimator() {
     );
 }
 
-/// Wait for every future (a tiny join_all, not worth a dependency).
-async fn futures_join_all<F: std::future::Future<Output = ()> + Send + 'static>(futures: impl Iterator<Item = F>) {
+/// Wait for every future, their outputs in order (a tiny join_all, not worth a dependency).
+async fn futures_join_all<T: Send + 'static, F: std::future::Future<Output = T> + Send + 'static>(
+    futures: impl Iterator<Item = F>,
+) -> Vec<T> {
     let handles: Vec<_> = futures.map(tokio::spawn).collect();
+    let mut out = Vec::new();
     for h in handles {
-        h.await.expect("task");
+        out.push(h.await.expect("task"));
     }
+    out
 }
 
 /// A standby "estimator" that accepts reference registrations and never answers: the healthy
