@@ -15,7 +15,8 @@ const CUT: Duration = Duration::from_secs(5);
 const PAUSE_LIMIT: Duration = Duration::from_secs(8);
 
 /// Two sim rigs (one process each) and one estimator, all clients of one router: both rigs
-/// relocalize at the same time, sharing the estimator.
+/// relocalize at the same time, sharing the estimator. At the same time, as their progress lines
+/// show: each job printed its first iteration before the other printed its last.
 #[test]
 fn two_rigs_share_one_estimator_through_zenohd() {
     let port = free_port();
@@ -45,20 +46,27 @@ fn two_rigs_share_one_estimator_through_zenohd() {
         .map(|rig| {
             let summary = scratch.path(&format!("{rig}.json"));
             let reference = scratch.path(&format!("{rig}.png"));
-            let child = spawn(
+            let job = Watched::start(
                 &[args(&["relocalize", "--rig", rig, "--reference", &reference, "--json", &summary]), z.clone()]
                     .concat(),
             );
-            (rig.to_string(), summary, child)
+            (rig.to_string(), summary, job)
         })
         .collect();
-    for (rig, summary, child) in jobs {
-        let out = finish(child, JOB_LIMIT);
-        assert!(out.status.success(), "relocalize {rig}: {}", describe(&out));
+    let mut iterations = Vec::new();
+    for (rig, summary, mut job) in jobs {
+        let (status, lines) = job.wait_timed(JOB_LIMIT);
+        let text: Vec<&str> = lines.iter().map(|(_, l)| l.as_str()).collect();
+        assert!(status.success(), "relocalize {rig}: {status}\n{}", text.join("\n"));
         let s = json(&summary);
         assert_eq!(s["converged"], true, "{rig}: {s}");
         assert!(s["final_error_mm"].as_f64().unwrap() < 2.0, "{rig}: {s}");
+        let times: Vec<Instant> = lines.iter().filter(|(_, l)| l.starts_with("iter ")).map(|(t, _)| *t).collect();
+        assert!(!times.is_empty(), "{rig} printed no iteration:\n{}", text.join("\n"));
+        iterations.push((times[0], times[times.len() - 1]));
     }
+    let ((first_1, last_1), (first_2, last_2)) = (iterations[0], iterations[1]);
+    assert!(first_1 < last_2 && first_2 < last_1, "the two jobs did not overlap: {iterations:?}");
 }
 
 /// Failover: the job registers its reference with estimator `first` only; a standby `second`
