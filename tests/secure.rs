@@ -367,7 +367,9 @@ fn an_authenticated_controller_past_the_limits_gets_typed_refusals() {
 }
 
 /// Camera and platform as separate agents, each with its own identity, serve their rig; the
-/// identity of r1's platform cannot serve r2's platform keys (r2's controller gets no answer).
+/// identity of r1's platform cannot serve r2's platform keys, nor r1's camera identity r2's
+/// camera keys: r2's controller gets no answer from those impostors (up and serving, as their
+/// logs say), and answers once r2's own identities serve.
 #[test]
 fn camera_and_platform_identities_serve_only_their_own_rig() {
     let scratch = Scratch::new("secure-split");
@@ -375,8 +377,12 @@ fn camera_and_platform_identities_serve_only_their_own_rig() {
     let _platform =
         Agent::start(&[args(&["platform", "--rig", "r1", "--driver", "sim"]), d.as_("r1-platform")].concat());
     let _camera = Agent::start(&[args(&["camera", "--rig", "r1", "--driver", "sim"]), d.as_("r1-camera")].concat());
-    let _impostor =
-        Agent::start(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    let impostor =
+        Watched::start_log(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r1-platform")].concat());
+    impostor.wait_for("platform serving", QUICK);
+    let camera_impostor =
+        Watched::start_log(&[args(&["camera", "--rig", "r2", "--driver", "sim"]), d.as_("r1-camera")].concat());
+    camera_impostor.wait_for("camera serving", QUICK);
     let mv = args(&["move", "--rig", "r1", "--translate-mm", "10,0,0"]);
     let out = run(&[mv, d.as_("r1-controller")].concat(), QUICK);
     assert!(out.status.success(), "move r1 through its own platform identity: {}", describe(&out));
@@ -386,10 +392,30 @@ fn camera_and_platform_identities_serve_only_their_own_rig() {
         QUICK,
     );
     assert!(out.status.success(), "capture after the move: {}", describe(&out));
-    runtime().block_on(async {
+    let capture_r2 = |session: zenoh::Session, wait: Duration| async move {
+        let req =
+            acr_protocol::CaptureRequest { v: PROTOCOL_VERSION, rig: rig_id("r2"), after_motion: 0, with_depth: false };
+        query::<_, acr_protocol::Frame, AgentError>(&session, &keys::camera_capture(&rig_id("r2")), &req, wait).await
+    };
+    let rt = runtime();
+    rt.block_on(async {
         let r2c = d.session("r2-controller").await;
         denied("r2's platform served by r1's identity", state(&r2c, "r2", DENIED_WAIT).await);
         denied("a move of r2 through r1's identity", jog(&r2c, "r2", 1, 10.0, DENIED_WAIT).await);
+        denied("r2's camera served by r1's camera identity", capture_r2(r2c.clone(), DENIED_WAIT).await);
+        r2c.close().await.unwrap();
+    });
+    // The same requests, once r2's own identities serve its keys, are answered.
+    drop((impostor, camera_impostor));
+    let _r2_platform =
+        Agent::start(&[args(&["platform", "--rig", "r2", "--driver", "sim"]), d.as_("r2-platform")].concat());
+    let _r2_camera = Agent::start(&[args(&["camera", "--rig", "r2", "--driver", "sim"]), d.as_("r2-camera")].concat());
+    rt.block_on(async {
+        let r2c = d.session("r2-controller").await;
+        state(&r2c, "r2", ALLOWED_WAIT).await.expect("r2's platform answers r2's controller");
+        let moved = jog(&r2c, "r2", 1, 10.0, ALLOWED_WAIT).await.expect("r2's controller moves r2");
+        assert_eq!(moved.outcome, acr_protocol::MotionOutcome::Executed, "{}", moved.reason);
+        capture_r2(r2c.clone(), ALLOWED_WAIT).await.expect("an answer").expect("r2's camera serves r2's controller");
         r2c.close().await.unwrap();
     });
 }
