@@ -202,14 +202,29 @@ fn no_or_wrong_credentials_reach_nothing() {
     stranger = stranger.replace("127.0.0.1:7447", &format!("127.0.0.1:{}", d.port)); // its default port
     let stranger_config = scratch.path("stranger.json5");
     std::fs::write(&stranger_config, stranger).unwrap();
-    let attempts: [(&str, Vec<String>); 3] = [
-        ("no certificate", args(&["-m", "client", "-e", &endpoint, "--no-multicast-scouting"])),
+    // Our own controller's configuration, the CA trusted, without its client certificate.
+    let own = std::fs::read_to_string(d.config("r1-controller")).unwrap();
+    let anonymous: Vec<&str> =
+        own.lines().filter(|l| !l.contains("connect_certificate") && !l.contains("connect_private_key")).collect();
+    let anonymous = anonymous.join("\n");
+    assert_ne!(anonymous.len(), own.len(), "the certificate lines were taken out");
+    let anonymous_config = scratch.path("anonymous.json5");
+    std::fs::write(&anonymous_config, anonymous).unwrap();
+    let attempts: [(&str, Vec<String>); 4] = [
+        ("no TLS settings at all", args(&["-m", "client", "-e", &endpoint, "--no-multicast-scouting"])),
         ("plain tcp", args(&["-m", "client", "-e", &format!("tcp/127.0.0.1:{}", d.port), "--no-multicast-scouting"])),
         ("another CA's certificate", args(&["-c", &stranger_config])),
+        ("the CA trusted, no client certificate", args(&["-c", &anonymous_config])),
     ];
     for (what, zenoh) in attempts {
-        let out = run(&[args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png")]), zenoh].concat(), QUICK);
+        let capture = args(&["capture", "--rig", "r1", "--out", &scratch.path("no.png"), "--router-wait", "3"]);
+        let out = run(&[capture, zenoh].concat(), QUICK);
         assert!(!out.status.success(), "{what} must not capture: {}", describe(&out));
+        // Why: the session never opened (the TLS handshake or the link failed; with -e after
+        // --router-wait, with -c at once), not an agent's silence behind a router that let it in.
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let unopened = stderr.contains("no router answered at") || stderr.contains("Unable to connect to any of");
+        assert!(unopened, "{what}: {}", describe(&out));
         assert!(!Path::new(&scratch.path("no.png")).exists(), "{what}: nothing written");
     }
 }
