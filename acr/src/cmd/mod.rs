@@ -60,10 +60,11 @@ pub struct Cli {
 pub enum Command {
     /// Simulated rigs (camera + platform with a hidden hand-eye transform), or `sim render`.
     Sim(Box<sim::SimArgs>),
-    /// The camera agent of one rig, alone: `--driver sim` (with `acr platform --driver sim`) or
-    /// `--driver replay` (a recording's frames).
+    /// The camera agent of one rig, alone: `--driver sim` (with `acr platform --driver sim`),
+    /// `--driver replay` (a recording's or a ROS 2 bag's frames) or `--driver ros2` (ROS 2 topics).
     Camera(Box<camera::CameraArgs>),
-    /// The platform agent of one rig, alone, enforcing the limits of `--rig-config`.
+    /// The platform agent of one rig, alone, enforcing the limits of `--rig-config`: `--driver
+    /// sim`, `--driver ros2` (a ROS 2 arm) or `--driver exec` (a child process, docs/drivers.md).
     Platform(Box<platform::PlatformArgs>),
     /// The estimator agent: reference registration and relative-pose estimates for every rig.
     #[cfg(feature = "estimator")]
@@ -159,6 +160,25 @@ async fn serve_until_signal(
 #[cfg(all(test, feature = "estimator"))]
 mod tests {
     use clap::CommandFactory;
+
+    /// `acr camera` and `acr platform` say every driver they have in their one-line summary
+    /// (`acr --help`), so that nobody has to guess that ROS 2 or exec exists.
+    #[test]
+    fn the_agents_summaries_name_every_driver() {
+        use clap::ValueEnum;
+        let cli = super::Cli::command();
+        let about = |name: &str| cli.find_subcommand(name).and_then(|c| c.get_about()).map(|a| a.to_string());
+        let camera = about("camera").expect("acr camera's summary");
+        for kind in super::camera::CameraDriverKind::value_variants() {
+            let name = kind.to_possible_value().expect("a name").get_name().to_string();
+            assert!(camera.contains(&format!("--driver {name}")), "acr camera's summary omits {name}: {camera}");
+        }
+        let platform = about("platform").expect("acr platform's summary");
+        for kind in super::platform::PlatformDriverKind::value_variants() {
+            let name = kind.to_possible_value().expect("a name").get_name().to_string();
+            assert!(platform.contains(&format!("--driver {name}")), "acr platform's summary omits {name}: {platform}");
+        }
+    }
 
     /// The names the edge build explains are real subcommands of the full build.
     #[test]
