@@ -199,6 +199,34 @@ fn ros2_faults_end_in_typed_errors_and_nothing_moves_twice() {
     assert_eq!(state.motions_executed, 1 + iterations, "{state:?}");
 }
 
+/// A SQLite bag (`.db3`, rosbag2's other storage), as a file or as a bag folder holding one, is
+/// refused at start with how to convert it to MCAP, not read as "no frames"; a folder without
+/// any bag says what it wanted.
+#[test]
+fn sqlite_bags_are_refused_with_how_to_convert_them() {
+    let scratch = Scratch::new("ros2-db3");
+    let folder = scratch.path("bag_db3");
+    std::fs::create_dir_all(&folder).unwrap();
+    let db3 = format!("{folder}/bag_db3_0.db3");
+    std::fs::write(&db3, [&b"SQLite format 3\0"[..], &[0u8; 84]].concat()).unwrap();
+    std::fs::write(format!("{folder}/metadata.yaml"), "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n")
+        .unwrap();
+    let replay = |recording: &str| {
+        run(&args(&["camera", "--rig", "b2", "--driver", "replay", "--recording", recording, "--no-platform"]), QUICK)
+    };
+    for recording in [db3.as_str(), folder.as_str()] {
+        let out = replay(recording);
+        assert!(!out.status.success(), "{recording}: {}", describe(&out));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("SQLite") && stderr.contains("ros2 bag convert"), "{recording}: {stderr}");
+    }
+    let empty = scratch.path("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = replay(&empty);
+    assert!(!out.status.success(), "{}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("a folder without an MCAP file"), "{}", describe(&out));
+}
+
 /// ROS 2 nodes come and go and leave nothing behind in acr: Zenoh 1.10 never unmaps a
 /// shared-memory segment it has read from, so `acr camera --driver ros2` kept every publisher
 /// session's pool mapped (~19 MiB RSS per session before); it now opens without shared memory.
@@ -368,8 +396,10 @@ fn a_ros2_bag_is_replayed_as_a_camera() {
     let out = ros_python().arg(ros_script("make_bag.py")).arg(&scratch.0).output().unwrap();
     assert!(out.status.success(), "make_bag.py: {}", describe(&out));
     let bag = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    // The bag's folder, as `ros2 bag play` takes it: its one MCAP file is read.
+    let folder = std::path::Path::new(&bag).parent().unwrap().display().to_string();
     let port = free_port();
-    let camera = args(&["camera", "--rig", "b1", "--driver", "replay", "--recording", &bag, "--no-platform", "-l"]);
+    let camera = args(&["camera", "--rig", "b1", "--driver", "replay", "--recording", &folder, "--no-platform", "-l"]);
     let _camera =
         Agent::start(&[camera, vec![format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting".into()]].concat());
     let client = Client::connect(port);

@@ -36,8 +36,9 @@ pub struct CameraArgs {
     #[arg(long, value_enum)]
     pub driver: CameraDriverKind,
     /// The recording to serve (`--driver replay`): an acr MCAP recording (e.g. from `acr demo
-    /// --record`) or a ROS 2 bag (MCAP, as `ros2 bag record -s mcap` writes; the colour, depth and
-    /// camera_info topics as for `--driver ros2`).
+    /// --record`) or a ROS 2 bag, its folder or its file (MCAP, as `ros2 bag record -s mcap`
+    /// writes; the colour, depth and camera_info topics as for `--driver ros2`; a SQLite bag is
+    /// refused with how to convert it).
     #[arg(long, required_if_eq("driver", "replay"))]
     pub recording: Option<PathBuf>,
     /// Serve without a platform: no motion is ever acknowledged, so frames are stamped after
@@ -71,8 +72,12 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
         }
         CameraDriverKind::Replay => {
             let path = args.recording.as_ref().ok_or_else(|| anyhow::anyhow!("--driver replay needs --recording"))?;
+            let path = &recording_file(path)?;
             let ros2 = args.ros2.over(&acr_ops::rig_config::load(args.rig_config.as_deref())?.ros2);
             let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+            if bytes.starts_with(SQLITE_MAGIC) {
+                anyhow::bail!("{} is a SQLite bag: {CONVERT_DB3}", path.display());
+            }
             let frames = if acr_ros2::drivers::bag::is_ros2(&bytes)? {
                 acr_ros2::drivers::bag::frames_of(&bytes, &args.rig, &ros2)
                     .map_err(|e| anyhow::Error::new(e).context(format!("ROS 2 bag {}", path.display())))?
@@ -109,5 +114,42 @@ pub async fn run(args: &CameraArgs) -> anyhow::Result<ExitCode> {
             };
             serve_until_signal(session.clone(), serve).await
         }
+    }
+}
+
+/// The first bytes of a SQLite file (a ROS 2 bag in the `sqlite3` storage, `.db3`).
+const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+
+/// What to do with a SQLite bag.
+const CONVERT_DB3: &str = "SQLite (.db3) ROS 2 bags are not read; convert it to MCAP with `ros2 bag convert -i BAG \
+     -o out.yaml`, out.yaml holding `output_bags: [{uri: BAG_mcap, storage_id: mcap}]` (or record with `ros2 bag \
+     record -s mcap`), and give the converted bag";
+
+/// The file `--recording` names: the file itself, or in a ROS 2 bag's folder (what `ros2 bag
+/// record` writes and `ros2 bag play` takes: metadata.yaml and the storage files) its one MCAP
+/// file. A folder of SQLite files is refused with how to convert it.
+fn recording_file(path: &std::path::Path) -> anyhow::Result<PathBuf> {
+    if !path.is_dir() {
+        return Ok(path.to_path_buf());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| anyhow::anyhow!("reading the folder {}: {e}", path.display()))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .collect();
+    files.sort();
+    let with =
+        |ext: &str| files.iter().filter(|f| f.extension().is_some_and(|e| e == ext)).cloned().collect::<Vec<_>>();
+    match (with("mcap").as_slice(), with("db3").is_empty()) {
+        ([one], _) => Ok(one.clone()),
+        ([], false) => anyhow::bail!("{} is a ROS 2 bag in SQLite: {CONVERT_DB3}", path.display()),
+        ([], true) => anyhow::bail!(
+            "{} is a folder without an MCAP file: give an acr recording, a ROS 2 bag's folder or its .mcap file",
+            path.display()
+        ),
+        (many, _) => anyhow::bail!(
+            "{} holds {} MCAP files (a split bag is not read as one): give one of them with --recording",
+            path.display(),
+            many.len()
+        ),
     }
 }
