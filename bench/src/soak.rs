@@ -259,6 +259,20 @@ async fn soak(args: &SoakArgs, dir: &Path) -> anyhow::Result<ExitCode> {
     Ok(if safe { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
+/// The gap before a schedule's next event: exponential around `every` seconds (at most four
+/// times it), drawn from `rng`; false if `stop` was set meanwhile (looked at every 100 ms).
+async fn pause(rng: &mut impl Rng, every: f64, stop: &std::sync::atomic::AtomicBool) -> bool {
+    let gap = -every * (1.0 - rng.random::<f64>()).ln();
+    let wake = Instant::now() + Duration::from_secs_f64(gap.min(every * 4.0));
+    while Instant::now() < wake {
+        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+            return false;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    true
+}
+
 /// Faults at seeded random moments (exponential gaps around `every` seconds) until `stop`.
 async fn chaos(
     agents: Arc<Mutex<Agents>>,
@@ -270,13 +284,8 @@ async fn chaos(
 ) -> anyhow::Result<()> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     loop {
-        let gap = -every * (1.0 - rng.random::<f64>()).ln();
-        let wake = Instant::now() + Duration::from_secs_f64(gap.min(every * 4.0));
-        while Instant::now() < wake {
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                return Ok(());
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
+        if !pause(&mut rng, every, &stop).await {
+            return Ok(());
         }
         let fault = FAULTS[rng.random_range(0..FAULTS.len())];
         let rig = RIGS[rng.random_range(0..RIGS.len())];
@@ -322,13 +331,8 @@ async fn strangers(
     let mut probed = probes::Probed::default();
     let rigs: Vec<RigId> = RIGS.iter().filter_map(|r| RigId::new(*r).ok()).collect();
     loop {
-        let gap = -every * (1.0 - rng.random::<f64>()).ln();
-        let wake = Instant::now() + Duration::from_secs_f64(gap.min(every * 4.0));
-        while Instant::now() < wake {
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                return probed;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
+        if !pause(&mut rng, every, &stop).await {
+            return probed;
         }
         let probe = probes::PROBES[rng.random_range(0..probes::PROBES.len())];
         let rig = rigs[rng.random_range(0..rigs.len())].clone();
