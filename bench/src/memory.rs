@@ -12,7 +12,6 @@
 //! every sender's pool mapped in each receiver for good).
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::time::Duration;
 
 use acr_net::SharedMemory;
@@ -156,18 +155,100 @@ async fn ros_session(router: &Router, client: &zenoh::Session, frame: &BenchFram
     Ok(served)
 }
 
-/// Run the benchmark: it starts its own `zenohd` and agents; the exit code fails when an agent
-/// grew past the limit or a client failed.
-pub async fn run(args: &MemoryArgs) -> anyhow::Result<ExitCode> {
+/// What `acr bench memory` measured; [`MemoryReport::ok`] says whether acr's agents stayed flat
+/// and every client did its part.
+#[derive(Debug, serde::Serialize)]
+pub struct MemoryReport {
+    runs: usize,
+    ros_sessions: usize,
+    shared_memory: &'static str,
+    limit_mib: f64,
+    converged: usize,
+    moved: usize,
+    served: usize,
+    panics: usize,
+    after_relocalize_runs: Vec<Series>,
+    after_ros2_sessions: Vec<Series>,
+    /// The agents' and clients' log, kept when something was wrong.
+    log: Option<PathBuf>,
+}
+
+impl MemoryReport {
+    /// acr's agents that grew past the limit.
+    fn grown(&self) -> impl Iterator<Item = &Series> {
+        self.after_relocalize_runs
+            .iter()
+            .chain(&self.after_ros2_sessions)
+            .filter(|s| s.judged && (s.growth().is_nan() || s.growth() > self.limit_mib))
+    }
+
+    /// Whether acr's agents stayed within the limit.
+    pub fn flat(&self) -> bool {
+        self.grown().next().is_none()
+    }
+
+    /// Flat, every client done (moved, converged, served) and no panic anywhere.
+    pub fn ok(&self) -> bool {
+        self.flat()
+            && self.converged == self.runs
+            && self.moved == self.runs
+            && self.served == self.ros_sessions
+            && self.panics == 0
+    }
+
+    /// The report as JSON, the samples and the verdict included.
+    pub fn write_json(&self, path: &Path) -> anyhow::Result<()> {
+        let mut value = serde_json::to_value(self)?;
+        value["flat"] = self.flat().into();
+        std::fs::write(path, serde_json::to_string_pretty(&value)?)?;
+        Ok(())
+    }
+}
+
+impl std::fmt::Display for MemoryReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "memory: {} `acr relocalize` runs (each after an `acr move` away) against one estimator, then {} ROS 2 \
+             publisher sessions served by `acr camera --driver ros2`; their shared memory {}",
+            self.runs, self.ros_sessions, self.shared_memory
+        )?;
+        writeln!(
+            f,
+            "after each relocalize run:   first     last      max   growth (RSS MiB)   /dev/shm files first -> last"
+        )?;
+        for series in &self.after_relocalize_runs {
+            writeln!(f, "{}", series.line())?;
+        }
+        writeln!(f, "after each ROS 2 session:")?;
+        for series in &self.after_ros2_sessions {
+            writeln!(f, "{}", series.line())?;
+        }
+        writeln!(
+            f,
+            "relocalize runs converged {}/{} (moves away {}/{}); ROS 2 sessions served {}/{}",
+            self.converged, self.runs, self.moved, self.runs, self.served, self.ros_sessions
+        )?;
+        for s in self.grown() {
+            writeln!(f, "  {} grew {:.1} MiB, over the limit of {} MiB", s.name, s.growth(), self.limit_mib)?;
+        }
+        writeln!(f, "panics in the agents' and clients' logs: {} (must be 0)", self.panics)?;
+        writeln!(f, "acr's agents flat within {} MiB: {}", self.limit_mib, if self.flat() { "yes" } else { "no" })?;
+        if let Some(log) = &self.log {
+            writeln!(f, "the agents' log: {}", log.display())?;
+        }
+        Ok(())
+    }
+}
+
+/// Run the benchmark: it starts its own `zenohd` and agents.
+pub async fn run(args: &MemoryArgs) -> anyhow::Result<MemoryReport> {
     anyhow::ensure!(args.runs >= 2 && args.ros_sessions >= 2, "--runs and --ros-sessions must be at least 2");
     let dir = std::env::temp_dir().join(format!("acr-bench-memory-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let log = dir.join("agents.log");
-    let shm: Vec<String> = match args.shared_memory {
-        None => Vec::new(),
-        Some(SharedMemory::On) => strings(&["--shared-memory", "on"]),
-        Some(SharedMemory::Off) => strings(&["--shared-memory", "off"]),
-    };
+    // The flag only when given: without it each command opens as it does by default.
+    let shm: Vec<String> = args.shared_memory.map(|s| strings(&["--shared-memory", s.as_str()])).unwrap_or_default();
     let mut children = Children::default();
     let router = Router::start(&mut children, &find_zenohd(args.zenohd.as_deref())?)?;
     children.acr_logged("sim", &strings(&["sim", "--rig", RIG]), &router, &log)?;
@@ -185,15 +266,7 @@ pub async fn run(args: &MemoryArgs) -> anyhow::Result<ExitCode> {
         "the reference capture failed (log: {})",
         log.display()
     );
-    let shm_word = match args.shared_memory {
-        Some(SharedMemory::On) => "on",
-        _ => "off",
-    };
-    println!(
-        "memory: {} `acr relocalize` runs (each after an `acr move` away) against one estimator, then {} ROS 2 \
-         publisher sessions served by `acr camera --driver ros2`; their shared memory {shm_word}",
-        args.runs, args.ros_sessions
-    );
+    tracing::info!(runs = args.runs, ros_sessions = args.ros_sessions, "clients coming and going");
 
     let mut relocalize_series = [Series::new("estimator"), Series::new("sim"), Series::new("zenohd")];
     let (mut converged, mut moved) = (0usize, 0usize);
@@ -232,47 +305,27 @@ pub async fn run(args: &MemoryArgs) -> anyhow::Result<ExitCode> {
     }
     session.close().await.map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
 
-    println!("after each relocalize run:   first     last      max   growth (RSS MiB)   /dev/shm files first -> last");
-    for series in &relocalize_series {
-        println!("{}", series.line());
-    }
-    println!("after each ROS 2 session:");
-    for series in &ros_series {
-        println!("{}", series.line());
-    }
-    println!(
-        "relocalize runs converged {converged}/{} (moves away {moved}/{}); ROS 2 sessions served {served}/{}",
-        args.runs, args.runs, args.ros_sessions
-    );
-    let grown: Vec<&Series> = relocalize_series
-        .iter()
-        .chain(&ros_series)
-        .filter(|s| s.judged && (s.growth().is_nan() || s.growth() > args.limit_mib))
-        .collect();
-    for s in &grown {
-        println!("  {} grew {:.1} MiB, over the limit of {} MiB", s.name, s.growth(), args.limit_mib);
-    }
-    let flat = grown.is_empty();
     // Every client's and agent's standard error is in the log: a panic anywhere, even in a
     // Zenoh thread at exit with the exit code still 0, is counted.
     let panics = std::fs::read_to_string(&log).map_or(0, |text| text.matches("panicked at").count());
-    println!("panics in the agents' and clients' logs: {panics} (must be 0)");
-    println!("acr's agents flat within {} MiB: {}", args.limit_mib, if flat { "yes" } else { "no" });
-    if let Some(path) = &args.json {
-        let v = serde_json::json!({
-            "runs": args.runs, "ros_sessions": args.ros_sessions, "shared_memory": shm_word,
-            "limit_mib": args.limit_mib, "converged": converged, "moved": moved, "served": served,
-            "after_relocalize_runs": relocalize_series, "after_ros2_sessions": ros_series, "flat": flat,
-            "panics": panics,
-        });
-        std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
-    }
-    let all_ok = converged == args.runs && moved == args.runs && served == args.ros_sessions && panics == 0;
-    if flat && all_ok {
+    let mut report = MemoryReport {
+        runs: args.runs,
+        ros_sessions: args.ros_sessions,
+        // The clients' default, unless told.
+        shared_memory: args.shared_memory.unwrap_or(SharedMemory::Off).as_str(),
+        limit_mib: args.limit_mib,
+        converged,
+        moved,
+        served,
+        panics,
+        after_relocalize_runs: relocalize_series.into(),
+        after_ros2_sessions: ros_series.into(),
+        log: None,
+    };
+    if report.ok() {
         let _ = std::fs::remove_dir_all(&dir);
-        Ok(ExitCode::SUCCESS)
     } else {
-        println!("the agents' log: {}", log.display());
-        Ok(ExitCode::FAILURE)
+        report.log = Some(log);
     }
+    Ok(report)
 }

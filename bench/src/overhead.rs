@@ -280,7 +280,7 @@ pub async fn run(args: &OverheadArgs) -> anyhow::Result<ExitCode> {
         args.rig.seed,
         args.strategy,
         cores(),
-        if args.shared_memory == acr_net::SharedMemory::On { "on" } else { "off" }
+        args.shared_memory.as_str()
     );
     println!("  {:<34} {:>12} {:>12}", "", "local", "distributed");
     let list = |v: &[u32]| v.iter().map(u32::to_string).collect::<Vec<_>>().join(",");

@@ -5,7 +5,7 @@
 use std::future::Future;
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use acr_net::{SharedMemory, ZenohArgs};
@@ -21,7 +21,7 @@ const POLL: Duration = Duration::from_millis(50);
 const CHILD_LOG: &str = "warn";
 
 /// Run a benchmark; Ctrl-C or SIGTERM drops it (and with it its [`Children`]) and fails.
-pub async fn interruptible(bench: impl Future<Output = anyhow::Result<ExitCode>>) -> anyhow::Result<ExitCode> {
+pub async fn interruptible<T>(bench: impl Future<Output = anyhow::Result<T>>) -> anyhow::Result<T> {
     tokio::select! {
         r = bench => r,
         _ = acr_net::shutdown_signal() => anyhow::bail!("interrupted; child processes stopped"),

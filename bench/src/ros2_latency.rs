@@ -176,7 +176,7 @@ pub async fn run(args: &Ros2LatencyArgs) -> anyhow::Result<ExitCode> {
     children.check()?;
     let (ros_med, plain_med) = (median(ros_ms.clone()), median(plain_ms.clone()));
     let (ros_p99, plain_p99) = (quantile(ros_ms, 0.99), quantile(plain_ms, 0.99));
-    let shm = if args.shared_memory == SharedMemory::On { "on" } else { "off" };
+    let shm = args.shared_memory.as_str();
     println!(
         "ROS 2 topic -> acr frame through zenohd, {}x{} RGB + depth, {} frames, acr's shared memory {shm}",
         w, h, args.frames

@@ -68,6 +68,16 @@ pub enum SharedMemory {
     Off,
 }
 
+impl SharedMemory {
+    /// The flag's word for it: `on` or `off`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SharedMemory::On => "on",
+            SharedMemory::Off => "off",
+        }
+    }
+}
+
 impl Default for ZenohArgs {
     fn default() -> Self {
         ZenohArgs {

@@ -48,7 +48,14 @@ pub async fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         Some(BenchCommand::Rigs(a)) => procs::interruptible(rigs::run(a)).await,
         Some(BenchCommand::Soak(a)) => procs::interruptible(soak::run(a)).await,
         Some(BenchCommand::Ros2(a)) => procs::interruptible(ros2_latency::run(a)).await,
-        Some(BenchCommand::Memory(a)) => procs::interruptible(memory::run(a)).await,
+        Some(BenchCommand::Memory(a)) => {
+            let report = procs::interruptible(memory::run(a)).await?;
+            print!("{report}");
+            if let Some(path) = &a.json {
+                report.write_json(path)?;
+            }
+            Ok(if report.ok() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
         Some(BenchCommand::Changes(a)) => {
             let report = changes::run(a).await?;
             print!("{report}");
